@@ -1,0 +1,115 @@
+//! Benchmark workloads (DESIGN.md "Benchmark workloads"); the CLI prints each as one JSON line.
+
+use std::time::Instant;
+
+use burn::prelude::*;
+use glam::Vec3;
+use serde::Serialize;
+
+use crate::camera::{Camera, Intrinsics, Rays};
+use crate::error::Result;
+use crate::field::cpu::CpuDecoder;
+use crate::field::decoder::Decoders;
+use crate::field::{DecoderParams, FieldConfig};
+use crate::pose::Pose;
+use crate::raymarch::Placement;
+use crate::raytrace::{PlacedVolume, ray_volume_intersect};
+use crate::render::tensor::SampledRays;
+use crate::render::{RenderOptions, render_rays};
+use crate::rng::Rng;
+use crate::scene::Volume;
+use crate::train::{LatentCodes, LatentFit};
+
+/// Figures of `bench render`; field names match `reference_torch.py`.
+#[derive(Clone, Debug, Serialize)]
+pub struct RenderBench {
+    pub workload: &'static str,
+    pub image: u32,
+    pub samples_per_ray: usize,
+    pub hit_rays: usize,
+    /// Median of 5 frames after a warm-up.
+    pub render_frame_s: f64,
+    pub render_samples_per_s: f64,
+    /// One latent-only RMSprop step (burn autodiff) on 4096 random pixels.
+    pub fit_step_s_4096_rays: f64,
+    pub fit_rays_in_step: usize,
+    pub decoder_params: usize,
+    pub kernel: String,
+    pub threads: usize,
+}
+
+fn median(mut xs: Vec<f64>) -> f64 {
+    xs.sort_by(f64::total_cmp);
+    xs[xs.len() / 2]
+}
+
+/// The reference workload: a 0.15 × 0.06 × 0.06 half-extent box at the origin, seen from
+/// (0.35, −0.35, 0.25) with fovx 0.6911, through a freshly initialised default decoder.
+pub fn render(size: u32) -> Result<RenderBench> {
+    let config = FieldConfig::default();
+    let params = DecoderParams::init(config, 0)?;
+    let mut rng = Rng::new(0);
+    let latent: Vec<f32> = (0..config.latent_dim).map(|_| rng.normal() * 0.01).collect();
+    let volumes = [PlacedVolume::new(Pose::IDENTITY, Volume::cuboid(Vec3::new(0.15, 0.06, 0.06))?)];
+    let intrinsics = Intrinsics::from_fov_x(size, size, 0.6911)?;
+    let camera = Camera::look_at(intrinsics, Vec3::new(0.35, -0.35, 0.25), Vec3::ZERO, Vec3::Z)?;
+    let rays = camera.rays();
+    let options = RenderOptions::default();
+    let background = [1.0; 3];
+
+    let kernel = CpuDecoder::new(&params);
+    let field = kernel.bind(&[&latent]);
+    let hit_rays = ray_volume_intersect(&rays, &volumes).hit_rays().len();
+    let frame = || {
+        let start = Instant::now();
+        let colors = render_rays(&volumes, &field, &rays, background, &options, &|_| {});
+        std::hint::black_box(colors);
+        start.elapsed().as_secs_f64()
+    };
+    frame();
+    let render_frame_s = median((0..5).map(|_| frame()).collect());
+
+    // Latent-only fitting step: decoders frozen on the plain device, latent on autodiff.
+    let device = Device::flex();
+    let decoders = Decoders::new(&params, &device);
+    let latents = LatentCodes::new(latent.clone(), 1, config.latent_dim, &device.clone().autodiff());
+    let mut fit = LatentFit::new(decoders, latents, 1e-2, background);
+    let pixels = rng.sample_indices(rays.len(), 4096);
+    let batch = Rays {
+        origins: pixels.iter().map(|&i| rays.origins[i]).collect(),
+        directions: pixels.iter().map(|&i| rays.directions[i]).collect(),
+    };
+    let target: Vec<f32> = (0..3 * rays.len()).map(|_| rng.next_f32()).collect();
+    let mut fit_rays_in_step = 0;
+    let mut step = || {
+        let start = Instant::now();
+        let sampled = SampledRays::new(&batch, &volumes, options.samples_per_ray, &mut Placement::Stratified(&mut rng), &config);
+        let colors: Vec<f32> = sampled
+            .rays
+            .iter()
+            .flat_map(|&r| {
+                let p = pixels[r];
+                target[3 * p..3 * p + 3].to_vec()
+            })
+            .collect();
+        fit.step(&sampled, &colors);
+        fit_rays_in_step = sampled.num_rays();
+        start.elapsed().as_secs_f64()
+    };
+    step();
+    let fit_step_s_4096_rays = median((0..5).map(|_| step()).collect());
+
+    Ok(RenderBench {
+        workload: "render",
+        image: size,
+        samples_per_ray: options.samples_per_ray,
+        hit_rays,
+        render_frame_s,
+        render_samples_per_s: (hit_rays * options.samples_per_ray) as f64 / render_frame_s,
+        fit_step_s_4096_rays,
+        fit_rays_in_step,
+        decoder_params: params.radiance_params(),
+        kernel: format!("{:?}", kernel.isa()),
+        threads: rayon::current_num_threads(),
+    })
+}

@@ -1,0 +1,68 @@
+//! `nerfgrasp bench ...`: one JSON line per workload on stdout.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+use clap::{Args, Subcommand};
+use nerfgrasp::{Error, Result, bench};
+
+#[derive(Subcommand, Debug)]
+pub enum BenchCommand {
+    /// Render and latent-fit step of the reference workload (DESIGN.md), optionally beside a peer.
+    Render(RenderBenchArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct RenderBenchArgs {
+    /// Image width and height.
+    #[arg(long, default_value_t = 128)]
+    size: u32,
+    /// Also run this peer script (e.g. ../shared/bench/reference_torch.py) in the same run and
+    /// report its figures and the speed-ups beside ours.
+    #[arg(long)]
+    peer: Option<PathBuf>,
+    /// Python interpreter for the peer.
+    #[arg(long, default_value = "python3")]
+    python: String,
+}
+
+pub fn run(command: BenchCommand) -> Result<()> {
+    match command {
+        BenchCommand::Render(args) => render(args),
+    }
+}
+
+fn render(args: RenderBenchArgs) -> Result<()> {
+    let ours = bench::render(args.size)?;
+    let mut line = serde_json::to_value(&ours).expect("bench figures serialise");
+    if let Some(script) = &args.peer {
+        let peer = run_peer(&args.python, script, args.size)?;
+        let ratio = |field: &str, mine: f64| peer.get(field).and_then(|v| v.as_f64()).map(|p| p / mine);
+        line["peer"] = peer.clone();
+        line["render_speedup_vs_peer"] = ratio("render_frame_s", ours.render_frame_s).into();
+        line["fit_step_speedup_vs_peer"] = ratio("fit_step_s_4096_rays", ours.fit_step_s_4096_rays).into();
+    }
+    println!("{line}");
+    Ok(())
+}
+
+/// Run the peer script and parse the last JSON line it prints.
+fn run_peer(python: &str, script: &PathBuf, size: u32) -> Result<serde_json::Value> {
+    let output = Command::new(python)
+        .arg(script)
+        .arg(size.to_string())
+        .output()
+        .map_err(|e| Error::io(script, e))?;
+    let fail = |message: String| Error::invalid("--peer", format!("{}: {message}", script.display()));
+    if !output.status.success() {
+        return Err(fail(format!(
+            "exited with {}: {}",
+            output.status,
+            String::from_utf8_lossy(&output.stderr).trim()
+        )));
+    }
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let last = stdout.lines().rev().find(|l| l.trim_start().starts_with('{'));
+    serde_json::from_str(last.ok_or_else(|| fail("printed no JSON line".into()))?)
+        .map_err(|e| fail(format!("printed invalid JSON: {e}")))
+}

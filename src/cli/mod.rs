@@ -1,0 +1,41 @@
+//! Subcommands of the `nerfgrasp` binary. Each lives in its own module; this one parses.
+
+mod bench;
+mod demo;
+mod progress;
+mod render;
+mod weights;
+
+use clap::{Parser, Subcommand};
+use nerfgrasp::Result;
+
+/// One-shot neural object fields: render, reconstruct and grasp objects from one image.
+#[derive(Parser, Debug)]
+#[command(name = "nerfgrasp", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Render a scene from a camera to PNG (colour, optionally depth).
+    Render(render::RenderArgs),
+    /// Write freshly initialised decoder weights (a starting point for training).
+    InitWeights(weights::InitWeightsArgs),
+    /// Benchmarks; each prints one JSON line.
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
+    /// The main job on the embedded default (what `cargo run --release` runs).
+    Demo(demo::DemoArgs),
+}
+
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Some(Command::Render(args)) => render::run(args),
+        Some(Command::InitWeights(args)) => weights::run(args),
+        Some(Command::Bench(command)) => bench::run(command),
+        Some(Command::Demo(args)) => demo::run(args),
+        None => demo::run(demo::DemoArgs::default()),
+    }
+}

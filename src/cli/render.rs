@@ -1,0 +1,123 @@
+//! `nerfgrasp render`: a scene, a camera, a field, PNGs out.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use clap::{Args, ValueEnum};
+use nerfgrasp::camera::{Camera, Transforms};
+use nerfgrasp::field::cpu::CpuDecoder;
+use nerfgrasp::field::solid::{DEFAULT_LIGHT, SolidField};
+use nerfgrasp::field::{RadianceField, weights};
+use nerfgrasp::render::{RenderOptions, render_image};
+use nerfgrasp::scene::Scene;
+use nerfgrasp::{Error, Result};
+
+use super::progress;
+
+#[derive(Args, Debug)]
+pub struct RenderArgs {
+    /// Scene JSON (objects with pose, volume, latent; background).
+    #[arg(long)]
+    scene: PathBuf,
+    /// Camera JSON (`w h fl_x fl_y cx cy transform_matrix`).
+    #[arg(long, required_unless_present = "transforms", conflicts_with = "transforms")]
+    camera: Option<PathBuf>,
+    /// A `transforms.json`; the camera is frame `--frame`.
+    #[arg(long)]
+    transforms: Option<PathBuf>,
+    /// Frame of `--transforms` to render.
+    #[arg(long, default_value_t = 0, requires = "transforms")]
+    frame: usize,
+    /// Colour PNG to write.
+    #[arg(long)]
+    out: PathBuf,
+    /// Depth PNG to write (16-bit, millimetres along the ray, 0 = no surface).
+    #[arg(long)]
+    depth: Option<PathBuf>,
+    /// Decoder weights file (for `--field neural`).
+    #[arg(long)]
+    weights: Option<PathBuf>,
+    /// Which field fills the volumes.
+    #[arg(long, value_enum, default_value_t = FieldKind::Neural)]
+    field: FieldKind,
+    /// Samples per ray (J+1).
+    #[arg(long, default_value_t = 64)]
+    samples: usize,
+}
+
+/// What fills the volumes when rendering.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum FieldKind {
+    /// The decoder, through each object's latent.
+    Neural,
+    /// Solid shaded volumes in palette colours: a view of where the volumes are.
+    Volumes,
+}
+
+/// Density of the solid debug view, 1/m: a 5 cm chord is 99.99 % opaque.
+pub const VOLUMES_DENSITY: f32 = 200.0;
+
+pub fn run(args: RenderArgs) -> Result<()> {
+    let scene = Scene::load(&args.scene)?;
+    let camera = match (&args.camera, &args.transforms) {
+        (Some(path), _) => Camera::load(path)?,
+        (None, Some(path)) => {
+            let transforms = Transforms::load(path)?;
+            transforms.frame(args.frame).map_err(|e| e.in_file(path))?.camera
+        }
+        (None, None) => unreachable!("clap requires --camera or --transforms"),
+    };
+    let options = RenderOptions {
+        samples_per_ray: args.samples,
+        ..RenderOptions::default()
+    };
+    match args.field {
+        FieldKind::Neural => {
+            let path = args.weights.as_deref().ok_or_else(|| {
+                Error::invalid(
+                    "--weights",
+                    "the neural field needs decoder weights: pass --weights FILE \
+                     (`nerfgrasp init-weights` makes an untrained one), \
+                     or --field volumes to see the volumes themselves",
+                )
+            })?;
+            let decoder = CpuDecoder::new(&weights::load(path, None)?);
+            let field = decoder.for_scene(&scene).map_err(|e| e.in_file(&args.scene))?;
+            render_to_files(&scene, &field, &camera, &options, &args.out, args.depth.as_deref())
+        }
+        FieldKind::Volumes => {
+            let field = SolidField::shaded(&scene, VOLUMES_DENSITY, DEFAULT_LIGHT);
+            render_to_files(&scene, &field, &camera, &options, &args.out, args.depth.as_deref())
+        }
+    }
+}
+
+/// Render with a progress bar and write the PNGs; prints what it wrote.
+pub fn render_to_files(
+    scene: &Scene,
+    field: &dyn RadianceField,
+    camera: &Camera,
+    options: &RenderOptions,
+    out: &Path,
+    depth: Option<&Path>,
+) -> Result<()> {
+    let k = camera.intrinsics;
+    let bar = progress::bar("render", k.pixel_count() as u64, "rays");
+    let start = Instant::now();
+    let image = render_image(scene, field, camera, options, &|n| bar.inc(n as u64));
+    bar.finish_and_clear();
+    image.save_rgb(out)?;
+    println!(
+        "wrote {} ({}×{}, {} objects, {:.3} s)",
+        out.display(),
+        k.width,
+        k.height,
+        scene.objects.len(),
+        start.elapsed().as_secs_f64()
+    );
+    if let Some(path) = depth {
+        image.save_depth(path)?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,154 @@
+//! One error type for the whole library. Every variant names where the problem is: the file,
+//! the line and column where a parser knows them, and the field.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+/// Result alias used across the crate.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// Everything that can go wrong, phrased for the person who has to fix the input.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// Reading or writing a file failed.
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// A JSON (or other text) file could not be parsed into the expected shape.
+    #[error("{}:{line}:{column}: {field}{message}", path.display(), field = FieldPrefix(field))]
+    Parse {
+        path: PathBuf,
+        line: usize,
+        column: usize,
+        /// Dotted path of the field, e.g. `objects[1].volume.box.half_extents`; empty at top level.
+        field: String,
+        message: String,
+    },
+    /// A value is well-formed but not acceptable (zero extents, NaN, non-rigid pose, ...).
+    #[error("{}{field}{message}", FileSuffix(file), field = FieldPrefix(field))]
+    Invalid {
+        file: Option<PathBuf>,
+        field: String,
+        message: String,
+    },
+    /// An image could not be decoded or encoded.
+    #[error("{}: {message}", path.display())]
+    Image { path: PathBuf, message: String },
+    /// A weights file is missing, truncated, corrupt or made for another configuration.
+    #[error("{}: {message}", path.display())]
+    Weights { path: PathBuf, message: String },
+    /// A tensor computation failed inside the burn backend.
+    #[error("tensor backend: {0}")]
+    Backend(String),
+}
+
+struct FieldPrefix<'a>(&'a str);
+
+impl fmt::Display for FieldPrefix<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.0.is_empty() {
+            Ok(())
+        } else {
+            write!(f, "{}: ", self.0)
+        }
+    }
+}
+
+struct FileSuffix<'a>(&'a Option<PathBuf>);
+
+impl fmt::Display for FileSuffix<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.0 {
+            Some(p) => write!(f, "{}: ", p.display()),
+            None => Ok(()),
+        }
+    }
+}
+
+impl Error {
+    /// An invalid value at `field`, not yet tied to a file.
+    pub fn invalid(field: impl Into<String>, message: impl Into<String>) -> Self {
+        Error::Invalid {
+            file: None,
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+
+    /// An I/O failure on `path`.
+    pub fn io(path: impl AsRef<Path>, source: std::io::Error) -> Self {
+        Error::Io {
+            path: path.as_ref().to_path_buf(),
+            source,
+        }
+    }
+
+    /// Attach the file an `Invalid` error came from; other errors pass through.
+    pub fn in_file(self, path: impl AsRef<Path>) -> Self {
+        match self {
+            Error::Invalid {
+                file: None,
+                field,
+                message,
+            } => Error::Invalid {
+                file: Some(path.as_ref().to_path_buf()),
+                field,
+                message,
+            },
+            other => other,
+        }
+    }
+
+    /// Prefix the field path of an `Invalid` error, e.g. `volume` inside `objects[2]`.
+    pub fn within(self, parent: &str) -> Self {
+        match self {
+            Error::Invalid {
+                file,
+                field,
+                message,
+            } => Error::Invalid {
+                file,
+                field: join_field(parent, &field),
+                message,
+            },
+            other => other,
+        }
+    }
+}
+
+fn join_field(parent: &str, child: &str) -> String {
+    match (parent.is_empty(), child.is_empty()) {
+        (true, _) => child.to_string(),
+        (false, true) => parent.to_string(),
+        (false, false) if child.starts_with('[') => format!("{parent}{child}"),
+        (false, false) => format!("{parent}.{child}"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn messages_name_file_and_field() {
+        let e = Error::invalid("half_extents", "must be positive, got 0")
+            .within("volume")
+            .within("objects[1]")
+            .in_file("scene.json");
+        assert_eq!(
+            e.to_string(),
+            "scene.json: objects[1].volume.half_extents: must be positive, got 0"
+        );
+        let e = Error::Parse {
+            path: "s.json".into(),
+            line: 3,
+            column: 7,
+            field: "objects[0].pose".into(),
+            message: "expected a map".into(),
+        };
+        assert_eq!(e.to_string(), "s.json:3:7: objects[0].pose: expected a map");
+    }
+}

@@ -1,0 +1,85 @@
+//! Dense layers on a block of samples held feature-major (one row per feature, samples along
+//! the row), so that every elementwise step vectorises over samples and a register tile of
+//! 8 outputs × 2 vectors of samples keeps the FMA units busy.
+
+use super::simd::Simd;
+
+/// Outputs per register tile; layer widths must be multiples of it.
+pub const TILE_OUTPUTS: usize = 8;
+
+/// Block sizes must be a multiple of this many samples (two vectors of the widest lanes).
+pub const BLOCK_MULTIPLE: usize = 32;
+
+/// `out[n][i] = act(out[n][i] + Σₖ w[k][n] · a[k][i])`.
+///
+/// `a` is `k_in × b`, `w` is `k_in × n_out` (inputs × outputs, row-major), `out` is `n_out × b`
+/// and already holds the bias. `n_out` must be a multiple of [`TILE_OUTPUTS`] and `b` of
+/// `2 · S::LANES`.
+#[inline(always)]
+pub fn dense<S: Simd>(
+    a: &[f32],
+    w: &[f32],
+    out: &mut [f32],
+    k_in: usize,
+    n_out: usize,
+    b: usize,
+    relu: bool,
+) {
+    let lanes = S::LANES;
+    assert!(a.len() >= k_in * b && w.len() >= k_in * n_out && out.len() >= n_out * b);
+    assert!(n_out % TILE_OUTPUTS == 0 && b % (2 * lanes) == 0);
+    // SAFETY: the asserts above bound every pointer offset below: rows n0..n0+8 < n_out,
+    // columns i0..i0+2·lanes ≤ b, k < k_in. Instruction-set support is the caller's dispatch.
+    unsafe {
+        let zero = S::splat(0.0);
+        let a_ptr = a.as_ptr();
+        let w_ptr = w.as_ptr();
+        let out_ptr = out.as_mut_ptr();
+        for n0 in (0..n_out).step_by(TILE_OUTPUTS) {
+            for i0 in (0..b).step_by(2 * lanes) {
+                let mut acc = [[zero; 2]; TILE_OUTPUTS];
+                for (r, row) in acc.iter_mut().enumerate() {
+                    let o = out_ptr.add((n0 + r) * b + i0);
+                    row[0] = S::load(o);
+                    row[1] = S::load(o.add(lanes));
+                }
+                for k in 0..k_in {
+                    let ak = a_ptr.add(k * b + i0);
+                    let a0 = S::load(ak);
+                    let a1 = S::load(ak.add(lanes));
+                    let wk = w_ptr.add(k * n_out + n0);
+                    for (r, row) in acc.iter_mut().enumerate() {
+                        let wv = S::splat(*wk.add(r));
+                        row[0] = S::mul_add(wv, a0, row[0]);
+                        row[1] = S::mul_add(wv, a1, row[1]);
+                    }
+                }
+                for (r, row) in acc.iter().enumerate() {
+                    let o = out_ptr.add((n0 + r) * b + i0);
+                    let (v0, v1) = if relu {
+                        (S::max(row[0], zero), S::max(row[1], zero))
+                    } else {
+                        (row[0], row[1])
+                    };
+                    S::store(o, v0);
+                    S::store(o.add(lanes), v1);
+                }
+            }
+        }
+    }
+}
+
+/// The same product for layers too narrow to tile (the 1- and 3-output heads); no activation.
+#[inline(always)]
+pub fn dense_narrow(a: &[f32], w: &[f32], out: &mut [f32], k_in: usize, n_out: usize, b: usize) {
+    for n in 0..n_out {
+        let row = &mut out[n * b..(n + 1) * b];
+        for k in 0..k_in {
+            let wk = w[k * n_out + n];
+            let ak = &a[k * b..(k + 1) * b];
+            for (o, &x) in row.iter_mut().zip(ak) {
+                *o += wk * x;
+            }
+        }
+    }
+}

@@ -1,0 +1,44 @@
+//! Neural fields: the positional encoding, the radiance decoder Ψ and the grasp decoder Φ that
+//! share their first two layers, their parameters and weights file, and the interface the
+//! renderer queries.
+//!
+//! The parameters live once, as plain arrays ([`DecoderParams`]). The burn module
+//! ([`decoder::Decoders`]) is built from them for training and fitting with autodiff; the CPU
+//! inference kernel ([`cpu::CpuDecoder`]) packs them for rendering. Tests hold the two equal.
+
+pub mod cpu;
+pub mod decoder;
+pub mod encoding;
+pub mod params;
+pub mod solid;
+pub mod weights;
+
+pub use params::{DecoderParams, DenseParams, FieldConfig};
+
+use glam::Vec3;
+
+/// The samples a field is asked about: for each sample the volume (object) it belongs to and
+/// its position and unit view direction in that object's frame. Consecutive samples of one ray
+/// in one volume share their direction, which the CPU kernel exploits.
+#[derive(Clone, Copy, Debug)]
+pub struct FieldQuery<'a> {
+    pub volume: &'a [u32],
+    pub position: &'a [Vec3],
+    pub direction: &'a [Vec3],
+}
+
+impl FieldQuery<'_> {
+    pub fn len(&self) -> usize {
+        self.volume.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.volume.is_empty()
+    }
+}
+
+/// A radiance field bound to the objects of one scene: density σ ≥ 0 and colour in [0, 1]³
+/// at each queried sample.
+pub trait RadianceField: Sync {
+    fn query(&self, query: &FieldQuery, sigma: &mut [f32], rgb: &mut [[f32; 3]]);
+}

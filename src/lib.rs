@@ -1,0 +1,35 @@
+//! # nerfgrasp
+//!
+//! One-shot neural object fields for robotics, after "One-Shot Neural Fields for 3D Object
+//! Understanding" (Blukis et al.). Each object in a scene is a tuple (pose, bounding volume,
+//! latent code); a small decoder shared by a whole category turns the latent into a radiance
+//! field (for rendering, reconstruction and collision queries) and a grasp field.
+//!
+//! The crate has no Bevy dependency; the Bevy plugins under `plugins/` build on it.
+//!
+//! Conventions: metres and radians; world frame Z-up; cameras in the NeRF-synthetic (OpenGL)
+//! convention; decoder inputs in the object frame, whose origin is the volume's centre.
+//!
+//! Rooms, in the order data flows through them:
+//! - [`scene`] and [`pose`]: objects, volumes, poses, latents;
+//! - [`camera`]: intrinsics, rays, `transforms.json`;
+//! - [`raytrace`]: ray vs volume, the hit matrix H and depth matrices Dmin, Dmax;
+//! - [`raymarch`]: J+1 samples per ray shared among hit volumes;
+//! - [`field`]: positional encoding, decoders Ψ and Φ, weights file, CPU kernel;
+//! - [`render`]: volume integration on the CPU; [`render::tensor`] with autodiff on burn;
+//! - [`bench`]: the benchmark workloads.
+
+pub mod bench;
+pub mod camera;
+pub mod error;
+pub mod field;
+pub mod io;
+pub mod pose;
+pub mod raymarch;
+pub mod raytrace;
+pub mod render;
+pub mod rng;
+pub mod scene;
+pub mod train;
+
+pub use error::{Error, Result};

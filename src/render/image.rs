@@ -1,0 +1,91 @@
+//! Rendered images and the PNG files they are written to.
+
+use std::io::Cursor;
+use std::path::Path;
+
+use image::{ImageBuffer, ImageFormat, Luma, Rgb};
+
+use super::integrate::RayColor;
+use crate::error::{Error, Result};
+
+/// Depth PNGs store millimetres in 16 bits.
+pub const DEPTH_PNG_SCALE: f32 = 1000.0;
+
+/// Pixels less opaque than this have no surface in the depth PNG (written as 0).
+pub const DEPTH_MIN_OPACITY: f32 = 0.5;
+
+/// A rendered image: colour over the background, expected depth and opacity per pixel.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RenderedImage {
+    pub width: u32,
+    pub height: u32,
+    pub rgb: Vec<[f32; 3]>,
+    /// Metres along the ray (not along the optical axis); 0 where nothing was hit.
+    pub depth: Vec<f32>,
+    pub opacity: Vec<f32>,
+}
+
+impl RenderedImage {
+    /// Assemble from per-pixel ray results in row-major order.
+    pub fn from_rays(width: u32, height: u32, colors: &[RayColor]) -> Self {
+        assert_eq!(colors.len(), width as usize * height as usize);
+        RenderedImage {
+            width,
+            height,
+            rgb: colors.iter().map(|c| c.rgb).collect(),
+            depth: colors.iter().map(|c| c.depth).collect(),
+            opacity: colors.iter().map(|c| c.opacity).collect(),
+        }
+    }
+
+    /// 8-bit RGB pixels (values in [0, 1] map linearly to 0–255).
+    pub fn rgb8(&self) -> Vec<u8> {
+        self.rgb
+            .iter()
+            .flat_map(|c| c.map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8))
+            .collect()
+    }
+
+    /// 16-bit depth in millimetres, 0 for pixels without a surface.
+    pub fn depth16(&self) -> Vec<u16> {
+        self.depth
+            .iter()
+            .zip(&self.opacity)
+            .map(|(&d, &a)| {
+                if a < DEPTH_MIN_OPACITY {
+                    0
+                } else {
+                    (d * DEPTH_PNG_SCALE).round().clamp(1.0, u16::MAX as f32) as u16
+                }
+            })
+            .collect()
+    }
+
+    /// Write the colour image as an 8-bit RGB PNG, atomically.
+    pub fn save_rgb(&self, path: impl AsRef<Path>) -> Result<()> {
+        let buffer: ImageBuffer<Rgb<u8>, Vec<u8>> =
+            ImageBuffer::from_raw(self.width, self.height, self.rgb8())
+                .expect("buffer size matches the image");
+        save_png(path.as_ref(), |c| buffer.write_to(c, ImageFormat::Png))
+    }
+
+    /// Write depth as a 16-bit greyscale PNG in millimetres (see [`DEPTH_PNG_SCALE`]), atomically.
+    pub fn save_depth(&self, path: impl AsRef<Path>) -> Result<()> {
+        let buffer: ImageBuffer<Luma<u16>, Vec<u16>> =
+            ImageBuffer::from_raw(self.width, self.height, self.depth16())
+                .expect("buffer size matches the image");
+        save_png(path.as_ref(), |c| buffer.write_to(c, ImageFormat::Png))
+    }
+}
+
+fn save_png(
+    path: &Path,
+    encode: impl FnOnce(&mut Cursor<Vec<u8>>) -> image::ImageResult<()>,
+) -> Result<()> {
+    let mut bytes = Cursor::new(Vec::new());
+    encode(&mut bytes).map_err(|e| Error::Image {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    crate::io::write_bytes_atomic(path, bytes.get_ref())
+}

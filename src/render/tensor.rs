@@ -1,0 +1,133 @@
+//! Differentiable rendering on burn tensors, for pre-training and one-shot fitting.
+//!
+//! Ray tracing and raymarching run on the CPU exactly as in [`super::render_rays`]: poses and
+//! volumes are given, so no gradient flows into sample depths. The decoder and the integral
+//! run in tensors, so gradients reach the latents and, when they are trained, the decoders.
+
+use burn::prelude::*;
+use burn::tensor::Int;
+
+use super::sample_frames;
+use crate::camera::Rays;
+use crate::field::FieldConfig;
+use crate::field::decoder::Decoders;
+use crate::field::encoding::{encode_all, encoded_len};
+use crate::raymarch::{Placement, raymarch};
+use crate::raytrace::{PlacedVolume, ray_volume_intersect};
+
+/// The samples of the rays that hit something, encoded and ready for the decoder.
+#[derive(Clone, Debug, Default)]
+pub struct SampledRays {
+    /// Indices (into the input rays) of the rays that hit a volume, in order.
+    pub rays: Vec<usize>,
+    pub samples_per_ray: usize,
+    /// `[R·S, P]` positional encodings in each sample's object frame.
+    pub encoded_position: Vec<f32>,
+    /// `[R·S, Dd]` direction encodings in each sample's object frame.
+    pub encoded_direction: Vec<f32>,
+    /// `[R·S]` volume (object) index per sample.
+    pub volume: Vec<u32>,
+    /// `[R·S]` depths and stratum widths.
+    pub t: Vec<f32>,
+    pub delta: Vec<f32>,
+    position_features: usize,
+    direction_features: usize,
+}
+
+impl SampledRays {
+    /// Trace, prune and march `rays`, then encode every sample.
+    pub fn new(
+        rays: &Rays,
+        volumes: &[PlacedVolume],
+        samples_per_ray: usize,
+        placement: &mut Placement,
+        config: &FieldConfig,
+    ) -> Self {
+        let hits = ray_volume_intersect(rays, volumes);
+        let kept = hits.hit_rays();
+        let samples = raymarch(&hits.select_rays(&kept), samples_per_ray, placement);
+        let (positions, directions) = sample_frames(&rays.select(&kept), &samples, volumes);
+        SampledRays {
+            rays: kept,
+            samples_per_ray,
+            encoded_position: encode_all(&positions, config.position_frequencies),
+            encoded_direction: encode_all(&directions, config.direction_frequencies),
+            volume: samples.volume,
+            t: samples.t,
+            delta: samples.delta,
+            position_features: encoded_len(config.position_frequencies),
+            direction_features: encoded_len(config.direction_frequencies),
+        }
+    }
+
+    pub fn num_rays(&self) -> usize {
+        self.rays.len()
+    }
+
+    pub fn num_samples(&self) -> usize {
+        self.volume.len()
+    }
+}
+
+/// Per-ray results as tensors.
+pub struct RenderedRays {
+    /// `[R, 3]` colour over the background.
+    pub rgb: Tensor<2>,
+    /// `[R, 1]` expected depth given termination.
+    pub depth: Tensor<2>,
+    /// `[R, 1]` opacity.
+    pub opacity: Tensor<2>,
+}
+
+/// Render sampled rays through the decoders with one latent per volume (`latents`: `[M, D]`).
+/// Constants are made on the latents' device and in their precision.
+pub fn render(
+    decoders: &Decoders,
+    latents: Tensor<2>,
+    sampled: &SampledRays,
+    background: [f32; 3],
+) -> RenderedRays {
+    let device = latents.device();
+    let dtype = latents.dtype();
+    let (r, s) = (sampled.num_rays(), sampled.samples_per_ray);
+    let n = r * s;
+    let float = |values: &[f32], shape: Vec<usize>| -> TensorData { TensorData::new(values.to_vec(), shape) };
+    let encoded_position = Tensor::<2>::from_data(
+        float(&sampled.encoded_position, vec![n, sampled.position_features]),
+        (&device, dtype),
+    );
+    let encoded_direction = Tensor::<2>::from_data(
+        float(&sampled.encoded_direction, vec![n, sampled.direction_features]),
+        (&device, dtype),
+    );
+    let index = Tensor::<1, Int>::from_data(
+        TensorData::new(sampled.volume.iter().map(|&v| v as i32).collect(), [n]),
+        &device,
+    );
+    let delta = Tensor::<2>::from_data(float(&sampled.delta, vec![r, s]), (&device, dtype));
+    let t = Tensor::<2>::from_data(float(&sampled.t, vec![r, s]), (&device, dtype));
+
+    let hidden = decoders.backbone(encoded_position, latents.select(0, index));
+    let radiance = decoders.radiance(hidden, encoded_direction);
+
+    // αⱼ = 1 − e^{−τⱼ}, Tⱼ = e^{−Σᵢ<ⱼ τᵢ}, wⱼ = Tⱼ αⱼ with τ = σδ.
+    let tau = radiance.sigma.reshape([r, s]) * delta;
+    let transmittance = (tau.clone() - tau.clone().cumsum(1)).exp();
+    let alpha = -(-tau).exp() + 1.0;
+    let weights = transmittance * alpha;
+    let opacity = weights.clone().sum_dim(1);
+    let color = (weights.clone().unsqueeze_dim::<3>(2) * radiance.rgb.reshape([r, s, 3]))
+        .sum_dim(1)
+        .reshape([r, 3]);
+    let background = Tensor::<2>::from_data(TensorData::new(background.to_vec(), [1, 3]), (&device, dtype));
+    let rgb = color + (-opacity.clone() + 1.0) * background;
+    let depth = (weights * t).sum_dim(1) / opacity.clone().clamp_min(1e-10);
+    RenderedRays {
+        rgb,
+        depth,
+        opacity,
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,129 @@
+//! Renders of analytic fields against values derived by hand.
+
+use glam::{Quat, Vec3};
+
+use super::*;
+use crate::field::solid::SolidField;
+use crate::pose::Pose;
+use crate::raytrace::ray_box;
+use crate::rng::Rng;
+use crate::scene::Volume;
+
+const BG: [f32; 3] = [0.2, 0.4, 0.6];
+
+/// Continuous expected depth of a ray through constant density σ over [a, a + L],
+/// conditioned on termination: a + 1/σ − L·e^{−σL} / (1 − e^{−σL}).
+fn expected_depth(a: f32, length: f32, sigma: f32) -> f32 {
+    let e = (-sigma * length).exp();
+    a + 1.0 / sigma - length * e / (1.0 - e)
+}
+
+#[test]
+fn constant_density_box_gives_the_closed_form() {
+    let sigma = 12.0;
+    let color = [0.9, 0.1, 0.3];
+    let half = Vec3::new(0.1, 0.2, 0.3);
+    let volume = Volume::cuboid(half).unwrap();
+    let field = SolidField::flat(&[(volume, color)], sigma);
+
+    // Axis-aligned ray down through the box: the chord is 2·h_z = 0.6 by hand.
+    let placed = [PlacedVolume::new(Pose::IDENTITY, volume)];
+    let rays = Rays {
+        origins: vec![Vec3::new(0.03, -0.05, 1.0)],
+        directions: vec![-Vec3::Z],
+    };
+    let out = render_rays_serial(&placed, &field, &rays, BG, 64)[0];
+    let length = 0.6;
+    let opacity = 1.0 - (-sigma * length).exp();
+    assert!((out.opacity - opacity).abs() < 1e-5, "{} vs {opacity}", out.opacity);
+    for k in 0..3 {
+        let want = color[k] * opacity + BG[k] * (1.0 - opacity);
+        assert!((out.rgb[k] - want).abs() < 1e-5);
+    }
+    let delta = length / 64.0;
+    let depth = expected_depth(0.7, length, sigma);
+    assert!((out.depth - depth).abs() < delta / 2.0, "{} vs {depth}", out.depth);
+
+    // Random rays through a rotated, translated box: same formulas with the traced chord.
+    let pose = Pose::new(Quat::from_euler(glam::EulerRot::ZYX, 0.4, -0.7, 1.2), Vec3::new(0.1, -0.2, 0.05)).unwrap();
+    let placed = [PlacedVolume::new(pose, volume)];
+    let mut rng = Rng::new(4);
+    let mut checked = 0;
+    for _ in 0..400 {
+        let o = Vec3::new(rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), 1.2);
+        let target = pose.translation() + Vec3::new(rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2));
+        let d = (target - o).normalize();
+        let local = placed[0].world_to_object;
+        let Some((a, b)) = ray_box(local.transform_point(o), local.transform_vector(d), half) else {
+            continue;
+        };
+        let rays = Rays { origins: vec![o], directions: vec![d] };
+        let out = render_rays_serial(&placed, &field, &rays, BG, 64)[0];
+        let length = b - a;
+        let opacity = 1.0 - (-sigma * length).exp();
+        assert!((out.opacity - opacity).abs() < 1e-5);
+        assert!((out.rgb[1] - (color[1] * opacity + BG[1] * (1.0 - opacity))).abs() < 1e-5);
+        assert!((out.depth - expected_depth(a, length, sigma)).abs() < length / 128.0 + 1e-6);
+        checked += 1;
+    }
+    assert!(checked > 200);
+}
+
+#[test]
+fn overlapping_volumes_add_their_optical_depths() {
+    let sigma = 5.0;
+    let a = Volume::cuboid(Vec3::splat(0.2)).unwrap();
+    let b = Volume::cuboid(Vec3::new(0.2, 0.2, 0.1)).unwrap();
+    let field = SolidField::flat(&[(a, [1.0, 0.0, 0.0]), (b, [1.0, 0.0, 0.0])], sigma);
+    // Box b spans z ∈ [−0.05, 0.15], inside a's z ∈ [−0.2, 0.2]: chords 0.4 and 0.2.
+    let placed = [
+        PlacedVolume::new(Pose::IDENTITY, a),
+        PlacedVolume::new(Pose::from_translation(Vec3::new(0.0, 0.0, 0.05)).unwrap(), b),
+    ];
+    let rays = Rays {
+        origins: vec![Vec3::new(0.0, 0.0, 1.0)],
+        directions: vec![-Vec3::Z],
+    };
+    let out = render_rays_serial(&placed, &field, &rays, BG, 64)[0];
+    let opacity = 1.0 - (-sigma * 0.6f32).exp();
+    assert!((out.opacity - opacity).abs() < 1e-5, "{} vs {opacity}", out.opacity);
+}
+
+#[test]
+fn the_nearer_object_occludes_the_farther() {
+    let red = [1.0, 0.0, 0.0];
+    let blue = [0.0, 0.0, 1.0];
+    let v = Volume::cuboid(Vec3::splat(0.1)).unwrap();
+    let field = SolidField::flat(&[(v, blue), (v, red)], 200.0);
+    let placed = [
+        PlacedVolume::new(Pose::from_translation(Vec3::new(0.0, 0.0, -0.5)).unwrap(), v),
+        PlacedVolume::new(Pose::IDENTITY, v),
+    ];
+    let rays = Rays {
+        origins: vec![Vec3::new(0.0, 0.0, 1.0), Vec3::new(0.0, 0.0, -1.0)],
+        directions: vec![-Vec3::Z, Vec3::Z],
+    };
+    let out = render_rays_serial(&placed, &field, &rays, BG, 64);
+    assert!(out[0].rgb[0] > 0.99 && out[0].rgb[2] < 0.01, "from above: red in front {:?}", out[0]);
+    assert!(out[1].rgb[2] > 0.99 && out[1].rgb[0] < 0.01, "from below: blue in front {:?}", out[1]);
+    assert!((out[0].depth - 0.9).abs() < 0.01 && (out[1].depth - 0.4).abs() < 0.01);
+}
+
+#[test]
+fn chunked_parallel_rendering_equals_one_batch() {
+    let v = Volume::sphere(0.3).unwrap();
+    let field = SolidField::flat(&[(v, [0.5, 0.5, 0.5])], 3.0);
+    let placed = [PlacedVolume::new(Pose::IDENTITY, v)];
+    let k = crate::camera::Intrinsics::from_fov_x(37, 23, 0.9).unwrap();
+    let camera = Camera::look_at(k, Vec3::new(0.0, -1.5, 0.4), Vec3::ZERO, Vec3::Z).unwrap();
+    let rays = camera.rays();
+    let one = render_rays_serial(&placed, &field, &rays, BG, 16);
+    let options = RenderOptions { samples_per_ray: 16, chunk_rays: 7 };
+    let counted = std::sync::atomic::AtomicUsize::new(0);
+    let many = render_rays(&placed, &field, &rays, BG, &options, &|n| {
+        counted.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
+    });
+    assert_eq!(one, many);
+    assert_eq!(counted.into_inner(), rays.len());
+    assert!(one.iter().any(|c| c.opacity > 0.5) && one.iter().any(|c| c.opacity == 0.0));
+}

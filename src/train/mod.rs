@@ -1,0 +1,82 @@
+//! Learning: latent codes as trainable parameters, and one-shot fitting of latents through
+//! frozen decoders by inverse volume rendering.
+
+use burn::module::{Module, Param};
+use burn::optim::{GradientsParams, ModuleOptimizer, RmsPropConfig};
+use burn::prelude::*;
+
+use crate::field::decoder::Decoders;
+use crate::render::tensor::{SampledRays, render};
+
+/// One latent code per object, `[M, D]`, as a trainable parameter.
+#[derive(Module, Debug)]
+pub struct LatentCodes {
+    pub codes: Param<Tensor<2>>,
+}
+
+impl LatentCodes {
+    /// Codes from row-major values on `device` (use an autodiff device to train them).
+    pub fn new(values: Vec<f32>, count: usize, dim: usize, device: &Device) -> Self {
+        LatentCodes {
+            codes: Param::from_tensor(Tensor::from_data(TensorData::new(values, [count, dim]), device)),
+        }
+    }
+
+    /// The codes as row-major values.
+    pub fn values(&self) -> Vec<f32> {
+        self.codes
+            .val()
+            .into_data()
+            .try_into_vec::<f32>()
+            .expect("latent codes are f32")
+    }
+}
+
+/// RMSprop as PyTorch defines it (no momentum, ε = 1e-8), the paper's optimiser.
+pub fn rmsprop() -> ModuleOptimizer {
+    RmsPropConfig::new()
+        .with_momentum(0.0)
+        .with_epsilon(1e-8)
+        .init()
+}
+
+/// Fits latents to images with the decoders frozen (the paper's test-time optimisation).
+pub struct LatentFit {
+    decoders: Decoders,
+    latents: LatentCodes,
+    optimizer: ModuleOptimizer,
+    learning_rate: f64,
+    background: [f32; 3],
+}
+
+impl LatentFit {
+    /// `decoders` should live on a plain device (they stay frozen); `latents` on its autodiff
+    /// counterpart.
+    pub fn new(decoders: Decoders, latents: LatentCodes, learning_rate: f64, background: [f32; 3]) -> Self {
+        LatentFit {
+            decoders,
+            latents,
+            optimizer: rmsprop(),
+            learning_rate,
+            background,
+        }
+    }
+
+    /// One RMSprop step on the MSE between rendered and target colours (`[R, 3]` row-major,
+    /// one per sampled ray). Returns the loss before the step.
+    pub fn step(&mut self, sampled: &SampledRays, target: &[f32]) -> f32 {
+        let device = self.latents.codes.val().device();
+        let target = Tensor::<2>::from_data(TensorData::new(target.to_vec(), [sampled.num_rays(), 3]), &device);
+        let rendered = render(&self.decoders, self.latents.codes.val(), sampled, self.background);
+        let loss = (rendered.rgb - target).square().mean();
+        let value = loss.clone().into_scalar::<f32>();
+        let grads = GradientsParams::from_grads(loss.backward(), &self.latents);
+        let latents = std::mem::replace(&mut self.latents, LatentCodes::new(vec![0.0], 1, 1, &device));
+        self.latents = self.optimizer.step(self.learning_rate, latents, grads);
+        value
+    }
+
+    pub fn latents(&self) -> &LatentCodes {
+        &self.latents
+    }
+}
