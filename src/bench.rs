@@ -49,10 +49,20 @@ pub fn render(size: u32) -> Result<RenderBench> {
     let config = FieldConfig::default();
     let params = DecoderParams::init(config, 0)?;
     let mut rng = Rng::new(0);
-    let latent: Vec<f32> = (0..config.latent_dim).map(|_| rng.normal() * 0.01).collect();
-    let volumes = [PlacedVolume::new(Pose::IDENTITY, Volume::cuboid(Vec3::new(0.15, 0.06, 0.06))?)];
+    let latent: Vec<f32> = (0..config.latent_dim)
+        .map(|_| rng.normal() * 0.01)
+        .collect();
+    let volumes = [PlacedVolume::new(
+        Pose::IDENTITY,
+        Volume::cuboid(Vec3::new(0.15, 0.06, 0.06))?,
+    )];
     let intrinsics = Intrinsics::from_fov_x(size, size, 0.6911)?;
-    let camera = Camera::look_at(intrinsics, Vec3::new(0.35, -0.35, 0.25), Vec3::ZERO, Vec3::Z)?;
+    let camera = Camera::look_at(
+        intrinsics,
+        Vec3::new(0.35, -0.35, 0.25),
+        Vec3::ZERO,
+        Vec3::Z,
+    )?;
     let rays = camera.rays();
     let options = RenderOptions::default();
     let background = [1.0; 3];
@@ -72,7 +82,12 @@ pub fn render(size: u32) -> Result<RenderBench> {
     // Latent-only fitting step: decoders frozen on the plain device, latent on autodiff.
     let device = Device::flex();
     let decoders = Decoders::new(&params, &device);
-    let latents = LatentCodes::new(latent.clone(), 1, config.latent_dim, &device.clone().autodiff());
+    let latents = LatentCodes::new(
+        latent.clone(),
+        1,
+        config.latent_dim,
+        &device.clone().autodiff(),
+    );
     let mut fit = LatentFit::new(decoders, latents, 1e-2, background);
     let pixels = rng.sample_indices(rays.len(), 4096);
     let batch = Rays {
@@ -83,7 +98,13 @@ pub fn render(size: u32) -> Result<RenderBench> {
     let mut fit_rays_in_step = 0;
     let mut step = || {
         let start = Instant::now();
-        let sampled = SampledRays::new(&batch, &volumes, options.samples_per_ray, &mut Placement::Stratified(&mut rng), &config);
+        let sampled = SampledRays::new(
+            &batch,
+            &volumes,
+            options.samples_per_ray,
+            &mut Placement::Stratified(&mut rng),
+            &config,
+        );
         let colors: Vec<f32> = sampled
             .rays
             .iter()

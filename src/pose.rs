@@ -34,7 +34,10 @@ impl Pose {
     /// length within 1e-3 (it is renormalised); the translation finite.
     pub fn new(rotation: Quat, translation: Vec3) -> Result<Self> {
         if !rotation.is_finite() {
-            return Err(Error::invalid("rotation", format!("not finite: {rotation:?}")));
+            return Err(Error::invalid(
+                "rotation",
+                format!("not finite: {rotation:?}"),
+            ));
         }
         if !translation.is_finite() {
             return Err(Error::invalid(
@@ -92,10 +95,7 @@ impl Pose {
                 "rotation part is a reflection (determinant −1)",
             ));
         }
-        Self::new(
-            Quat::from_mat3(&r).normalize(),
-            m.w_axis.truncate(),
-        )
+        Self::new(Quat::from_mat3(&r).normalize(), m.w_axis.truncate())
     }
 
     /// A camera-style pose at `eye` whose local −Z looks at `target`, local +Y towards `up`.
@@ -245,21 +245,26 @@ mod tests {
         let p = Pose::look_at(eye, Vec3::ZERO, Vec3::Z).unwrap();
         let forward = p.transform_vector(-Vec3::Z);
         assert!((forward - (-eye).normalize()).length() < 1e-6);
-        assert!(p.transform_vector(Vec3::Y).z > 0.0, "camera +Y leans to world up");
+        assert!(
+            p.transform_vector(Vec3::Y).z > 0.0,
+            "camera +Y leans to world up"
+        );
     }
 
     #[test]
     fn json_accepts_both_forms() {
         let a: Pose = serde_json::from_str(r#"{"translation":[1,2,3]}"#).unwrap();
         assert_eq!(a.translation(), Vec3::new(1.0, 2.0, 3.0));
-        let b: Pose = serde_json::from_str(
-            r#"{"matrix":[[1,0,0,1],[0,1,0,2],[0,0,1,3],[0,0,0,1]]}"#,
-        )
-        .unwrap();
+        let b: Pose =
+            serde_json::from_str(r#"{"matrix":[[1,0,0,1],[0,1,0,2],[0,0,1,3],[0,0,0,1]]}"#)
+                .unwrap();
         assert!((b.translation() - a.translation()).length() < 1e-6);
         let text = serde_json::to_string(&a).unwrap();
         let back: Pose = serde_json::from_str(&text).unwrap();
         assert_eq!(back, a);
-        assert!(serde_json::from_str::<Pose>(r#"{"matrix":[[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}"#).is_err());
+        assert!(
+            serde_json::from_str::<Pose>(r#"{"matrix":[[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}"#)
+                .is_err()
+        );
     }
 }

@@ -136,7 +136,9 @@ mod tests {
         let mut multi = 0;
         for r in 0..hits.num_rays {
             let range = samples.ray(r);
-            let hit: Vec<usize> = (0..hits.num_volumes).filter(|&v| hits.is_hit(r, v)).collect();
+            let hit: Vec<usize> = (0..hits.num_volumes)
+                .filter(|&v| hits.is_hit(r, v))
+                .collect();
             if hit.is_empty() {
                 assert!(samples.delta[range].iter().all(|&d| d == 0.0));
                 continue;
@@ -148,13 +150,20 @@ mod tests {
             assert!(samples.t[range.clone()].windows(2).all(|w| w[0] <= w[1]));
             // Every sample inside its own volume's interval, and only hit volumes get samples.
             for i in range.clone() {
-                let (a, b) = hits.interval(r, samples.volume[i] as usize).expect("sample in a missed volume");
+                let (a, b) = hits
+                    .interval(r, samples.volume[i] as usize)
+                    .expect("sample in a missed volume");
                 assert!(samples.t[i] >= a && samples.t[i] <= b);
             }
             // Equal share per hit volume (differing by at most one), S in total.
             let counts: Vec<usize> = hit
                 .iter()
-                .map(|&v| samples.volume[range.clone()].iter().filter(|&&x| x as usize == v).count())
+                .map(|&v| {
+                    samples.volume[range.clone()]
+                        .iter()
+                        .filter(|&&x| x as usize == v)
+                        .count()
+                })
                 .collect();
             assert_eq!(counts.iter().sum::<usize>(), s);
             let (lo, hi) = (counts.iter().min().unwrap(), counts.iter().max().unwrap());
@@ -195,15 +204,27 @@ mod tests {
 
     #[test]
     fn remainder_goes_to_the_nearest_volumes() {
-        assert_eq!((0..3).map(|r| share(64, 3, r)).collect::<Vec<_>>(), vec![22, 21, 21]);
-        assert_eq!((0..5).map(|r| share(7, 5, r)).collect::<Vec<_>>(), vec![2, 2, 1, 1, 1]);
+        assert_eq!(
+            (0..3).map(|r| share(64, 3, r)).collect::<Vec<_>>(),
+            vec![22, 21, 21]
+        );
+        assert_eq!(
+            (0..5).map(|r| share(7, 5, r)).collect::<Vec<_>>(),
+            vec![2, 2, 1, 1, 1]
+        );
         assert_eq!(share(2, 3, 2), 0);
         // Two volumes one behind the other on one ray: the nearer gets the extra sample.
         let volumes = vec![
-            PlacedVolume::new(Pose::from_translation(Vec3::new(0.0, 0.0, -1.0)).unwrap(), Volume::sphere(0.1).unwrap()),
+            PlacedVolume::new(
+                Pose::from_translation(Vec3::new(0.0, 0.0, -1.0)).unwrap(),
+                Volume::sphere(0.1).unwrap(),
+            ),
             PlacedVolume::new(Pose::IDENTITY, Volume::sphere(0.1).unwrap()),
         ];
-        let rays = Rays { origins: vec![Vec3::new(0.0, 0.0, 1.0)], directions: vec![-Vec3::Z] };
+        let rays = Rays {
+            origins: vec![Vec3::new(0.0, 0.0, 1.0)],
+            directions: vec![-Vec3::Z],
+        };
         let hits = ray_volume_intersect(&rays, &volumes);
         let samples = raymarch(&hits, 5, &mut Placement::Midpoint);
         assert_eq!(samples.volume, vec![1, 1, 1, 0, 0]);

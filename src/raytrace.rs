@@ -121,7 +121,9 @@ impl RayHits {
 
     /// Indices of rays that hit at least one volume: the paper's pruning step.
     pub fn hit_rays(&self) -> Vec<usize> {
-        (0..self.num_rays).filter(|&r| self.ray_hits_any(r)).collect()
+        (0..self.num_rays)
+            .filter(|&r| self.ray_hits_any(r))
+            .collect()
     }
 
     /// The rows for `rays`, in that order (pruned matrices).
@@ -176,7 +178,11 @@ mod tests {
 
     fn random_pose(rng: &mut Rng) -> Pose {
         let q = Quat::from_xyzw(rng.normal(), rng.normal(), rng.normal(), rng.normal()).normalize();
-        let t = Vec3::new(rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5));
+        let t = Vec3::new(
+            rng.uniform(-0.5, 0.5),
+            rng.uniform(-0.5, 0.5),
+            rng.uniform(-0.5, 0.5),
+        );
         Pose::new(q, t).unwrap()
     }
 
@@ -185,7 +191,13 @@ mod tests {
     }
 
     /// First and last depth at which fine steps along the ray are inside the volume.
-    fn oracle(volume: &PlacedVolume, o: Vec3, d: Vec3, step: f32, t_end: f32) -> Option<(f32, f32)> {
+    fn oracle(
+        volume: &PlacedVolume,
+        o: Vec3,
+        d: Vec3,
+        step: f32,
+        t_end: f32,
+    ) -> Option<(f32, f32)> {
         let mut first = None;
         let mut last = None;
         let steps = (t_end / step) as usize;
@@ -207,11 +219,23 @@ mod tests {
         match (got, want) {
             (Some((a, b)), Some((wa, wb))) => {
                 assert!(a >= 0.0 && b > a);
-                assert!((a - wa).abs() <= step * 1.01, "t_min {a} vs oracle {wa} for {volume:?} o={o} d={d}");
-                assert!((b - wb).abs() <= step * 1.01, "t_max {b} vs oracle {wb} for {volume:?} o={o} d={d}");
+                assert!(
+                    (a - wa).abs() <= step * 1.01,
+                    "t_min {a} vs oracle {wa} for {volume:?} o={o} d={d}"
+                );
+                assert!(
+                    (b - wb).abs() <= step * 1.01,
+                    "t_max {b} vs oracle {wb} for {volume:?} o={o} d={d}"
+                );
             }
-            (Some((a, b)), None) => assert!(b - a < 2.0 * step, "hit of length {} missed by the oracle", b - a),
-            (None, Some((wa, wb))) => assert!(wb - wa < 2.0 * step, "missed a chord of length {}", wb - wa),
+            (Some((a, b)), None) => assert!(
+                b - a < 2.0 * step,
+                "hit of length {} missed by the oracle",
+                b - a
+            ),
+            (None, Some((wa, wb))) => {
+                assert!(wb - wa < 2.0 * step, "missed a chord of length {}", wb - wa)
+            }
             (None, None) => {}
         }
     }
@@ -223,7 +247,12 @@ mod tests {
         let mut inside = 0;
         for case in 0..3000 {
             let volume = if case % 2 == 0 {
-                Volume::cuboid(Vec3::new(rng.uniform(0.02, 0.4), rng.uniform(0.02, 0.4), rng.uniform(0.02, 0.4))).unwrap()
+                Volume::cuboid(Vec3::new(
+                    rng.uniform(0.02, 0.4),
+                    rng.uniform(0.02, 0.4),
+                    rng.uniform(0.02, 0.4),
+                ))
+                .unwrap()
             } else {
                 Volume::sphere(rng.uniform(0.02, 0.4)).unwrap()
             };
@@ -232,18 +261,37 @@ mod tests {
             // A third of the origins start inside the volume, the rest around it.
             let o = if case % 3 == 0 {
                 let h = volume.bounding_half_extents() * 0.9;
-                let local = Vec3::new(rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0)) * h;
-                let local = if volume.contains(local) { local } else { Vec3::ZERO };
+                let local = Vec3::new(
+                    rng.uniform(-1.0, 1.0),
+                    rng.uniform(-1.0, 1.0),
+                    rng.uniform(-1.0, 1.0),
+                ) * h;
+                let local = if volume.contains(local) {
+                    local
+                } else {
+                    Vec3::ZERO
+                };
                 inside += 1;
                 object_to_world.transform_point(local)
             } else {
-                Vec3::new(rng.uniform(-1.5, 1.5), rng.uniform(-1.5, 1.5), rng.uniform(-1.5, 1.5))
+                Vec3::new(
+                    rng.uniform(-1.5, 1.5),
+                    rng.uniform(-1.5, 1.5),
+                    rng.uniform(-1.5, 1.5),
+                )
             };
             // Aim roughly at the object half the time so that many rays hit.
             let d = if case % 2 == 1 {
                 random_direction(&mut rng)
             } else {
-                let target = object_to_world.transform_point(volume.bounding_half_extents() * Vec3::new(rng.uniform(-1.2, 1.2), rng.uniform(-1.2, 1.2), rng.uniform(-1.2, 1.2)));
+                let target = object_to_world.transform_point(
+                    volume.bounding_half_extents()
+                        * Vec3::new(
+                            rng.uniform(-1.2, 1.2),
+                            rng.uniform(-1.2, 1.2),
+                            rng.uniform(-1.2, 1.2),
+                        ),
+                );
                 (target - o).normalize_or(Vec3::X)
             };
             if placed.intersect(o, d).is_some() {
@@ -251,7 +299,10 @@ mod tests {
             }
             check_against_oracle(&placed, o, d);
         }
-        assert!(hits > 1000, "too few hits ({hits}) to exercise the intersection");
+        assert!(
+            hits > 1000,
+            "too few hits ({hits}) to exercise the intersection"
+        );
         assert!(inside > 900);
     }
 
@@ -266,7 +317,11 @@ mod tests {
                 let mut d = Vec3::ZERO;
                 d[axis] = sign;
                 for _ in 0..200 {
-                    let mut local = Vec3::new(rng.uniform(-0.4, 0.4), rng.uniform(-0.4, 0.4), rng.uniform(-0.4, 0.4));
+                    let mut local = Vec3::new(
+                        rng.uniform(-0.4, 0.4),
+                        rng.uniform(-0.4, 0.4),
+                        rng.uniform(-0.4, 0.4),
+                    );
                     local[axis] = -sign * 1.0;
                     let o = to_world.transform_point(local);
                     check_against_oracle(&placed, o, to_world.transform_vector(d));
@@ -279,10 +334,15 @@ mod tests {
                     };
                     for start in [local, on_face] {
                         let got = ray_box(start, d, half);
-                        let inside_slabs = (0..3).filter(|&a| a != axis).all(|a| start[a].abs() <= half[a]);
+                        let inside_slabs = (0..3)
+                            .filter(|&a| a != axis)
+                            .all(|a| start[a].abs() <= half[a]);
                         assert_eq!(got.is_some(), inside_slabs, "start {start} dir {d}");
                         if let Some((t0, t1)) = got {
-                            assert!((t0 - (1.0 - half[axis])).abs() < 1e-5 && (t1 - (1.0 + half[axis])).abs() < 1e-5);
+                            assert!(
+                                (t0 - (1.0 - half[axis])).abs() < 1e-5
+                                    && (t1 - (1.0 + half[axis])).abs() < 1e-5
+                            );
                         }
                     }
                 }
@@ -317,10 +377,17 @@ mod tests {
     fn hit_matrices_and_pruning() {
         let volumes = [
             PlacedVolume::new(Pose::IDENTITY, Volume::cuboid(Vec3::splat(0.1)).unwrap()),
-            PlacedVolume::new(Pose::from_translation(Vec3::new(0.0, 0.0, -0.5)).unwrap(), Volume::sphere(0.1).unwrap()),
+            PlacedVolume::new(
+                Pose::from_translation(Vec3::new(0.0, 0.0, -0.5)).unwrap(),
+                Volume::sphere(0.1).unwrap(),
+            ),
         ];
         let rays = Rays {
-            origins: vec![Vec3::new(0.0, 0.0, 1.0), Vec3::new(1.0, 1.0, 1.0), Vec3::new(0.05, 0.0, 1.0)],
+            origins: vec![
+                Vec3::new(0.0, 0.0, 1.0),
+                Vec3::new(1.0, 1.0, 1.0),
+                Vec3::new(0.05, 0.0, 1.0),
+            ],
             directions: vec![-Vec3::Z, -Vec3::Z, -Vec3::Z],
         };
         let hits = ray_volume_intersect(&rays, &volumes);

@@ -105,7 +105,12 @@ pub struct NeuralObject {
 
 impl NeuralObject {
     /// An object; the latent must be finite (volume and pose are valid by construction).
-    pub fn new(name: impl Into<String>, pose: Pose, volume: Volume, latent: Vec<f32>) -> Result<Self> {
+    pub fn new(
+        name: impl Into<String>,
+        pose: Pose,
+        volume: Volume,
+        latent: Vec<f32>,
+    ) -> Result<Self> {
         let object = NeuralObject {
             name: name.into(),
             pose,
@@ -160,7 +165,9 @@ impl Scene {
             ));
         }
         for (i, object) in self.objects.iter().enumerate() {
-            object.validate().map_err(|e| e.within(&format!("objects[{i}]")))?;
+            object
+                .validate()
+                .map_err(|e| e.within(&format!("objects[{i}]")))?;
         }
         if let Some(first) = self.objects.first() {
             let len = first.latent.len();
@@ -283,7 +290,9 @@ mod tests {
         let mismatch = r#"{"objects": [
             {"pose": {"translation": [0,0,0]}, "volume": {"sphere": {"radius": 0.1}}, "latent": [1]},
             {"pose": {"translation": [0,0,0]}, "volume": {"sphere": {"radius": 0.1}}, "latent": [1, 2]}]}"#;
-        let err = Scene::from_json("s.json", mismatch).unwrap_err().to_string();
+        let err = Scene::from_json("s.json", mismatch)
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("objects[1].latent"), "{err}");
     }
 

@@ -258,7 +258,10 @@ mod tests {
         let (_, a) = cam.pixel_ray(63, 63);
         let (_, b) = cam.pixel_ray(64, 64);
         assert!((a.x + b.x).abs() < 1e-6 && (a.y + b.y).abs() < 1e-6);
-        assert!(a.z < -0.99 && a.x < 0.0 && a.y > 0.0, "top-left of centre: {a}");
+        assert!(
+            a.z < -0.99 && a.x < 0.0 && a.y > 0.0,
+            "top-left of centre: {a}"
+        );
     }
 
     #[test]

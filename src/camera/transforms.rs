@@ -363,14 +363,25 @@ mod tests {
         let dir = temp_dir("bad");
         let write = |text: &str| {
             std::fs::write(dir.join("t.json"), text).unwrap();
-            Transforms::load(dir.join("t.json")).unwrap_err().to_string()
+            Transforms::load(dir.join("t.json"))
+                .unwrap_err()
+                .to_string()
         };
-        let e = write(r#"{"camera_angle_x": 0.7, "frames": [{"file_path": "missing", "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}]}"#);
+        let e = write(
+            r#"{"camera_angle_x": 0.7, "frames": [{"file_path": "missing", "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}]}"#,
+        );
         assert!(e.contains("frames[0]") && e.contains("image size"), "{e}");
-        let e = write(r#"{"fl_x": 10, "w": 8, "h": 8, "frames": [{"file_path": "a", "transform_matrix": [[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}]}"#);
+        let e = write(
+            r#"{"fl_x": 10, "w": 8, "h": 8, "frames": [{"file_path": "a", "transform_matrix": [[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}]}"#,
+        );
         assert!(e.contains("frames[0].transform_matrix"), "{e}");
-        let e = write(r#"{"fl_x": 10, "w": 8, "h": 8, "k1": 0.1, "frames": [{"file_path": "a", "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}]}"#);
-        assert!(e.contains("frames[0].k1") && e.contains("distortion"), "{e}");
+        let e = write(
+            r#"{"fl_x": 10, "w": 8, "h": 8, "k1": 0.1, "frames": [{"file_path": "a", "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}]}"#,
+        );
+        assert!(
+            e.contains("frames[0].k1") && e.contains("distortion"),
+            "{e}"
+        );
         let e = write(r#"{"fl_x": 10, "w": 8, "h": 8, "frames": [{"file_path": "a"}]}"#);
         assert!(e.contains("t.json:1:"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();

@@ -37,10 +37,12 @@ fn render(args: RenderBenchArgs) -> Result<()> {
     let mut line = serde_json::to_value(&ours).expect("bench figures serialise");
     if let Some(script) = &args.peer {
         let peer = run_peer(&args.python, script, args.size)?;
-        let ratio = |field: &str, mine: f64| peer.get(field).and_then(|v| v.as_f64()).map(|p| p / mine);
+        let ratio =
+            |field: &str, mine: f64| peer.get(field).and_then(|v| v.as_f64()).map(|p| p / mine);
         line["peer"] = peer.clone();
         line["render_speedup_vs_peer"] = ratio("render_frame_s", ours.render_frame_s).into();
-        line["fit_step_speedup_vs_peer"] = ratio("fit_step_s_4096_rays", ours.fit_step_s_4096_rays).into();
+        line["fit_step_speedup_vs_peer"] =
+            ratio("fit_step_s_4096_rays", ours.fit_step_s_4096_rays).into();
     }
     println!("{line}");
     Ok(())
@@ -53,7 +55,8 @@ fn run_peer(python: &str, script: &PathBuf, size: u32) -> Result<serde_json::Val
         .arg(size.to_string())
         .output()
         .map_err(|e| Error::io(script, e))?;
-    let fail = |message: String| Error::invalid("--peer", format!("{}: {message}", script.display()));
+    let fail =
+        |message: String| Error::invalid("--peer", format!("{}: {message}", script.display()));
     if !output.status.success() {
         return Err(fail(format!(
             "exited with {}: {}",
@@ -62,7 +65,10 @@ fn run_peer(python: &str, script: &PathBuf, size: u32) -> Result<serde_json::Val
         )));
     }
     let stdout = String::from_utf8_lossy(&output.stdout);
-    let last = stdout.lines().rev().find(|l| l.trim_start().starts_with('{'));
+    let last = stdout
+        .lines()
+        .rev()
+        .find(|l| l.trim_start().starts_with('{'));
     serde_json::from_str(last.ok_or_else(|| fail("printed no JSON line".into()))?)
         .map_err(|e| fail(format!("printed invalid JSON: {e}")))
 }

@@ -20,7 +20,11 @@ pub struct RenderArgs {
     #[arg(long)]
     scene: PathBuf,
     /// Camera JSON (`w h fl_x fl_y cx cy transform_matrix`).
-    #[arg(long, required_unless_present = "transforms", conflicts_with = "transforms")]
+    #[arg(
+        long,
+        required_unless_present = "transforms",
+        conflicts_with = "transforms"
+    )]
     camera: Option<PathBuf>,
     /// A `transforms.json`; the camera is frame `--frame`.
     #[arg(long)]
@@ -63,7 +67,10 @@ pub fn run(args: RenderArgs) -> Result<()> {
         (Some(path), _) => Camera::load(path)?,
         (None, Some(path)) => {
             let transforms = Transforms::load(path)?;
-            transforms.frame(args.frame).map_err(|e| e.in_file(path))?.camera
+            transforms
+                .frame(args.frame)
+                .map_err(|e| e.in_file(path))?
+                .camera
         }
         (None, None) => unreachable!("clap requires --camera or --transforms"),
     };
@@ -82,12 +89,28 @@ pub fn run(args: RenderArgs) -> Result<()> {
                 )
             })?;
             let decoder = CpuDecoder::new(&weights::load(path, None)?);
-            let field = decoder.for_scene(&scene).map_err(|e| e.in_file(&args.scene))?;
-            render_to_files(&scene, &field, &camera, &options, &args.out, args.depth.as_deref())
+            let field = decoder
+                .for_scene(&scene)
+                .map_err(|e| e.in_file(&args.scene))?;
+            render_to_files(
+                &scene,
+                &field,
+                &camera,
+                &options,
+                &args.out,
+                args.depth.as_deref(),
+            )
         }
         FieldKind::Volumes => {
             let field = SolidField::shaded(&scene, VOLUMES_DENSITY, DEFAULT_LIGHT);
-            render_to_files(&scene, &field, &camera, &options, &args.out, args.depth.as_deref())
+            render_to_files(
+                &scene,
+                &field,
+                &camera,
+                &options,
+                &args.out,
+                args.depth.as_deref(),
+            )
         }
     }
 }

@@ -141,7 +141,12 @@ impl Decoders {
 const DEGENERATE: f32 = 1e-6;
 
 fn normalize(v: Tensor<2>) -> Tensor<2> {
-    let norm = v.clone().square().sum_dim(1).sqrt().clamp_min(DEGENERATE as f64);
+    let norm = v
+        .clone()
+        .square()
+        .sum_dim(1)
+        .sqrt()
+        .clamp_min(DEGENERATE as f64);
     v / norm
 }
 
@@ -153,8 +158,7 @@ pub fn rotation_from_vectors(a: Tensor<2>, b_hat: Tensor<2>) -> Tensor<3> {
     let device = a.device();
     let dtype = a.dtype();
     let axis = |v: [f32; 3]| {
-        Tensor::<2>::from_data(TensorData::new(v.to_vec(), [1, 3]), (&device, dtype))
-            .expand([n, 3])
+        Tensor::<2>::from_data(TensorData::new(v.to_vec(), [1, 3]), (&device, dtype)).expand([n, 3])
     };
     let length = |v: &Tensor<2>| v.clone().square().sum_dim(1).sqrt();
     // A zero approach vector becomes +z.
@@ -164,7 +168,12 @@ pub fn rotation_from_vectors(a: Tensor<2>, b_hat: Tensor<2>) -> Tensor<3> {
     };
     // b̂ parallel to a: use x, or y when a is close to x.
     let fallback = {
-        let ax = a.clone().slice_dim(1, 0..1).abs().greater_elem(0.9).expand([n, 3]);
+        let ax = a
+            .clone()
+            .slice_dim(1, 0..1)
+            .abs()
+            .greater_elem(0.9)
+            .expand([n, 3]);
         axis([1.0, 0.0, 0.0]).mask_where(ax, axis([0.0, 1.0, 0.0]))
     };
     let side = a.clone().cross(b_hat, 1);
@@ -178,7 +187,11 @@ pub fn rotation_from_vectors(a: Tensor<2>, b_hat: Tensor<2>) -> Tensor<3> {
 
 /// The same rotation for one grasp, in plain Rust (the CPU path and tests).
 pub fn grasp_rotation(a: Vec3, b_hat: Vec3) -> Mat3 {
-    let a = if a.length() < DEGENERATE { Vec3::Z } else { a.normalize() };
+    let a = if a.length() < DEGENERATE {
+        Vec3::Z
+    } else {
+        a.normalize()
+    };
     let mut side = a.cross(b_hat);
     if side.length() < DEGENERATE {
         let fallback = if a.x.abs() > 0.9 { Vec3::Y } else { Vec3::X };

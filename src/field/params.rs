@@ -74,7 +74,10 @@ impl FieldConfig {
             ("direction_frequencies", self.direction_frequencies),
         ] {
             if v > 16 {
-                return Err(Error::invalid(name, format!("at most 16 supported, got {v}")));
+                return Err(Error::invalid(
+                    name,
+                    format!("at most 16 supported, got {v}"),
+                ));
             }
         }
         Ok(())
@@ -218,7 +221,11 @@ mod tests {
         assert_eq!(p.config.direction_features(), 27);
         assert_eq!(p.backbone[0].inputs, 103);
         assert_eq!(p.radiance_params(), 40_132);
-        for ((_, layer), shape) in p.layers().iter().zip(DecoderParams::expected_shapes(&p.config)) {
+        for ((_, layer), shape) in p
+            .layers()
+            .iter()
+            .zip(DecoderParams::expected_shapes(&p.config))
+        {
             assert_eq!((layer.inputs, layer.outputs), shape);
         }
         assert_eq!(p, DecoderParams::init(FieldConfig::default(), 0).unwrap());

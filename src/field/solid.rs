@@ -105,7 +105,9 @@ impl RadianceField for SolidField {
             let shade = if self.ambient >= 1.0 {
                 1.0
             } else {
-                let lambert = nearest_normal(&v.volume, q.position[i]).dot(v.light).max(0.0);
+                let lambert = nearest_normal(&v.volume, q.position[i])
+                    .dot(v.light)
+                    .max(0.0);
                 self.ambient + (1.0 - self.ambient) * lambert
             };
             rgb[i] = v.color.map(|c| c * shade);

@@ -106,9 +106,8 @@ pub fn from_bytes(
                 bytes.len()
             )
         })?;
-    let header: BTreeMap<String, serde_json::Value> =
-        serde_json::from_slice(&bytes[8..header_end])
-            .map_err(|e| format!("not a nerfgrasp weights file (header is not JSON: {e})"))?;
+    let header: BTreeMap<String, serde_json::Value> = serde_json::from_slice(&bytes[8..header_end])
+        .map_err(|e| format!("not a nerfgrasp weights file (header is not JSON: {e})"))?;
     let data = &bytes[header_end..];
 
     let metadata: BTreeMap<String, String> = header
@@ -179,7 +178,10 @@ pub fn from_bytes(
         let entry: TensorEntry =
             serde_json::from_value(entry.clone()).map_err(|e| format!("tensor {name}: {e}"))?;
         if entry.dtype != "F32" {
-            return Err(format!("tensor {name}: dtype {} (expected F32)", entry.dtype));
+            return Err(format!(
+                "tensor {name}: dtype {} (expected F32)",
+                entry.dtype
+            ));
         }
         if entry.shape != shape {
             return Err(format!(
@@ -189,7 +191,9 @@ pub fn from_bytes(
         }
         let [start, end] = entry.data_offsets;
         if end < start || end - start != 4 * shape.iter().product::<usize>() {
-            return Err(format!("tensor {name}: data offsets {start}..{end} do not fit its shape"));
+            return Err(format!(
+                "tensor {name}: data offsets {start}..{end} do not fit its shape"
+            ));
         }
         Ok(data[start..end]
             .chunks_exact(4)
@@ -262,7 +266,10 @@ mod tests {
         let bytes = std::fs::read(&path).unwrap();
         std::fs::write(&path, &bytes[..bytes.len() - 10]).unwrap();
         let err = load(&path, None).unwrap_err().to_string();
-        assert!(err.contains("model.safetensors") && err.contains("truncated"), "{err}");
+        assert!(
+            err.contains("model.safetensors") && err.contains("truncated"),
+            "{err}"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -72,7 +72,11 @@ pub fn render_rays_serial(
         return out;
     }
     let kept_rays = rays.select(&kept);
-    let samples = raymarch(&hits.select_rays(&kept), samples_per_ray, &mut Placement::Midpoint);
+    let samples = raymarch(
+        &hits.select_rays(&kept),
+        samples_per_ray,
+        &mut Placement::Midpoint,
+    );
     let (positions, directions) = sample_frames(&kept_rays, &samples, volumes);
     let query = FieldQuery {
         volume: &samples.volume,
@@ -107,23 +111,21 @@ pub fn render_rays(
 ) -> Vec<RayColor> {
     let chunk = options.chunk_rays.max(1);
     let mut out = vec![RayColor::default(); rays.len()];
-    out.par_chunks_mut(chunk)
-        .enumerate()
-        .for_each(|(c, slot)| {
-            let range = c * chunk..c * chunk + slot.len();
-            let part = Rays {
-                origins: rays.origins[range.clone()].to_vec(),
-                directions: rays.directions[range].to_vec(),
-            };
-            slot.copy_from_slice(&render_rays_serial(
-                volumes,
-                field,
-                &part,
-                background,
-                options.samples_per_ray,
-            ));
-            on_chunk(slot.len());
-        });
+    out.par_chunks_mut(chunk).enumerate().for_each(|(c, slot)| {
+        let range = c * chunk..c * chunk + slot.len();
+        let part = Rays {
+            origins: rays.origins[range.clone()].to_vec(),
+            directions: rays.directions[range].to_vec(),
+        };
+        slot.copy_from_slice(&render_rays_serial(
+            volumes,
+            field,
+            &part,
+            background,
+            options.samples_per_ray,
+        ));
+        on_chunk(slot.len());
+    });
     out
 }
 

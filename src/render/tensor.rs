@@ -91,13 +91,21 @@ pub fn render(
     let dtype = latents.dtype();
     let (r, s) = (sampled.num_rays(), sampled.samples_per_ray);
     let n = r * s;
-    let float = |values: &[f32], shape: Vec<usize>| -> TensorData { TensorData::new(values.to_vec(), shape) };
+    let float = |values: &[f32], shape: Vec<usize>| -> TensorData {
+        TensorData::new(values.to_vec(), shape)
+    };
     let encoded_position = Tensor::<2>::from_data(
-        float(&sampled.encoded_position, vec![n, sampled.position_features]),
+        float(
+            &sampled.encoded_position,
+            vec![n, sampled.position_features],
+        ),
         (&device, dtype),
     );
     let encoded_direction = Tensor::<2>::from_data(
-        float(&sampled.encoded_direction, vec![n, sampled.direction_features]),
+        float(
+            &sampled.encoded_direction,
+            vec![n, sampled.direction_features],
+        ),
         (&device, dtype),
     );
     let index = Tensor::<1, Int>::from_data(
@@ -119,7 +127,10 @@ pub fn render(
     let color = (weights.clone().unsqueeze_dim::<3>(2) * radiance.rgb.reshape([r, s, 3]))
         .sum_dim(1)
         .reshape([r, 3]);
-    let background = Tensor::<2>::from_data(TensorData::new(background.to_vec(), [1, 3]), (&device, dtype));
+    let background = Tensor::<2>::from_data(
+        TensorData::new(background.to_vec(), [1, 3]),
+        (&device, dtype),
+    );
     let rgb = color + (-opacity.clone() + 1.0) * background;
     let depth = (weights * t).sum_dim(1) / opacity.clone().clamp_min(1e-10);
     RenderedRays {

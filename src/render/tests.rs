@@ -35,29 +35,50 @@ fn constant_density_box_gives_the_closed_form() {
     let out = render_rays_serial(&placed, &field, &rays, BG, 64)[0];
     let length = 0.6;
     let opacity = 1.0 - (-sigma * length).exp();
-    assert!((out.opacity - opacity).abs() < 1e-5, "{} vs {opacity}", out.opacity);
+    assert!(
+        (out.opacity - opacity).abs() < 1e-5,
+        "{} vs {opacity}",
+        out.opacity
+    );
     for k in 0..3 {
         let want = color[k] * opacity + BG[k] * (1.0 - opacity);
         assert!((out.rgb[k] - want).abs() < 1e-5);
     }
     let delta = length / 64.0;
     let depth = expected_depth(0.7, length, sigma);
-    assert!((out.depth - depth).abs() < delta / 2.0, "{} vs {depth}", out.depth);
+    assert!(
+        (out.depth - depth).abs() < delta / 2.0,
+        "{} vs {depth}",
+        out.depth
+    );
 
     // Random rays through a rotated, translated box: same formulas with the traced chord.
-    let pose = Pose::new(Quat::from_euler(glam::EulerRot::ZYX, 0.4, -0.7, 1.2), Vec3::new(0.1, -0.2, 0.05)).unwrap();
+    let pose = Pose::new(
+        Quat::from_euler(glam::EulerRot::ZYX, 0.4, -0.7, 1.2),
+        Vec3::new(0.1, -0.2, 0.05),
+    )
+    .unwrap();
     let placed = [PlacedVolume::new(pose, volume)];
     let mut rng = Rng::new(4);
     let mut checked = 0;
     for _ in 0..400 {
         let o = Vec3::new(rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), 1.2);
-        let target = pose.translation() + Vec3::new(rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2));
+        let target = pose.translation()
+            + Vec3::new(
+                rng.uniform(-0.2, 0.2),
+                rng.uniform(-0.2, 0.2),
+                rng.uniform(-0.2, 0.2),
+            );
         let d = (target - o).normalize();
         let local = placed[0].world_to_object;
-        let Some((a, b)) = ray_box(local.transform_point(o), local.transform_vector(d), half) else {
+        let Some((a, b)) = ray_box(local.transform_point(o), local.transform_vector(d), half)
+        else {
             continue;
         };
-        let rays = Rays { origins: vec![o], directions: vec![d] };
+        let rays = Rays {
+            origins: vec![o],
+            directions: vec![d],
+        };
         let out = render_rays_serial(&placed, &field, &rays, BG, 64)[0];
         let length = b - a;
         let opacity = 1.0 - (-sigma * length).exp();
@@ -78,7 +99,10 @@ fn overlapping_volumes_add_their_optical_depths() {
     // Box b spans z ∈ [−0.05, 0.15], inside a's z ∈ [−0.2, 0.2]: chords 0.4 and 0.2.
     let placed = [
         PlacedVolume::new(Pose::IDENTITY, a),
-        PlacedVolume::new(Pose::from_translation(Vec3::new(0.0, 0.0, 0.05)).unwrap(), b),
+        PlacedVolume::new(
+            Pose::from_translation(Vec3::new(0.0, 0.0, 0.05)).unwrap(),
+            b,
+        ),
     ];
     let rays = Rays {
         origins: vec![Vec3::new(0.0, 0.0, 1.0)],
@@ -86,7 +110,11 @@ fn overlapping_volumes_add_their_optical_depths() {
     };
     let out = render_rays_serial(&placed, &field, &rays, BG, 64)[0];
     let opacity = 1.0 - (-sigma * 0.6f32).exp();
-    assert!((out.opacity - opacity).abs() < 1e-5, "{} vs {opacity}", out.opacity);
+    assert!(
+        (out.opacity - opacity).abs() < 1e-5,
+        "{} vs {opacity}",
+        out.opacity
+    );
 }
 
 #[test]
@@ -96,7 +124,10 @@ fn the_nearer_object_occludes_the_farther() {
     let v = Volume::cuboid(Vec3::splat(0.1)).unwrap();
     let field = SolidField::flat(&[(v, blue), (v, red)], 200.0);
     let placed = [
-        PlacedVolume::new(Pose::from_translation(Vec3::new(0.0, 0.0, -0.5)).unwrap(), v),
+        PlacedVolume::new(
+            Pose::from_translation(Vec3::new(0.0, 0.0, -0.5)).unwrap(),
+            v,
+        ),
         PlacedVolume::new(Pose::IDENTITY, v),
     ];
     let rays = Rays {
@@ -104,8 +135,16 @@ fn the_nearer_object_occludes_the_farther() {
         directions: vec![-Vec3::Z, Vec3::Z],
     };
     let out = render_rays_serial(&placed, &field, &rays, BG, 64);
-    assert!(out[0].rgb[0] > 0.99 && out[0].rgb[2] < 0.01, "from above: red in front {:?}", out[0]);
-    assert!(out[1].rgb[2] > 0.99 && out[1].rgb[0] < 0.01, "from below: blue in front {:?}", out[1]);
+    assert!(
+        out[0].rgb[0] > 0.99 && out[0].rgb[2] < 0.01,
+        "from above: red in front {:?}",
+        out[0]
+    );
+    assert!(
+        out[1].rgb[2] > 0.99 && out[1].rgb[0] < 0.01,
+        "from below: blue in front {:?}",
+        out[1]
+    );
     assert!((out[0].depth - 0.9).abs() < 0.01 && (out[1].depth - 0.4).abs() < 0.01);
 }
 
@@ -118,7 +157,10 @@ fn chunked_parallel_rendering_equals_one_batch() {
     let camera = Camera::look_at(k, Vec3::new(0.0, -1.5, 0.4), Vec3::ZERO, Vec3::Z).unwrap();
     let rays = camera.rays();
     let one = render_rays_serial(&placed, &field, &rays, BG, 16);
-    let options = RenderOptions { samples_per_ray: 16, chunk_rays: 7 };
+    let options = RenderOptions {
+        samples_per_ray: 16,
+        chunk_rays: 7,
+    };
     let counted = std::sync::atomic::AtomicUsize::new(0);
     let many = render_rays(&placed, &field, &rays, BG, &options, &|n| {
         counted.fetch_add(n, std::sync::atomic::Ordering::Relaxed);

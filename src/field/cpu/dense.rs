@@ -27,7 +27,7 @@ pub fn dense<S: Simd>(
 ) {
     let lanes = S::LANES;
     assert!(a.len() >= k_in * b && w.len() >= k_in * n_out && out.len() >= n_out * b);
-    assert!(n_out % TILE_OUTPUTS == 0 && b % (2 * lanes) == 0);
+    assert!(n_out.is_multiple_of(TILE_OUTPUTS) && b.is_multiple_of(2 * lanes));
     // SAFETY: the asserts above bound every pointer offset below: rows n0..n0+8 < n_out,
     // columns i0..i0+2·lanes ≤ b, k < k_in. Instruction-set support is the caller's dispatch.
     unsafe {

@@ -95,7 +95,10 @@ mod tests {
     fn exp_matches_std() {
         for x in grid(-80.0, 80.0, 100_000) {
             let (a, b) = (exp(x), (x as f64).exp());
-            assert!(((a as f64 - b) / b).abs() < 3e-7, "exp({x}) = {a}, want {b}");
+            assert!(
+                ((a as f64 - b) / b).abs() < 3e-7,
+                "exp({x}) = {a}, want {b}"
+            );
         }
         assert_eq!(exp(-200.0), exp(-87.0));
         assert!(exp(200.0).is_finite());
@@ -107,7 +110,11 @@ mod tests {
             let xd = x as f64;
             let want = xd.max(0.0) + (-xd.abs()).exp().ln_1p();
             let got = softplus(x) as f64;
-            assert!((got - want).abs() <= 2e-7 * want.max(1e-30).max(1.0) || ((got - want) / want).abs() < 1e-6, "softplus({x}) = {got}, want {want}");
+            assert!(
+                (got - want).abs() <= 2e-7 * want.max(1e-30).max(1.0)
+                    || ((got - want) / want).abs() < 1e-6,
+                "softplus({x}) = {got}, want {want}"
+            );
             let sig = 1.0 / (1.0 + (-xd).exp());
             assert!((sigmoid(x) as f64 - sig).abs() < 2e-7, "sigmoid({x})");
         }
@@ -120,7 +127,10 @@ mod tests {
         for x in grid(-40.0, 40.0, 200_000) {
             let (s, c) = sin_cos_pi(x);
             let (ws, wc) = (std::f64::consts::PI * x as f64).sin_cos();
-            assert!((s as f64 - ws).abs() < 4e-7 && (c as f64 - wc).abs() < 4e-7, "sincos_pi({x}) = {s}, {c}; want {ws}, {wc}");
+            assert!(
+                (s as f64 - ws).abs() < 4e-7 && (c as f64 - wc).abs() < 4e-7,
+                "sincos_pi({x}) = {s}, {c}; want {ws}, {wc}"
+            );
         }
     }
 }

@@ -6,9 +6,9 @@
 //!
 //! The burn module in [`super::decoder`] is the reference; tests hold the two equal.
 
-pub mod dense;
-pub mod math;
-pub mod simd;
+pub(crate) mod dense;
+pub(crate) mod math;
+pub(crate) mod simd;
 
 use glam::Vec3;
 
@@ -22,7 +22,7 @@ use simd::Simd;
 
 /// Samples per block: activations of one block (≈190 KB) stay in the L2 cache.
 const BLOCK: usize = 4 * BLOCK_MULTIPLE;
-const _: () = assert!(BLOCK % BLOCK_MULTIPLE == 0);
+const _: () = assert!(BLOCK.is_multiple_of(BLOCK_MULTIPLE));
 
 /// Which instruction set the kernel runs with.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -96,7 +96,11 @@ impl CpuDecoder {
         let [c1, c2] = &params.color;
         CpuDecoder {
             config: c,
-            isa: if isa.is_supported() { isa } else { Isa::Portable },
+            isa: if isa.is_supported() {
+                isa
+            } else {
+                Isa::Portable
+            },
             w1_position: l1.weight_rows(0..p).to_vec(),
             w1_latent: l1.weight_rows(p..p + c.latent_dim).to_vec(),
             b1: l1.bias.clone(),
@@ -199,7 +203,10 @@ fn fill_columns(block: &mut [f32], values: &[f32], cols: std::ops::Range<usize>)
 }
 
 /// Maximal runs `[start, end)` of consecutive samples in `0..n` for which `same(first, i)` holds.
-fn runs(n: usize, mut same: impl FnMut(usize, usize) -> bool) -> impl Iterator<Item = (usize, usize)> {
+fn runs(
+    n: usize,
+    mut same: impl FnMut(usize, usize) -> bool,
+) -> impl Iterator<Item = (usize, usize)> {
     let mut start = 0;
     std::iter::from_fn(move || {
         if start >= n {
@@ -246,7 +253,11 @@ impl CpuRadianceField<'_> {
         for axis in 0..3 {
             let row = &mut s.position[axis * BLOCK..(axis + 1) * BLOCK];
             for (i, x) in row.iter_mut().enumerate() {
-                *x = if i < n { q.position[start + i][axis] } else { 0.0 };
+                *x = if i < n {
+                    q.position[start + i][axis]
+                } else {
+                    0.0
+                };
             }
         }
         encode_block(&s.position, c.position_frequencies, &mut s.encoded);
@@ -255,7 +266,15 @@ impl CpuRadianceField<'_> {
         for (a, b) in runs(n, |a, b| volume[a] == volume[b]) {
             fill_columns(&mut s.hidden1, &self.latent_bias[volume[a] as usize], a..b);
         }
-        dense::<S>(&s.encoded, &d.w1_position, &mut s.hidden1, p_dim, h_dim, BLOCK, true);
+        dense::<S>(
+            &s.encoded,
+            &d.w1_position,
+            &mut s.hidden1,
+            p_dim,
+            h_dim,
+            BLOCK,
+            true,
+        );
         fill_columns(&mut s.hidden2, &d.b2, 0..BLOCK);
         dense::<S>(&s.hidden1, &d.w2, &mut s.hidden2, h_dim, h_dim, BLOCK, true);
 
@@ -268,11 +287,21 @@ impl CpuRadianceField<'_> {
         }
 
         // Colour head: the direction's share as the starting value, once per (volume, direction).
-        for (a, b) in runs(n, |a, b| volume[a] == volume[b] && direction[a] == direction[b]) {
+        for (a, b) in runs(n, |a, b| {
+            volume[a] == volume[b] && direction[a] == direction[b]
+        }) {
             let bias = d.direction_bias(direction[a], &mut s.direction_encoding);
             fill_columns(&mut s.color_hidden, &bias, a..b);
         }
-        dense::<S>(&s.hidden2, &d.wc1_hidden, &mut s.color_hidden, h_dim, c_dim, BLOCK, true);
+        dense::<S>(
+            &s.hidden2,
+            &d.wc1_hidden,
+            &mut s.color_hidden,
+            h_dim,
+            c_dim,
+            BLOCK,
+            true,
+        );
         fill_columns(color, &d.bc2, 0..BLOCK);
         dense_narrow(&s.color_hidden, &d.wc2, color, c_dim, 3, BLOCK);
         for v in color.iter_mut() {

@@ -16,9 +16,18 @@ use crate::scene::Volume;
 
 fn three_objects() -> Vec<PlacedVolume> {
     vec![
-        PlacedVolume::new(Pose::new(Quat::from_rotation_z(0.4), Vec3::ZERO).unwrap(), Volume::cuboid(Vec3::new(0.15, 0.06, 0.06)).unwrap()),
-        PlacedVolume::new(Pose::from_translation(Vec3::new(0.05, 0.05, 0.05)).unwrap(), Volume::sphere(0.08).unwrap()),
-        PlacedVolume::new(Pose::new(Quat::from_rotation_x(1.0), Vec3::new(-0.1, 0.0, 0.1)).unwrap(), Volume::cuboid(Vec3::splat(0.05)).unwrap()),
+        PlacedVolume::new(
+            Pose::new(Quat::from_rotation_z(0.4), Vec3::ZERO).unwrap(),
+            Volume::cuboid(Vec3::new(0.15, 0.06, 0.06)).unwrap(),
+        ),
+        PlacedVolume::new(
+            Pose::from_translation(Vec3::new(0.05, 0.05, 0.05)).unwrap(),
+            Volume::sphere(0.08).unwrap(),
+        ),
+        PlacedVolume::new(
+            Pose::new(Quat::from_rotation_x(1.0), Vec3::new(-0.1, 0.0, 0.1)).unwrap(),
+            Volume::cuboid(Vec3::splat(0.05)).unwrap(),
+        ),
     ]
 }
 
@@ -43,15 +52,29 @@ fn tensor_renderer_matches_the_cpu_renderer() {
 
     let device = Device::flex();
     let decoders = Decoders::new(&params, &device);
-    let sampled = SampledRays::new(&rays, &volumes, 32, &mut Placement::Midpoint, &params.config);
+    let sampled = SampledRays::new(
+        &rays,
+        &volumes,
+        32,
+        &mut Placement::Midpoint,
+        &params.config,
+    );
     assert!(sampled.num_rays() > 100 && sampled.num_rays() < rays.len());
-    let out = render(&decoders, Tensor::from_data(TensorData::new(z, [3, 64]), &device), &sampled, bg);
+    let out = render(
+        &decoders,
+        Tensor::from_data(TensorData::new(z, [3, 64]), &device),
+        &sampled,
+        bg,
+    );
     let rgb = out.rgb.into_data().try_into_vec::<f32>().unwrap();
     let opacity = out.opacity.into_data().try_into_vec::<f32>().unwrap();
     let depth = out.depth.into_data().try_into_vec::<f32>().unwrap();
     for (i, &ray) in sampled.rays.iter().enumerate() {
         for c in 0..3 {
-            assert!((rgb[3 * i + c] - cpu[ray].rgb[c]).abs() < 2e-5, "ray {ray} channel {c}");
+            assert!(
+                (rgb[3 * i + c] - cpu[ray].rgb[c]).abs() < 2e-5,
+                "ray {ray} channel {c}"
+            );
         }
         assert!((opacity[i] - cpu[ray].opacity).abs() < 2e-5);
         assert!((depth[i] - cpu[ray].depth).abs() < 1e-4);
@@ -59,11 +82,21 @@ fn tensor_renderer_matches_the_cpu_renderer() {
 }
 
 /// Loss of a few pixels, f64 throughout, as a function of the latents.
-fn pixel_loss(decoders: &Decoders, z: Tensor<2>, sampled: &SampledRays, target: &[f64]) -> Tensor<1> {
+fn pixel_loss(
+    decoders: &Decoders,
+    z: Tensor<2>,
+    sampled: &SampledRays,
+    target: &[f64],
+) -> Tensor<1> {
     let device = z.device();
     let n = sampled.num_rays();
-    let target = Tensor::<2>::from_data(TensorData::new(target.to_vec(), [n, 3]), (&device, DType::F64));
-    (render(decoders, z, sampled, [1.0, 1.0, 1.0]).rgb - target).square().sum()
+    let target = Tensor::<2>::from_data(
+        TensorData::new(target.to_vec(), [n, 3]),
+        (&device, DType::F64),
+    );
+    (render(decoders, z, sampled, [1.0, 1.0, 1.0]).rgb - target)
+        .square()
+        .sum()
 }
 
 #[test]
@@ -71,13 +104,30 @@ fn latent_gradient_matches_finite_differences() {
     let params = DecoderParams::init(FieldConfig::default(), 2).unwrap();
     let volumes = three_objects();
     let mut rng = Rng::new(12);
-    let z0: Vec<f64> = latents(&mut rng, 3, 64).into_iter().map(f64::from).collect();
+    let z0: Vec<f64> = latents(&mut rng, 3, 64)
+        .into_iter()
+        .map(f64::from)
+        .collect();
     // Pixels whose rays cross one, two and three volumes.
     let rays = Rays {
-        origins: vec![Vec3::new(0.0, 0.0, 1.0), Vec3::new(0.05, 0.05, 1.0), Vec3::new(-0.1, 0.0, 1.0)],
-        directions: vec![Vec3::new(0.1, 0.0, -1.0).normalize(), -Vec3::Z, Vec3::new(0.02, 0.0, -1.0).normalize()],
+        origins: vec![
+            Vec3::new(0.0, 0.0, 1.0),
+            Vec3::new(0.05, 0.05, 1.0),
+            Vec3::new(-0.1, 0.0, 1.0),
+        ],
+        directions: vec![
+            Vec3::new(0.1, 0.0, -1.0).normalize(),
+            -Vec3::Z,
+            Vec3::new(0.02, 0.0, -1.0).normalize(),
+        ],
     };
-    let sampled = SampledRays::new(&rays, &volumes, 64, &mut Placement::Midpoint, &params.config);
+    let sampled = SampledRays::new(
+        &rays,
+        &volumes,
+        64,
+        &mut Placement::Midpoint,
+        &params.config,
+    );
     assert_eq!(sampled.num_rays(), 3);
     let objects_crossed: Vec<usize> = (0..3)
         .map(|r| {
@@ -87,14 +137,23 @@ fn latent_gradient_matches_finite_differences() {
             v.len()
         })
         .collect();
-    assert!(objects_crossed.iter().any(|&c| c >= 2), "{objects_crossed:?}");
+    assert!(
+        objects_crossed.iter().any(|&c| c >= 2),
+        "{objects_crossed:?}"
+    );
     let target = [0.2, 0.5, 0.7, 0.9, 0.1, 0.4, 0.3, 0.3, 0.8];
 
     let ad = Device::flex().autodiff();
     let decoders = Decoders::with_dtype(&params, &Device::flex(), DType::F64);
-    let z = Tensor::<2>::from_data(TensorData::new(z0.clone(), [3, 64]), (&ad, DType::F64)).require_grad();
+    let z = Tensor::<2>::from_data(TensorData::new(z0.clone(), [3, 64]), (&ad, DType::F64))
+        .require_grad();
     let loss = pixel_loss(&decoders, z.clone(), &sampled, &target);
-    let grad: Vec<f64> = z.grad(&loss.backward()).unwrap().into_data().try_into_vec::<f64>().unwrap();
+    let grad: Vec<f64> = z
+        .grad(&loss.backward())
+        .unwrap()
+        .into_data()
+        .try_into_vec::<f64>()
+        .unwrap();
 
     let plain = Device::flex();
     let eval = |values: Vec<f64>| -> f64 {
@@ -113,5 +172,8 @@ fn latent_gradient_matches_finite_differences() {
         let fd = (eval(plus) - eval(minus)) / (2.0 * h);
         max_err = max_err.max((fd - grad[i]).abs());
     }
-    assert!(max_err < 1e-4 * scale, "max |fd - autodiff| = {max_err:e} (gradient scale {scale:e})");
+    assert!(
+        max_err < 1e-4 * scale,
+        "max |fd - autodiff| = {max_err:e} (gradient scale {scale:e})"
+    );
 }

@@ -1,0 +1,7 @@
+//! End-to-end tests of the `nerfgrasp` binary: what a user types, what lands on disk, and how
+//! bad input is reported. One test binary; the modules group the commands.
+
+mod cli {
+    pub mod common;
+    mod render;
+}
