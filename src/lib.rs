@@ -21,9 +21,11 @@
 
 pub mod bench;
 pub mod camera;
+pub mod data;
 pub mod error;
 pub mod field;
 pub mod io;
+pub mod mesh;
 pub mod pose;
 pub mod raymarch;
 pub mod raytrace;

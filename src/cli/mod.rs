@@ -1,6 +1,7 @@
 //! Subcommands of the `nerfgrasp` binary. Each lives in its own module; this one parses.
 
 mod bench;
+mod dataset;
 mod demo;
 mod progress;
 mod render;
@@ -23,6 +24,9 @@ enum Command {
     Render(render::RenderArgs),
     /// Write freshly initialised decoder weights (a starting point for training).
     InitWeights(weights::InitWeightsArgs),
+    /// Generate datasets (procedural shoes, imported meshes, falling scenes).
+    #[command(subcommand)]
+    Dataset(dataset::DatasetCommand),
     /// Benchmarks; each prints one JSON line.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -34,6 +38,7 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Some(Command::Render(args)) => render::run(args),
         Some(Command::InitWeights(args)) => weights::run(args),
+        Some(Command::Dataset(command)) => dataset::run(command),
         Some(Command::Bench(command)) => bench::run(command),
         Some(Command::Demo(args)) => demo::run(args),
         None => demo::run(demo::DemoArgs::default()),

@@ -78,7 +78,8 @@ pub fn run(args: RenderArgs) -> Result<()> {
         samples_per_ray: args.samples,
         ..RenderOptions::default()
     };
-    match args.field {
+    let decoder;
+    let field: Box<dyn RadianceField + '_> = match args.field {
         FieldKind::Neural => {
             let path = args.weights.as_deref().ok_or_else(|| {
                 Error::invalid(
@@ -88,31 +89,23 @@ pub fn run(args: RenderArgs) -> Result<()> {
                      or --field volumes to see the volumes themselves",
                 )
             })?;
-            let decoder = CpuDecoder::new(&weights::load(path, None)?);
-            let field = decoder
-                .for_scene(&scene)
-                .map_err(|e| e.in_file(&args.scene))?;
-            render_to_files(
-                &scene,
-                &field,
-                &camera,
-                &options,
-                &args.out,
-                args.depth.as_deref(),
+            decoder = CpuDecoder::new(&weights::load(path, None)?);
+            Box::new(
+                decoder
+                    .for_scene(&scene)
+                    .map_err(|e| e.in_file(&args.scene))?,
             )
         }
-        FieldKind::Volumes => {
-            let field = SolidField::shaded(&scene, VOLUMES_DENSITY, DEFAULT_LIGHT);
-            render_to_files(
-                &scene,
-                &field,
-                &camera,
-                &options,
-                &args.out,
-                args.depth.as_deref(),
-            )
-        }
-    }
+        FieldKind::Volumes => Box::new(SolidField::shaded(&scene, VOLUMES_DENSITY, DEFAULT_LIGHT)),
+    };
+    render_to_files(
+        &scene,
+        field.as_ref(),
+        &camera,
+        &options,
+        &args.out,
+        args.depth.as_deref(),
+    )
 }
 
 /// Render with a progress bar and write the PNGs; prints what it wrote.

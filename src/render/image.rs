@@ -3,7 +3,7 @@
 use std::io::Cursor;
 use std::path::Path;
 
-use image::{ImageBuffer, ImageFormat, Luma, Rgb};
+use image::{ImageBuffer, ImageFormat, Luma, Rgb, Rgba};
 
 use super::integrate::RayColor;
 use crate::error::{Error, Result};
@@ -55,7 +55,7 @@ impl RenderedImage {
                 if a < DEPTH_MIN_OPACITY {
                     0
                 } else {
-                    (d * DEPTH_PNG_SCALE).round().clamp(1.0, u16::MAX as f32) as u16
+                    depth_to_mm(d)
                 }
             })
             .collect()
@@ -63,29 +63,71 @@ impl RenderedImage {
 
     /// Write the colour image as an 8-bit RGB PNG, atomically.
     pub fn save_rgb(&self, path: impl AsRef<Path>) -> Result<()> {
-        let buffer: ImageBuffer<Rgb<u8>, Vec<u8>> =
-            ImageBuffer::from_raw(self.width, self.height, self.rgb8())
-                .expect("buffer size matches the image");
-        save_png(path.as_ref(), |c| buffer.write_to(c, ImageFormat::Png))
+        save_rgb8(path.as_ref(), self.width, self.height, self.rgb8())
     }
 
     /// Write depth as a 16-bit greyscale PNG in millimetres (see [`DEPTH_PNG_SCALE`]), atomically.
     pub fn save_depth(&self, path: impl AsRef<Path>) -> Result<()> {
-        let buffer: ImageBuffer<Luma<u16>, Vec<u16>> =
-            ImageBuffer::from_raw(self.width, self.height, self.depth16())
-                .expect("buffer size matches the image");
-        save_png(path.as_ref(), |c| buffer.write_to(c, ImageFormat::Png))
+        save_gray16(path.as_ref(), self.width, self.height, self.depth16())
     }
 }
 
-fn save_png(
+/// Depth in metres to the PNG's millimetres; 0 (no surface) stays 0, real depths are at least 1.
+pub fn depth_to_mm(depth: f32) -> u16 {
+    if depth <= 0.0 {
+        0
+    } else {
+        (depth * DEPTH_PNG_SCALE)
+            .round()
+            .clamp(1.0, u16::MAX as f32) as u16
+    }
+}
+
+/// PNG depth in millimetres back to metres (0 stays 0).
+pub fn depth_from_mm(mm: u16) -> f32 {
+    mm as f32 / DEPTH_PNG_SCALE
+}
+
+fn save_buffer<P: image::Pixel + image::PixelWithColorType>(
     path: &Path,
-    encode: impl FnOnce(&mut Cursor<Vec<u8>>) -> image::ImageResult<()>,
-) -> Result<()> {
+    width: u32,
+    height: u32,
+    data: Vec<P::Subpixel>,
+) -> Result<()>
+where
+    [P::Subpixel]: image::EncodableLayout,
+{
+    let buffer: ImageBuffer<P, Vec<P::Subpixel>> = ImageBuffer::from_raw(width, height, data)
+        .ok_or_else(|| Error::Image {
+            path: path.to_path_buf(),
+            message: format!("pixel buffer does not match {width}×{height}"),
+        })?;
     let mut bytes = Cursor::new(Vec::new());
-    encode(&mut bytes).map_err(|e| Error::Image {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    })?;
+    buffer
+        .write_to(&mut bytes, ImageFormat::Png)
+        .map_err(|e| Error::Image {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
     crate::io::write_bytes_atomic(path, bytes.get_ref())
+}
+
+/// Write an 8-bit RGB PNG atomically.
+pub fn save_rgb8(path: &Path, width: u32, height: u32, data: Vec<u8>) -> Result<()> {
+    save_buffer::<Rgb<u8>>(path, width, height, data)
+}
+
+/// Write an 8-bit RGBA PNG atomically.
+pub fn save_rgba8(path: &Path, width: u32, height: u32, data: Vec<u8>) -> Result<()> {
+    save_buffer::<Rgba<u8>>(path, width, height, data)
+}
+
+/// Write an 8-bit greyscale PNG atomically.
+pub fn save_gray8(path: &Path, width: u32, height: u32, data: Vec<u8>) -> Result<()> {
+    save_buffer::<Luma<u8>>(path, width, height, data)
+}
+
+/// Write a 16-bit greyscale PNG atomically.
+pub fn save_gray16(path: &Path, width: u32, height: u32, data: Vec<u16>) -> Result<()> {
+    save_buffer::<Luma<u16>>(path, width, height, data)
 }

@@ -1,0 +1,156 @@
+//! `nerfgrasp dataset ...`: generate datasets; every job shows progress and resumes.
+
+use std::path::{Path, PathBuf};
+
+use clap::{Args, Subcommand};
+use nerfgrasp::Result;
+use nerfgrasp::data::dataset::{DatasetManifest, ShoesJob, default_test_count, object_dir};
+use nerfgrasp::data::shoes::SHOE_CELL;
+use nerfgrasp::data::views::ViewConfig;
+
+use super::progress;
+
+#[derive(Subcommand, Debug)]
+pub enum DatasetCommand {
+    /// The procedural shoe category: meshes, views, depth, split.
+    Shoes(ShoesArgs),
+    /// A contact sheet of every object's first view, to look at a dataset.
+    Sheet(SheetArgs),
+}
+
+/// View settings shared by the dataset jobs.
+#[derive(Args, Debug, Clone)]
+pub struct ViewArgs {
+    /// Views per object.
+    #[arg(long, default_value_t = 400)]
+    views: usize,
+    /// Image width and height.
+    #[arg(long, default_value_t = 128)]
+    size: u32,
+    /// Antialiasing samples per pixel.
+    #[arg(long, default_value_t = 4)]
+    spp: u32,
+    /// Camera distance from the object centre, metres.
+    #[arg(long, default_value_t = 1.0)]
+    radius: f32,
+}
+
+impl ViewArgs {
+    fn config(&self) -> ViewConfig {
+        ViewConfig {
+            views: self.views,
+            width: self.size,
+            height: self.size,
+            spp: self.spp,
+            radius: self.radius,
+            ..ViewConfig::default()
+        }
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct ShoesArgs {
+    /// Dataset folder (created; an interrupted job in it resumes).
+    #[arg(long, default_value = "datasets/shoes")]
+    out: PathBuf,
+    /// Number of shoes.
+    #[arg(long, default_value_t = 224)]
+    objects: usize,
+    /// Test shoes (default: 16 of 224, at least 5).
+    #[arg(long)]
+    test: Option<usize>,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Marching-cubes cell size of the meshes, metres.
+    #[arg(long, default_value_t = SHOE_CELL)]
+    cell: f32,
+    #[command(flatten)]
+    view: ViewArgs,
+}
+
+#[derive(Args, Debug)]
+pub struct SheetArgs {
+    #[arg(long, default_value = "datasets/shoes")]
+    dataset: PathBuf,
+    #[arg(long)]
+    out: PathBuf,
+    /// Which view of each object.
+    #[arg(long, default_value_t = 0)]
+    view: usize,
+}
+
+pub fn run(command: DatasetCommand) -> Result<()> {
+    match command {
+        DatasetCommand::Shoes(args) => shoes(args),
+        DatasetCommand::Sheet(args) => sheet(args),
+    }
+}
+
+fn shoes(args: ShoesArgs) -> Result<()> {
+    let job = ShoesJob {
+        objects: args.objects,
+        test: args
+            .test
+            .unwrap_or_else(|| default_test_count(args.objects)),
+        seed: args.seed,
+        views: args.view.config(),
+        cell: args.cell,
+    };
+    job.validate()?;
+    let bar = progress::bar("shoes", (job.objects * job.views.views) as u64, "views");
+    job.run(&args.out, &|_, _| {
+        bar.inc(1);
+        true
+    })?;
+    bar.finish_and_clear();
+    let manifest = DatasetManifest::load(&args.out)?;
+    println!(
+        "wrote {} ({} train / {} test shoes, {} views each at {}×{})",
+        args.out.display(),
+        manifest.split.train.len(),
+        manifest.split.test.len(),
+        job.views.views,
+        job.views.width,
+        job.views.height
+    );
+    Ok(())
+}
+
+fn sheet(args: SheetArgs) -> Result<()> {
+    let manifest = DatasetManifest::load(&args.dataset)?;
+    let ids = manifest.objects();
+    let images: Vec<(String, image::RgbaImage)> = ids
+        .iter()
+        .map(|id| {
+            let path = object_dir(&args.dataset, id).join(format!("images/{:04}.png", args.view));
+            let image = image::open(&path)
+                .map_err(|e| nerfgrasp::Error::Image {
+                    path: path.clone(),
+                    message: e.to_string(),
+                })?
+                .to_rgba8();
+            Ok((id.clone(), image))
+        })
+        .collect::<Result<_>>()?;
+    write_sheet(&args.out, &images)?;
+    println!("wrote {} ({} objects)", args.out.display(), images.len());
+    Ok(())
+}
+
+/// Tile images on white, as many columns as make it roughly square.
+fn write_sheet(out: &Path, images: &[(String, image::RgbaImage)]) -> Result<()> {
+    let (w, h) = images.first().map_or((1, 1), |(_, i)| i.dimensions());
+    let cols = (images.len() as f32).sqrt().ceil().max(1.0) as u32;
+    let rows = (images.len() as u32).div_ceil(cols).max(1);
+    let mut sheet = image::RgbImage::from_pixel(cols * w, rows * h, image::Rgb([255, 255, 255]));
+    for (k, (_, img)) in images.iter().enumerate() {
+        let (cx, cy) = ((k as u32 % cols) * w, (k as u32 / cols) * h);
+        for (x, y, p) in img.enumerate_pixels() {
+            let a = p.0[3] as f32 / 255.0;
+            let c = std::array::from_fn(|i| (p.0[i] as f32 * a + 255.0 * (1.0 - a)).round() as u8);
+            sheet.put_pixel(cx + x, cy + y, image::Rgb(c));
+        }
+    }
+    let (sw, sh) = sheet.dimensions();
+    nerfgrasp::render::image::save_rgb8(out, sw, sh, sheet.into_raw())
+}

@@ -1,0 +1,7 @@
+//! Data: the procedural shoe category, mesh import, the ground-truth renderer, and the
+//! datasets written from them.
+
+pub mod dataset;
+pub mod groundtruth;
+pub mod shoes;
+pub mod views;
