@@ -20,6 +20,61 @@ use crate::rng::Rng;
 use crate::scene::Volume;
 use crate::train::{LatentCodes, LatentFit};
 
+/// Figures of `bench groundtruth`.
+#[derive(Clone, Debug, Serialize)]
+pub struct GroundTruthBench {
+    pub workload: &'static str,
+    pub image: u32,
+    pub spp: u32,
+    pub triangles: usize,
+    /// Seconds to build the shoe's mesh (signed distance field + marching cubes).
+    pub mesh_s: f64,
+    pub images_per_s: f64,
+    pub threads: usize,
+}
+
+/// Ground-truth rendering of a typical generated shoe (dataset shoe 0, seed 0) from 40 views
+/// on the 1 m sphere.
+pub fn groundtruth(size: u32, spp: u32) -> Result<GroundTruthBench> {
+    use crate::data::dataset::{centre_and_box, shoe_params};
+    use crate::data::groundtruth::{GtScene, Instance, Lighting};
+    use crate::data::shoes::{SHOE_CELL, Shoe};
+    use crate::data::views::ViewConfig;
+
+    let start = Instant::now();
+    let mut mesh = Shoe::new(shoe_params(0, 0)).mesh(SHOE_CELL);
+    let mesh_s = start.elapsed().as_secs_f64();
+    centre_and_box(&mut mesh)?;
+    let triangles = mesh.triangles.len();
+    let scene = GtScene {
+        instances: vec![Instance::new(std::sync::Arc::new(mesh), Pose::IDENTITY)],
+        ground: None,
+        lighting: Lighting::default(),
+    };
+    let views = ViewConfig {
+        views: 40,
+        width: size,
+        height: size,
+        spp,
+        ..ViewConfig::default()
+    };
+    let cameras = views.cameras(Vec3::ZERO, 1)?;
+    scene.render(&cameras[0], spp);
+    let start = Instant::now();
+    for camera in &cameras {
+        std::hint::black_box(scene.render(camera, spp));
+    }
+    Ok(GroundTruthBench {
+        workload: "groundtruth",
+        image: size,
+        spp,
+        triangles,
+        mesh_s,
+        images_per_s: cameras.len() as f64 / start.elapsed().as_secs_f64(),
+        threads: rayon::current_num_threads(),
+    })
+}
+
 /// Figures of `bench render`; field names match `reference_torch.py`.
 #[derive(Clone, Debug, Serialize)]
 pub struct RenderBench {

@@ -10,6 +10,16 @@ use nerfgrasp::{Error, Result, bench};
 pub enum BenchCommand {
     /// Render and latent-fit step of the reference workload (DESIGN.md), optionally beside a peer.
     Render(RenderBenchArgs),
+    /// Ground-truth ray tracing of a generated shoe (images per second).
+    Groundtruth(GroundTruthBenchArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct GroundTruthBenchArgs {
+    #[arg(long, default_value_t = 128)]
+    size: u32,
+    #[arg(long, default_value_t = 4)]
+    spp: u32,
 }
 
 #[derive(Args, Debug)]
@@ -29,6 +39,14 @@ pub struct RenderBenchArgs {
 pub fn run(command: BenchCommand) -> Result<()> {
     match command {
         BenchCommand::Render(args) => render(args),
+        BenchCommand::Groundtruth(args) => {
+            let figures = bench::groundtruth(args.size, args.spp)?;
+            println!(
+                "{}",
+                serde_json::to_string(&figures).expect("bench figures serialise")
+            );
+            Ok(())
+        }
     }
 }
 

@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use clap::{Args, Subcommand};
 use nerfgrasp::Result;
 use nerfgrasp::data::dataset::{DatasetManifest, ShoesJob, default_test_count, object_dir};
+use nerfgrasp::data::import::{MeshesJob, find_models};
 use nerfgrasp::data::shoes::SHOE_CELL;
 use nerfgrasp::data::views::ViewConfig;
 
@@ -14,6 +15,8 @@ use super::progress;
 pub enum DatasetCommand {
     /// The procedural shoe category: meshes, views, depth, split.
     Shoes(ShoesArgs),
+    /// Import OBJ / URDF models from a folder as a category.
+    Meshes(MeshesArgs),
     /// A contact sheet of every object's first view, to look at a dataset.
     Sheet(SheetArgs),
 }
@@ -69,6 +72,22 @@ pub struct ShoesArgs {
 }
 
 #[derive(Args, Debug)]
+pub struct MeshesArgs {
+    /// Folder searched recursively for .obj and .urdf models.
+    #[arg(long)]
+    input: PathBuf,
+    #[arg(long, default_value = "datasets/meshes")]
+    out: PathBuf,
+    /// Test objects (default: 16 of 224, at least 5, at most all but one).
+    #[arg(long)]
+    test: Option<usize>,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[command(flatten)]
+    view: ViewArgs,
+}
+
+#[derive(Args, Debug)]
 pub struct SheetArgs {
     #[arg(long, default_value = "datasets/shoes")]
     dataset: PathBuf,
@@ -82,6 +101,7 @@ pub struct SheetArgs {
 pub fn run(command: DatasetCommand) -> Result<()> {
     match command {
         DatasetCommand::Shoes(args) => shoes(args),
+        DatasetCommand::Meshes(args) => meshes(args),
         DatasetCommand::Sheet(args) => sheet(args),
     }
 }
@@ -112,6 +132,31 @@ fn shoes(args: ShoesArgs) -> Result<()> {
         job.views.views,
         job.views.width,
         job.views.height
+    );
+    Ok(())
+}
+
+fn meshes(args: MeshesArgs) -> Result<()> {
+    let files = find_models(&args.input)?;
+    let job = MeshesJob {
+        input: args.input.clone(),
+        test: args.test.unwrap_or_else(|| default_test_count(files.len())),
+        seed: args.seed,
+        views: args.view.config(),
+    };
+    let bar = progress::bar("meshes", (files.len() * job.views.views) as u64, "views");
+    job.run(&args.out, &|_, _| {
+        bar.inc(1);
+        true
+    })?;
+    bar.finish_and_clear();
+    let manifest = DatasetManifest::load(&args.out)?;
+    println!(
+        "wrote {} ({} train / {} test models from {})",
+        args.out.display(),
+        manifest.split.train.len(),
+        manifest.split.test.len(),
+        args.input.display()
     );
     Ok(())
 }

@@ -145,7 +145,7 @@ pub fn default_test_count(objects: usize) -> usize {
 }
 
 /// Write `dataset.json`, or check that an existing one (a resumed job) matches.
-fn write_or_check_manifest(dataset: &Path, manifest: &DatasetManifest) -> Result<()> {
+pub(crate) fn write_or_check_manifest(dataset: &Path, manifest: &DatasetManifest) -> Result<()> {
     let path = dataset.join("dataset.json");
     if path.exists() {
         let existing: DatasetManifest = crate::io::load_json(&path)?;
@@ -165,7 +165,7 @@ fn write_or_check_manifest(dataset: &Path, manifest: &DatasetManifest) -> Result
 
 /// Render one object's views into its folder and write its record; skips a finished object.
 /// Returns whether the object is complete.
-fn write_object(
+pub(crate) fn write_object(
     dataset: &Path,
     id: &str,
     mut mesh: TriMesh,

@@ -3,5 +3,6 @@
 
 pub mod dataset;
 pub mod groundtruth;
+pub mod import;
 pub mod shoes;
 pub mod views;

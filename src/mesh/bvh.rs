@@ -216,9 +216,7 @@ impl Bvh {
         let mut best: Option<Hit> = None;
         let mut stack = [0u32; 64];
         let mut top = 0usize;
-        if Self::slab(&self.nodes[0], origin, inv, t_max).is_none() {
-            return None;
-        }
+        Self::slab(&self.nodes[0], origin, inv, t_max)?;
         stack[top] = 0;
         top += 1;
         while top > 0 {

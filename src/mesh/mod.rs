@@ -5,6 +5,8 @@
 pub mod bvh;
 pub mod marching;
 pub mod obj;
+pub mod primitives;
+pub mod stl;
 
 use std::collections::HashMap;
 use std::sync::Arc;
