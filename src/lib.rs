@@ -26,6 +26,7 @@ pub mod error;
 pub mod field;
 pub mod io;
 pub mod mesh;
+pub mod physics;
 pub mod pose;
 pub mod raymarch;
 pub mod raytrace;

@@ -3,5 +3,6 @@
 
 mod cli {
     pub mod common;
+    mod dataset;
     mod render;
 }

@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use clap::{Args, Subcommand};
 use nerfgrasp::Result;
 use nerfgrasp::data::dataset::{DatasetManifest, ShoesJob, default_test_count, object_dir};
+use nerfgrasp::data::falling::FallingJob;
 use nerfgrasp::data::import::{MeshesJob, find_models};
 use nerfgrasp::data::shoes::SHOE_CELL;
 use nerfgrasp::data::views::ViewConfig;
@@ -17,6 +18,8 @@ pub enum DatasetCommand {
     Shoes(ShoesArgs),
     /// Import OBJ / URDF models from a folder as a category.
     Meshes(MeshesArgs),
+    /// Falling scenes: test objects dropped onto a plane in rapier3d, viewed from a hemisphere.
+    Falling(FallingArgs),
     /// A contact sheet of every object's first view, to look at a dataset.
     Sheet(SheetArgs),
 }
@@ -88,6 +91,24 @@ pub struct MeshesArgs {
 }
 
 #[derive(Args, Debug)]
+pub struct FallingArgs {
+    /// Dataset whose test objects are dropped; scenes go to its `scenes/` folder.
+    #[arg(long, default_value = "datasets/shoes")]
+    dataset: PathBuf,
+    #[arg(long, default_value_t = 32)]
+    scenes: usize,
+    /// Fewest and most objects per scene.
+    #[arg(long, default_value_t = 3)]
+    min_objects: usize,
+    #[arg(long, default_value_t = 5)]
+    max_objects: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[command(flatten)]
+    view: ViewArgs,
+}
+
+#[derive(Args, Debug)]
 pub struct SheetArgs {
     #[arg(long, default_value = "datasets/shoes")]
     dataset: PathBuf,
@@ -102,6 +123,7 @@ pub fn run(command: DatasetCommand) -> Result<()> {
     match command {
         DatasetCommand::Shoes(args) => shoes(args),
         DatasetCommand::Meshes(args) => meshes(args),
+        DatasetCommand::Falling(args) => falling(args),
         DatasetCommand::Sheet(args) => sheet(args),
     }
 }
@@ -157,6 +179,37 @@ fn meshes(args: MeshesArgs) -> Result<()> {
         manifest.split.train.len(),
         manifest.split.test.len(),
         args.input.display()
+    );
+    Ok(())
+}
+
+fn falling(args: FallingArgs) -> Result<()> {
+    let defaults = FallingJob::default();
+    let job = FallingJob {
+        scenes: args.scenes,
+        min_objects: args.min_objects,
+        max_objects: args.max_objects,
+        seed: args.seed,
+        views: ViewConfig {
+            hemisphere: true,
+            min_elevation: defaults.views.min_elevation,
+            ..args.view.config()
+        },
+        ..defaults
+    };
+    job.validate()?;
+    let bar = progress::bar("falling", (job.scenes * job.views.views) as u64, "views");
+    job.run(&args.dataset, &|_, _| {
+        bar.inc(1);
+        true
+    })?;
+    bar.finish_and_clear();
+    println!(
+        "wrote {} falling scenes of {}–{} objects to {}",
+        job.scenes,
+        job.min_objects,
+        job.max_objects,
+        args.dataset.join("scenes").display()
     );
     Ok(())
 }

@@ -2,6 +2,7 @@
 //! datasets written from them.
 
 pub mod dataset;
+pub mod falling;
 pub mod groundtruth;
 pub mod import;
 pub mod shoes;

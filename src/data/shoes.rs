@@ -307,6 +307,9 @@ mod tests {
         let c = Shoe::new(ShoeParams::sample(&mut Rng::stream(7, 4))).mesh(0.005);
         assert_eq!(a.content_hash(), b.content_hash());
         assert_ne!(a.content_hash(), c.content_hash());
+        // Pinned: a change here means shoes differ between builds or processes (bump
+        // GENERATOR_VERSION when that is intended).
+        assert_eq!(format!("{:016x}", a.content_hash()), "a83b18152f8f753e");
     }
 
     #[test]

@@ -5,7 +5,7 @@
 //! and each loop becomes a triangle fan. The result is closed and consistently wound wherever
 //! the surface stays inside the grid.
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::sync::OnceLock;
 
 use glam::Vec3;
@@ -63,7 +63,8 @@ fn faces() -> Vec<[usize; 4]> {
 fn triangulate_case(mask: usize) -> Vec<[u8; 3]> {
     let inside = |c: usize| mask & (1 << c) != 0;
     // Directed segments exit → entry on each face, keyed by their start edge.
-    let mut next: HashMap<usize, usize> = HashMap::new();
+    // Ordered, so the table (and every mesh) is the same in every process.
+    let mut next: BTreeMap<usize, usize> = BTreeMap::new();
     for face in faces() {
         // Crossings in counter-clockwise order: (edge, is_exit).
         let crossings: Vec<(usize, bool)> = (0..4)
@@ -83,7 +84,7 @@ fn triangulate_case(mask: usize) -> Vec<[u8; 3]> {
     }
     let mut triangles = Vec::new();
     let mut seen = [false; 12];
-    for &start in next.keys().collect::<Vec<_>>().iter().copied() {
+    for &start in next.keys() {
         if seen[start] {
             continue;
         }

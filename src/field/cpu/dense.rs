@@ -35,8 +35,10 @@ pub fn dense<S: Simd>(
         let a_ptr = a.as_ptr();
         let w_ptr = w.as_ptr();
         let out_ptr = out.as_mut_ptr();
-        for n0 in (0..n_out).step_by(TILE_OUTPUTS) {
-            for i0 in (0..b).step_by(2 * lanes) {
+        // Samples outermost: one column slice of `a` (k_in × 2 vectors) stays in L1 while every
+        // output group streams its weights past it.
+        for i0 in (0..b).step_by(2 * lanes) {
+            for n0 in (0..n_out).step_by(TILE_OUTPUTS) {
                 let mut acc = [[zero; 2]; TILE_OUTPUTS];
                 for (r, row) in acc.iter_mut().enumerate() {
                     let o = out_ptr.add((n0 + r) * b + i0);

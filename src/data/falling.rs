@@ -1,0 +1,357 @@
+//! Falling scenes: 3–5 test objects dropped onto a plane in rapier3d and simulated until they
+//! rest, then rendered from a hemisphere with instance masks. Written as
+//! `scenes/<id>/{scene.json, transforms.json, images/, depth/, masks/}` inside a dataset.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use glam::{Quat, Vec3};
+use rapier3d::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::dataset::{DatasetManifest, load_object, object_dir};
+use super::groundtruth::{Ground, GtScene, Instance, Lighting};
+use super::views::{ViewConfig, render_views, transforms_path};
+use crate::error::{Error, Result};
+use crate::mesh::TriMesh;
+use crate::physics::collider::{ConvexParts, DEFAULT_RESOLUTION};
+use crate::physics::{PhysicsConfig, World, to_rapier};
+use crate::pose::Pose;
+use crate::rng::Rng;
+use crate::scene::Volume;
+
+/// One object of a falling scene.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlacedObject {
+    /// Dataset object id.
+    pub object: String,
+    pub pose: Pose,
+    pub volume: Volume,
+}
+
+/// `scenes/<id>/scene.json`: the settled objects on the plane `z = ground_height`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FallingScene {
+    pub id: String,
+    pub ground_height: f32,
+    pub ground_color: [f32; 3],
+    /// Simulated seconds until everything came to rest.
+    pub settle_time: f32,
+    pub objects: Vec<PlacedObject>,
+}
+
+impl FallingScene {
+    pub fn load(dataset: &Path, id: &str) -> Result<Self> {
+        crate::io::load_json(scene_dir(dataset, id).join("scene.json"))
+    }
+}
+
+/// Folder of scene `id`.
+pub fn scene_dir(dataset: &Path, id: &str) -> PathBuf {
+    dataset.join("scenes").join(id)
+}
+
+/// Id of falling scene `k`.
+pub fn scene_id(k: usize) -> String {
+    format!("scene_{k:04}")
+}
+
+/// Physical properties of dropped objects.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DropConfig {
+    /// kg/m³ of the enclosed volume: a 30 cm shoe of about 1.5 L weighs about 0.3 kg.
+    pub density: f32,
+    pub friction: f32,
+    pub restitution: f32,
+    /// Simulated-time limit, seconds.
+    pub max_time: f32,
+    /// Bodies are at rest when over `rest_time` seconds no one moves more than these
+    /// (metres, radians).
+    pub rest_translation: f32,
+    pub rest_rotation: f32,
+    pub rest_time: f32,
+    /// Linear and angular damping: air drag and rolling resistance, so piles stop rocking.
+    pub damping: (f32, f32),
+}
+
+impl Default for DropConfig {
+    fn default() -> Self {
+        DropConfig {
+            density: 200.0,
+            friction: 0.7,
+            restitution: 0.1,
+            max_time: 15.0,
+            // A leaning shoe can creep about a millimetre per half second under soft contacts;
+            // that is rest for a scene snapshot.
+            rest_translation: 2e-3,
+            rest_rotation: 1f32.to_radians(),
+            rest_time: 0.5,
+            damping: (0.1, 1.0),
+        }
+    }
+}
+
+/// Drop `shapes` (object frame = mesh frame) from `starts` onto the plane z = 0 and simulate
+/// until they rest; returns the settled poses and the simulated time.
+pub fn simulate_drop(
+    shapes: &[SharedShape],
+    starts: &[Pose],
+    drop: &DropConfig,
+    physics: &PhysicsConfig,
+) -> (Vec<Pose>, f32) {
+    let mut world = World::new(physics);
+    world.add_ground(0.0, drop.friction);
+    let handles: Vec<RigidBodyHandle> = shapes
+        .iter()
+        .zip(starts)
+        .map(|(shape, start)| {
+            let body = world.bodies.insert(
+                RigidBodyBuilder::dynamic()
+                    .pose(to_rapier(start))
+                    .linear_damping(drop.damping.0)
+                    .angular_damping(drop.damping.1),
+            );
+            world.colliders.insert_with_parent(
+                ColliderBuilder::new(shape.clone())
+                    .density(drop.density)
+                    .friction(drop.friction)
+                    .restitution(drop.restitution),
+                body,
+                &mut world.bodies,
+            );
+            body
+        })
+        .collect();
+    // At rest once no pose moves more than the tolerances over a whole window. Poses rather
+    // than velocities: contact solvers leave resting compounds with a small zero-mean jitter.
+    let window = (drop.rest_time / physics.dt).ceil() as usize;
+    let poses = |world: &World| handles.iter().map(|&h| world.pose(h)).collect::<Vec<_>>();
+    let mut anchor = poses(&world);
+    let mut time = 0.0;
+    let mut step = 0usize;
+    while time < drop.max_time {
+        world.step();
+        time += physics.dt;
+        step += 1;
+        if step.is_multiple_of(window) {
+            let now = poses(&world);
+            let still = now.iter().zip(&anchor).all(|(a, b)| {
+                (a.translation() - b.translation()).length() < drop.rest_translation
+                    && a.rotation().angle_between(b.rotation()) < drop.rest_rotation
+            });
+            if still {
+                break;
+            }
+            anchor = now;
+        }
+    }
+    (handles.iter().map(|&h| world.pose(h)).collect(), time)
+}
+
+/// Settings of `dataset falling`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FallingJob {
+    pub scenes: usize,
+    pub min_objects: usize,
+    pub max_objects: usize,
+    pub seed: u64,
+    pub views: ViewConfig,
+    pub drop: DropConfig,
+    pub physics: PhysicsConfig,
+}
+
+impl Default for FallingJob {
+    /// The paper's 32 scenes of 3–5 shoes, 400 hemisphere views at 1 m.
+    fn default() -> Self {
+        FallingJob {
+            scenes: 32,
+            min_objects: 3,
+            max_objects: 5,
+            seed: 0,
+            views: ViewConfig {
+                hemisphere: true,
+                min_elevation: 15f32.to_radians(),
+                ..ViewConfig::default()
+            },
+            drop: DropConfig::default(),
+            physics: PhysicsConfig::default(),
+        }
+    }
+}
+
+/// Colour of the plane in renders.
+pub const GROUND_COLOR: [f32; 3] = [0.62, 0.6, 0.58];
+
+/// A test object ready to drop and draw.
+struct Prepared {
+    record_volume: Volume,
+    instance: Instance,
+    shape: SharedShape,
+    radius: f32,
+}
+
+impl FallingJob {
+    pub fn validate(&self) -> Result<()> {
+        if self.scenes == 0 {
+            return Err(Error::invalid("--scenes", "must be at least 1"));
+        }
+        if self.min_objects == 0 || self.min_objects > self.max_objects {
+            return Err(Error::invalid(
+                "objects",
+                format!(
+                    "need 1 ≤ min ≤ max, got {}–{}",
+                    self.min_objects, self.max_objects
+                ),
+            ));
+        }
+        self.views.validate()
+    }
+
+    fn prepare(dataset: &Path, id: &str) -> Result<Prepared> {
+        let (record, mesh) = load_object(dataset, id)?;
+        let parts = ConvexParts::cached(&object_dir(dataset, id), &mesh, DEFAULT_RESOLUTION)?;
+        let radius = mesh
+            .positions
+            .iter()
+            .map(|p| p.length())
+            .fold(0.0, f32::max);
+        Ok(Prepared {
+            record_volume: record.volume,
+            instance: Instance::new(Arc::new(mesh), Pose::IDENTITY),
+            shape: parts.shape()?,
+            radius,
+        })
+    }
+
+    /// Which objects scene `k` drops, and from where.
+    fn layout(
+        &self,
+        k: usize,
+        test: &[String],
+        radius: &HashMap<String, f32>,
+    ) -> Result<(Vec<String>, Vec<Pose>)> {
+        let mut rng = Rng::stream(self.seed ^ 0xFA11, k as u64);
+        let count = self.min_objects + rng.below(self.max_objects - self.min_objects + 1);
+        let ids: Vec<String> = if test.len() >= count {
+            rng.sample_indices(test.len(), count)
+                .into_iter()
+                .map(|i| test[i].clone())
+                .collect()
+        } else {
+            (0..count)
+                .map(|_| test[rng.below(test.len())].clone())
+                .collect()
+        };
+        // Stacked high enough that no two bounding spheres overlap at the start.
+        let mut height = 0.0;
+        let mut starts = Vec::new();
+        for id in &ids {
+            let r = radius[id];
+            height += r + 0.01;
+            let q =
+                Quat::from_xyzw(rng.normal(), rng.normal(), rng.normal(), rng.normal()).normalize();
+            let t = Vec3::new(rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1), height);
+            starts.push(Pose::new(q, t)?);
+            height += r;
+        }
+        Ok((ids, starts))
+    }
+
+    /// Simulate and render every scene (resuming); `on_view(scene, view)` may stop the job.
+    pub fn run(
+        &self,
+        dataset: &Path,
+        on_view: &(dyn Fn(usize, usize) -> bool + Sync),
+    ) -> Result<bool> {
+        self.validate()?;
+        let manifest = DatasetManifest::load(dataset)?;
+        let test = &manifest.split.test;
+        if test.is_empty() {
+            return Err(Error::invalid(
+                "split.test",
+                format!("{} has no test objects to drop", dataset.display()),
+            ));
+        }
+        let mut prepared: HashMap<String, Prepared> = HashMap::new();
+        for id in test {
+            prepared.insert(id.clone(), Self::prepare(dataset, id)?);
+        }
+        let radius: HashMap<String, f32> = prepared
+            .iter()
+            .map(|(k, p)| (k.clone(), p.radius))
+            .collect();
+        for k in 0..self.scenes {
+            let id = scene_id(k);
+            let dir = scene_dir(dataset, &id);
+            if transforms_path(&dir).exists() {
+                continue;
+            }
+            let scene_path = dir.join("scene.json");
+            let scene = if scene_path.exists() {
+                FallingScene::load(dataset, &id)?
+            } else {
+                let (ids, starts) = self.layout(k, test, &radius)?;
+                let shapes: Vec<SharedShape> =
+                    ids.iter().map(|i| prepared[i].shape.clone()).collect();
+                let (poses, settle_time) =
+                    simulate_drop(&shapes, &starts, &self.drop, &self.physics);
+                let scene = FallingScene {
+                    id: id.clone(),
+                    ground_height: 0.0,
+                    ground_color: GROUND_COLOR,
+                    settle_time,
+                    objects: ids
+                        .iter()
+                        .zip(poses)
+                        .map(|(object, pose)| PlacedObject {
+                            object: object.clone(),
+                            pose,
+                            volume: prepared[object].record_volume,
+                        })
+                        .collect(),
+                };
+                crate::io::save_json(&scene_path, &scene)?;
+                scene
+            };
+            let gt = GtScene {
+                instances: scene
+                    .objects
+                    .iter()
+                    .map(|o| prepared[&o.object].instance.placed(o.pose))
+                    .collect(),
+                ground: Some(Ground {
+                    height: scene.ground_height,
+                    color: scene.ground_color,
+                }),
+                lighting: Lighting::default(),
+            };
+            let view_seed = Rng::stream(self.seed ^ 0x5CE7E, k as u64).next_u64();
+            let cameras = self.views.cameras(Vec3::ZERO, view_seed)?;
+            if !render_views(&dir, &gt, &cameras, self.views.spp, true, &|v| {
+                on_view(k, v)
+            })? {
+                return Ok(false);
+            }
+        }
+        Ok(true)
+    }
+}
+
+/// The meshes of a scene's objects, placed in the world.
+pub fn placed_meshes(dataset: &Path, scene: &FallingScene) -> Result<Vec<TriMesh>> {
+    scene
+        .objects
+        .iter()
+        .map(|o| {
+            let (_, mut mesh) = load_object(dataset, &o.object)?;
+            mesh.transform(&o.pose, Vec3::ONE);
+            Ok(mesh)
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests;

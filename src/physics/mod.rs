@@ -1,0 +1,113 @@
+//! Rigid-body physics on rapier3d (whose math types are glam's, so poses pass straight
+//! through): convex-decomposition colliders made from meshes, and a small world you step by
+//! hand. Falling scenes and grasp trials build on it.
+
+pub mod collider;
+
+use glam::Vec3;
+use rapier3d::prelude::*;
+
+use crate::pose::Pose;
+
+/// Parameters shared by every simulation in the project, chosen for stable resting contact
+/// and firm grasps (see the README's physics section for why).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PhysicsConfig {
+    /// Time step, seconds.
+    pub dt: f32,
+    pub solver_iterations: usize,
+    /// Contact stiffness (natural frequency in Hz, damping ratio) for dynamic contacts; `None`
+    /// keeps rapier's soft default (30 Hz, ζ = 10), which is calm for resting piles but lets a
+    /// 20 N grip sink more than a centimetre into an object.
+    pub contact: Option<(f32, f32)>,
+    pub gravity: f32,
+}
+
+impl Default for PhysicsConfig {
+    fn default() -> Self {
+        PhysicsConfig {
+            dt: 1.0 / 240.0,
+            solver_iterations: 8,
+            contact: None,
+            gravity: 9.81,
+        }
+    }
+}
+
+/// Every rapier set plus the pipeline: a world stepped explicitly with [`World::step`].
+pub struct World {
+    pub bodies: RigidBodySet,
+    pub colliders: ColliderSet,
+    pub impulse_joints: ImpulseJointSet,
+    pub multibody_joints: MultibodyJointSet,
+    pub islands: IslandManager,
+    pub broad_phase: DefaultBroadPhase,
+    pub narrow_phase: NarrowPhase,
+    pub ccd: CCDSolver,
+    pub pipeline: PhysicsPipeline,
+    pub params: IntegrationParameters,
+    pub gravity: Vec3,
+}
+
+impl World {
+    pub fn new(config: &PhysicsConfig) -> Self {
+        let mut params = IntegrationParameters {
+            dt: config.dt,
+            num_solver_iterations: config.solver_iterations,
+            ..Default::default()
+        };
+        if let Some((hz, damping)) = config.contact {
+            params.contact_softness = SpringCoefficients::new(hz, damping);
+        }
+        World {
+            bodies: RigidBodySet::new(),
+            colliders: ColliderSet::new(),
+            impulse_joints: ImpulseJointSet::new(),
+            multibody_joints: MultibodyJointSet::new(),
+            islands: IslandManager::new(),
+            broad_phase: DefaultBroadPhase::default(),
+            narrow_phase: NarrowPhase::new(),
+            ccd: CCDSolver::new(),
+            pipeline: PhysicsPipeline::new(),
+            params,
+            gravity: Vec3::new(0.0, 0.0, -config.gravity),
+        }
+    }
+
+    /// A fixed ground: the half-space below the plane `z = height`.
+    pub fn add_ground(&mut self, height: f32, friction: f32) -> ColliderHandle {
+        self.colliders.insert(
+            ColliderBuilder::new(SharedShape::halfspace(Vec3::Z))
+                .translation(Vec3::new(0.0, 0.0, height))
+                .friction(friction),
+        )
+    }
+
+    pub fn step(&mut self) {
+        self.pipeline.step(
+            self.gravity,
+            &self.params,
+            &mut self.islands,
+            &mut self.broad_phase,
+            &mut self.narrow_phase,
+            &mut self.bodies,
+            &mut self.colliders,
+            &mut self.impulse_joints,
+            &mut self.multibody_joints,
+            &mut self.ccd,
+            &(),
+            &(),
+        );
+    }
+
+    /// The pose of a body as the project's [`Pose`].
+    pub fn pose(&self, body: RigidBodyHandle) -> Pose {
+        let p = self.bodies[body].position();
+        Pose::new(p.rotation, p.translation).unwrap_or(Pose::IDENTITY)
+    }
+}
+
+/// rapier's pose type from the project's.
+pub fn to_rapier(pose: &Pose) -> rapier3d::math::Pose {
+    rapier3d::math::Pose::from_parts(pose.translation(), pose.rotation())
+}
