@@ -24,6 +24,7 @@ pub mod camera;
 pub mod data;
 pub mod error;
 pub mod field;
+pub mod grasp;
 pub mod io;
 pub mod mesh;
 pub mod physics;

@@ -1,0 +1,495 @@
+//! Parallel-jaw grippers from URDF. Any URDF whose palm link has two prismatic finger joints
+//! sliding in opposite directions works, configured by link and joint names; the tool centre
+//! comes from a (usually empty) frame link. The same parsed URDF feeds rapier3d-urdf for the
+//! physics, the forward kinematics used for collision checks, and the meshes for rendering.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use glam::{EulerRot, Mat3, Quat, Vec3};
+use rapier3d::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::mesh::primitives::{cylinder, uv_sphere};
+use crate::mesh::{Material, TriMesh, cuboid};
+use crate::pose::Pose;
+
+/// Names that say which parts of a URDF make the gripper.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GripperSpec {
+    /// The link everything else hangs from (the palm).
+    pub palm_link: String,
+    /// The two prismatic finger joints; the first one's opening direction is the grasp's
+    /// closing axis b ("gripper left").
+    pub finger_joints: [String; 2],
+    /// A frame link at the tool centre point, fixed to the palm; the approach axis is the
+    /// direction from the palm origin to it.
+    pub tcp_link: String,
+}
+
+impl Default for GripperSpec {
+    /// The names of the project's grippers in `assets/grippers/`.
+    fn default() -> Self {
+        GripperSpec {
+            palm_link: "hand".into(),
+            finger_joints: ["left_finger_joint".into(), "right_finger_joint".into()],
+            tcp_link: "tcp".into(),
+        }
+    }
+}
+
+/// One finger: its joint, in the palm frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Finger {
+    pub joint: String,
+    pub link: String,
+    /// Joint frame in the palm frame.
+    pub origin: Pose,
+    /// Opening direction in the palm frame.
+    pub axis: Vec3,
+    pub lower: f32,
+    pub upper: f32,
+    /// URDF effort limit, newtons.
+    pub effort: f32,
+}
+
+impl Finger {
+    /// Pose of the finger link in the palm frame at joint value `q`.
+    pub fn link_pose(&self, q: f32) -> Pose {
+        let shifted = self.origin.translation() + self.axis * q;
+        Pose::new(self.origin.rotation(), shifted).expect("rigid")
+    }
+}
+
+/// A collision shape of a link, in the link frame.
+#[derive(Clone)]
+pub struct LinkShape {
+    pub link: String,
+    pub origin: Pose,
+    pub shape: SharedShape,
+}
+
+/// A loaded gripper.
+#[derive(Clone)]
+pub struct Gripper {
+    pub path: PathBuf,
+    pub name: String,
+    pub robot: urdf_rs::Robot,
+    pub spec: GripperSpec,
+    pub fingers: [Finger; 2],
+    /// Tool-centre frame in the palm frame: x = closing axis, z = approach.
+    pub tcp: Pose,
+    pub shapes: Vec<LinkShape>,
+}
+
+fn urdf_pose(origin: &urdf_rs::Pose) -> Result<Pose> {
+    let [x, y, z] = origin.xyz.0.map(|v| v as f32);
+    let [r, p, yaw] = origin.rpy.0.map(|v| v as f32);
+    Pose::new(
+        Quat::from_euler(EulerRot::ZYX, yaw, p, r),
+        Vec3::new(x, y, z),
+    )
+}
+
+/// Geometry of a URDF visual or collision element as a mesh (link frame, origin applied).
+fn geometry_mesh(urdf: &Path, geometry: &urdf_rs::Geometry) -> Result<TriMesh> {
+    Ok(match geometry {
+        urdf_rs::Geometry::Box { size } => cuboid(Vec3::from_array(size.0.map(|v| v as f32)) / 2.0),
+        urdf_rs::Geometry::Sphere { radius } => uv_sphere(*radius as f32, 12),
+        urdf_rs::Geometry::Cylinder { radius, length }
+        | urdf_rs::Geometry::Capsule { radius, length } => {
+            cylinder(*radius as f32, *length as f32, 24)
+        }
+        urdf_rs::Geometry::Mesh { filename, scale } => {
+            let file = urdf
+                .parent()
+                .unwrap_or(Path::new(""))
+                .join(filename.trim_start_matches("file://"));
+            let mut mesh = crate::data::import::load_model(&file)?;
+            let s = scale
+                .as_ref()
+                .map_or(Vec3::ONE, |s| Vec3::from_array(s.0.map(|v| v as f32)));
+            mesh.transform(&Pose::IDENTITY, s);
+            mesh
+        }
+    })
+}
+
+impl std::fmt::Debug for Gripper {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Gripper")
+            .field("path", &self.path)
+            .field("name", &self.name)
+            .field("fingers", &self.fingers)
+            .field("tcp", &self.tcp)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Gripper {
+    /// Load one of the project's grippers (or any URDF using the same names).
+    pub fn load(path: impl AsRef<Path>) -> Result<Self> {
+        Self::load_with(path, GripperSpec::default())
+    }
+
+    /// Load a gripper URDF; every way it can be unusable is a clear error naming the file.
+    pub fn load_with(path: impl AsRef<Path>, spec: GripperSpec) -> Result<Self> {
+        let path = path.as_ref();
+        if !path.is_file() {
+            return Err(Error::io(
+                path,
+                std::io::Error::new(std::io::ErrorKind::NotFound, "gripper URDF not found"),
+            ));
+        }
+        let robot = urdf_rs::read_file(path).map_err(|e| Error::Parse {
+            path: path.to_path_buf(),
+            line: 0,
+            column: 0,
+            field: String::new(),
+            message: format!("not a readable URDF: {e}"),
+        })?;
+        Self::from_robot(path, robot, spec).map_err(|e| e.in_file(path))
+    }
+
+    fn from_robot(path: &Path, robot: urdf_rs::Robot, spec: GripperSpec) -> Result<Self> {
+        let links: Vec<&str> = robot.links.iter().map(|l| l.name.as_str()).collect();
+        for j in &robot.joints {
+            for end in [&j.parent.link, &j.child.link] {
+                if !links.contains(&end.as_str()) {
+                    return Err(Error::invalid(
+                        format!("joint {:?}", j.name),
+                        format!("refers to link {end:?}, which the URDF does not define"),
+                    ));
+                }
+            }
+        }
+        if !links.contains(&spec.palm_link.as_str()) {
+            return Err(Error::invalid(
+                "palm_link",
+                format!("no link {:?}; links are {links:?}", spec.palm_link),
+            ));
+        }
+        let prismatic: Vec<&str> = robot
+            .joints
+            .iter()
+            .filter(|j| matches!(j.joint_type, urdf_rs::JointType::Prismatic))
+            .map(|j| j.name.as_str())
+            .collect();
+        if prismatic.len() < 2 {
+            return Err(Error::invalid(
+                "joints",
+                format!(
+                    "a parallel-jaw gripper needs two prismatic finger joints, found {} ({prismatic:?})",
+                    prismatic.len()
+                ),
+            ));
+        }
+        let finger = |name: &str| -> Result<Finger> {
+            let j = robot
+                .joints
+                .iter()
+                .find(|j| j.name == name)
+                .ok_or_else(|| {
+                    Error::invalid(
+                        "finger_joints",
+                        format!("no joint {name:?}; prismatic joints are {prismatic:?}"),
+                    )
+                })?;
+            if !matches!(j.joint_type, urdf_rs::JointType::Prismatic) {
+                return Err(Error::invalid(
+                    format!("joint {name:?}"),
+                    "must be prismatic",
+                ));
+            }
+            if j.parent.link != spec.palm_link {
+                return Err(Error::invalid(
+                    format!("joint {name:?}"),
+                    format!(
+                        "must hang from the palm {:?}, not {:?}",
+                        spec.palm_link, j.parent.link
+                    ),
+                ));
+            }
+            let (lower, upper) = (j.limit.lower as f32, j.limit.upper as f32);
+            if !(upper > lower) {
+                return Err(Error::invalid(
+                    format!("joint {name:?}.limit"),
+                    format!("needs lower < upper, got {lower}..{upper}"),
+                ));
+            }
+            let origin = urdf_pose(&j.origin)?;
+            let axis = Vec3::from_array(j.axis.xyz.0.map(|v| v as f32)).normalize_or_zero();
+            if axis == Vec3::ZERO {
+                return Err(Error::invalid(
+                    format!("joint {name:?}.axis"),
+                    "must be non-zero",
+                ));
+            }
+            Ok(Finger {
+                joint: name.to_string(),
+                link: j.child.link.clone(),
+                axis: origin.transform_vector(axis),
+                origin,
+                lower,
+                upper,
+                effort: j.limit.effort as f32,
+            })
+        };
+        let fingers = [
+            finger(&spec.finger_joints[0])?,
+            finger(&spec.finger_joints[1])?,
+        ];
+        if fingers[0].axis.dot(fingers[1].axis) > -0.99 {
+            return Err(Error::invalid(
+                "finger_joints",
+                "the two fingers must slide in opposite directions",
+            ));
+        }
+        let tcp_joint = robot
+            .joints
+            .iter()
+            .find(|j| j.child.link == spec.tcp_link)
+            .ok_or_else(|| {
+                Error::invalid(
+                    "tcp_link",
+                    format!(
+                        "no fixed joint leads to the tool-centre link {:?}",
+                        spec.tcp_link
+                    ),
+                )
+            })?;
+        let tcp_origin = urdf_pose(&tcp_joint.origin)?;
+        let approach = tcp_origin.translation().normalize_or_zero();
+        let closing = fingers[0].axis;
+        if approach == Vec3::ZERO || approach.dot(closing).abs() > 1e-3 {
+            return Err(Error::invalid(
+                "tcp_link",
+                "the tool centre must lie off the palm origin, perpendicular to the finger axis",
+            ));
+        }
+        let tcp = Pose::new(
+            Quat::from_mat3(&Mat3::from_cols(closing, approach.cross(closing), approach))
+                .normalize(),
+            tcp_origin.translation(),
+        )?;
+        let mut shapes = Vec::new();
+        for link in &robot.links {
+            for c in &link.collision {
+                let mesh = geometry_mesh(path, &c.geometry)?;
+                let shape = SharedShape::convex_hull(&mesh.positions).ok_or_else(|| {
+                    Error::invalid(
+                        format!("link {:?} collision", link.name),
+                        "degenerate geometry",
+                    )
+                })?;
+                shapes.push(LinkShape {
+                    link: link.name.clone(),
+                    origin: urdf_pose(&c.origin)?,
+                    shape,
+                });
+            }
+        }
+        Ok(Gripper {
+            path: path.to_path_buf(),
+            name: robot.name.clone(),
+            robot,
+            spec,
+            fingers,
+            tcp,
+            shapes,
+        })
+    }
+
+    /// Widest opening between the finger pads.
+    pub fn max_opening(&self) -> f32 {
+        self.fingers[0].upper + self.fingers[1].upper
+    }
+
+    /// Palm pose (world) that puts the tool centre at `tcp_pose`.
+    pub fn palm_pose(&self, tcp_pose: &Pose) -> Pose {
+        tcp_pose.compose(&self.tcp.inverse())
+    }
+
+    /// World poses of every link with the palm at `palm` and finger values `q`.
+    pub fn link_poses(&self, palm: &Pose, q: [f32; 2]) -> HashMap<String, Pose> {
+        let mut poses = HashMap::new();
+        poses.insert(self.spec.palm_link.clone(), *palm);
+        // Links below the palm through fixed joints, or the fingers at their values.
+        let mut frontier = vec![self.spec.palm_link.clone()];
+        while let Some(parent) = frontier.pop() {
+            for j in self.robot.joints.iter().filter(|j| j.parent.link == parent) {
+                let local = match self.fingers.iter().position(|f| f.joint == j.name) {
+                    Some(i) => self.fingers[i].link_pose(q[i]),
+                    None => urdf_pose(&j.origin).unwrap_or(Pose::IDENTITY),
+                };
+                let pose = poses[&parent].compose(&local);
+                poses.insert(j.child.link.clone(), pose);
+                frontier.push(j.child.link.clone());
+            }
+        }
+        poses
+    }
+
+    /// Collision shapes placed in the world for palm pose `palm` and finger values `q`.
+    pub fn placed_shapes(&self, palm: &Pose, q: [f32; 2]) -> Vec<(Pose, SharedShape)> {
+        let poses = self.link_poses(palm, q);
+        self.shapes
+            .iter()
+            .filter_map(|s| {
+                poses
+                    .get(&s.link)
+                    .map(|p| (p.compose(&s.origin), s.shape.clone()))
+            })
+            .collect()
+    }
+
+    /// Whether the gripper at (`palm`, `q`) intersects `shape` placed at `shape_pose`.
+    pub fn intersects(
+        &self,
+        palm: &Pose,
+        q: [f32; 2],
+        shape: &dyn Shape,
+        shape_pose: &Pose,
+    ) -> bool {
+        let other = crate::physics::to_rapier(shape_pose);
+        self.placed_shapes(palm, q).iter().any(|(pose, s)| {
+            rapier3d::parry::query::intersection_test(
+                &crate::physics::to_rapier(pose),
+                s.as_ref(),
+                &other,
+                shape,
+            )
+            .unwrap_or(true)
+        })
+    }
+
+    /// Visual meshes per link (link frame), with the URDF's colours, for rendering.
+    pub fn link_meshes(&self) -> Result<Vec<(String, Arc<TriMesh>)>> {
+        let named: HashMap<&str, [f32; 3]> = self
+            .robot
+            .materials
+            .iter()
+            .filter_map(|m| {
+                m.color.as_ref().map(|c| {
+                    (
+                        m.name.as_str(),
+                        [c.rgba.0[0] as f32, c.rgba.0[1] as f32, c.rgba.0[2] as f32],
+                    )
+                })
+            })
+            .collect();
+        let mut out = Vec::new();
+        for link in &self.robot.links {
+            let mut mesh = TriMesh::default();
+            for v in &link.visual {
+                let mut part = geometry_mesh(&self.path, &v.geometry)?;
+                let color = v.material.as_ref().and_then(|m| {
+                    m.color
+                        .as_ref()
+                        .map(|c| [c.rgba.0[0] as f32, c.rgba.0[1] as f32, c.rgba.0[2] as f32])
+                        .or_else(|| named.get(m.name.as_str()).copied())
+                });
+                part.materials = vec![Material {
+                    name: link.name.clone(),
+                    color: color.unwrap_or([0.7; 3]),
+                    texture: None,
+                }];
+                part.material = vec![0; part.triangles.len()];
+                part.transform(&urdf_pose(&v.origin)?, Vec3::ONE);
+                mesh.append(&part);
+            }
+            if !mesh.is_empty() {
+                out.push((link.name.clone(), Arc::new(mesh)));
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// The project's grippers, by opening.
+pub fn project_gripper_path(opening_cm: u32) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join(format!("assets/grippers/parallel_jaw_{opening_cm}cm.urdf"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn temp(tag: &str) -> PathBuf {
+        let dir =
+            std::env::temp_dir().join(format!("nerfgrasp-gripper-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    #[test]
+    fn the_project_grippers_load() {
+        for (cm, opening) in [(8, 0.08), (6, 0.06)] {
+            let g = Gripper::load(project_gripper_path(cm)).unwrap();
+            assert!((g.max_opening() - opening).abs() < 1e-6);
+            assert!((g.tcp.translation() - Vec3::new(0.0, 0.0, 0.105)).length() < 1e-6);
+            assert!((g.tcp.transform_vector(Vec3::Z) - Vec3::Z).length() < 1e-6);
+            assert!((g.tcp.transform_vector(Vec3::X) - Vec3::X).length() < 1e-6);
+            // Open, the pads sit `q` either side of the centre line.
+            let poses = g.link_poses(&Pose::IDENTITY, [0.03, 0.03]);
+            assert!((poses["left_finger"].translation().x - 0.03).abs() < 1e-6);
+            assert!((poses["right_finger"].translation().x + 0.03).abs() < 1e-6);
+            assert!((poses["tcp"].translation().z - 0.105).abs() < 1e-6);
+            assert_eq!(g.link_meshes().unwrap().len(), 3);
+        }
+    }
+
+    #[test]
+    fn unusable_urdfs_are_clear_errors() {
+        let dir = temp("bad");
+        let err = Gripper::load(dir.join("missing.urdf"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("missing.urdf"), "{err}");
+        std::fs::write(
+            dir.join("broken.urdf"),
+            "<robot name='g'><link name='hand'></robot>",
+        )
+        .unwrap();
+        let err = Gripper::load(dir.join("broken.urdf"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("broken.urdf") && err.contains("URDF"), "{err}");
+        let one_finger = std::fs::read_to_string(project_gripper_path(8))
+            .unwrap()
+            .replace(
+                "<joint name=\"right_finger_joint\" type=\"prismatic\">",
+                "<joint name=\"right_finger_joint\" type=\"fixed\">",
+            );
+        std::fs::write(dir.join("one.urdf"), one_finger).unwrap();
+        let err = Gripper::load(dir.join("one.urdf")).unwrap_err().to_string();
+        assert!(
+            err.contains("one.urdf") && err.contains("two prismatic"),
+            "{err}"
+        );
+        let dangling = std::fs::read_to_string(project_gripper_path(8))
+            .unwrap()
+            .replace("<child link=\"tcp\"/>", "<child link=\"nowhere\"/>");
+        std::fs::write(dir.join("dangling.urdf"), dangling).unwrap();
+        let err = Gripper::load(dir.join("dangling.urdf"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("nowhere"), "{err}");
+        let renamed = GripperSpec {
+            finger_joints: ["left_finger_joint".into(), "thumb".into()],
+            ..GripperSpec::default()
+        };
+        let err = Gripper::load_with(project_gripper_path(8), renamed)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("thumb") && err.contains("prismatic joints are"),
+            "{err}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

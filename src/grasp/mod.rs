@@ -1,0 +1,156 @@
+//! Grasps: the parallel-jaw gripper model, physics trials that score a grasp, antipodal
+//! candidates, and the annotation job that labels a dataset with physics-scored grasps.
+//!
+//! A grasp is the tool-centre pose of the paper: position `p` and rotation `R = [b, a×b, a]`,
+//! where `a` is the approach direction and `b` the closing axis (towards the gripper's left
+//! finger), both in the object's frame.
+
+pub mod gripper;
+pub mod trial;
+
+use glam::{Mat3, Vec3};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::pose::Pose;
+
+/// One grasp on an object (object frame), with its physics score.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "GraspJson", into = "GraspJson")]
+pub struct Grasp {
+    /// Tool centre point.
+    pub position: Vec3,
+    /// Columns: closing axis b, a×b, approach a.
+    pub rotation: Mat3,
+    /// Width of the object between the fingers at this grasp, metres.
+    pub width: f32,
+    /// Fraction of perturbed trials in which the object stayed in the gripper.
+    pub score: f32,
+}
+
+impl Grasp {
+    /// The tool-centre pose.
+    pub fn pose(&self) -> Result<Pose> {
+        Pose::new(
+            glam::Quat::from_mat3(&self.rotation).normalize(),
+            self.position,
+        )
+    }
+
+    pub fn approach(&self) -> Vec3 {
+        self.rotation.z_axis
+    }
+
+    pub fn closing_axis(&self) -> Vec3 {
+        self.rotation.x_axis
+    }
+
+    /// The same grasp on an object moved by `pose` (object frame to world).
+    pub fn transformed(&self, pose: &Pose) -> Grasp {
+        Grasp {
+            position: pose.transform_point(self.position),
+            rotation: pose.rotation_matrix() * self.rotation,
+            ..*self
+        }
+    }
+}
+
+/// JSON form: `rotation` as three rows.
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct GraspJson {
+    position: [f32; 3],
+    rotation: [[f32; 3]; 3],
+    width: f32,
+    score: f32,
+}
+
+impl TryFrom<GraspJson> for Grasp {
+    type Error = Error;
+    fn try_from(g: GraspJson) -> Result<Self> {
+        let rotation = Mat3::from_cols_array_2d(&g.rotation).transpose();
+        let deviation = (rotation.transpose() * rotation - Mat3::IDENTITY)
+            .to_cols_array()
+            .iter()
+            .fold(0.0f32, |m, v| m.max(v.abs()));
+        if !rotation.is_finite() || deviation > 1e-3 || rotation.determinant() < 0.0 {
+            return Err(Error::invalid(
+                "rotation",
+                "must be a rotation matrix (orthonormal, determinant +1)",
+            ));
+        }
+        if !Vec3::from_array(g.position).is_finite() {
+            return Err(Error::invalid("position", "must be finite"));
+        }
+        if !(g.width.is_finite() && g.width >= 0.0) {
+            return Err(Error::invalid(
+                "width",
+                format!("must be a non-negative length, got {}", g.width),
+            ));
+        }
+        if !(0.0..=1.0).contains(&g.score) {
+            return Err(Error::invalid(
+                "score",
+                format!("must lie in [0, 1], got {}", g.score),
+            ));
+        }
+        Ok(Grasp {
+            position: Vec3::from_array(g.position),
+            rotation,
+            width: g.width,
+            score: g.score,
+        })
+    }
+}
+
+impl From<Grasp> for GraspJson {
+    fn from(g: Grasp) -> Self {
+        let r = g.rotation.transpose().to_cols_array_2d();
+        GraspJson {
+            position: g.position.to_array(),
+            rotation: r,
+            width: g.width,
+            score: g.score,
+        }
+    }
+}
+
+/// The rotation of a grasp from its closing axis `b` and approach `a` (orthonormalised).
+pub fn grasp_frame(closing: Vec3, approach: Vec3) -> Mat3 {
+    let a = approach.normalize();
+    let b = (closing - a * a.dot(closing)).normalize();
+    Mat3::from_cols(b, a.cross(b), a)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn json_round_trip_and_validation() {
+        let g = Grasp {
+            position: Vec3::new(0.1, 0.0, -0.2),
+            rotation: grasp_frame(Vec3::X, Vec3::new(0.0, 0.3, 1.0)),
+            width: 0.04,
+            score: 0.5,
+        };
+        let text = serde_json::to_string(&g).unwrap();
+        let back: Grasp = serde_json::from_str(&text).unwrap();
+        assert!((back.rotation - g.rotation).abs_diff_eq(Mat3::ZERO, 1e-6));
+        assert_eq!(back.position, g.position);
+        assert!(
+            serde_json::from_str::<Grasp>(
+                r#"{"position":[0,0,0],"rotation":[[2,0,0],[0,1,0],[0,0,1]],"width":0,"score":0}"#
+            )
+            .is_err()
+        );
+        assert!(
+            serde_json::from_str::<Grasp>(
+                r#"{"position":[0,0,0],"rotation":[[1,0,0],[0,1,0],[0,0,1]],"width":0,"score":3}"#
+            )
+            .is_err()
+        );
+        let moved = g.transformed(&Pose::from_translation(Vec3::X).unwrap());
+        assert!((moved.position - Vec3::new(1.1, 0.0, -0.2)).length() < 1e-6);
+    }
+}

@@ -1,0 +1,397 @@
+//! Grasp trials in rapier3d: the gripper (loaded through rapier3d-urdf) closes on a free object
+//! with force-capped finger motors, then gravity comes on and the hand lifts and shakes; the
+//! grasp holds if both fingers still touch the object. A grasp's score is the fraction of
+//! trials, each with the grasp pose randomly perturbed, that hold.
+//!
+//! Physics parameters (see `TrialConfig::default` and the README):
+//! - 240 Hz steps with 8 solver iterations, and contacts stiffened to 240 Hz (ζ = 1). At
+//!   rapier's default 30 Hz contact softness a 20 N grip sinks over a centimetre into the object.
+//! - Coulomb friction 1.0 on fingers and object (rubber pads on a shoe).
+//! - Finger motors are velocity-driven and force-based, capped at 20 N (or the URDF effort if
+//!   lower), so that force is in newtons: they close at 0.1 m/s, then squeeze at the cap once
+//!   a pad touches. The caps are skewed slightly to keep the object centred (coupled fingers).
+//!   The fingers cannot sleep, or a slow finger would stop. Finger masses in the URDFs
+//!   (0.15 kg) include the drive's reflected inertia.
+//! - Gravity is off while the fingers close, as in ACRONYM-style labelling, so a free object does
+//!   not fall before it is grasped. Then the hand lifts 10 cm in 0.5 s and shakes ±15° about two
+//!   axes at 2 Hz for 1 s.
+
+use std::path::Path;
+
+use glam::{Quat, Vec3};
+use rapier3d::prelude::*;
+use rapier3d_urdf::{UrdfLoaderOptions, UrdfRobot};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::Grasp;
+use super::gripper::Gripper;
+use crate::error::Result;
+use crate::physics::{PhysicsConfig, World, to_rapier};
+use crate::pose::Pose;
+use crate::rng::Rng;
+
+/// How a trial is run.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrialConfig {
+    pub dt: f32,
+    pub solver_iterations: usize,
+    pub contact_hz: f32,
+    /// Largest finger force, newtons (the URDF effort caps it further).
+    pub finger_force: f32,
+    pub close_speed: f32,
+    pub friction: f32,
+    /// Object density, kg/m³ (0.15 g/cm³: a 1.5 L shoe hull weighs about 0.2 kg).
+    pub object_density: f32,
+    pub close_time: f32,
+    pub lift_height: f32,
+    pub lift_time: f32,
+    pub shake_angle: f32,
+    pub shake_frequency: f32,
+    pub shake_time: f32,
+    /// Perturbation bounds of the grasp pose per trial: metres and radians.
+    pub perturb_translation: f32,
+    pub perturb_rotation: f32,
+}
+
+impl Default for TrialConfig {
+    fn default() -> Self {
+        TrialConfig {
+            dt: 1.0 / 240.0,
+            solver_iterations: 8,
+            contact_hz: 240.0,
+            finger_force: 20.0,
+            close_speed: 0.1,
+            friction: 1.0,
+            object_density: 150.0,
+            close_time: 0.45,
+            lift_height: 0.10,
+            lift_time: 0.5,
+            shake_angle: 15f32.to_radians(),
+            shake_frequency: 2.0,
+            shake_time: 1.0,
+            perturb_translation: 0.005,
+            perturb_rotation: 5f32.to_radians(),
+        }
+    }
+}
+
+impl TrialConfig {
+    fn physics(&self) -> PhysicsConfig {
+        PhysicsConfig {
+            dt: self.dt,
+            solver_iterations: self.solver_iterations,
+            contact: Some((self.contact_hz, 1.0)),
+            gravity: 0.0,
+        }
+    }
+}
+
+/// The object of a trial: its collider, in its own frame (it starts at the world origin).
+#[derive(Clone)]
+pub struct GraspObject {
+    pub shape: SharedShape,
+}
+
+/// Gripper and object at one moment of a trial.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrialState {
+    pub palm: Pose,
+    pub q: [f32; 2],
+    pub object: Pose,
+}
+
+/// What happened in one trial.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrialOutcome {
+    pub held: bool,
+    /// The open gripper already intersected the object at the grasp pose.
+    pub collided_open: bool,
+    /// Smallest and largest value each finger joint took.
+    pub finger_travel: [(f32, f32); 2],
+    /// After closing, and at the end.
+    pub closed: Option<TrialState>,
+    pub end: Option<TrialState>,
+}
+
+const GRIPPER_GROUP: Group = Group::GROUP_1;
+
+/// Motor velocity gain, high so each motor acts as a velocity constraint limited only by its
+/// force cap.
+const MOTOR_GAIN: f32 = 1.0e4;
+
+/// Target closing speed once in contact, m/s. rapier solves a motor against the finger's own
+/// inertia, so a stalled finger pushes with about m·v per substep: at the approach speed
+/// (0.1 m/s) a 20 N finger squeezed with only 8 N; from 0.5 m/s on it reaches its cap.
+const SQUEEZE_SPEED: f32 = 1.0;
+
+/// How strongly the force caps re-centre an object: a 1 cm offset skews them by 10 %.
+const CENTRING_GAIN: f32 = 10.0;
+const MAX_SKEW: f32 = 0.25;
+
+/// Whether any of `colliders` is in contact with `object`.
+fn touching(world: &World, colliders: &[ColliderHandle], object: ColliderHandle) -> bool {
+    colliders.iter().any(|&c| {
+        world
+            .narrow_phase
+            .contact_pair(c, object)
+            .is_some_and(|pair| pair.has_any_active_contact())
+    })
+}
+
+fn joint_value(world: &World, joint: ImpulseJointHandle) -> f32 {
+    let j = world
+        .impulse_joints
+        .get(joint)
+        .expect("finger joint exists");
+    let f1 = *world.bodies[j.body1()].position() * j.data.local_frame1;
+    let f2 = *world.bodies[j.body2()].position() * j.data.local_frame2;
+    (f1.inverse() * f2).translation.x
+}
+
+/// Run one trial with the tool centre at `tcp` (object frame).
+pub fn run_trial(
+    gripper: &Gripper,
+    object: &GraspObject,
+    tcp: &Pose,
+    config: &TrialConfig,
+) -> TrialOutcome {
+    let palm0 = gripper.palm_pose(tcp);
+    let open = [gripper.fingers[0].upper, gripper.fingers[1].upper];
+    let mut outcome = TrialOutcome {
+        held: false,
+        collided_open: false,
+        finger_travel: [(open[0], open[0]), (open[1], open[1])],
+        closed: None,
+        end: None,
+    };
+    if gripper.intersects(&palm0, open, object.shape.as_ref(), &Pose::IDENTITY) {
+        outcome.collided_open = true;
+        return outcome;
+    }
+    let mut world = World::new(&config.physics());
+    let object_body = world
+        .bodies
+        .insert(RigidBodyBuilder::dynamic().can_sleep(false));
+    let object_collider = world.colliders.insert_with_parent(
+        ColliderBuilder::new(object.shape.clone())
+            .density(config.object_density)
+            .friction(config.friction),
+        object_body,
+        &mut world.bodies,
+    );
+
+    let options = UrdfLoaderOptions {
+        squeeze_empty_fixed_links: false,
+        make_roots_fixed: false,
+        enable_joint_collisions: false,
+        rigid_body_blueprint: RigidBodyBuilder::dynamic().can_sleep(false),
+        collider_blueprint: ColliderBuilder::default()
+            .density(0.0)
+            .friction(config.friction)
+            .collision_groups(InteractionGroups::new(
+                GRIPPER_GROUP,
+                !GRIPPER_GROUP,
+                InteractionTestMode::And,
+            )),
+        ..Default::default()
+    };
+    let robot = UrdfRobot::from_robot(
+        &gripper.robot,
+        options,
+        gripper.path.parent().unwrap_or(Path::new("")),
+    );
+    let handles = robot.insert_using_impulse_joints(
+        &mut world.bodies,
+        &mut world.colliders,
+        &mut world.impulse_joints,
+    );
+    let body_of = |name: &str| -> RigidBodyHandle {
+        let i = gripper
+            .robot
+            .links
+            .iter()
+            .position(|l| l.name == name)
+            .expect("link exists");
+        handles.links[i].body
+    };
+    let joint_of = |name: &str| -> ImpulseJointHandle {
+        let i = gripper
+            .robot
+            .joints
+            .iter()
+            .position(|j| j.name == name)
+            .expect("joint exists");
+        handles.joints[i].joint
+    };
+    let palm = body_of(&gripper.spec.palm_link);
+    world.bodies[palm].set_body_type(RigidBodyType::KinematicPositionBased, true);
+    for (name, pose) in gripper.link_poses(&palm0, open) {
+        let b = body_of(&name);
+        world.bodies[b].set_position(to_rapier(&pose), true);
+    }
+    let fingers = [
+        joint_of(&gripper.fingers[0].joint),
+        joint_of(&gripper.fingers[1].joint),
+    ];
+    let finger_colliders: Vec<Vec<ColliderHandle>> = gripper
+        .fingers
+        .iter()
+        .map(|f| world.bodies[body_of(&f.link)].colliders().to_vec())
+        .collect();
+    // Both fingers are force-capped velocity motors. Two equal forces leave a squeezed object
+    // free to drift sideways (the pair is neutrally stable), so the caps are skewed by how far
+    // the object sits off centre, as a real hand's linkage keeps its fingers symmetric.
+    let force = config.finger_force.min(
+        gripper.fingers[0]
+            .effort
+            .min(gripper.fingers[1].effort)
+            .max(1e-3),
+    );
+    let drive = |world: &mut World, speed: f32| {
+        let (q0, q1) = (
+            joint_value(world, fingers[0]),
+            joint_value(world, fingers[1]),
+        );
+        let skew = (CENTRING_GAIN * (q0 - q1)).clamp(-MAX_SKEW, MAX_SKEW);
+        for (k, &j) in fingers.iter().enumerate() {
+            let cap = force * if k == 0 { 1.0 + skew } else { 1.0 - skew };
+            if let Some(joint) = world.impulse_joints.get_mut(j, true)
+                && let Some(prismatic) = joint.data.as_prismatic_mut()
+            {
+                prismatic
+                    .set_motor_model(MotorModel::ForceBased)
+                    .set_motor_velocity(-speed, MOTOR_GAIN)
+                    .set_motor_max_force(cap);
+            }
+        }
+    };
+
+    let dt = config.dt;
+    let record = |world: &World, outcome: &mut TrialOutcome| {
+        for k in 0..2 {
+            let q = joint_value(world, fingers[k]);
+            let (lo, hi) = outcome.finger_travel[k];
+            outcome.finger_travel[k] = (lo.min(q), hi.max(q));
+        }
+    };
+    let state = |world: &World| TrialState {
+        palm: world.pose(palm),
+        q: [
+            joint_value(world, fingers[0]),
+            joint_value(world, fingers[1]),
+        ],
+        object: world.pose(object_body),
+    };
+
+    // Close at the approach speed; once a pad touches, squeeze: a velocity target far beyond
+    // what contact allows keeps the motors at their force caps.
+    let mut squeezing = false;
+    let mut speed = config.close_speed;
+    for _ in 0..(config.close_time / dt).round() as usize {
+        if !squeezing
+            && finger_colliders
+                .iter()
+                .any(|c| touching(&world, c, object_collider))
+        {
+            squeezing = true;
+            speed = SQUEEZE_SPEED;
+        }
+        drive(&mut world, speed);
+        world.step();
+        record(&world, &mut outcome);
+    }
+    outcome.closed = Some(state(&world));
+    world.gravity = Vec3::new(0.0, 0.0, -9.81);
+
+    // Lift, then shake about the tool centre around two horizontal axes.
+    let lift_steps = (config.lift_time / dt).round() as usize;
+    let shake_steps = (config.shake_time / dt).round() as usize;
+    let lifted = Pose::from_translation(Vec3::Z * config.lift_height)
+        .expect("finite")
+        .compose(&palm0);
+    let pivot = lifted.compose(&gripper.tcp).translation();
+    for step in 1..=lift_steps + shake_steps {
+        let target = if step <= lift_steps {
+            let s = step as f32 / lift_steps as f32;
+            Pose::from_translation(Vec3::Z * config.lift_height * s)
+                .expect("finite")
+                .compose(&palm0)
+        } else {
+            let t = (step - lift_steps) as f32 * dt;
+            let axis = if t < 0.5 * config.shake_time {
+                Vec3::X
+            } else {
+                Vec3::Y
+            };
+            let angle =
+                config.shake_angle * (std::f32::consts::TAU * config.shake_frequency * t).sin();
+            let about_pivot = Pose::new(
+                Quat::from_axis_angle(axis, angle),
+                pivot - Quat::from_axis_angle(axis, angle) * pivot,
+            )
+            .expect("rigid");
+            about_pivot.compose(&lifted)
+        };
+        world.bodies[palm].set_next_kinematic_position(to_rapier(&target));
+        drive(&mut world, speed);
+        world.step();
+        record(&world, &mut outcome);
+    }
+    outcome.end = Some(state(&world));
+    outcome.held = touching(&world, &finger_colliders[0], object_collider)
+        && touching(&world, &finger_colliders[1], object_collider);
+    outcome
+}
+
+/// `tcp` moved by a random offset within `translation` and a random rotation of at most
+/// `rotation` radians about its own centre.
+pub fn perturb(tcp: &Pose, translation: f32, rotation: f32, rng: &mut Rng) -> Pose {
+    let offset = loop {
+        let v = Vec3::new(
+            rng.uniform(-1.0, 1.0),
+            rng.uniform(-1.0, 1.0),
+            rng.uniform(-1.0, 1.0),
+        );
+        if v.length_squared() <= 1.0 {
+            break v * translation;
+        }
+    };
+    let axis = Vec3::new(rng.normal(), rng.normal(), rng.normal()).normalize_or(Vec3::Z);
+    let turn = Quat::from_axis_angle(axis, rng.uniform(0.0, rotation));
+    Pose::new(
+        (turn * tcp.rotation()).normalize(),
+        tcp.translation() + offset,
+    )
+    .expect("rigid")
+}
+
+/// A grasp's score: the fraction of `trials` perturbed trials that hold. Deterministic for a
+/// seed; trials run in parallel.
+pub fn score(
+    gripper: &Gripper,
+    object: &GraspObject,
+    grasp: &Grasp,
+    trials: usize,
+    seed: u64,
+    config: &TrialConfig,
+) -> Result<f32> {
+    let tcp = grasp.pose()?;
+    let held: usize = (0..trials)
+        .into_par_iter()
+        .map(|t| {
+            let mut rng = Rng::stream(seed, t as u64);
+            let perturbed = perturb(
+                &tcp,
+                config.perturb_translation,
+                config.perturb_rotation,
+                &mut rng,
+            );
+            usize::from(run_trial(gripper, object, &perturbed, config).held)
+        })
+        .sum();
+    Ok(held as f32 / trials.max(1) as f32)
+}
+
+#[cfg(test)]
+mod tests;
