@@ -213,7 +213,7 @@ impl Gripper {
                 ));
             }
             let (lower, upper) = (j.limit.lower as f32, j.limit.upper as f32);
-            if !(upper > lower) {
+            if upper.partial_cmp(&lower) != Some(std::cmp::Ordering::Greater) {
                 return Err(Error::invalid(
                     format!("joint {name:?}.limit"),
                     format!("needs lower < upper, got {lower}..{upper}"),

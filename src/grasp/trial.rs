@@ -269,10 +269,9 @@ pub fn run_trial(
 
     let dt = config.dt;
     let record = |world: &World, outcome: &mut TrialOutcome| {
-        for k in 0..2 {
-            let q = joint_value(world, fingers[k]);
-            let (lo, hi) = outcome.finger_travel[k];
-            outcome.finger_travel[k] = (lo.min(q), hi.max(q));
+        for (travel, &j) in outcome.finger_travel.iter_mut().zip(&fingers) {
+            let q = joint_value(world, j);
+            *travel = (travel.0.min(q), travel.1.max(q));
         }
     };
     let state = |world: &World| TrialState {
