@@ -75,6 +75,72 @@ pub fn groundtruth(size: u32, spp: u32) -> Result<GroundTruthBench> {
     })
 }
 
+/// Figures of `bench physics`.
+#[derive(Clone, Debug, Serialize)]
+pub struct PhysicsBench {
+    pub workload: &'static str,
+    pub triangles: usize,
+    pub hulls: usize,
+    pub trials: usize,
+    /// Seconds for one 50-trial score (median of 3), all cores.
+    pub score_s: f64,
+    pub trial_ms: f64,
+    pub score: f32,
+    pub threads: usize,
+}
+
+/// One 50-trial score of a candidate grasp on a generated shoe (dataset shoe 0, seed 0).
+pub fn physics(trials: usize) -> Result<PhysicsBench> {
+    use crate::data::dataset::{centre_and_box, shoe_params};
+    use crate::data::shoes::{SHOE_CELL, Shoe};
+    use crate::grasp::candidates::{CandidateConfig, sample_candidates};
+    use crate::grasp::gripper::{Gripper, project_gripper_path};
+    use crate::grasp::trial::{GraspObject, TrialConfig, score};
+    use crate::mesh::bvh::Bvh;
+    use crate::physics::collider::{ConvexParts, DEFAULT_RESOLUTION};
+
+    let mut mesh = Shoe::new(shoe_params(0, 0)).mesh(SHOE_CELL);
+    centre_and_box(&mut mesh)?;
+    let parts = ConvexParts::decompose(&mesh, DEFAULT_RESOLUTION)?;
+    let object = GraspObject {
+        shape: parts.shape()?,
+    };
+    let gripper = Gripper::load(project_gripper_path(8))?;
+    let config = CandidateConfig {
+        count: 1,
+        ..CandidateConfig::default()
+    };
+    let candidate = *sample_candidates(
+        &gripper,
+        &mesh,
+        &Bvh::new(&mesh),
+        object.shape.as_ref(),
+        &config,
+        &mut Rng::new(0),
+    )
+    .first()
+    .ok_or_else(|| crate::Error::invalid("shoe", "no clear antipodal candidate"))?;
+    let trial = TrialConfig::default();
+    let mut times = Vec::new();
+    let mut s = 0.0;
+    for _ in 0..3 {
+        let start = Instant::now();
+        s = score(&gripper, &object, &candidate, trials, 1, &trial)?;
+        times.push(start.elapsed().as_secs_f64());
+    }
+    let score_s = median(times);
+    Ok(PhysicsBench {
+        workload: "physics",
+        triangles: mesh.triangles.len(),
+        hulls: parts.hulls.len(),
+        trials,
+        score_s,
+        trial_ms: 1e3 * score_s * rayon::current_num_threads() as f64 / trials as f64,
+        score: s,
+        threads: rayon::current_num_threads(),
+    })
+}
+
 /// Figures of `bench render`; field names match `reference_torch.py`.
 #[derive(Clone, Debug, Serialize)]
 pub struct RenderBench {

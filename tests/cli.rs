@@ -4,5 +4,6 @@
 mod cli {
     pub mod common;
     mod dataset;
+    mod grasps;
     mod render;
 }

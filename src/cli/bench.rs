@@ -12,6 +12,14 @@ pub enum BenchCommand {
     Render(RenderBenchArgs),
     /// Ground-truth ray tracing of a generated shoe (images per second).
     Groundtruth(GroundTruthBenchArgs),
+    /// One 50-trial grasp score on a generated shoe.
+    Physics(PhysicsBenchArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct PhysicsBenchArgs {
+    #[arg(long, default_value_t = 50)]
+    trials: usize,
 }
 
 #[derive(Args, Debug)]
@@ -39,6 +47,14 @@ pub struct RenderBenchArgs {
 pub fn run(command: BenchCommand) -> Result<()> {
     match command {
         BenchCommand::Render(args) => render(args),
+        BenchCommand::Physics(args) => {
+            let figures = bench::physics(args.trials)?;
+            println!(
+                "{}",
+                serde_json::to_string(&figures).expect("bench figures serialise")
+            );
+            Ok(())
+        }
         BenchCommand::Groundtruth(args) => {
             let figures = bench::groundtruth(args.size, args.spp)?;
             println!(

@@ -3,6 +3,7 @@
 mod bench;
 mod dataset;
 mod demo;
+mod grasps;
 mod progress;
 mod render;
 mod weights;
@@ -27,6 +28,9 @@ enum Command {
     /// Generate datasets (procedural shoes, imported meshes, falling scenes).
     #[command(subcommand)]
     Dataset(dataset::DatasetCommand),
+    /// Physics-scored grasps: annotate a dataset, verify grasps, show one.
+    #[command(subcommand)]
+    Grasps(grasps::GraspsCommand),
     /// Benchmarks; each prints one JSON line.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -39,6 +43,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Some(Command::Render(args)) => render::run(args),
         Some(Command::InitWeights(args)) => weights::run(args),
         Some(Command::Dataset(command)) => dataset::run(command),
+        Some(Command::Grasps(command)) => grasps::run(command),
         Some(Command::Bench(command)) => bench::run(command),
         Some(Command::Demo(args)) => demo::run(args),
         None => demo::run(demo::DemoArgs::default()),

@@ -100,7 +100,11 @@ pub fn object_dir(dataset: &Path, id: &str) -> PathBuf {
 
 /// Load an object's record and mesh.
 pub fn load_object(dataset: &Path, id: &str) -> Result<(ObjectRecord, TriMesh)> {
-    let dir = object_dir(dataset, id);
+    load_object_dir(&object_dir(dataset, id))
+}
+
+/// Load the record and mesh of an object folder (`objects/<id>`).
+pub fn load_object_dir(dir: &Path) -> Result<(ObjectRecord, TriMesh)> {
     let record: ObjectRecord = crate::io::load_json(dir.join("object.json"))?;
     let mesh = obj::load(dir.join(&record.mesh))?;
     Ok((record, mesh))

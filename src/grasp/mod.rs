@@ -5,7 +5,10 @@
 //! where `a` is the approach direction and `b` the closing axis (towards the gripper's left
 //! finger), both in the object's frame.
 
+pub mod annotate;
+pub mod candidates;
 pub mod gripper;
+pub mod picture;
 pub mod trial;
 
 use glam::{Mat3, Vec3};

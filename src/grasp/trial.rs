@@ -336,6 +336,13 @@ pub fn run_trial(
         drive(&mut world, speed);
         world.step();
         record(&world, &mut outcome);
+        // Once neither pad touches the object it can only fall: the trial has failed.
+        if step % 24 == 0
+            && !touching(&world, &finger_colliders[0], object_collider)
+            && !touching(&world, &finger_colliders[1], object_collider)
+        {
+            break;
+        }
     }
     outcome.end = Some(state(&world));
     outcome.held = touching(&world, &finger_colliders[0], object_collider)
@@ -390,6 +397,32 @@ pub fn score(
         })
         .sum();
     Ok(held as f32 / trials.max(1) as f32)
+}
+
+/// Score given grasps (object frame) on a ground-truth object: the verification API that the
+/// evaluation and the Bevy plugins reuse. Grasp `k` uses seed stream `k` of `seed`.
+pub fn verify(
+    gripper: &Gripper,
+    object: &GraspObject,
+    grasps: &[Grasp],
+    trials: usize,
+    seed: u64,
+    config: &TrialConfig,
+) -> Result<Vec<f32>> {
+    grasps
+        .iter()
+        .enumerate()
+        .map(|(k, g)| {
+            score(
+                gripper,
+                object,
+                g,
+                trials,
+                Rng::stream(seed, k as u64).next_u64(),
+                config,
+            )
+        })
+        .collect()
 }
 
 #[cfg(test)]

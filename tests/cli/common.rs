@@ -68,6 +68,21 @@ pub fn fails(output: Output) -> String {
     stderr
 }
 
+/// Assert a command-line usage error (clap's exit code 2, no panic) and return stderr.
+pub fn fails_usage(output: Output) -> String {
+    let stderr = String::from_utf8_lossy(&output.stderr).into_owned();
+    assert_eq!(
+        output.status.code(),
+        Some(2),
+        "expected a usage error; stderr: {stderr}"
+    );
+    assert!(
+        !stderr.contains("panicked") && stderr.starts_with("error: "),
+        "{stderr}"
+    );
+    stderr
+}
+
 /// Decode a PNG written by the binary.
 pub fn read_rgb(path: &Path) -> image::RgbImage {
     image::open(path).expect("a valid PNG").to_rgb8()

@@ -1,0 +1,245 @@
+//! `nerfgrasp grasps ...`: physics-scored grasp labels, verification, pictures.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use clap::{Args, Subcommand};
+use nerfgrasp::data::dataset::DatasetManifest;
+use nerfgrasp::grasp::annotate::{AnnotateJob, GraspFile, Shard, object_dir_grasp_object};
+use nerfgrasp::grasp::candidates::CandidateConfig;
+use nerfgrasp::grasp::gripper::{Gripper, project_gripper_path};
+use nerfgrasp::grasp::picture::{grasp_camera, render_state};
+use nerfgrasp::grasp::trial::{TrialConfig, run_trial, verify};
+use nerfgrasp::{Error, Result};
+
+use super::progress;
+
+#[derive(Subcommand, Debug)]
+pub enum GraspsCommand {
+    /// Label every object of a dataset with physics-scored grasps (`grasps.json`).
+    Annotate(AnnotateArgs),
+    /// Score given grasps on a ground-truth object.
+    Verify(VerifyArgs),
+    /// Picture of one grasp: the gripper closed on the object, and after lifting and shaking.
+    Show(ShowArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct GripperArgs {
+    /// Gripper URDF (default: the project's 8 cm parallel-jaw gripper).
+    #[arg(long)]
+    gripper: Option<PathBuf>,
+}
+
+impl GripperArgs {
+    fn path(&self) -> PathBuf {
+        self.gripper
+            .clone()
+            .unwrap_or_else(|| project_gripper_path(8))
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct AnnotateArgs {
+    #[arg(long, default_value = "datasets/shoes")]
+    dataset: PathBuf,
+    /// Perturbed trials per grasp (the paper's N).
+    #[arg(long, default_value_t = 50)]
+    trials: usize,
+    /// Candidates per object.
+    #[arg(long, default_value_t = 200)]
+    candidates: usize,
+    /// Label only objects i, i+n, i+2n, … (split a dataset over machines).
+    #[arg(long, default_value = "0/1")]
+    shard: Shard,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[command(flatten)]
+    gripper: GripperArgs,
+}
+
+#[derive(Args, Debug)]
+pub struct VerifyArgs {
+    /// Object folder (`<dataset>/objects/<id>`).
+    #[arg(long)]
+    object: PathBuf,
+    /// Grasps in the object's frame: a `grasps.json` or a JSON array of grasps.
+    #[arg(long)]
+    grasps: PathBuf,
+    #[arg(long, default_value_t = 50)]
+    trials: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Write the scored grasps here (JSON array); otherwise they are printed.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[command(flatten)]
+    gripper: GripperArgs,
+}
+
+#[derive(Args, Debug)]
+pub struct ShowArgs {
+    #[arg(long)]
+    object: PathBuf,
+    #[arg(long)]
+    grasps: PathBuf,
+    /// Which grasp (default: the best scored).
+    #[arg(long)]
+    index: Option<usize>,
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long, default_value_t = 256)]
+    size: u32,
+    #[command(flatten)]
+    gripper: GripperArgs,
+}
+
+pub fn run(command: GraspsCommand) -> Result<()> {
+    match command {
+        GraspsCommand::Annotate(args) => annotate(args),
+        GraspsCommand::Verify(args) => verify_command(args),
+        GraspsCommand::Show(args) => show(args),
+    }
+}
+
+fn annotate(args: AnnotateArgs) -> Result<()> {
+    let job = AnnotateJob {
+        gripper: args.gripper.path(),
+        trials: args.trials,
+        seed: args.seed,
+        candidates: CandidateConfig {
+            count: args.candidates,
+            ..CandidateConfig::default()
+        },
+        trial: TrialConfig::default(),
+        shard: args.shard,
+    };
+    let manifest = DatasetManifest::load(&args.dataset)?;
+    let mine = manifest.objects().len().div_ceil(args.shard.count);
+    let bar = progress::bar("grasps", (mine * args.candidates) as u64, "candidates");
+    let last = std::sync::Mutex::new((usize::MAX, 0usize));
+    job.run(&args.dataset, &|object, done, total| {
+        let mut last = last.lock().expect("progress lock");
+        if last.0 != object {
+            *last = (object, 0);
+        }
+        // Objects with fewer clear candidates than asked still count in full when they finish.
+        let step = if done == total {
+            args.candidates.saturating_sub(last.1)
+        } else {
+            done - last.1
+        };
+        bar.inc(step as u64);
+        last.1 = if done == total { args.candidates } else { done };
+        true
+    })?;
+    bar.finish_and_clear();
+    let mut all = Vec::new();
+    for id in manifest
+        .objects()
+        .iter()
+        .skip(args.shard.index)
+        .step_by(args.shard.count)
+    {
+        let file = GraspFile::load(args.dataset.join("objects").join(id).join("grasps.json"))?;
+        all.extend(file.grasps);
+    }
+    let histogram = GraspFile::histogram(&all);
+    println!(
+        "labelled {} grasps on {} objects; score histogram (0.0–1.0 in tenths): {histogram:?}",
+        all.len(),
+        mine
+    );
+    Ok(())
+}
+
+fn verify_command(args: VerifyArgs) -> Result<()> {
+    let gripper = Gripper::load(args.gripper.path())?;
+    let (_, object) = object_dir_grasp_object(&args.object)?;
+    let grasps = GraspFile::load_grasps(&args.grasps)?;
+    let scores = verify(
+        &gripper,
+        &object,
+        &grasps,
+        args.trials,
+        args.seed,
+        &TrialConfig::default(),
+    )?;
+    let scored: Vec<_> = grasps
+        .iter()
+        .zip(&scores)
+        .map(|(g, &score)| nerfgrasp::grasp::Grasp { score, ..*g })
+        .collect();
+    match &args.out {
+        Some(path) => {
+            nerfgrasp::io::save_json(path, &scored)?;
+            println!(
+                "wrote {} ({} grasps, mean score {:.3})",
+                path.display(),
+                scored.len(),
+                scores.iter().sum::<f32>() / scores.len().max(1) as f32
+            );
+        }
+        None => println!(
+            "{}",
+            serde_json::to_string_pretty(&scored).expect("grasps serialise")
+        ),
+    }
+    Ok(())
+}
+
+fn show(args: ShowArgs) -> Result<()> {
+    let gripper = Gripper::load(args.gripper.path())?;
+    let (mesh, object) = object_dir_grasp_object(&args.object)?;
+    let grasps = GraspFile::load_grasps(&args.grasps)?;
+    let index = match args.index {
+        Some(i) => i,
+        None => (0..grasps.len())
+            .max_by(|&a, &b| grasps[a].score.total_cmp(&grasps[b].score))
+            .unwrap_or(0),
+    };
+    let grasp = grasps.get(index).ok_or_else(|| {
+        Error::invalid(
+            "--index",
+            format!(
+                "grasp {index} requested but {} holds {}",
+                args.grasps.display(),
+                grasps.len()
+            ),
+        )
+    })?;
+    let outcome = run_trial(&gripper, &object, &grasp.pose()?, &TrialConfig::default());
+    let (Some(closed), Some(end)) = (outcome.closed, outcome.end) else {
+        return Err(Error::invalid(
+            "grasp",
+            format!("grasp {index}: the open gripper collides with the object"),
+        ));
+    };
+    let mesh = Arc::new(mesh);
+    let camera = grasp_camera(&gripper, &closed, args.size, 0.45)?;
+    let a = render_state(&gripper, mesh.clone(), &closed, &camera, 4)?;
+    let camera = grasp_camera(&gripper, &end, args.size, 0.45)?;
+    let b = render_state(&gripper, mesh, &end, &camera, 4)?;
+    let (w, h) = (args.size as usize, args.size as usize);
+    let mut pixels = vec![255u8; 2 * w * h * 3];
+    for (k, image) in [a, b].iter().enumerate() {
+        for y in 0..h {
+            for x in 0..w {
+                let p = image.rgba[y * w + x];
+                let dst = 3 * (y * 2 * w + k * w + x);
+                for c in 0..3 {
+                    pixels[dst + c] =
+                        ((p[c] * p[3] + (1.0 - p[3])).clamp(0.0, 1.0) * 255.0).round() as u8;
+                }
+            }
+        }
+    }
+    nerfgrasp::render::image::save_rgb8(&args.out, 2 * args.size, args.size, pixels)?;
+    println!(
+        "wrote {} (grasp {index}, labelled score {:.2}; this unperturbed trial {})",
+        args.out.display(),
+        grasp.score,
+        if outcome.held { "held" } else { "dropped" }
+    );
+    Ok(())
+}

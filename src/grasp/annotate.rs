@@ -1,0 +1,235 @@
+//! The annotation job: physics-scored grasp labels for every object of a dataset, written as
+//! `objects/<id>/grasps.json`. Objects can be split over machines with shards; within an
+//! object, scored candidates are checkpointed so a killed job resumes where it stopped.
+
+use std::path::{Path, PathBuf};
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::Grasp;
+use super::candidates::{CandidateConfig, sample_candidates};
+use super::gripper::Gripper;
+use super::trial::{GraspObject, TrialConfig, score};
+use crate::data::dataset::{DatasetManifest, load_object_dir, object_dir};
+use crate::error::{Error, Result};
+use crate::mesh::bvh::Bvh;
+use crate::physics::collider::{ConvexParts, DEFAULT_RESOLUTION};
+use crate::rng::Rng;
+
+/// Everything that determines an object's labels; stored in its files so that a resumed or
+/// repeated job with other settings is noticed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AnnotateSettings {
+    pub gripper: String,
+    pub trials: usize,
+    pub seed: u64,
+    pub candidates: CandidateConfig,
+    pub trial: TrialConfig,
+}
+
+/// `objects/<id>/grasps.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GraspFile {
+    pub object: String,
+    pub settings: AnnotateSettings,
+    pub grasps: Vec<Grasp>,
+}
+
+impl GraspFile {
+    pub fn load(path: impl AsRef<Path>) -> Result<Self> {
+        crate::io::load_json(path)
+    }
+
+    /// Grasps from a `grasps.json`, or from a file holding just a JSON array of grasps.
+    pub fn load_grasps(path: impl AsRef<Path>) -> Result<Vec<Grasp>> {
+        let path = path.as_ref();
+        let text = String::from_utf8_lossy(&crate::io::read(path)?).into_owned();
+        if text.trim_start().starts_with('[') {
+            crate::io::parse_json(path, &text)
+        } else {
+            Ok(crate::io::parse_json::<GraspFile>(path, &text)?.grasps)
+        }
+    }
+
+    /// Scores in ten bins `[0, 0.1), …, [0.9, 1.0]`.
+    pub fn histogram(grasps: &[Grasp]) -> [usize; 10] {
+        let mut bins = [0; 10];
+        for g in grasps {
+            bins[((g.score * 10.0) as usize).min(9)] += 1;
+        }
+        bins
+    }
+}
+
+/// A shard `i/n`: this machine labels the objects whose index is `i` modulo `n`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Shard {
+    pub index: usize,
+    pub count: usize,
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        let (i, n) = s.split_once('/').ok_or("expected i/n, e.g. 0/4")?;
+        let (index, count): (usize, usize) = (
+            i.trim().parse().map_err(|_| "i must be a number")?,
+            n.trim().parse().map_err(|_| "n must be a number")?,
+        );
+        if count == 0 || index >= count {
+            return Err(format!("need 0 ≤ i < n, got {index}/{count}"));
+        }
+        Ok(Shard { index, count })
+    }
+}
+
+/// The `grasps annotate` job.
+#[derive(Clone, Debug)]
+pub struct AnnotateJob {
+    pub gripper: PathBuf,
+    pub trials: usize,
+    pub seed: u64,
+    pub candidates: CandidateConfig,
+    pub trial: TrialConfig,
+    pub shard: Shard,
+}
+
+/// A physics object for an object of a dataset: its decomposition collider (cached in its folder).
+pub fn dataset_grasp_object(
+    dataset: &Path,
+    id: &str,
+) -> Result<(crate::mesh::TriMesh, GraspObject)> {
+    object_dir_grasp_object(&object_dir(dataset, id))
+}
+
+/// The same for an object folder (`objects/<id>`).
+pub fn object_dir_grasp_object(dir: &Path) -> Result<(crate::mesh::TriMesh, GraspObject)> {
+    let (_, mesh) = load_object_dir(dir)?;
+    let parts = ConvexParts::cached(dir, &mesh, DEFAULT_RESOLUTION)?;
+    Ok((
+        mesh,
+        GraspObject {
+            shape: parts.shape()?,
+        },
+    ))
+}
+
+/// Candidates scored in one parallel batch between checkpoints.
+const BATCH: usize = 8;
+
+#[derive(Serialize, Deserialize)]
+struct Partial {
+    settings: AnnotateSettings,
+    scored: Vec<Grasp>,
+}
+
+impl AnnotateJob {
+    pub fn settings(&self, gripper: &Gripper) -> AnnotateSettings {
+        AnnotateSettings {
+            gripper: gripper.name.clone(),
+            trials: self.trials,
+            seed: self.seed,
+            candidates: self.candidates,
+            trial: self.trial,
+        }
+    }
+
+    /// Label this shard's objects; `on_grasp(object_index, scored_so_far, total)` is called after
+    /// every batch and may return `false` to stop (the job resumes later). Returns whether the
+    /// shard is complete.
+    pub fn run(
+        &self,
+        dataset: &Path,
+        on_grasp: &(dyn Fn(usize, usize, usize) -> bool + Sync),
+    ) -> Result<bool> {
+        if self.trials == 0 {
+            return Err(Error::invalid("--trials", "must be at least 1"));
+        }
+        let gripper = Gripper::load(&self.gripper)?;
+        let settings = self.settings(&gripper);
+        let manifest = DatasetManifest::load(dataset)?;
+        for (i, id) in manifest.objects().iter().enumerate() {
+            if i % self.shard.count != self.shard.index {
+                continue;
+            }
+            let dir = object_dir(dataset, id);
+            let final_path = dir.join("grasps.json");
+            if final_path.exists() {
+                let existing = GraspFile::load(&final_path)?;
+                if existing.settings == settings {
+                    continue;
+                }
+                return Err(Error::invalid(
+                    "grasps.json",
+                    format!(
+                        "{} was labelled with other settings; delete it to relabel",
+                        final_path.display()
+                    ),
+                ));
+            }
+            let (mesh, object) = dataset_grasp_object(dataset, id)?;
+            let bvh = Bvh::new(&mesh);
+            let mut rng = Rng::stream(self.seed ^ 0x6A5F, i as u64);
+            let candidates = sample_candidates(
+                &gripper,
+                &mesh,
+                &bvh,
+                object.shape.as_ref(),
+                &self.candidates,
+                &mut rng,
+            );
+            let partial_path = dir.join("grasps.partial.json");
+            let mut scored: Vec<Grasp> = match crate::io::load_json::<Partial>(&partial_path) {
+                Ok(p) if p.settings == settings && p.scored.len() <= candidates.len() => p.scored,
+                _ => Vec::new(),
+            };
+            while scored.len() < candidates.len() {
+                let start = scored.len();
+                let end = (start + BATCH).min(candidates.len());
+                let batch: Vec<Grasp> = (start..end)
+                    .into_par_iter()
+                    .map(|k| {
+                        let seed = Rng::stream(self.seed, ((i as u64) << 32) | k as u64).next_u64();
+                        let s = score(
+                            &gripper,
+                            &object,
+                            &candidates[k],
+                            self.trials,
+                            seed,
+                            &self.trial,
+                        )?;
+                        Ok(Grasp {
+                            score: s,
+                            ..candidates[k]
+                        })
+                    })
+                    .collect::<Result<_>>()?;
+                scored.extend(batch);
+                crate::io::save_json(
+                    &partial_path,
+                    &Partial {
+                        settings: settings.clone(),
+                        scored: scored.clone(),
+                    },
+                )?;
+                if !on_grasp(i, scored.len(), candidates.len()) {
+                    return Ok(false);
+                }
+            }
+            crate::io::save_json(
+                &final_path,
+                &GraspFile {
+                    object: id.clone(),
+                    settings: settings.clone(),
+                    grasps: scored,
+                },
+            )?;
+            let _ = std::fs::remove_file(&partial_path);
+        }
+        Ok(true)
+    }
+}
+
+#[cfg(test)]
+mod tests;

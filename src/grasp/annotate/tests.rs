@@ -1,0 +1,114 @@
+//! The annotation job on a tiny generated dataset.
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use super::*;
+use crate::data::dataset::ShoesJob;
+use crate::data::views::ViewConfig;
+use crate::grasp::gripper::project_gripper_path;
+
+fn temp(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("nerfgrasp-annotate-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn tiny_dataset(dir: &Path) {
+    let job = ShoesJob {
+        objects: 2,
+        test: 1,
+        seed: 3,
+        views: ViewConfig {
+            views: 1,
+            width: 8,
+            height: 8,
+            spp: 1,
+            ..ViewConfig::default()
+        },
+        cell: 0.008,
+    };
+    assert!(job.run(dir, &|_, _| true).unwrap());
+}
+
+fn job(shard: Shard) -> AnnotateJob {
+    AnnotateJob {
+        gripper: project_gripper_path(8),
+        trials: 3,
+        seed: 1,
+        candidates: CandidateConfig {
+            count: 10,
+            ..CandidateConfig::default()
+        },
+        trial: TrialConfig::default(),
+        shard,
+    }
+}
+
+#[test]
+fn labels_every_object_and_resumes_after_a_kill() {
+    let whole = temp("whole");
+    tiny_dataset(&whole);
+    assert!(
+        job(Shard { index: 0, count: 1 })
+            .run(&whole, &|_, _, _| true)
+            .unwrap()
+    );
+    let manifest = DatasetManifest::load(&whole).unwrap();
+    for id in manifest.objects() {
+        let file = GraspFile::load(object_dir(&whole, &id).join("grasps.json")).unwrap();
+        // Coarse test meshes leave fewer clear antipodal pairs than asked for; never more.
+        assert!(
+            !file.grasps.is_empty() && file.grasps.len() <= 10,
+            "{} grasps",
+            file.grasps.len()
+        );
+        assert!(file.grasps.iter().all(|g| (0.0..=1.0).contains(&g.score)));
+        assert!(!object_dir(&whole, &id).join("grasps.partial.json").exists());
+    }
+
+    // Killed after the first batch, then resumed: the same labels.
+    let resumed = temp("resumed");
+    tiny_dataset(&resumed);
+    let calls = AtomicUsize::new(0);
+    let done = job(Shard { index: 0, count: 1 })
+        .run(&resumed, &|_, _, _| {
+            calls.fetch_add(1, Ordering::SeqCst) == 0 && false
+        })
+        .unwrap();
+    assert!(!done);
+    let first = &manifest.objects()[0];
+    assert!(
+        object_dir(&resumed, first)
+            .join("grasps.partial.json")
+            .exists()
+    );
+    assert!(
+        job(Shard { index: 0, count: 1 })
+            .run(&resumed, &|_, _, _| true)
+            .unwrap()
+    );
+    for id in manifest.objects() {
+        let a = GraspFile::load(object_dir(&whole, &id).join("grasps.json")).unwrap();
+        let b = GraspFile::load(object_dir(&resumed, &id).join("grasps.json")).unwrap();
+        assert_eq!(a, b, "{id}");
+    }
+    std::fs::remove_dir_all(&whole).unwrap();
+    std::fs::remove_dir_all(&resumed).unwrap();
+}
+
+#[test]
+fn shards_split_the_objects() {
+    let dir = temp("shards");
+    tiny_dataset(&dir);
+    assert!(
+        job(Shard { index: 1, count: 2 })
+            .run(&dir, &|_, _, _| true)
+            .unwrap()
+    );
+    let ids = DatasetManifest::load(&dir).unwrap().objects();
+    assert!(!object_dir(&dir, &ids[0]).join("grasps.json").exists());
+    assert!(object_dir(&dir, &ids[1]).join("grasps.json").exists());
+    assert_eq!("1/2".parse::<Shard>(), Ok(Shard { index: 1, count: 2 }));
+    assert!("2/2".parse::<Shard>().is_err() && "x".parse::<Shard>().is_err());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
