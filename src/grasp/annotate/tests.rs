@@ -72,10 +72,12 @@ fn labels_every_object_and_resumes_after_a_kill() {
     let calls = AtomicUsize::new(0);
     let done = job(Shard { index: 0, count: 1 })
         .run(&resumed, &|_, _, _| {
-            calls.fetch_add(1, Ordering::SeqCst) == 0 && false
+            calls.fetch_add(1, Ordering::SeqCst);
+            false
         })
         .unwrap();
     assert!(!done);
+    assert_eq!(calls.into_inner(), 1, "stopped after the first batch");
     let first = &manifest.objects()[0];
     assert!(
         object_dir(&resumed, first)
