@@ -107,6 +107,48 @@ impl Decoders {
         }
     }
 
+    /// Gradients of every parameter from a backward pass, laid out like [`DecoderParams`]
+    /// (zero where a parameter took no part).
+    pub fn param_grads(
+        &self,
+        grads: &burn::tensor::Gradients,
+        config: FieldConfig,
+    ) -> DecoderParams {
+        let grad = |l: &Linear| -> DenseParams {
+            let [inputs, outputs] = l.weight.val().dims();
+            let read = |t: Option<Tensor<1>>, n: usize| -> Vec<f32> {
+                t.map_or_else(
+                    || vec![0.0; n],
+                    |t| {
+                        t.cast(DType::F32)
+                            .into_data()
+                            .try_into_vec::<f32>()
+                            .expect("f32 after cast")
+                    },
+                )
+            };
+            DenseParams {
+                inputs,
+                outputs,
+                weight: read(
+                    l.weight
+                        .val()
+                        .grad(grads)
+                        .map(|g| g.reshape([inputs * outputs])),
+                    inputs * outputs,
+                ),
+                bias: read(l.bias.as_ref().and_then(|b| b.val().grad(grads)), outputs),
+            }
+        };
+        DecoderParams {
+            config,
+            backbone: [grad(&self.backbone0), grad(&self.backbone1)],
+            density: grad(&self.density),
+            color: [grad(&self.color0), grad(&self.color1)],
+            grasp: [grad(&self.grasp0), grad(&self.grasp1), grad(&self.grasp2)],
+        }
+    }
+
     /// The shared backbone: `[N, P]` encoded positions and `[N, D]` latents to `[N, H]`.
     pub fn backbone(&self, encoded_position: Tensor<2>, latent: Tensor<2>) -> Tensor<2> {
         let x = Tensor::cat(vec![encoded_position, latent], 1);

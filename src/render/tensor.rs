@@ -8,8 +8,11 @@ use burn::prelude::*;
 use burn::tensor::Int;
 
 use super::sample_frames;
+use glam::Vec3;
+
 use crate::camera::Rays;
 use crate::field::FieldConfig;
+use crate::field::cpu::backward::TrainRays;
 use crate::field::decoder::Decoders;
 use crate::field::encoding::{encode_all, encoded_len};
 use crate::raymarch::{Placement, raymarch};
@@ -30,6 +33,9 @@ pub struct SampledRays {
     /// `[R·S]` depths and stratum widths.
     pub t: Vec<f32>,
     pub delta: Vec<f32>,
+    /// `[R·S]` positions and view directions in each sample's object frame.
+    pub position: Vec<Vec3>,
+    pub direction: Vec<Vec3>,
     position_features: usize,
     direction_features: usize,
 }
@@ -55,6 +61,8 @@ impl SampledRays {
             volume: samples.volume,
             t: samples.t,
             delta: samples.delta,
+            position: positions,
+            direction: directions,
             position_features: encoded_len(config.position_frequencies),
             direction_features: encoded_len(config.direction_frequencies),
         }
@@ -66,6 +74,24 @@ impl SampledRays {
 
     pub fn num_samples(&self) -> usize {
         self.volume.len()
+    }
+
+    /// The same samples for the CPU training kernel, with a target and background per ray.
+    pub fn train_rays<'a>(
+        &'a self,
+        target: &'a [[f32; 3]],
+        background: &'a [[f32; 3]],
+    ) -> TrainRays<'a> {
+        TrainRays {
+            samples_per_ray: self.samples_per_ray,
+            volume: &self.volume,
+            position: &self.position,
+            direction: &self.direction,
+            t: &self.t,
+            delta: &self.delta,
+            target,
+            background,
+        }
     }
 }
 
@@ -86,6 +112,21 @@ pub fn render(
     latents: Tensor<2>,
     sampled: &SampledRays,
     background: [f32; 3],
+) -> RenderedRays {
+    render_over(
+        decoders,
+        latents,
+        sampled,
+        &vec![background; sampled.num_rays()],
+    )
+}
+
+/// [`render`] with a background colour per sampled ray.
+pub fn render_over(
+    decoders: &Decoders,
+    latents: Tensor<2>,
+    sampled: &SampledRays,
+    backgrounds: &[[f32; 3]],
 ) -> RenderedRays {
     let device = latents.device();
     let dtype = latents.dtype();
@@ -128,7 +169,10 @@ pub fn render(
         .sum_dim(1)
         .reshape([r, 3]);
     let background = Tensor::<2>::from_data(
-        TensorData::new(background.to_vec(), [1, 3]),
+        TensorData::new(
+            backgrounds.iter().flatten().copied().collect::<Vec<f32>>(),
+            [r, 3],
+        ),
         (&device, dtype),
     );
     let rgb = color + (-opacity.clone() + 1.0) * background;
