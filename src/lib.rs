@@ -34,6 +34,7 @@ pub mod raytrace;
 pub mod render;
 pub mod rng;
 pub mod scene;
+pub mod tensorfile;
 pub mod train;
 
 pub use error::{Error, Result};

@@ -184,6 +184,33 @@ impl DecoderParams {
         [b0, b1, density, c0, c1, g0, g1, g2]
     }
 
+    /// Every parameter in layer order (each layer's weight, then its bias).
+    pub fn flatten(&self) -> Vec<f32> {
+        self.layers()
+            .iter()
+            .flat_map(|(_, l)| l.weight.iter().chain(&l.bias).copied())
+            .collect()
+    }
+
+    /// Overwrite every parameter from a [`DecoderParams::flatten`]ed vector.
+    pub fn unflatten(&mut self, values: &[f32]) {
+        let mut offset = 0;
+        for layer in self.layers_mut() {
+            let (w, b) = (layer.weight.len(), layer.bias.len());
+            layer.weight.copy_from_slice(&values[offset..offset + w]);
+            layer
+                .bias
+                .copy_from_slice(&values[offset + w..offset + w + b]);
+            offset += w + b;
+        }
+        assert_eq!(offset, values.len(), "parameter count");
+    }
+
+    /// Total number of parameters.
+    pub fn num_params(&self) -> usize {
+        self.layers().iter().map(|(_, l)| l.num_params()).sum()
+    }
+
     /// Parameters of the radiance decoder Ψ (backbone, density and colour heads).
     pub fn radiance_params(&self) -> usize {
         self.layers()[..5].iter().map(|(_, l)| l.num_params()).sum()

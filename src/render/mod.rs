@@ -54,6 +54,36 @@ pub fn sample_frames(
     (positions, directions)
 }
 
+/// Samples of the rays that hit something, placed in their volumes' frames.
+#[derive(Clone, Debug, Default)]
+pub struct PlacedSamples {
+    /// Indices of the input rays that hit a volume, in order.
+    pub rays: Vec<usize>,
+    pub samples: RaySamples,
+    pub positions: Vec<Vec3>,
+    pub directions: Vec<Vec3>,
+}
+
+/// Trace, prune and march `rays` against `volumes`, then move every sample into its volume's
+/// frame: everything between camera rays and a field query.
+pub fn place_samples(
+    rays: &Rays,
+    volumes: &[PlacedVolume],
+    samples_per_ray: usize,
+    placement: &mut Placement,
+) -> PlacedSamples {
+    let hits = ray_volume_intersect(rays, volumes);
+    let kept = hits.hit_rays();
+    let samples = raymarch(&hits.select_rays(&kept), samples_per_ray, placement);
+    let (positions, directions) = sample_frames(&rays.select(&kept), &samples, volumes);
+    PlacedSamples {
+        rays: kept,
+        samples,
+        positions,
+        directions,
+    }
+}
+
 /// Render a batch of rays sequentially: trace, prune, march, query, integrate.
 pub fn render_rays_serial(
     volumes: &[PlacedVolume],
@@ -66,22 +96,15 @@ pub fn render_rays_serial(
     if volumes.is_empty() || samples_per_ray == 0 {
         return out;
     }
-    let hits = ray_volume_intersect(rays, volumes);
-    let kept = hits.hit_rays();
-    if kept.is_empty() {
+    let placed = place_samples(rays, volumes, samples_per_ray, &mut Placement::Midpoint);
+    if placed.rays.is_empty() {
         return out;
     }
-    let kept_rays = rays.select(&kept);
-    let samples = raymarch(
-        &hits.select_rays(&kept),
-        samples_per_ray,
-        &mut Placement::Midpoint,
-    );
-    let (positions, directions) = sample_frames(&kept_rays, &samples, volumes);
+    let (kept, samples) = (&placed.rays, &placed.samples);
     let query = FieldQuery {
         volume: &samples.volume,
-        position: &positions,
-        direction: &directions,
+        position: &placed.positions,
+        direction: &placed.directions,
     };
     let mut sigma = vec![0.0; query.len()];
     let mut rgb = vec![[0.0; 3]; query.len()];

@@ -7,7 +7,7 @@
 use burn::prelude::*;
 use burn::tensor::Int;
 
-use super::sample_frames;
+use super::place_samples;
 use glam::Vec3;
 
 use crate::camera::Rays;
@@ -15,8 +15,8 @@ use crate::field::FieldConfig;
 use crate::field::cpu::backward::TrainRays;
 use crate::field::decoder::Decoders;
 use crate::field::encoding::{encode_all, encoded_len};
-use crate::raymarch::{Placement, raymarch};
-use crate::raytrace::{PlacedVolume, ray_volume_intersect};
+use crate::raymarch::Placement;
+use crate::raytrace::PlacedVolume;
 
 /// The samples of the rays that hit something, encoded and ready for the decoder.
 #[derive(Clone, Debug, Default)]
@@ -49,10 +49,13 @@ impl SampledRays {
         placement: &mut Placement,
         config: &FieldConfig,
     ) -> Self {
-        let hits = ray_volume_intersect(rays, volumes);
-        let kept = hits.hit_rays();
-        let samples = raymarch(&hits.select_rays(&kept), samples_per_ray, placement);
-        let (positions, directions) = sample_frames(&rays.select(&kept), &samples, volumes);
+        let placed = place_samples(rays, volumes, samples_per_ray, placement);
+        let (kept, samples, positions, directions) = (
+            placed.rays,
+            placed.samples,
+            placed.positions,
+            placed.directions,
+        );
         SampledRays {
             rays: kept,
             samples_per_ray,

@@ -1,0 +1,302 @@
+//! What training and fitting consume: target images, the pixels of a view whose rays cross the
+//! objects' volumes, and batches of rays with their samples placed.
+
+use std::collections::{HashMap, VecDeque};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use glam::Vec3;
+
+use crate::camera::{Camera, Frame, Rays, Transforms};
+use crate::data::dataset::{ObjectRecord, object_dir};
+use crate::error::{Error, Result};
+use crate::field::cpu::backward::TrainRays;
+use crate::grasp::Grasp;
+use crate::grasp::annotate::GraspFile;
+use crate::raymarch::Placement;
+use crate::raytrace::PlacedVolume;
+use crate::render::place_samples;
+use crate::rng::Rng;
+
+/// An RGBA image, 8 bits per channel, row-major.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TargetImage {
+    pub width: u32,
+    pub height: u32,
+    pub rgba: Vec<[u8; 4]>,
+}
+
+impl TargetImage {
+    /// Load a PNG (RGB images count as fully opaque).
+    pub fn load(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let image = image::open(path)
+            .map_err(|e| Error::Image {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            })?
+            .to_rgba8();
+        Ok(TargetImage {
+            width: image.width(),
+            height: image.height(),
+            rgba: image.pixels().map(|p| p.0).collect(),
+        })
+    }
+
+    /// Refuse an image whose size is not the camera's.
+    pub fn check_camera(&self, camera: &Camera, path: &Path) -> Result<()> {
+        let k = camera.intrinsics;
+        if (self.width, self.height) != (k.width, k.height) {
+            return Err(Error::Image {
+                path: path.to_path_buf(),
+                message: format!(
+                    "image is {}×{} but its camera is {}×{}",
+                    self.width, self.height, k.width, k.height
+                ),
+            });
+        }
+        Ok(())
+    }
+
+    /// Colour of pixel `i` composited over `background`.
+    pub fn over(&self, i: usize, background: [f32; 3]) -> [f32; 3] {
+        let p = self.rgba[i];
+        let a = p[3] as f32 / 255.0;
+        std::array::from_fn(|k| p[k] as f32 / 255.0 * a + background[k] * (1.0 - a))
+    }
+}
+
+/// The rectangle of pixels that can see `volumes` (their box corners projected), or the
+/// whole image when a corner is behind the camera.
+pub fn pixel_rectangle(camera: &Camera, volumes: &[PlacedVolume]) -> (u32, u32, u32, u32) {
+    let k = camera.intrinsics;
+    let to_camera = camera.camera_to_world.inverse();
+    let (mut x0, mut y0, mut x1, mut y1) = (
+        f32::INFINITY,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        f32::NEG_INFINITY,
+    );
+    for v in volumes {
+        let h = v.volume.bounding_half_extents();
+        let to_world = v.world_to_object.inverse();
+        for c in 0..8 {
+            let corner = Vec3::new(
+                if c & 1 == 0 { -h.x } else { h.x },
+                if c & 2 == 0 { -h.y } else { h.y },
+                if c & 4 == 0 { -h.z } else { h.z },
+            );
+            let p = to_camera.transform_point(to_world.transform_point(corner));
+            if p.z >= -1e-4 {
+                return (0, 0, k.width, k.height);
+            }
+            let (x, y) = (k.fx * p.x / -p.z + k.cx, -k.fy * p.y / -p.z + k.cy);
+            x0 = x0.min(x);
+            y0 = y0.min(y);
+            x1 = x1.max(x);
+            y1 = y1.max(y);
+        }
+    }
+    let clamp = |v: f32, hi: u32| (v.max(0.0) as u32).min(hi);
+    (
+        clamp(x0.floor(), k.width),
+        clamp(y0.floor(), k.height),
+        clamp(x1.ceil() + 1.0, k.width),
+        clamp(y1.ceil() + 1.0, k.height),
+    )
+}
+
+/// Pixels (row-major indices) whose rays hit any of `volumes`.
+pub fn pixels_hitting(camera: &Camera, volumes: &[PlacedVolume]) -> Vec<usize> {
+    let (x0, y0, x1, y1) = pixel_rectangle(camera, volumes);
+    let w = camera.intrinsics.width as usize;
+    let mut out = Vec::new();
+    for y in y0..y1 {
+        for x in x0..x1 {
+            let (o, d) = camera.pixel_ray(x, y);
+            if volumes.iter().any(|v| v.intersect(o, d).is_some()) {
+                out.push(y as usize * w + x as usize);
+            }
+        }
+    }
+    out
+}
+
+/// A batch of rays with samples placed in their objects' frames, and a target and background
+/// colour per ray; `volume` holds latent indices.
+#[derive(Clone, Debug, Default)]
+pub struct RayBatch {
+    pub samples_per_ray: usize,
+    pub volume: Vec<u32>,
+    pub position: Vec<Vec3>,
+    pub direction: Vec<Vec3>,
+    pub t: Vec<f32>,
+    pub delta: Vec<f32>,
+    pub target: Vec<[f32; 3]>,
+    pub background: Vec<[f32; 3]>,
+}
+
+impl RayBatch {
+    pub fn new(samples_per_ray: usize) -> Self {
+        RayBatch {
+            samples_per_ray,
+            ..Default::default()
+        }
+    }
+
+    pub fn num_rays(&self) -> usize {
+        self.target.len()
+    }
+
+    /// Add `rays` against `volumes` (volume `i` uses latent `latent_of[i]`); rays that miss
+    /// every volume are dropped with their targets.
+    pub fn push(
+        &mut self,
+        rays: &Rays,
+        targets: &[[f32; 3]],
+        backgrounds: &[[f32; 3]],
+        volumes: &[PlacedVolume],
+        latent_of: &[u32],
+        placement: &mut Placement,
+    ) {
+        let placed = place_samples(rays, volumes, self.samples_per_ray, placement);
+        self.volume
+            .extend(placed.samples.volume.iter().map(|&v| latent_of[v as usize]));
+        self.position.extend(placed.positions);
+        self.direction.extend(placed.directions);
+        self.t.extend(placed.samples.t);
+        self.delta.extend(placed.samples.delta);
+        self.target.extend(placed.rays.iter().map(|&r| targets[r]));
+        self.background
+            .extend(placed.rays.iter().map(|&r| backgrounds[r]));
+    }
+
+    pub fn train_rays(&self) -> TrainRays<'_> {
+        TrainRays {
+            samples_per_ray: self.samples_per_ray,
+            volume: &self.volume,
+            position: &self.position,
+            direction: &self.direction,
+            t: &self.t,
+            delta: &self.delta,
+            target: &self.target,
+            background: &self.background,
+        }
+    }
+}
+
+/// A training object of a dataset: its views and grasp labels.
+#[derive(Clone, Debug)]
+pub struct TrainObject {
+    pub id: String,
+    pub dir: PathBuf,
+    pub record: ObjectRecord,
+    pub frames: Vec<Frame>,
+    pub grasps: Vec<Grasp>,
+}
+
+impl TrainObject {
+    /// Load an object's views, and its grasp labels when `grasps` is set (then they must exist).
+    pub fn load(dataset: &Path, id: &str, grasps: bool) -> Result<Self> {
+        let dir = object_dir(dataset, id);
+        let record: ObjectRecord = crate::io::load_json(dir.join("object.json"))?;
+        let frames = Transforms::load(dir.join("transforms.json"))?.frames;
+        let grasps = if grasps {
+            let path = dir.join("grasps.json");
+            if !path.exists() {
+                return Err(Error::invalid(
+                    "grasps.json",
+                    format!(
+                        "{} is missing: label the dataset first (`nerfgrasp grasps annotate`), or train without grasps",
+                        path.display()
+                    ),
+                ));
+            }
+            GraspFile::load(&path)?.grasps
+        } else {
+            Vec::new()
+        };
+        Ok(TrainObject {
+            id: id.to_string(),
+            dir,
+            record,
+            frames,
+            grasps,
+        })
+    }
+
+    /// The object's volume at the origin (the dataset's views are in its frame).
+    pub fn placed(&self) -> PlacedVolume {
+        PlacedVolume::new(crate::pose::Pose::IDENTITY, self.record.volume)
+    }
+}
+
+/// A decoded view and the pixels that see its object.
+pub struct CachedView {
+    pub image: TargetImage,
+    pub pixels: Vec<usize>,
+}
+
+/// Decoded views, most recently used kept.
+pub struct ViewCache {
+    capacity: usize,
+    map: HashMap<(usize, usize), Arc<CachedView>>,
+    order: VecDeque<(usize, usize)>,
+}
+
+impl ViewCache {
+    pub fn new(capacity: usize) -> Self {
+        ViewCache {
+            capacity,
+            map: HashMap::new(),
+            order: VecDeque::new(),
+        }
+    }
+
+    /// View `view` of object `object`, loaded and checked against its camera if not cached.
+    pub fn get(
+        &mut self,
+        objects: &[TrainObject],
+        object: usize,
+        view: usize,
+    ) -> Result<Arc<CachedView>> {
+        if let Some(v) = self.map.get(&(object, view)) {
+            return Ok(v.clone());
+        }
+        let o = &objects[object];
+        let frame = &o.frames[view];
+        let path = Transforms::image_path(&o.dir, &frame.file_path);
+        let image = TargetImage::load(&path)?;
+        image.check_camera(&frame.camera, &path)?;
+        let pixels = pixels_hitting(&frame.camera, &[o.placed()]);
+        let cached = Arc::new(CachedView { image, pixels });
+        if self.map.len() >= self.capacity
+            && let Some(old) = self.order.pop_front()
+        {
+            self.map.remove(&old);
+        }
+        self.map.insert((object, view), cached.clone());
+        self.order.push_back((object, view));
+        Ok(cached)
+    }
+}
+
+/// `count` pixels drawn with replacement from `pixels`, with their rays and target colours over
+/// `background`.
+pub fn sample_pixels(
+    camera: &Camera,
+    view: &CachedView,
+    count: usize,
+    background: [f32; 3],
+    rng: &mut Rng,
+) -> (Rays, Vec<[f32; 3]>) {
+    let chosen: Vec<usize> = (0..count)
+        .map(|_| view.pixels[rng.below(view.pixels.len())])
+        .collect();
+    let rays = camera.rays_for_pixels(chosen.iter().copied());
+    let targets = chosen
+        .iter()
+        .map(|&i| view.image.over(i, background))
+        .collect();
+    (rays, targets)
+}

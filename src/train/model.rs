@@ -1,0 +1,116 @@
+//! A trained model on disk: a folder with `decoders.safetensors` (the weights file),
+//! `latents.safetensors` (one code per training object, ids in the metadata) and `model.json`
+//! (how it was made).
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::field::{DecoderParams, FieldConfig, weights};
+use crate::tensorfile::TensorFile;
+
+const LATENTS_FORMAT: &str = "nerfgrasp-latents";
+const LATENTS_VERSION: &str = "1";
+
+/// One latent code per object, `ids.len() × dim`, row-major.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LatentTable {
+    pub ids: Vec<String>,
+    pub dim: usize,
+    pub codes: Vec<f32>,
+}
+
+impl LatentTable {
+    pub fn get(&self, id: &str) -> Option<&[f32]> {
+        let i = self.ids.iter().position(|x| x == id)?;
+        Some(&self.codes[i * self.dim..(i + 1) * self.dim])
+    }
+
+    /// The mean code: the no-fit baseline and the starting point of latent fits.
+    pub fn mean(&self) -> Vec<f32> {
+        let n = self.ids.len().max(1) as f32;
+        (0..self.dim)
+            .map(|k| self.codes.iter().skip(k).step_by(self.dim).sum::<f32>() / n)
+            .collect()
+    }
+
+    pub fn to_tensor_file(&self) -> TensorFile {
+        let mut file = TensorFile::new(LATENTS_FORMAT, LATENTS_VERSION);
+        file.metadata.insert(
+            "ids".into(),
+            serde_json::to_string(&self.ids).expect("ids serialise"),
+        );
+        file.insert(
+            "latents",
+            vec![self.ids.len(), self.dim],
+            self.codes.clone(),
+        );
+        file
+    }
+
+    pub fn from_tensor_file(file: &TensorFile, dim: usize) -> std::result::Result<Self, String> {
+        let ids: Vec<String> = serde_json::from_str(file.meta("ids")?)
+            .map_err(|e| format!("__metadata__.ids: {e}"))?;
+        let codes = file.tensor("latents", &[ids.len(), dim])?.to_vec();
+        Ok(LatentTable { ids, dim, codes })
+    }
+}
+
+/// How a model was made, for people and for resuming.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ModelRecord {
+    pub dataset: String,
+    pub steps: usize,
+    pub seed: u64,
+    /// The command line that made it.
+    pub command: String,
+    pub final_loss: f64,
+    pub final_psnr: f64,
+    pub training_seconds: f64,
+}
+
+/// Decoders plus the latent table of their training objects.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Model {
+    pub params: DecoderParams,
+    pub latents: LatentTable,
+}
+
+impl Model {
+    pub fn config(&self) -> &FieldConfig {
+        &self.params.config
+    }
+
+    /// Load a model folder; with `expected`, refuse one made for another decoder config.
+    pub fn load(dir: impl AsRef<Path>, expected: Option<&FieldConfig>) -> Result<Self> {
+        let dir = dir.as_ref();
+        if !dir.is_dir() {
+            return Err(Error::io(
+                dir,
+                std::io::Error::new(std::io::ErrorKind::NotFound, "model folder not found"),
+            ));
+        }
+        let params = weights::load(dir.join("decoders.safetensors"), expected)?;
+        let path = dir.join("latents.safetensors");
+        let file = TensorFile::load(&path, LATENTS_FORMAT, LATENTS_VERSION)?;
+        let latents =
+            LatentTable::from_tensor_file(&file, params.config.latent_dim).map_err(|message| {
+                Error::Weights {
+                    path: path.clone(),
+                    message,
+                }
+            })?;
+        Ok(Model { params, latents })
+    }
+
+    /// Write the model files (atomically each) and its record.
+    pub fn save(&self, dir: impl AsRef<Path>, record: &ModelRecord) -> Result<()> {
+        let dir = dir.as_ref();
+        weights::save(dir.join("decoders.safetensors"), &self.params)?;
+        self.latents
+            .to_tensor_file()
+            .save(dir.join("latents.safetensors"))?;
+        crate::io::save_json(dir.join("model.json"), record)
+    }
+}

@@ -1,0 +1,504 @@
+//! Pre-training (the auto-decoder): one latent per training object and both decoders, trained
+//! jointly on `L = L_rgb + L_gscore + L_grot` with RMSprop. Batches draw rays from random views
+//! of random objects and grasp labels of the same objects. Every step's batch is a function of
+//! the seed and the step alone, so a resumed run retraces an uninterrupted one. Checkpoints are
+//! written atomically; a JSONL log records the losses.
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use glam::{Mat3, Vec3};
+use serde::{Deserialize, Serialize};
+
+use super::data::{RayBatch, TrainObject, ViewCache, sample_pixels};
+use super::model::{LatentTable, Model, ModelRecord};
+use super::optim::RmsProp;
+use crate::data::dataset::DatasetManifest;
+use crate::error::{Error, Result};
+use crate::field::cpu::CpuDecoder;
+use crate::field::cpu::backward::{Gradients, Wanted};
+use crate::field::cpu::grasp::GraspLabels;
+use crate::field::{DecoderParams, FieldConfig};
+use crate::raymarch::Placement;
+use crate::rng::Rng;
+use crate::tensorfile::TensorFile;
+
+/// Settings of a pre-training run; stored in its checkpoints.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PretrainConfig {
+    pub steps: usize,
+    pub rays_per_step: usize,
+    pub images_per_step: usize,
+    pub grasps_per_step: usize,
+    pub samples_per_ray: usize,
+    pub lr_decoder: f32,
+    pub lr_latent: f32,
+    /// Weight of over-prediction in the score loss (the paper's λ ≪ 1).
+    pub lambda: f32,
+    pub latent_init_std: f32,
+    pub checkpoint_every: usize,
+    pub log_every: usize,
+    pub seed: u64,
+    /// Train the grasp head on `grasps.json` labels.
+    pub grasps: bool,
+    pub field: FieldConfig,
+}
+
+impl Default for PretrainConfig {
+    fn default() -> Self {
+        PretrainConfig {
+            steps: 20_000,
+            rays_per_step: 2048,
+            images_per_step: 32,
+            grasps_per_step: 512,
+            samples_per_ray: 64,
+            lr_decoder: 5e-4,
+            lr_latent: 1e-3,
+            lambda: 0.01,
+            latent_init_std: 0.01,
+            checkpoint_every: 500,
+            log_every: 25,
+            seed: 0,
+            grasps: true,
+            field: FieldConfig::default(),
+        }
+    }
+}
+
+impl PretrainConfig {
+    pub fn validate(&self) -> Result<()> {
+        self.field.validate()?;
+        if self.steps == 0
+            || self.rays_per_step == 0
+            || self.images_per_step == 0
+            || self.samples_per_ray == 0
+        {
+            return Err(Error::invalid(
+                "pretrain",
+                "steps, rays, images and samples per ray must be at least 1",
+            ));
+        }
+        if self.checkpoint_every == 0 || self.log_every == 0 {
+            return Err(Error::invalid(
+                "pretrain",
+                "checkpoint and log intervals must be at least 1",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// One step's figures.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StepReport {
+    pub step: usize,
+    pub loss: f64,
+    pub rgb: f64,
+    pub grasp_score: f64,
+    pub grasp_rotation: f64,
+    /// Of the step's training rays.
+    pub psnr: f64,
+    pub seconds: f64,
+}
+
+/// PSNR of a mean squared error of values in [0, 1].
+pub fn psnr_of_mse(mse: f64) -> f64 {
+    -10.0 * mse.max(1e-12).log10()
+}
+
+const CHECKPOINT_FORMAT: &str = "nerfgrasp-checkpoint";
+const CHECKPOINT_VERSION: &str = "1";
+
+/// Everything needed to continue training.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrainState {
+    pub step: usize,
+    pub params: DecoderParams,
+    pub latents: Vec<f32>,
+    pub decoder_opt: RmsProp,
+    pub latent_opt: RmsProp,
+    pub elapsed: f64,
+}
+
+impl TrainState {
+    fn save(&self, path: &Path, config: &PretrainConfig, ids: &[String]) -> Result<()> {
+        let mut file = TensorFile::new(CHECKPOINT_FORMAT, CHECKPOINT_VERSION);
+        file.metadata.insert("step".into(), self.step.to_string());
+        file.metadata
+            .insert("elapsed".into(), self.elapsed.to_string());
+        file.metadata.insert(
+            "config".into(),
+            serde_json::to_string(config).expect("config serialises"),
+        );
+        file.metadata.insert(
+            "ids".into(),
+            serde_json::to_string(ids).expect("ids serialise"),
+        );
+        let n = self.params.num_params();
+        file.insert("decoder", vec![n], self.params.flatten());
+        file.insert(
+            "decoder_square_avg",
+            vec![n],
+            self.decoder_opt.square_avg.clone(),
+        );
+        file.insert("latents", vec![self.latents.len()], self.latents.clone());
+        file.insert(
+            "latents_square_avg",
+            vec![self.latents.len()],
+            self.latent_opt.square_avg.clone(),
+        );
+        file.save(path)
+    }
+
+    fn load(path: &Path, config: &PretrainConfig, ids: &[String]) -> Result<Self> {
+        let file = TensorFile::load(path, CHECKPOINT_FORMAT, CHECKPOINT_VERSION)?;
+        let bad = |message: String| Error::Weights {
+            path: path.to_path_buf(),
+            message,
+        };
+        let stored: PretrainConfig = serde_json::from_str(file.meta("config").map_err(bad)?)
+            .map_err(|e| bad(format!("config: {e}")))?;
+        if stored != *config {
+            return Err(bad("the checkpoint was made with other settings; resume with the same options or start a new --out".into()));
+        }
+        let stored_ids: Vec<String> = serde_json::from_str(file.meta("ids").map_err(bad)?)
+            .map_err(|e| bad(format!("ids: {e}")))?;
+        if stored_ids != ids {
+            return Err(bad(
+                "the checkpoint was made for other training objects".into()
+            ));
+        }
+        let mut params = DecoderParams::zeros(config.field);
+        let n = params.num_params();
+        params.unflatten(file.tensor("decoder", &[n]).map_err(bad)?);
+        let m = ids.len() * config.field.latent_dim;
+        let mut decoder_opt = RmsProp::new(n, config.lr_decoder);
+        decoder_opt.square_avg = file
+            .tensor("decoder_square_avg", &[n])
+            .map_err(bad)?
+            .to_vec();
+        let mut latent_opt = RmsProp::new(m, config.lr_latent);
+        latent_opt.square_avg = file
+            .tensor("latents_square_avg", &[m])
+            .map_err(bad)?
+            .to_vec();
+        Ok(TrainState {
+            step: file
+                .meta("step")
+                .map_err(bad)?
+                .parse()
+                .map_err(|e| bad(format!("step: {e}")))?,
+            params,
+            latents: file.tensor("latents", &[m]).map_err(bad)?.to_vec(),
+            decoder_opt,
+            latent_opt,
+            elapsed: file.meta("elapsed").map_err(bad)?.parse().unwrap_or(0.0),
+        })
+    }
+}
+
+/// The `pretrain` job.
+pub struct PretrainJob {
+    pub dataset: PathBuf,
+    pub out: PathBuf,
+    pub config: PretrainConfig,
+    /// Recorded in `model.json`.
+    pub command: String,
+}
+
+impl PretrainJob {
+    fn checkpoint_path(&self) -> PathBuf {
+        self.out.join("checkpoint.safetensors")
+    }
+
+    fn log_path(&self) -> PathBuf {
+        self.out.join("train_log.jsonl")
+    }
+
+    /// Train (or, with `resume`, continue from the last checkpoint). `on_step` sees every
+    /// step's figures and may return `false` to stop after writing a checkpoint. Returns the
+    /// model when all steps are done.
+    pub fn run(
+        &self,
+        resume: bool,
+        on_step: &dyn Fn(&StepReport) -> bool,
+    ) -> Result<Option<Model>> {
+        let c = &self.config;
+        c.validate()?;
+        let manifest = DatasetManifest::load(&self.dataset)?;
+        let ids = manifest.split.train.clone();
+        if ids.is_empty() {
+            return Err(Error::invalid(
+                "split.train",
+                format!("{} has no training objects", self.dataset.display()),
+            ));
+        }
+        let objects: Vec<TrainObject> = ids
+            .iter()
+            .map(|id| TrainObject::load(&self.dataset, id, c.grasps))
+            .collect::<Result<_>>()?;
+        let dim = c.field.latent_dim;
+        let mut state = if resume && self.checkpoint_path().exists() {
+            let state = TrainState::load(&self.checkpoint_path(), c, &ids)?;
+            truncate_log(&self.log_path(), state.step)?;
+            state
+        } else {
+            if self.checkpoint_path().exists() && !resume {
+                return Err(Error::invalid(
+                    "--out",
+                    format!(
+                        "{} already holds a training run; pass --resume to continue it or choose another --out",
+                        self.out.display()
+                    ),
+                ));
+            }
+            std::fs::create_dir_all(&self.out).map_err(|e| Error::io(&self.out, e))?;
+            let mut rng = Rng::new(c.seed ^ 0x1A7E);
+            let _ = std::fs::remove_file(self.log_path());
+            TrainState {
+                step: 0,
+                params: DecoderParams::init(c.field, c.seed)?,
+                latents: (0..ids.len() * dim)
+                    .map(|_| rng.normal() * c.latent_init_std)
+                    .collect(),
+                decoder_opt: RmsProp::new(DecoderParams::zeros(c.field).num_params(), c.lr_decoder),
+                latent_opt: RmsProp::new(ids.len() * dim, c.lr_latent),
+                elapsed: 0.0,
+            }
+        };
+        let mut cache = ViewCache::new(4096);
+        let mut last = None;
+        while state.step < c.steps {
+            let started = Instant::now();
+            let report = self.step(&objects, &mut state, &mut cache)?;
+            state.elapsed += started.elapsed().as_secs_f64();
+            let report = StepReport {
+                seconds: state.elapsed,
+                ..report
+            };
+            if state.step.is_multiple_of(c.log_every) || state.step == c.steps {
+                append_log(&self.log_path(), &report)?;
+            }
+            let keep_going = on_step(&report);
+            if state.step.is_multiple_of(c.checkpoint_every) || state.step == c.steps || !keep_going
+            {
+                state.save(&self.checkpoint_path(), c, &ids)?;
+            }
+            last = Some(report);
+            if !keep_going {
+                return Ok(None);
+            }
+        }
+        let model = Model {
+            params: state.params.clone(),
+            latents: LatentTable {
+                ids: ids.clone(),
+                dim,
+                codes: state.latents.clone(),
+            },
+        };
+        let last = last.unwrap_or(StepReport {
+            step: state.step,
+            loss: 0.0,
+            rgb: 0.0,
+            grasp_score: 0.0,
+            grasp_rotation: 0.0,
+            psnr: 0.0,
+            seconds: state.elapsed,
+        });
+        let record = ModelRecord {
+            dataset: self.dataset.display().to_string(),
+            steps: c.steps,
+            seed: c.seed,
+            command: self.command.clone(),
+            final_loss: last.loss,
+            final_psnr: last.psnr,
+            training_seconds: state.elapsed,
+        };
+        model.save(&self.out, &record)?;
+        crate::io::save_json(self.out.join("pretrain_config.json"), c)?;
+        Ok(Some(model))
+    }
+
+    /// One optimisation step.
+    fn step(
+        &self,
+        objects: &[TrainObject],
+        state: &mut TrainState,
+        cache: &mut ViewCache,
+    ) -> Result<StepReport> {
+        let c = &self.config;
+        let dim = c.field.latent_dim;
+        let mut rng = Rng::stream(c.seed, state.step as u64);
+        let kernel = CpuDecoder::new(&state.params);
+        let per_image = c.rays_per_step.div_ceil(c.images_per_step);
+        let mut batch = RayBatch::new(c.samples_per_ray);
+        let mut present = Vec::new();
+        for _ in 0..c.images_per_step {
+            let object = rng.below(objects.len());
+            let view = rng.below(objects[object].frames.len());
+            let cached = cache.get(objects, object, view)?;
+            if cached.pixels.is_empty() {
+                continue;
+            }
+            let camera = objects[object].frames[view].camera;
+            let (rays, targets) = sample_pixels(&camera, &cached, per_image, [1.0; 3], &mut rng);
+            let backgrounds = vec![[1.0; 3]; rays.len()];
+            batch.push(
+                &rays,
+                &targets,
+                &backgrounds,
+                &[objects[object].placed()],
+                &[object as u32],
+                &mut Placement::Stratified(&mut rng),
+            );
+            present.push(object);
+        }
+        let wanted = Wanted {
+            latents: true,
+            decoder: true,
+        };
+        let rays = batch.num_rays().max(1);
+        let mut grads = kernel.radiance_gradients(
+            &batch.train_rays(),
+            &state.latents,
+            1.0 / (3 * rays) as f32,
+            wanted,
+        );
+        let rgb_loss = grads.loss;
+        let psnr = psnr_of_mse(grads.squared_error / (3 * rays) as f64);
+        let (mut grasp_score, mut grasp_rotation) = (0.0, 0.0);
+        if c.grasps && c.grasps_per_step > 0 {
+            let labels = sample_grasps(objects, &present, c.grasps_per_step, &mut rng);
+            if !labels.volume.is_empty() {
+                let view = GraspLabels {
+                    volume: &labels.volume,
+                    position: &labels.position,
+                    score: &labels.score,
+                    rotation: &labels.rotation,
+                };
+                let (g, parts) = kernel.grasp_gradients(&view, &state.latents, c.lambda, wanted);
+                grasp_score = parts.score;
+                grasp_rotation = parts.rotation;
+                grads.add_assign(&g);
+            }
+        }
+        apply(state, &grads, &present, dim);
+        state.step += 1;
+        Ok(StepReport {
+            step: state.step,
+            loss: rgb_loss + grasp_score + grasp_rotation,
+            rgb: rgb_loss,
+            grasp_score,
+            grasp_rotation,
+            psnr,
+            seconds: 0.0,
+        })
+    }
+}
+
+/// Grasp labels drawn uniformly from the labels of the objects in a step.
+struct SampledGrasps {
+    volume: Vec<u32>,
+    position: Vec<Vec3>,
+    score: Vec<f32>,
+    rotation: Vec<Mat3>,
+}
+
+fn sample_grasps(
+    objects: &[TrainObject],
+    present: &[usize],
+    count: usize,
+    rng: &mut Rng,
+) -> SampledGrasps {
+    let mut out = SampledGrasps {
+        volume: Vec::new(),
+        position: Vec::new(),
+        score: Vec::new(),
+        rotation: Vec::new(),
+    };
+    let with_labels: Vec<usize> = present
+        .iter()
+        .copied()
+        .filter(|&o| !objects[o].grasps.is_empty())
+        .collect();
+    if with_labels.is_empty() {
+        return out;
+    }
+    for _ in 0..count {
+        let o = with_labels[rng.below(with_labels.len())];
+        let g = objects[o].grasps[rng.below(objects[o].grasps.len())];
+        out.volume.push(o as u32);
+        out.position.push(g.position);
+        out.score.push(g.score);
+        out.rotation.push(g.rotation);
+    }
+    out
+}
+
+/// RMSprop on the decoder and on the latents of the objects in the step.
+fn apply(state: &mut TrainState, grads: &Gradients, present: &[usize], dim: usize) {
+    let mut flat = state.params.flatten();
+    let g = grads
+        .decoder
+        .as_ref()
+        .expect("decoder gradients were wanted")
+        .flatten();
+    state.decoder_opt.step(&mut flat, &g);
+    state.params.unflatten(&flat);
+    let mut rows = present.to_vec();
+    rows.sort_unstable();
+    rows.dedup();
+    state
+        .latent_opt
+        .step_rows(&mut state.latents, &grads.latents, dim, &rows);
+}
+
+fn append_log(path: &Path, report: &StepReport) -> Result<()> {
+    let mut file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .map_err(|e| Error::io(path, e))?;
+    writeln!(
+        file,
+        "{}",
+        serde_json::to_string(report).expect("report serialises")
+    )
+    .map_err(|e| Error::io(path, e))
+}
+
+/// Drop log lines past `step` (written after the checkpoint a killed run resumes from).
+fn truncate_log(path: &Path, step: usize) -> Result<()> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok(());
+    };
+    let kept: String = text
+        .lines()
+        .filter(|l| serde_json::from_str::<StepReport>(l).is_ok_and(|r| r.step <= step))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    crate::io::write_bytes_atomic(path, kept.as_bytes())
+}
+
+/// The training log, in order.
+pub fn read_log(path: impl AsRef<Path>) -> Result<Vec<StepReport>> {
+    let path = path.as_ref();
+    let text = String::from_utf8_lossy(&crate::io::read(path)?).into_owned();
+    text.lines()
+        .enumerate()
+        .map(|(i, l)| {
+            serde_json::from_str(l).map_err(|e| Error::Parse {
+                path: path.to_path_buf(),
+                line: i + 1,
+                column: e.column(),
+                field: String::new(),
+                message: e.to_string(),
+            })
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,171 @@
+//! Pre-training on a tiny generated dataset.
+
+use super::*;
+use crate::data::dataset::{ShoesJob, object_dir};
+use crate::data::views::ViewConfig;
+use crate::grasp::Grasp;
+use crate::grasp::annotate::{AnnotateSettings, GraspFile};
+use crate::grasp::grasp_frame;
+
+fn temp(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("nerfgrasp-pretrain-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+/// Three shoes (two for training) with 6 small views each and a few hand-made grasp labels.
+fn tiny_dataset(dir: &Path) {
+    let job = ShoesJob {
+        objects: 3,
+        test: 1,
+        seed: 9,
+        views: ViewConfig {
+            views: 6,
+            width: 24,
+            height: 24,
+            spp: 1,
+            radius: 0.6,
+            ..ViewConfig::default()
+        },
+        cell: 0.008,
+    };
+    assert!(job.run(dir, &|_, _| true).unwrap());
+    for id in DatasetManifest::load(dir).unwrap().objects() {
+        let grasps = (0..6)
+            .map(|i| Grasp {
+                position: Vec3::new(0.02 * i as f32, 0.0, 0.01),
+                rotation: grasp_frame(Vec3::Y, -Vec3::Z),
+                width: 0.03,
+                score: (i % 2) as f32,
+            })
+            .collect();
+        let settings = AnnotateSettings {
+            gripper: "test".into(),
+            trials: 1,
+            seed: 0,
+            candidates: Default::default(),
+            trial: Default::default(),
+        };
+        crate::io::save_json(
+            object_dir(dir, &id).join("grasps.json"),
+            &GraspFile {
+                object: id.clone(),
+                settings,
+                grasps,
+            },
+        )
+        .unwrap();
+    }
+}
+
+fn config(steps: usize) -> PretrainConfig {
+    PretrainConfig {
+        steps,
+        rays_per_step: 256,
+        images_per_step: 4,
+        grasps_per_step: 16,
+        samples_per_ray: 24,
+        lr_decoder: 2e-3,
+        lr_latent: 2e-3,
+        checkpoint_every: 10,
+        log_every: 1,
+        ..PretrainConfig::default()
+    }
+}
+
+#[test]
+fn pretraining_lowers_the_loss_and_raises_psnr() {
+    let dir = temp("learn");
+    tiny_dataset(&dir);
+    let job = PretrainJob {
+        dataset: dir.clone(),
+        out: dir.join("model"),
+        config: config(60),
+        command: "test".into(),
+    };
+    let model = job.run(false, &|_| true).unwrap().expect("finished");
+    let log = read_log(dir.join("model/train_log.jsonl")).unwrap();
+    assert_eq!(log.len(), 60);
+    let mean =
+        |r: &[StepReport], f: fn(&StepReport) -> f64| r.iter().map(f).sum::<f64>() / r.len() as f64;
+    let (early, late) = (&log[..10], &log[50..]);
+    assert!(
+        mean(late, |r| r.rgb) < 0.7 * mean(early, |r| r.rgb),
+        "rgb loss {} → {}",
+        mean(early, |r| r.rgb),
+        mean(late, |r| r.rgb)
+    );
+    assert!(mean(late, |r| r.psnr) > mean(early, |r| r.psnr) + 1.0);
+    assert!(
+        log.iter()
+            .all(|r| r.grasp_score > 0.0 || r.grasp_rotation > 0.0)
+    );
+    // The saved model loads back and holds one latent per training object.
+    let back = Model::load(dir.join("model"), Some(&FieldConfig::default())).unwrap();
+    assert_eq!(back, model);
+    assert_eq!(
+        back.latents.ids,
+        DatasetManifest::load(&dir).unwrap().split.train
+    );
+    // Running again into the same folder without --resume is refused.
+    let err = job.run(false, &|_| true).unwrap_err().to_string();
+    assert!(err.contains("--resume"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_killed_run_resumes_to_the_same_result() {
+    let dir = temp("resume");
+    tiny_dataset(&dir);
+    let whole = PretrainJob {
+        dataset: dir.clone(),
+        out: dir.join("whole"),
+        config: config(25),
+        command: "test".into(),
+    };
+    let a = whole.run(false, &|_| true).unwrap().unwrap();
+    let killed = PretrainJob {
+        out: dir.join("killed"),
+        ..PretrainJob {
+            dataset: dir.clone(),
+            out: PathBuf::new(),
+            config: config(25),
+            command: "test".into(),
+        }
+    };
+    // Stop at step 13: a checkpoint is written there (and one at 10 before it).
+    assert!(killed.run(false, &|r| r.step < 13).unwrap().is_none());
+    let stored = TrainState::load(
+        &dir.join("killed/checkpoint.safetensors"),
+        &config(25),
+        &DatasetManifest::load(&dir).unwrap().split.train,
+    )
+    .unwrap();
+    assert_eq!(stored.step, 13, "the last checkpoint is intact");
+    let b = killed.run(true, &|_| true).unwrap().unwrap();
+    assert_eq!(a, b, "resumed run differs from the uninterrupted one");
+    let (la, lb) = (
+        read_log(dir.join("whole/train_log.jsonl")).unwrap(),
+        read_log(dir.join("killed/train_log.jsonl")).unwrap(),
+    );
+    assert_eq!(la.len(), lb.len());
+    for (x, y) in la.iter().zip(&lb) {
+        assert_eq!((x.step, x.loss), (y.step, y.loss));
+    }
+    // Other settings cannot resume this run.
+    let other = PretrainJob {
+        config: PretrainConfig {
+            lr_decoder: 1e-2,
+            ..config(25)
+        },
+        ..killed
+    };
+    assert!(
+        other
+            .run(true, &|_| true)
+            .unwrap_err()
+            .to_string()
+            .contains("other settings")
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
