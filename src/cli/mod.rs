@@ -6,6 +6,7 @@ mod demo;
 mod grasps;
 mod progress;
 mod render;
+mod train;
 mod weights;
 
 use clap::{Parser, Subcommand};
@@ -31,6 +32,8 @@ enum Command {
     /// Physics-scored grasps: annotate a dataset, verify grasps, show one.
     #[command(subcommand)]
     Grasps(grasps::GraspsCommand),
+    /// Pre-train the decoders and a latent per training object on a dataset.
+    Pretrain(train::PretrainArgs),
     /// Benchmarks; each prints one JSON line.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -44,6 +47,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Some(Command::InitWeights(args)) => weights::run(args),
         Some(Command::Dataset(command)) => dataset::run(command),
         Some(Command::Grasps(command)) => grasps::run(command),
+        Some(Command::Pretrain(args)) => train::pretrain(args),
         Some(Command::Bench(command)) => bench::run(command),
         Some(Command::Demo(args)) => demo::run(args),
         None => demo::run(demo::DemoArgs::default()),

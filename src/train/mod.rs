@@ -4,6 +4,7 @@
 
 pub mod autodiff;
 pub mod data;
+pub mod fit;
 pub mod model;
 pub mod optim;
 pub mod pretrain;

@@ -1,0 +1,80 @@
+//! `nerfgrasp pretrain`: the auto-decoder on a dataset's training objects.
+
+use std::path::PathBuf;
+
+use clap::Args;
+use nerfgrasp::Result;
+use nerfgrasp::train::pretrain::{PretrainConfig, PretrainJob};
+
+use super::progress;
+
+#[derive(Args, Debug)]
+pub struct PretrainArgs {
+    #[arg(long, default_value = "datasets/shoes")]
+    dataset: PathBuf,
+    /// Model folder to write (decoders, latents, checkpoint, log).
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long, default_value_t = PretrainConfig::default().steps)]
+    steps: usize,
+    /// Rays per step.
+    #[arg(long, default_value_t = PretrainConfig::default().rays_per_step)]
+    rays: usize,
+    /// Views the rays of a step are drawn from.
+    #[arg(long, default_value_t = PretrainConfig::default().images_per_step)]
+    images: usize,
+    /// Grasp labels per step.
+    #[arg(long, default_value_t = PretrainConfig::default().grasps_per_step)]
+    grasps: usize,
+    /// Samples per ray (J+1).
+    #[arg(long, default_value_t = PretrainConfig::default().samples_per_ray)]
+    samples: usize,
+    #[arg(long, default_value_t = PretrainConfig::default().lr_decoder)]
+    lr_decoder: f32,
+    #[arg(long, default_value_t = PretrainConfig::default().lr_latent)]
+    lr_latent: f32,
+    #[arg(long, default_value_t = PretrainConfig::default().checkpoint_every)]
+    checkpoint_every: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Train without grasp labels (radiance decoder only).
+    #[arg(long)]
+    no_grasps: bool,
+    /// Continue the run in `--out` from its last checkpoint.
+    #[arg(long)]
+    resume: bool,
+}
+
+pub fn pretrain(args: PretrainArgs) -> Result<()> {
+    let config = PretrainConfig {
+        steps: args.steps,
+        rays_per_step: args.rays,
+        images_per_step: args.images,
+        grasps_per_step: args.grasps,
+        samples_per_ray: args.samples,
+        lr_decoder: args.lr_decoder,
+        lr_latent: args.lr_latent,
+        checkpoint_every: args.checkpoint_every,
+        seed: args.seed,
+        grasps: !args.no_grasps,
+        ..PretrainConfig::default()
+    };
+    let command = std::env::args().map(|a| if a.contains(' ') { format!("{a:?}") } else { a }).collect::<Vec<_>>().join(" ");
+    let job = PretrainJob { dataset: args.dataset, out: args.out.clone(), config, command };
+    let bar = progress::bar("pretrain", args.steps as u64, "steps");
+    let model = job.run(args.resume, &|r| {
+        bar.set_position(r.step as u64);
+        bar.set_message(format!("loss {:.4} psnr {:.2} dB", r.loss, r.psnr));
+        true
+    })?;
+    bar.finish_and_clear();
+    if let Some(model) = model {
+        println!(
+            "wrote {} ({} training objects, {} decoder parameters)",
+            args.out.display(),
+            model.latents.ids.len(),
+            model.params.num_params()
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,219 @@
+//! One-shot fitting: recover latents for unseen objects from one image (or a few) by inverse
+//! volume rendering, with the decoders frozen (`latent`), with a fixed random latent and the
+//! decoders tuned (`decoder`), or both tuned (`both`). Several objects of one scene fit
+//! jointly through the compositional renderer; instance masks say which pixels are objects.
+
+use serde::{Deserialize, Serialize};
+
+use super::data::{RayBatch, TargetImage, pixels_hitting};
+use super::model::Model;
+use super::optim::RmsProp;
+use super::pretrain::psnr_of_mse;
+use crate::camera::Camera;
+use crate::error::{Error, Result};
+use crate::field::DecoderParams;
+use crate::field::cpu::CpuDecoder;
+use crate::field::cpu::backward::Wanted;
+use crate::raymarch::Placement;
+use crate::raytrace::PlacedVolume;
+use crate::rng::Rng;
+
+/// What is optimised.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum FitMode {
+    /// The latents, decoders frozen (the paper's method).
+    Latent,
+    /// The decoders, from a random fixed latent.
+    Decoder,
+    /// Both.
+    Both,
+}
+
+impl FitMode {
+    fn wanted(self) -> Wanted {
+        Wanted {
+            latents: self != FitMode::Decoder,
+            decoder: self != FitMode::Latent,
+        }
+    }
+}
+
+/// Settings of a fit.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FitConfig {
+    pub mode: FitMode,
+    /// Passes over all the pixels that see an object.
+    pub epochs: usize,
+    pub batch_rays: usize,
+    pub lr_latent: f32,
+    pub lr_decoder: f32,
+    pub samples_per_ray: usize,
+    pub seed: u64,
+}
+
+impl Default for FitConfig {
+    fn default() -> Self {
+        FitConfig {
+            mode: FitMode::Latent,
+            epochs: 100,
+            batch_rays: 1024,
+            lr_latent: 1e-2,
+            lr_decoder: 1e-4,
+            samples_per_ray: 64,
+            seed: 0,
+        }
+    }
+}
+
+/// One input view: its camera, its image and optionally instance masks (0 = no object).
+#[derive(Clone, Debug)]
+pub struct FitView {
+    pub camera: Camera,
+    pub image: TargetImage,
+    pub mask: Option<Vec<u8>>,
+}
+
+/// The result of a fit.
+#[derive(Clone, Debug)]
+pub struct FitOutcome {
+    /// One latent per object.
+    pub latents: Vec<Vec<f32>>,
+    /// The decoders afterwards (the model's, unless the mode tunes them).
+    pub params: DecoderParams,
+    /// PSNR over the fitted pixels after each epoch.
+    pub psnr: Vec<f64>,
+}
+
+/// Background colour of renders and dataset images.
+const WHITE: [f32; 3] = [1.0; 3];
+
+/// The pixels a fit learns from: every pixel of every view whose ray meets an object volume,
+/// with its target colour and the background seen through it. Where a mask says "no object",
+/// the image itself is the background, so the objects must stay transparent there.
+struct FitPixels {
+    view: Vec<u32>,
+    pixel: Vec<u32>,
+    target: Vec<[f32; 3]>,
+    background: Vec<[f32; 3]>,
+}
+
+fn fit_pixels(views: &[FitView], objects: &[PlacedVolume]) -> Result<FitPixels> {
+    let mut out = FitPixels { view: Vec::new(), pixel: Vec::new(), target: Vec::new(), background: Vec::new() };
+    for (v, view) in views.iter().enumerate() {
+        let k = view.camera.intrinsics;
+        if (view.image.width, view.image.height) != (k.width, k.height) {
+            return Err(Error::invalid(
+                format!("views[{v}]"),
+                format!("image is {}×{} but its camera is {}×{}", view.image.width, view.image.height, k.width, k.height),
+            ));
+        }
+        if let Some(mask) = &view.mask
+            && mask.len() != k.pixel_count()
+        {
+            return Err(Error::invalid(format!("views[{v}].mask"), format!("has {} pixels, the image {}", mask.len(), k.pixel_count())));
+        }
+        for p in pixels_hitting(&view.camera, objects) {
+            let colour = view.image.over(p, WHITE);
+            let empty = view.mask.as_ref().is_some_and(|m| m[p] == 0);
+            out.view.push(v as u32);
+            out.pixel.push(p as u32);
+            out.target.push(colour);
+            out.background.push(if empty { colour } else { WHITE });
+        }
+    }
+    if out.pixel.is_empty() {
+        return Err(Error::invalid("objects", "no pixel of the input views sees any object volume: check the poses and cameras"));
+    }
+    Ok(out)
+}
+
+/// Fit latents (and, by mode, the decoders) of `objects` to `views`, starting from
+/// `initial` latents (one per object). `on_epoch(epoch, psnr)` may return `false` to stop.
+pub fn fit(
+    model: &Model,
+    objects: &[PlacedVolume],
+    initial: &[Vec<f32>],
+    views: &[FitView],
+    config: &FitConfig,
+    on_epoch: &dyn Fn(usize, f64) -> bool,
+) -> Result<FitOutcome> {
+    let dim = model.config().latent_dim;
+    if objects.is_empty() || initial.len() != objects.len() || initial.iter().any(|z| z.len() != dim) {
+        return Err(Error::invalid("latents", format!("need one latent of {dim} values per object")));
+    }
+    if config.epochs == 0 || config.batch_rays == 0 {
+        return Err(Error::invalid("fit", "epochs and batch size must be at least 1"));
+    }
+    let pixels = fit_pixels(views, objects)?;
+    let n = pixels.pixel.len();
+    let wanted = config.mode.wanted();
+    let mut latents: Vec<f32> = initial.concat();
+    let mut params = model.params.clone();
+    let mut latent_opt = RmsProp::new(latents.len(), config.lr_latent);
+    let mut decoder_opt = RmsProp::new(params.num_params(), config.lr_decoder);
+    let latent_of: Vec<u32> = (0..objects.len() as u32).collect();
+    let all_rows: Vec<usize> = (0..objects.len()).collect();
+    let mut kernel = CpuDecoder::new(&params);
+    let mut rng = Rng::new(config.seed ^ 0xF17);
+    let mut order: Vec<usize> = (0..n).collect();
+    let mut psnr = Vec::with_capacity(config.epochs);
+    for epoch in 0..config.epochs {
+        // Shuffle (Fisher–Yates).
+        for i in (1..n).rev() {
+            order.swap(i, rng.below(i + 1));
+        }
+        let (mut squared, mut rays_seen) = (0.0f64, 0usize);
+        for chunk in order.chunks(config.batch_rays) {
+            let mut batch = RayBatch::new(config.samples_per_ray);
+            for (v, view) in views.iter().enumerate() {
+                let mine: Vec<usize> = chunk.iter().copied().filter(|&i| pixels.view[i] as usize == v).collect();
+                if mine.is_empty() {
+                    continue;
+                }
+                let rays = view.camera.rays_for_pixels(mine.iter().map(|&i| pixels.pixel[i] as usize));
+                let targets: Vec<[f32; 3]> = mine.iter().map(|&i| pixels.target[i]).collect();
+                let backgrounds: Vec<[f32; 3]> = mine.iter().map(|&i| pixels.background[i]).collect();
+                batch.push(&rays, &targets, &backgrounds, objects, &latent_of, &mut Placement::Stratified(&mut rng));
+            }
+            let rays = batch.num_rays().max(1);
+            let grads = kernel.radiance_gradients(&batch.train_rays(), &latents, 1.0 / (3 * rays) as f32, wanted);
+            squared += grads.squared_error;
+            rays_seen += batch.num_rays();
+            if wanted.latents {
+                latent_opt.step_rows(&mut latents, &grads.latents, dim, &all_rows);
+            }
+            if let Some(g) = &grads.decoder {
+                let mut flat = params.flatten();
+                decoder_opt.step(&mut flat, &g.flatten());
+                params.unflatten(&flat);
+                kernel = CpuDecoder::new(&params);
+            }
+        }
+        let p = psnr_of_mse(squared / (3 * rays_seen.max(1)) as f64);
+        psnr.push(p);
+        if !on_epoch(epoch + 1, p) {
+            break;
+        }
+    }
+    Ok(FitOutcome {
+        latents: latents.chunks_exact(dim).map(<[f32]>::to_vec).collect(),
+        params,
+        psnr,
+    })
+}
+
+/// Starting latents for a mode: the mean training latent, or for `decoder` a fixed random code.
+pub fn initial_latents(model: &Model, count: usize, mode: FitMode, seed: u64) -> Vec<Vec<f32>> {
+    let dim = model.config().latent_dim;
+    match mode {
+        FitMode::Decoder => {
+            let mut rng = Rng::new(seed ^ 0xDEC0);
+            (0..count).map(|_| (0..dim).map(|_| rng.normal() * 0.01).collect()).collect()
+        }
+        _ => vec![model.latents.mean(); count],
+    }
+}
+
+#[cfg(test)]
+mod tests;
