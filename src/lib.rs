@@ -27,6 +27,7 @@ pub mod field;
 pub mod grasp;
 pub mod io;
 pub mod mesh;
+pub mod metrics;
 pub mod physics;
 pub mod pose;
 pub mod raymarch;
