@@ -75,6 +75,67 @@ pub fn groundtruth(size: u32, spp: u32) -> Result<GroundTruthBench> {
     })
 }
 
+/// Figures of `bench kernel`: the CPU decoder kernel's throughput, forward and backward.
+#[derive(Clone, Debug, Serialize)]
+pub struct KernelBench {
+    pub workload: &'static str,
+    pub rays: usize,
+    pub samples: usize,
+    pub forward_samples_per_s: f64,
+    pub latent_backward_samples_per_s: f64,
+    pub full_backward_samples_per_s: f64,
+    pub kernel: String,
+    pub threads: usize,
+}
+
+/// Forward and backward passes over the rays of the render workload's view.
+pub fn kernel() -> Result<KernelBench> {
+    use crate::field::cpu::backward::Wanted;
+    use crate::render::tensor::SampledRays;
+    let config = FieldConfig::default();
+    let params = DecoderParams::init(config, 0)?;
+    let mut rng = Rng::new(0);
+    let latent: Vec<f32> = (0..config.latent_dim).map(|_| rng.normal() * 0.01).collect();
+    let volumes = [PlacedVolume::new(Pose::IDENTITY, Volume::cuboid(Vec3::new(0.15, 0.06, 0.06))?)];
+    let camera = Camera::look_at(Intrinsics::from_fov_x(128, 128, 0.6911)?, Vec3::new(0.35, -0.35, 0.25), Vec3::ZERO, Vec3::Z)?;
+    let sampled = SampledRays::new(&camera.rays(), &volumes, 64, &mut Placement::Midpoint, &config);
+    let n = sampled.num_rays();
+    let targets = vec![[0.5; 3]; n];
+    let backgrounds = vec![[1.0; 3]; n];
+    let rays = sampled.train_rays(&targets, &backgrounds);
+    let kernel = CpuDecoder::new(&params);
+    let field = kernel.bind(&[&latent]);
+    let time = |f: &dyn Fn()| {
+        f();
+        median((0..5).map(|_| { let t = Instant::now(); f(); t.elapsed().as_secs_f64() }).collect())
+    };
+    let query = crate::field::FieldQuery { volume: &sampled.volume, position: &sampled.position, direction: &sampled.direction };
+    let forward = time(&|| {
+        use rayon::prelude::*;
+        let mut sigma = vec![0.0; query.len()];
+        let mut rgb = vec![[0.0; 3]; query.len()];
+        sigma.par_chunks_mut(4096).zip(rgb.par_chunks_mut(4096)).enumerate().for_each(|(c, (s, r))| {
+            let range = c * 4096..c * 4096 + s.len();
+            let q = crate::field::FieldQuery { volume: &query.volume[range.clone()], position: &query.position[range.clone()], direction: &query.direction[range] };
+            crate::field::RadianceField::query(&field, &q, s, r);
+        });
+    });
+    let scale = 1.0 / (3 * n) as f32;
+    let latent_only = time(&|| { std::hint::black_box(kernel.radiance_gradients(&rays, &latent, scale, Wanted { latents: true, decoder: false })); });
+    let full = time(&|| { std::hint::black_box(kernel.radiance_gradients(&rays, &latent, scale, Wanted { latents: true, decoder: true })); });
+    let samples = sampled.num_samples() as f64;
+    Ok(KernelBench {
+        workload: "kernel",
+        rays: n,
+        samples: sampled.num_samples(),
+        forward_samples_per_s: samples / forward,
+        latent_backward_samples_per_s: samples / latent_only,
+        full_backward_samples_per_s: samples / full,
+        kernel: format!("{:?}", kernel.isa()),
+        threads: rayon::current_num_threads(),
+    })
+}
+
 /// Figures of `bench physics`.
 #[derive(Clone, Debug, Serialize)]
 pub struct PhysicsBench {

@@ -14,6 +14,8 @@ pub enum BenchCommand {
     Groundtruth(GroundTruthBenchArgs),
     /// One 50-trial grasp score on a generated shoe.
     Physics(PhysicsBenchArgs),
+    /// The CPU decoder kernel: forward, latent backward and full backward throughput.
+    Kernel,
 }
 
 #[derive(Args, Debug)]
@@ -47,6 +49,10 @@ pub struct RenderBenchArgs {
 pub fn run(command: BenchCommand) -> Result<()> {
     match command {
         BenchCommand::Render(args) => render(args),
+        BenchCommand::Kernel => {
+            println!("{}", serde_json::to_string(&bench::kernel()?).expect("bench figures serialise"));
+            Ok(())
+        }
         BenchCommand::Physics(args) => {
             let figures = bench::physics(args.trials)?;
             println!(

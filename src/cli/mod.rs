@@ -2,6 +2,7 @@
 
 mod bench;
 mod dataset;
+mod fit;
 mod demo;
 mod grasps;
 mod progress;
@@ -34,6 +35,8 @@ enum Command {
     Grasps(grasps::GraspsCommand),
     /// Pre-train the decoders and a latent per training object on a dataset.
     Pretrain(train::PretrainArgs),
+    /// Fit latents for unseen objects from one image (or a few) through a pre-trained model.
+    Fit(fit::FitArgs),
     /// Benchmarks; each prints one JSON line.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -48,6 +51,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Some(Command::Dataset(command)) => dataset::run(command),
         Some(Command::Grasps(command)) => grasps::run(command),
         Some(Command::Pretrain(args)) => train::pretrain(args),
+        Some(Command::Fit(args)) => fit::run(args),
         Some(Command::Bench(command)) => bench::run(command),
         Some(Command::Demo(args)) => demo::run(args),
         None => demo::run(demo::DemoArgs::default()),

@@ -55,12 +55,20 @@ pub struct Gradients {
 impl DecoderParams {
     /// All-zero parameters of a config (a gradient accumulator).
     pub fn zeros(config: FieldConfig) -> DecoderParams {
-        let mut p = DecoderParams::init(config, 0).expect("validated config");
-        for layer in p.layers_mut() {
-            layer.weight.fill(0.0);
-            layer.bias.fill(0.0);
+        let z = |(inputs, outputs): (usize, usize)| crate::field::DenseParams {
+            inputs,
+            outputs,
+            weight: vec![0.0; inputs * outputs],
+            bias: vec![0.0; outputs],
+        };
+        let [b0, b1, d, c0, c1, g0, g1, g2] = DecoderParams::expected_shapes(&config).map(z);
+        DecoderParams {
+            config,
+            backbone: [b0, b1],
+            density: d,
+            color: [c0, c1],
+            grasp: [g0, g1, g2],
         }
-        p
     }
 
     /// `self += other`, element by element.
@@ -235,12 +243,12 @@ pub(crate) fn backbone_backward<S: Simd>(
     for (a, e) in super::block::runs(volume.len(), |x, y| volume[x] == volume[y]) {
         let v = volume[a] as usize;
         for (n, sum) in b.run_sum.iter_mut().enumerate() {
-            *sum = b.d_hidden1[n * w + a..n * w + e].iter().sum();
+            *sum = super::dense::sum(&b.d_hidden1[n * w + a..n * w + e]);
         }
         let dz = &mut grads.latents[v * dim..(v + 1) * dim];
         for (k, out) in dz.iter_mut().enumerate() {
             let row = &d.w1_latent[k * h..(k + 1) * h];
-            *out += row.iter().zip(&b.run_sum).map(|(x, y)| x * y).sum::<f32>();
+            *out += super::dense::dot(row, &b.run_sum);
         }
         if let Some(dp) = &mut grads.decoder {
             let z = &latents[v * dim..(v + 1) * dim];
@@ -403,8 +411,9 @@ impl SimdTask for RadianceTask<'_> {
     }
 }
 
-/// Rays per parallel work item of a training step.
-const CHUNK_RAYS: usize = 32;
+/// Rays per parallel work item of a training step: few enough items that allocating and
+/// summing their gradient accumulators stays cheap, enough to balance the cores.
+const CHUNK_RAYS: usize = 128;
 
 impl CpuDecoder {
     /// Loss `scale · Σ_rays ‖C − target‖²` of a batch of rays and its gradients with respect

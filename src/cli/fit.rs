@@ -1,0 +1,166 @@
+//! `nerfgrasp fit`: latents for unseen objects from one image (or a few), by inverse rendering.
+
+use std::path::{Path, PathBuf};
+
+use clap::Args;
+use nerfgrasp::camera::{Camera, Transforms};
+use nerfgrasp::data::falling::FallingScene;
+use nerfgrasp::pose::Pose;
+use nerfgrasp::raytrace::PlacedVolume;
+use nerfgrasp::scene::{NeuralObject, Scene, Volume};
+use nerfgrasp::train::data::TargetImage;
+use nerfgrasp::train::fit::{FitConfig, FitMode, FitView, fit, initial_latents};
+use nerfgrasp::train::model::Model;
+use nerfgrasp::{Error, Result};
+use serde::Deserialize;
+
+use super::progress;
+
+#[derive(Args, Debug)]
+pub struct FitArgs {
+    /// Model folder (decoders + latent table).
+    #[arg(long)]
+    model: PathBuf,
+    /// Input image(s); repeat with --camera (and --mask) for few-view fitting.
+    #[arg(long)]
+    image: Vec<PathBuf>,
+    /// Camera JSON of each image.
+    #[arg(long)]
+    camera: Vec<PathBuf>,
+    /// Mask PNG of each image (non-zero = object); optional.
+    #[arg(long)]
+    mask: Vec<PathBuf>,
+    /// The object's pose and volume: `{"pose": …, "volume": …}`.
+    #[arg(long, conflicts_with_all = ["scene", "falling"])]
+    object_box: Option<PathBuf>,
+    /// Several objects (a scene JSON, latents ignored) fitted jointly.
+    #[arg(long, conflicts_with = "falling")]
+    scene: Option<PathBuf>,
+    /// A falling scene folder (`<dataset>/scenes/<id>`): its objects, from frame `--frame`.
+    #[arg(long)]
+    falling: Option<PathBuf>,
+    #[arg(long, default_value_t = 0)]
+    frame: usize,
+    #[arg(long, value_enum, default_value_t = FitMode::Latent)]
+    mode: FitMode,
+    #[arg(long, default_value_t = FitConfig::default().epochs)]
+    epochs: usize,
+    #[arg(long, default_value_t = FitConfig::default().samples_per_ray)]
+    samples: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// The fitted scene (objects with their latents), renderable with `nerfgrasp render`.
+    #[arg(long)]
+    out: PathBuf,
+    /// Where to write tuned decoders (modes `decoder` and `both`).
+    #[arg(long)]
+    out_decoder: Option<PathBuf>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ObjectBox {
+    #[serde(default)]
+    name: String,
+    pose: Pose,
+    volume: Volume,
+}
+
+fn load_mask(path: &Path, camera: &Camera) -> Result<Vec<u8>> {
+    let image = image::open(path).map_err(|e| Error::Image { path: path.to_path_buf(), message: e.to_string() })?.to_luma8();
+    let k = camera.intrinsics;
+    if image.dimensions() != (k.width, k.height) {
+        return Err(Error::Image {
+            path: path.to_path_buf(),
+            message: format!("mask is {}×{} but its camera is {}×{}", image.width(), image.height(), k.width, k.height),
+        });
+    }
+    Ok(image.into_raw())
+}
+
+/// Objects (name, pose, volume) and input views from the arguments.
+fn inputs(args: &FitArgs) -> Result<(Vec<(String, Pose, Volume)>, Vec<FitView>)> {
+    if let Some(dir) = &args.falling {
+        let scene: FallingScene = nerfgrasp::io::load_json(dir.join("scene.json"))?;
+        let transforms = Transforms::load(dir.join("transforms.json"))?;
+        let frame = transforms.frame(args.frame).map_err(|e| e.in_file(dir.join("transforms.json")))?;
+        let image_path = Transforms::image_path(dir, &frame.file_path);
+        let image = TargetImage::load(&image_path)?;
+        image.check_camera(&frame.camera, &image_path)?;
+        let mask_path = frame
+            .extra
+            .get("mask_path")
+            .and_then(|v| v.as_str())
+            .map(|p| dir.join(p))
+            .ok_or_else(|| Error::invalid("mask_path", format!("frame {} of {} has no instance mask", args.frame, dir.display())))?;
+        let mask = load_mask(&mask_path, &frame.camera)?;
+        let objects = scene.objects.iter().map(|o| (o.object.clone(), o.pose, o.volume)).collect();
+        return Ok((objects, vec![FitView { camera: frame.camera, image, mask: Some(mask) }]));
+    }
+    if args.image.is_empty() || args.image.len() != args.camera.len() {
+        return Err(Error::invalid("--image/--camera", format!("give one --camera per --image ({} images, {} cameras)", args.image.len(), args.camera.len())));
+    }
+    if !args.mask.is_empty() && args.mask.len() != args.image.len() {
+        return Err(Error::invalid("--mask", format!("give a --mask for every --image or none ({} images, {} masks)", args.image.len(), args.mask.len())));
+    }
+    let mut views = Vec::new();
+    for (i, (image_path, camera_path)) in args.image.iter().zip(&args.camera).enumerate() {
+        let camera = Camera::load(camera_path)?;
+        let image = TargetImage::load(image_path)?;
+        image.check_camera(&camera, image_path)?;
+        let mask = match args.mask.get(i) {
+            Some(path) if !path.exists() => {
+                return Err(Error::io(path, std::io::Error::new(std::io::ErrorKind::NotFound, "mask not found")));
+            }
+            Some(path) => Some(load_mask(path, &camera)?),
+            None => None,
+        };
+        views.push(FitView { camera, image, mask });
+    }
+    let objects = if let Some(path) = &args.object_box {
+        let b: ObjectBox = nerfgrasp::io::load_json(path)?;
+        vec![(if b.name.is_empty() { "object".into() } else { b.name }, b.pose, b.volume)]
+    } else if let Some(path) = &args.scene {
+        Scene::load(path)?.objects.into_iter().map(|o| (o.name, o.pose, o.volume)).collect()
+    } else {
+        return Err(Error::invalid("--object-box", "say where the object is: --object-box, --scene or --falling"));
+    };
+    Ok((objects, views))
+}
+
+pub fn run(args: FitArgs) -> Result<()> {
+    let model = Model::load(&args.model, None)?;
+    let (objects, views) = inputs(&args)?;
+    let placed: Vec<PlacedVolume> = objects.iter().map(|(_, pose, volume)| PlacedVolume::new(*pose, *volume)).collect();
+    let config = FitConfig { mode: args.mode, epochs: args.epochs, samples_per_ray: args.samples, seed: args.seed, ..FitConfig::default() };
+    let start = initial_latents(&model, objects.len(), args.mode, args.seed);
+    let bar = progress::bar("fit", args.epochs as u64, "epochs");
+    let outcome = fit(&model, &placed, &start, &views, &config, &|epoch, psnr| {
+        bar.set_position(epoch as u64);
+        bar.set_message(format!("psnr {psnr:.2} dB"));
+        true
+    })?;
+    bar.finish_and_clear();
+    let fitted = Scene::new(
+        [1.0; 3],
+        objects
+            .iter()
+            .zip(&outcome.latents)
+            .map(|((name, pose, volume), z)| NeuralObject::new(name.clone(), *pose, *volume, z.clone()))
+            .collect::<Result<_>>()?,
+    )?;
+    fitted.save(&args.out)?;
+    if let Some(path) = &args.out_decoder {
+        nerfgrasp::field::weights::save(path, &outcome.params)?;
+    }
+    println!(
+        "wrote {} ({} objects, {} view(s), mode {:?}): PSNR on the input pixels {:.2} → {:.2} dB",
+        args.out.display(),
+        objects.len(),
+        views.len(),
+        args.mode,
+        outcome.psnr.first().copied().unwrap_or(0.0),
+        outcome.psnr.last().copied().unwrap_or(0.0)
+    );
+    Ok(())
+}
