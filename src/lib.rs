@@ -23,6 +23,7 @@ pub mod bench;
 pub mod camera;
 pub mod data;
 pub mod error;
+pub mod eval;
 pub mod field;
 pub mod grasp;
 pub mod io;

@@ -1,6 +1,7 @@
 //! The grasp decoder Φ on the CPU: the shared backbone, then FC → FC → 7 = (score logit, a, b̂),
 //! forward for grasp proposals and backward for the paper's grasp losses
-//! `L_gscore = λ·relu(S − Ŝ)² + relu(Ŝ − S)²` and `L_grot = Ŝ·‖R − R̂‖²` (means over labels).
+//! `L_gscore = λ·relu(S − Ŝ)² + relu(Ŝ − S)²` and `L_grot = Ŝ·MSE(R, R̂)` (the mean squared
+//! error over the nine entries), both averaged over labels.
 
 use glam::{Mat3, Vec3};
 use rayon::prelude::*;
@@ -142,10 +143,12 @@ impl SimdTask for GraspTask<'_> {
                 g.d_out[i] = self.scale * d_score * score * (1.0 - score);
                 let (a_raw, b_hat) = (Vec3::new(o[1], o[2], o[3]), Vec3::new(o[4], o[5], o[6]));
                 let r = grasp_rotation(a_raw, b_hat);
+                // The paper's "mean squared error between the rotations": a mean over the nine
+                // entries, weighted by the label's score.
                 let diff = r - target_r;
-                let frob: f32 = diff.to_cols_array().iter().map(|x| x * x).sum();
-                loss.rotation += (target_s * frob) as f64;
-                let (ga, gb) = rotation_vjp(a_raw, b_hat, diff * (2.0 * target_s * self.scale));
+                let mse: f32 = diff.to_cols_array().iter().map(|x| x * x).sum::<f32>() / 9.0;
+                loss.rotation += (target_s * mse) as f64;
+                let (ga, gb) = rotation_vjp(a_raw, b_hat, diff * (2.0 * target_s * self.scale / 9.0));
                 for k in 0..3 {
                     g.d_out[(1 + k) * w + i] = ga[k];
                     g.d_out[(4 + k) * w + i] = gb[k];

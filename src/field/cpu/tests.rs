@@ -250,7 +250,7 @@ fn grasp_gradients_match_burn_autodiff() {
         .sum_dim(2)
         .sum_dim(1)
         .reshape([n, 1]);
-    let l_rot = (frob * s_hat).mean();
+    let l_rot = (frob / 9.0 * s_hat).mean();
     let loss = l_score.clone() + l_rot.clone();
     let grads = loss.backward();
     let want_z: Vec<f32> = z
