@@ -95,10 +95,26 @@ pub fn kernel() -> Result<KernelBench> {
     let config = FieldConfig::default();
     let params = DecoderParams::init(config, 0)?;
     let mut rng = Rng::new(0);
-    let latent: Vec<f32> = (0..config.latent_dim).map(|_| rng.normal() * 0.01).collect();
-    let volumes = [PlacedVolume::new(Pose::IDENTITY, Volume::cuboid(Vec3::new(0.15, 0.06, 0.06))?)];
-    let camera = Camera::look_at(Intrinsics::from_fov_x(128, 128, 0.6911)?, Vec3::new(0.35, -0.35, 0.25), Vec3::ZERO, Vec3::Z)?;
-    let sampled = SampledRays::new(&camera.rays(), &volumes, 64, &mut Placement::Midpoint, &config);
+    let latent: Vec<f32> = (0..config.latent_dim)
+        .map(|_| rng.normal() * 0.01)
+        .collect();
+    let volumes = [PlacedVolume::new(
+        Pose::IDENTITY,
+        Volume::cuboid(Vec3::new(0.15, 0.06, 0.06))?,
+    )];
+    let camera = Camera::look_at(
+        Intrinsics::from_fov_x(128, 128, 0.6911)?,
+        Vec3::new(0.35, -0.35, 0.25),
+        Vec3::ZERO,
+        Vec3::Z,
+    )?;
+    let sampled = SampledRays::new(
+        &camera.rays(),
+        &volumes,
+        64,
+        &mut Placement::Midpoint,
+        &config,
+    );
     let n = sampled.num_rays();
     let targets = vec![[0.5; 3]; n];
     let backgrounds = vec![[1.0; 3]; n];
@@ -107,22 +123,62 @@ pub fn kernel() -> Result<KernelBench> {
     let field = kernel.bind(&[&latent]);
     let time = |f: &dyn Fn()| {
         f();
-        median((0..5).map(|_| { let t = Instant::now(); f(); t.elapsed().as_secs_f64() }).collect())
+        median(
+            (0..5)
+                .map(|_| {
+                    let t = Instant::now();
+                    f();
+                    t.elapsed().as_secs_f64()
+                })
+                .collect(),
+        )
     };
-    let query = crate::field::FieldQuery { volume: &sampled.volume, position: &sampled.position, direction: &sampled.direction };
+    let query = crate::field::FieldQuery {
+        volume: &sampled.volume,
+        position: &sampled.position,
+        direction: &sampled.direction,
+    };
     let forward = time(&|| {
         use rayon::prelude::*;
         let mut sigma = vec![0.0; query.len()];
         let mut rgb = vec![[0.0; 3]; query.len()];
-        sigma.par_chunks_mut(4096).zip(rgb.par_chunks_mut(4096)).enumerate().for_each(|(c, (s, r))| {
-            let range = c * 4096..c * 4096 + s.len();
-            let q = crate::field::FieldQuery { volume: &query.volume[range.clone()], position: &query.position[range.clone()], direction: &query.direction[range] };
-            crate::field::RadianceField::query(&field, &q, s, r);
-        });
+        sigma
+            .par_chunks_mut(4096)
+            .zip(rgb.par_chunks_mut(4096))
+            .enumerate()
+            .for_each(|(c, (s, r))| {
+                let range = c * 4096..c * 4096 + s.len();
+                let q = crate::field::FieldQuery {
+                    volume: &query.volume[range.clone()],
+                    position: &query.position[range.clone()],
+                    direction: &query.direction[range],
+                };
+                crate::field::RadianceField::query(&field, &q, s, r);
+            });
     });
     let scale = 1.0 / (3 * n) as f32;
-    let latent_only = time(&|| { std::hint::black_box(kernel.radiance_gradients(&rays, &latent, scale, Wanted { latents: true, decoder: false })); });
-    let full = time(&|| { std::hint::black_box(kernel.radiance_gradients(&rays, &latent, scale, Wanted { latents: true, decoder: true })); });
+    let latent_only = time(&|| {
+        std::hint::black_box(kernel.radiance_gradients(
+            &rays,
+            &latent,
+            scale,
+            Wanted {
+                latents: true,
+                decoder: false,
+            },
+        ));
+    });
+    let full = time(&|| {
+        std::hint::black_box(kernel.radiance_gradients(
+            &rays,
+            &latent,
+            scale,
+            Wanted {
+                latents: true,
+                decoder: true,
+            },
+        ));
+    });
     let samples = sampled.num_samples() as f64;
     Ok(KernelBench {
         workload: "kernel",
@@ -313,6 +369,102 @@ pub fn render(size: u32) -> Result<RenderBench> {
         fit_rays_in_step,
         decoder_params: params.radiance_params(),
         kernel: format!("{:?}", kernel.isa()),
+        threads: rayon::current_num_threads(),
+    })
+}
+
+/// Figures of `bench fit`: one-shot latent fitting of a ray-traced 128² view of a generated
+/// shoe the model never saw.
+#[derive(Clone, Debug, Serialize)]
+pub struct FitBench {
+    pub workload: &'static str,
+    /// `shipped`, a model folder, or `fresh init` (timing only; the PSNR then means little).
+    pub model: String,
+    pub image: u32,
+    pub epochs: usize,
+    /// Pixels whose rays meet the object's box (what each epoch fits).
+    pub rays: usize,
+    pub seconds: f64,
+    /// PSNR over those pixels during the first and the last epoch (stratified samples).
+    pub psnr_first_epoch: f64,
+    pub psnr_last_epoch: f64,
+    /// PSNR of the whole image rendered after the fit (deterministic samples, over white).
+    pub psnr_image: f64,
+    pub threads: usize,
+}
+
+/// Fit a latent (decoders frozen) to one view of shoe 10 000 of seed 7, far outside any
+/// training set's indices.
+pub fn fit(
+    model: &crate::train::model::Model,
+    label: String,
+    size: u32,
+    epochs: usize,
+) -> Result<FitBench> {
+    use crate::data::dataset::{centre_and_box, shoe_params};
+    use crate::data::groundtruth::{GtScene, Instance, Lighting};
+    use crate::data::shoes::{SHOE_CELL, Shoe};
+    use crate::data::views::ViewConfig;
+    use crate::train::data::TargetImage;
+    use crate::train::fit::{FitConfig, FitMode, FitView, initial_latents};
+
+    let mut mesh = Shoe::new(shoe_params(7, 10_000)).mesh(SHOE_CELL);
+    let (volume, _) = centre_and_box(&mut mesh)?;
+    let scene = GtScene {
+        instances: vec![Instance::new(std::sync::Arc::new(mesh), Pose::IDENTITY)],
+        ground: None,
+        lighting: Lighting::default(),
+    };
+    let views = ViewConfig {
+        views: 8,
+        width: size,
+        height: size,
+        ..ViewConfig::default()
+    };
+    let camera = views.cameras(Vec3::ZERO, 7)?[3];
+    let truth = scene.render(&camera, views.spp);
+    let image = TargetImage {
+        width: size,
+        height: size,
+        rgba: truth.rgba8(),
+    };
+    let config = FitConfig {
+        epochs,
+        mode: FitMode::Latent,
+        ..FitConfig::default()
+    };
+    let objects = [PlacedVolume::new(Pose::IDENTITY, volume)];
+    let start = initial_latents(model, 1, FitMode::Latent, config.seed);
+    let view = FitView {
+        camera,
+        image,
+        mask: None,
+    };
+    let rays = crate::train::data::pixels_hitting(&camera, &objects).len();
+    let truth_rgb = crate::metrics::RgbImage::new(
+        size,
+        size,
+        (0..view.image.rgba.len())
+            .map(|i| view.image.over(i, [1.0; 3]))
+            .collect(),
+    );
+    let clock = Instant::now();
+    let outcome = crate::train::fit::fit(model, &objects, &start, &[view], &config, &|_, _| true)?;
+    let seconds = clock.elapsed().as_secs_f64();
+    let kernel = crate::field::cpu::CpuDecoder::new(&outcome.params);
+    let field = kernel.bind(&[outcome.latents[0].as_slice()]);
+    let rendered = crate::eval::render_view(&objects, &field, &camera, config.samples_per_ray);
+    let psnr_image = crate::metrics::psnr(&rendered, &truth_rgb)?;
+    Ok(FitBench {
+        workload: "fit",
+        model: label,
+        image: size,
+        epochs,
+        rays,
+        seconds,
+        psnr_first_epoch: outcome.psnr.first().copied().unwrap_or(f64::NAN),
+        psnr_last_epoch: outcome.psnr.last().copied().unwrap_or(f64::NAN),
+        psnr_image,
         threads: rayon::current_num_threads(),
     })
 }

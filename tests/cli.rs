@@ -5,5 +5,6 @@ mod cli {
     pub mod common;
     mod dataset;
     mod grasps;
+    mod learning;
     mod render;
 }

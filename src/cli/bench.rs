@@ -16,6 +16,21 @@ pub enum BenchCommand {
     Physics(PhysicsBenchArgs),
     /// The CPU decoder kernel: forward, latent backward and full backward throughput.
     Kernel,
+    /// One-shot latent fit of one 128² image of an unseen shoe (seconds and PSNR).
+    Fit(FitBenchArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct FitBenchArgs {
+    /// Model folder (default: the shipped model); `--fresh` times freshly initialised decoders.
+    #[arg(long, default_value = nerfgrasp::train::model::SHIPPED_MODEL)]
+    model: PathBuf,
+    #[arg(long)]
+    fresh: bool,
+    #[arg(long, default_value_t = 128)]
+    size: u32,
+    #[arg(long, default_value_t = nerfgrasp::train::fit::FitConfig::default().epochs)]
+    epochs: usize,
 }
 
 #[derive(Args, Debug)]
@@ -50,7 +65,32 @@ pub fn run(command: BenchCommand) -> Result<()> {
     match command {
         BenchCommand::Render(args) => render(args),
         BenchCommand::Kernel => {
-            println!("{}", serde_json::to_string(&bench::kernel()?).expect("bench figures serialise"));
+            println!(
+                "{}",
+                serde_json::to_string(&bench::kernel()?).expect("bench figures serialise")
+            );
+            Ok(())
+        }
+        BenchCommand::Fit(args) => {
+            let (model, label) = if args.fresh {
+                (
+                    nerfgrasp::train::model::Model::fresh(
+                        nerfgrasp::field::FieldConfig::default(),
+                        0,
+                    )?,
+                    "fresh init".to_string(),
+                )
+            } else {
+                (
+                    nerfgrasp::train::model::Model::load(&args.model, None)?,
+                    args.model.display().to_string(),
+                )
+            };
+            println!(
+                "{}",
+                serde_json::to_string(&bench::fit(&model, label, args.size, args.epochs)?)
+                    .expect("bench figures serialise")
+            );
             Ok(())
         }
         BenchCommand::Physics(args) => {

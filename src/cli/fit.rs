@@ -4,11 +4,12 @@ use std::path::{Path, PathBuf};
 
 use clap::Args;
 use nerfgrasp::camera::{Camera, Transforms};
+use nerfgrasp::data::dataset::ObjectRecord;
 use nerfgrasp::data::falling::FallingScene;
 use nerfgrasp::pose::Pose;
 use nerfgrasp::raytrace::PlacedVolume;
 use nerfgrasp::scene::{NeuralObject, Scene, Volume};
-use nerfgrasp::train::data::TargetImage;
+use nerfgrasp::train::data::{TargetImage, load_mask};
 use nerfgrasp::train::fit::{FitConfig, FitMode, FitView, fit, initial_latents};
 use nerfgrasp::train::model::Model;
 use nerfgrasp::{Error, Result};
@@ -31,16 +32,21 @@ pub struct FitArgs {
     #[arg(long)]
     mask: Vec<PathBuf>,
     /// The object's pose and volume: `{"pose": …, "volume": …}`.
-    #[arg(long, conflicts_with_all = ["scene", "falling"])]
+    #[arg(long, conflicts_with_all = ["scene", "falling", "object"])]
     object_box: Option<PathBuf>,
+    /// A dataset object folder (`<dataset>/objects/<id>`): its box, and views `--frame` of its
+    /// `transforms.json` as the input (repeat `--frame` for a few-view fit).
+    #[arg(long, conflicts_with_all = ["scene", "falling", "image"])]
+    object: Option<PathBuf>,
     /// Several objects (a scene JSON, latents ignored) fitted jointly.
     #[arg(long, conflicts_with = "falling")]
     scene: Option<PathBuf>,
     /// A falling scene folder (`<dataset>/scenes/<id>`): its objects, from frame `--frame`.
     #[arg(long)]
     falling: Option<PathBuf>,
-    #[arg(long, default_value_t = 0)]
-    frame: usize,
+    /// Input view(s) of `--object` or `--falling` (default 0).
+    #[arg(long)]
+    frame: Vec<usize>,
     #[arg(long, value_enum, default_value_t = FitMode::Latent)]
     mode: FitMode,
     #[arg(long, default_value_t = FitConfig::default().epochs)]
@@ -66,42 +72,67 @@ struct ObjectBox {
     volume: Volume,
 }
 
-fn load_mask(path: &Path, camera: &Camera) -> Result<Vec<u8>> {
-    let image = image::open(path).map_err(|e| Error::Image { path: path.to_path_buf(), message: e.to_string() })?.to_luma8();
-    let k = camera.intrinsics;
-    if image.dimensions() != (k.width, k.height) {
-        return Err(Error::Image {
-            path: path.to_path_buf(),
-            message: format!("mask is {}×{} but its camera is {}×{}", image.width(), image.height(), k.width, k.height),
-        });
-    }
-    Ok(image.into_raw())
+/// Views `indices` (default: view 0) of the `transforms.json` in `dir`.
+fn frames(dir: &Path, indices: &[usize], with_mask: bool) -> Result<Vec<FitView>> {
+    let path = dir.join("transforms.json");
+    let transforms = Transforms::load(&path)?;
+    let indices = if indices.is_empty() {
+        &[0][..]
+    } else {
+        indices
+    };
+    indices
+        .iter()
+        .map(|&k| {
+            FitView::from_frame(
+                dir,
+                transforms.frame(k).map_err(|e| e.in_file(&path))?,
+                with_mask,
+            )
+        })
+        .collect()
 }
 
-/// Objects (name, pose, volume) and input views from the arguments.
-fn inputs(args: &FitArgs) -> Result<(Vec<(String, Pose, Volume)>, Vec<FitView>)> {
+/// An object to fit: name, pose, volume.
+type Named = (String, Pose, Volume);
+
+/// Objects and input views from the arguments.
+fn inputs(args: &FitArgs) -> Result<(Vec<Named>, Vec<FitView>)> {
     if let Some(dir) = &args.falling {
         let scene: FallingScene = nerfgrasp::io::load_json(dir.join("scene.json"))?;
-        let transforms = Transforms::load(dir.join("transforms.json"))?;
-        let frame = transforms.frame(args.frame).map_err(|e| e.in_file(dir.join("transforms.json")))?;
-        let image_path = Transforms::image_path(dir, &frame.file_path);
-        let image = TargetImage::load(&image_path)?;
-        image.check_camera(&frame.camera, &image_path)?;
-        let mask_path = frame
-            .extra
-            .get("mask_path")
-            .and_then(|v| v.as_str())
-            .map(|p| dir.join(p))
-            .ok_or_else(|| Error::invalid("mask_path", format!("frame {} of {} has no instance mask", args.frame, dir.display())))?;
-        let mask = load_mask(&mask_path, &frame.camera)?;
-        let objects = scene.objects.iter().map(|o| (o.object.clone(), o.pose, o.volume)).collect();
-        return Ok((objects, vec![FitView { camera: frame.camera, image, mask: Some(mask) }]));
+        let objects = scene
+            .objects
+            .iter()
+            .map(|o| (o.object.clone(), o.pose, o.volume))
+            .collect();
+        return Ok((objects, frames(dir, &args.frame, true)?));
+    }
+    if let Some(dir) = &args.object {
+        let record: ObjectRecord = nerfgrasp::io::load_json(dir.join("object.json"))?;
+        return Ok((
+            vec![(record.id, Pose::IDENTITY, record.volume)],
+            frames(dir, &args.frame, false)?,
+        ));
     }
     if args.image.is_empty() || args.image.len() != args.camera.len() {
-        return Err(Error::invalid("--image/--camera", format!("give one --camera per --image ({} images, {} cameras)", args.image.len(), args.camera.len())));
+        return Err(Error::invalid(
+            "--image/--camera",
+            format!(
+                "give one --camera per --image ({} images, {} cameras)",
+                args.image.len(),
+                args.camera.len()
+            ),
+        ));
     }
     if !args.mask.is_empty() && args.mask.len() != args.image.len() {
-        return Err(Error::invalid("--mask", format!("give a --mask for every --image or none ({} images, {} masks)", args.image.len(), args.mask.len())));
+        return Err(Error::invalid(
+            "--mask",
+            format!(
+                "give a --mask for every --image or none ({} images, {} masks)",
+                args.image.len(),
+                args.mask.len()
+            ),
+        ));
     }
     let mut views = Vec::new();
     for (i, (image_path, camera_path)) in args.image.iter().zip(&args.camera).enumerate() {
@@ -110,20 +141,42 @@ fn inputs(args: &FitArgs) -> Result<(Vec<(String, Pose, Volume)>, Vec<FitView>)>
         image.check_camera(&camera, image_path)?;
         let mask = match args.mask.get(i) {
             Some(path) if !path.exists() => {
-                return Err(Error::io(path, std::io::Error::new(std::io::ErrorKind::NotFound, "mask not found")));
+                return Err(Error::io(
+                    path,
+                    std::io::Error::new(std::io::ErrorKind::NotFound, "mask not found"),
+                ));
             }
             Some(path) => Some(load_mask(path, &camera)?),
             None => None,
         };
-        views.push(FitView { camera, image, mask });
+        views.push(FitView {
+            camera,
+            image,
+            mask,
+        });
     }
     let objects = if let Some(path) = &args.object_box {
         let b: ObjectBox = nerfgrasp::io::load_json(path)?;
-        vec![(if b.name.is_empty() { "object".into() } else { b.name }, b.pose, b.volume)]
+        vec![(
+            if b.name.is_empty() {
+                "object".into()
+            } else {
+                b.name
+            },
+            b.pose,
+            b.volume,
+        )]
     } else if let Some(path) = &args.scene {
-        Scene::load(path)?.objects.into_iter().map(|o| (o.name, o.pose, o.volume)).collect()
+        Scene::load(path)?
+            .objects
+            .into_iter()
+            .map(|o| (o.name, o.pose, o.volume))
+            .collect()
     } else {
-        return Err(Error::invalid("--object-box", "say where the object is: --object-box, --scene or --falling"));
+        return Err(Error::invalid(
+            "--object-box",
+            "say where the object is: --object-box, --scene or --falling",
+        ));
     };
     Ok((objects, views))
 }
@@ -131,8 +184,17 @@ fn inputs(args: &FitArgs) -> Result<(Vec<(String, Pose, Volume)>, Vec<FitView>)>
 pub fn run(args: FitArgs) -> Result<()> {
     let model = Model::load(&args.model, None)?;
     let (objects, views) = inputs(&args)?;
-    let placed: Vec<PlacedVolume> = objects.iter().map(|(_, pose, volume)| PlacedVolume::new(*pose, *volume)).collect();
-    let config = FitConfig { mode: args.mode, epochs: args.epochs, samples_per_ray: args.samples, seed: args.seed, ..FitConfig::default() };
+    let placed: Vec<PlacedVolume> = objects
+        .iter()
+        .map(|(_, pose, volume)| PlacedVolume::new(*pose, *volume))
+        .collect();
+    let config = FitConfig {
+        mode: args.mode,
+        epochs: args.epochs,
+        samples_per_ray: args.samples,
+        seed: args.seed,
+        ..FitConfig::default()
+    };
     let start = initial_latents(&model, objects.len(), args.mode, args.seed);
     let bar = progress::bar("fit", args.epochs as u64, "epochs");
     let outcome = fit(&model, &placed, &start, &views, &config, &|epoch, psnr| {
@@ -146,7 +208,9 @@ pub fn run(args: FitArgs) -> Result<()> {
         objects
             .iter()
             .zip(&outcome.latents)
-            .map(|((name, pose, volume), z)| NeuralObject::new(name.clone(), *pose, *volume, z.clone()))
+            .map(|((name, pose, volume), z)| {
+                NeuralObject::new(name.clone(), *pose, *volume, z.clone())
+            })
             .collect::<Result<_>>()?,
     )?;
     fitted.save(&args.out)?;

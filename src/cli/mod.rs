@@ -2,8 +2,9 @@
 
 mod bench;
 mod dataset;
-mod fit;
 mod demo;
+mod eval;
+mod fit;
 mod grasps;
 mod progress;
 mod render;
@@ -37,6 +38,9 @@ enum Command {
     Pretrain(train::PretrainArgs),
     /// Fit latents for unseen objects from one image (or a few) through a pre-trained model.
     Fit(fit::FitArgs),
+    /// Evaluation with the paper's protocols (tables in markdown and JSON).
+    #[command(subcommand)]
+    Eval(eval::EvalCommand),
     /// Benchmarks; each prints one JSON line.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -52,6 +56,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Some(Command::Grasps(command)) => grasps::run(command),
         Some(Command::Pretrain(args)) => train::pretrain(args),
         Some(Command::Fit(args)) => fit::run(args),
+        Some(Command::Eval(command)) => eval::run(command),
         Some(Command::Bench(command)) => bench::run(command),
         Some(Command::Demo(args)) => demo::run(args),
         None => demo::run(demo::DemoArgs::default()),

@@ -59,8 +59,16 @@ pub fn pretrain(args: PretrainArgs) -> Result<()> {
         grasps: !args.no_grasps,
         ..PretrainConfig::default()
     };
-    let command = std::env::args().map(|a| if a.contains(' ') { format!("{a:?}") } else { a }).collect::<Vec<_>>().join(" ");
-    let job = PretrainJob { dataset: args.dataset, out: args.out.clone(), config, command };
+    let command = std::env::args()
+        .map(|a| if a.contains(' ') { format!("{a:?}") } else { a })
+        .collect::<Vec<_>>()
+        .join(" ");
+    let job = PretrainJob {
+        dataset: args.dataset,
+        out: args.out.clone(),
+        config,
+        command,
+    };
     let bar = progress::bar("pretrain", args.steps as u64, "steps");
     let model = job.run(args.resume, &|r| {
         bar.set_position(r.step as u64);

@@ -89,6 +89,16 @@ pub struct GtImage {
     pub instance: Vec<u16>,
 }
 
+impl GtImage {
+    /// Colour and coverage quantised to 8 bits, as dataset PNGs store them.
+    pub fn rgba8(&self) -> Vec<[u8; 4]> {
+        self.rgba
+            .iter()
+            .map(|p| p.map(|c| (c.clamp(0.0, 1.0) * 255.0).round() as u8))
+            .collect()
+    }
+}
+
 /// What a ray hits first.
 enum Surface {
     Mesh {

@@ -110,11 +110,7 @@ pub fn view_files(i: usize, masks: bool) -> (String, String, Option<String>) {
 /// Write one rendered view's files under `dir`.
 fn save_view(dir: &Path, i: usize, image: &GtImage, masks: bool) -> Result<()> {
     let (rgb, depth, mask) = view_files(i, masks);
-    let rgba: Vec<u8> = image
-        .rgba
-        .iter()
-        .flat_map(|p| p.map(|c| (c.clamp(0.0, 1.0) * 255.0).round() as u8))
-        .collect();
+    let rgba: Vec<u8> = image.rgba8().into_iter().flatten().collect();
     save_rgba8(&dir.join(rgb), image.width, image.height, rgba)?;
     save_gray16(
         &dir.join(depth),

@@ -5,14 +5,14 @@ pub mod views;
 
 use serde::{Deserialize, Serialize};
 
-use crate::camera::{Camera, Transforms};
+use crate::camera::Camera;
 use crate::error::Result;
 use crate::field::RadianceField;
 use crate::metrics::lpips::Lpips;
 use crate::metrics::{RgbImage, psnr, ssim};
 use crate::raytrace::PlacedVolume;
 use crate::render::{RenderOptions, render_rays};
-use crate::train::data::TargetImage;
+use crate::train::fit::FitView;
 
 /// Mean image metrics over a set of views; LPIPS only when its weights are present.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -31,7 +31,10 @@ impl Metrics {
         Metrics {
             psnr: rows.iter().map(|r| w(r) * r.psnr).sum(),
             ssim: rows.iter().map(|r| w(r) * r.ssim).sum(),
-            lpips: rows.iter().map(|r| r.lpips.map(|l| w(r) * l)).sum::<Option<f64>>(),
+            lpips: rows
+                .iter()
+                .map(|r| r.lpips.map(|l| w(r) * l))
+                .sum::<Option<f64>>(),
             views,
         }
     }
@@ -45,7 +48,9 @@ pub struct Scorer {
 impl Scorer {
     /// With LPIPS when `assets/lpips/alexnet.safetensors` exists.
     pub fn new() -> Result<Self> {
-        Ok(Scorer { lpips: Lpips::find().transpose()? })
+        Ok(Scorer {
+            lpips: Lpips::find().transpose()?,
+        })
     }
 
     pub fn has_lpips(&self) -> bool {
@@ -55,7 +60,11 @@ impl Scorer {
     /// Metrics of `rendered` against `truth`, view by view, averaged.
     pub fn score(&self, pairs: &[(RgbImage, RgbImage)]) -> Result<Metrics> {
         let n = pairs.len().max(1) as f64;
-        let mut m = Metrics { views: pairs.len(), lpips: self.lpips.as_ref().map(|_| 0.0), ..Metrics::default() };
+        let mut m = Metrics {
+            views: pairs.len(),
+            lpips: self.lpips.as_ref().map(|_| 0.0),
+            ..Metrics::default()
+        };
         for (a, b) in pairs {
             // Identical views would give an infinite PSNR; cap it as NeRF evaluations do (60 dB).
             m.psnr += psnr(a, b)?.min(60.0) / n;
@@ -69,34 +78,40 @@ impl Scorer {
 }
 
 /// Render `field` over white from `camera`.
-pub fn render_view(volumes: &[PlacedVolume], field: &dyn RadianceField, camera: &Camera, samples_per_ray: usize) -> RgbImage {
-    let options = RenderOptions { samples_per_ray, ..RenderOptions::default() };
+pub fn render_view(
+    volumes: &[PlacedVolume],
+    field: &dyn RadianceField,
+    camera: &Camera,
+    samples_per_ray: usize,
+) -> RgbImage {
+    let options = RenderOptions {
+        samples_per_ray,
+        ..RenderOptions::default()
+    };
     let colors = render_rays(volumes, field, &camera.rays(), [1.0; 3], &options, &|_| {});
-    RgbImage::new(camera.intrinsics.width, camera.intrinsics.height, colors.iter().map(|c| c.rgb).collect())
+    RgbImage::new(
+        camera.intrinsics.width,
+        camera.intrinsics.height,
+        colors.iter().map(|c| c.rgb).collect(),
+    )
 }
 
 /// A dataset view as the ground truth: its image over white, with pixels whose instance mask
 /// is 0 (the floor of a falling scene) also white when `objects_only`.
-pub fn truth_view(dir: &std::path::Path, frame: &crate::camera::Frame, objects_only: bool) -> Result<RgbImage> {
-    let path = Transforms::image_path(dir, &frame.file_path);
-    let image = TargetImage::load(&path)?;
-    image.check_camera(&frame.camera, &path)?;
-    let mask = if objects_only {
-        let mask_path = frame.extra.get("mask_path").and_then(|v| v.as_str()).map(|p| dir.join(p));
-        match mask_path {
-            Some(p) => Some(
-                image::open(&p)
-                    .map_err(|e| crate::Error::Image { path: p.clone(), message: e.to_string() })?
-                    .to_luma8()
-                    .into_raw(),
-            ),
-            None => None,
-        }
-    } else {
-        None
-    };
+pub fn truth_view(
+    dir: &std::path::Path,
+    frame: &crate::camera::Frame,
+    objects_only: bool,
+) -> Result<RgbImage> {
+    let FitView { image, mask, .. } = FitView::from_frame(dir, frame, objects_only)?;
     let pixels = (0..image.rgba.len())
-        .map(|i| if mask.as_ref().is_some_and(|m| m[i] == 0) { [1.0; 3] } else { image.over(i, [1.0; 3]) })
+        .map(|i| {
+            if mask.as_ref().is_some_and(|m| m[i] == 0) {
+                [1.0; 3]
+            } else {
+                image.over(i, [1.0; 3])
+            }
+        })
         .collect();
     Ok(RgbImage::new(image.width, image.height, pixels))
 }

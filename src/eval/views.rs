@@ -16,10 +16,11 @@ use crate::camera::Transforms;
 use crate::data::dataset::DatasetManifest;
 use crate::data::falling::{FallingScene, scene_dir};
 use crate::error::{Error, Result};
+use crate::field::DecoderParams;
 use crate::field::cpu::CpuDecoder;
 use crate::metrics::RgbImage;
 use crate::raytrace::PlacedVolume;
-use crate::train::data::{TargetImage, TrainObject};
+use crate::train::data::TrainObject;
 use crate::train::fit::{FitConfig, FitMode, FitView, fit, initial_latents};
 use crate::train::model::Model;
 
@@ -49,8 +50,8 @@ impl Default for ViewEvalConfig {
         ViewEvalConfig {
             candidates: 15,
             held_out: 75,
-            screen_epochs: 25,
-            screen_views: 10,
+            screen_epochs: 10,
+            screen_views: 5,
             fit: FitConfig::default(),
             few_view: vec![1, 2, 4],
             falling_views: 20,
@@ -67,6 +68,16 @@ pub struct ObjectViews {
     /// The input view the screening chose.
     pub input_view: usize,
     pub methods: BTreeMap<String, Metrics>,
+    /// Input views → latent-mode metrics.
+    pub few_view: BTreeMap<usize, Metrics>,
+}
+
+/// One falling scene's results.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SceneViews {
+    pub scene: String,
+    pub fitted: Metrics,
+    pub baseline: Metrics,
 }
 
 /// The falling-scene task.
@@ -98,34 +109,90 @@ pub const METHODS: [(&str, &str); 4] = [
     ("both", "both"),
 ];
 
+/// Held-out ground truth: cameras and images over white.
 struct Truth {
     frames: Vec<crate::camera::Frame>,
     images: Vec<RgbImage>,
 }
 
-fn render_all(model_params: &crate::field::DecoderParams, volumes: &[PlacedVolume], latents: &[Vec<f32>], truth: &Truth, count: usize, samples: usize) -> Vec<(RgbImage, RgbImage)> {
-    let kernel = CpuDecoder::new(model_params);
-    let refs: Vec<&[f32]> = latents.iter().map(Vec::as_slice).collect();
-    let field = kernel.bind(&refs);
-    truth
-        .frames
-        .iter()
-        .zip(&truth.images)
-        .take(count)
-        .map(|(f, t)| (render_view(volumes, &field, &f.camera, samples), t.clone()))
-        .collect()
+impl Truth {
+    fn load(dir: &Path, frames: Vec<crate::camera::Frame>, objects_only: bool) -> Result<Truth> {
+        let images = frames
+            .iter()
+            .map(|f| truth_view(dir, f, objects_only))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Truth { frames, images })
+    }
+
+    /// Metrics of the field (`params`, `latents`) against the first `count` views.
+    fn score(
+        &self,
+        scorer: &Scorer,
+        params: &DecoderParams,
+        volumes: &[PlacedVolume],
+        latents: &[Vec<f32>],
+        count: usize,
+        samples: usize,
+    ) -> Result<Metrics> {
+        let kernel = CpuDecoder::new(params);
+        let refs: Vec<&[f32]> = latents.iter().map(Vec::as_slice).collect();
+        let field = kernel.bind(&refs);
+        let pairs: Vec<(RgbImage, RgbImage)> = self
+            .frames
+            .iter()
+            .zip(&self.images)
+            .take(count)
+            .map(|(f, t)| (render_view(volumes, &field, &f.camera, samples), t.clone()))
+            .collect();
+        scorer.score(&pairs)
+    }
 }
 
-fn fit_view(o: &TrainObject, view: usize) -> Result<FitView> {
-    let frame = &o.frames[view];
-    let path = Transforms::image_path(&o.dir, &frame.file_path);
-    let image = TargetImage::load(&path)?;
-    image.check_camera(&frame.camera, &path)?;
-    Ok(FitView { camera: frame.camera, image, mask: None })
+/// A finished item's results, cached in `<out>/<kind>/<id>.json` with the settings that made
+/// them, so a killed evaluation resumes without redoing finished objects.
+#[derive(Serialize, Deserialize)]
+struct Cached<T> {
+    config: ViewEvalConfig,
+    result: T,
 }
 
-/// Run the evaluation. `progress(message)` reports each stage.
-pub fn evaluate_views(model: &Model, dataset: &Path, config: &ViewEvalConfig, progress: &dyn Fn(&str)) -> Result<ViewEvalReport> {
+fn cached<T: Serialize + serde::de::DeserializeOwned>(
+    out: Option<&Path>,
+    kind: &str,
+    id: &str,
+    config: &ViewEvalConfig,
+    compute: impl FnOnce() -> Result<T>,
+) -> Result<T> {
+    let path = out.map(|o| o.join(kind).join(format!("{id}.json")));
+    if let Some(p) = path.as_ref().filter(|p| p.exists()) {
+        let c: Cached<T> = crate::io::load_json(p)?;
+        if c.config == *config {
+            return Ok(c.result);
+        }
+    }
+    let result = compute()?;
+    if let Some(p) = path {
+        crate::io::save_json(
+            &p,
+            &Cached {
+                config: config.clone(),
+                result,
+            },
+        )?;
+        return Ok(crate::io::load_json::<Cached<T>>(&p)?.result);
+    }
+    Ok(result)
+}
+
+/// Run the evaluation; with `out`, finished objects and scenes are kept there and skipped when
+/// the run is repeated. `progress(message)` reports each stage.
+pub fn evaluate_views(
+    model: &Model,
+    dataset: &Path,
+    config: &ViewEvalConfig,
+    out: Option<&Path>,
+    progress: &dyn Fn(&str),
+) -> Result<ViewEvalReport> {
     let manifest = DatasetManifest::load(dataset)?;
     let scorer = Scorer::new()?;
     let mut test = manifest.split.test.clone();
@@ -133,73 +200,202 @@ pub fn evaluate_views(model: &Model, dataset: &Path, config: &ViewEvalConfig, pr
         test.truncate(n);
     }
     if test.is_empty() {
-        return Err(Error::invalid("split.test", format!("{} has no test objects", dataset.display())));
+        return Err(Error::invalid(
+            "split.test",
+            format!("{} has no test objects", dataset.display()),
+        ));
     }
-    let samples = config.fit.samples_per_ray;
     let mut objects = Vec::new();
-    let mut few: BTreeMap<usize, Vec<Metrics>> = BTreeMap::new();
     for (n, id) in test.iter().enumerate() {
-        let o = TrainObject::load(dataset, id, false)?;
-        let needed = config.candidates + config.held_out;
-        if o.frames.len() < needed {
-            return Err(Error::invalid(id.clone(), format!("has {} views; the protocol needs {needed}", o.frames.len())));
-        }
-        let volumes = [o.placed()];
-        let frames: Vec<_> = o.frames[config.candidates..needed].to_vec();
-        let images = frames.iter().map(|f| truth_view(&o.dir, f, false)).collect::<Result<Vec<_>>>()?;
-        let truth = Truth { frames, images };
-        // Screen the candidate input views.
-        let screen = FitConfig { epochs: config.screen_epochs, mode: FitMode::Latent, ..config.fit };
-        let start = initial_latents(model, 1, FitMode::Latent, config.fit.seed);
-        let mut scores = Vec::new();
-        for c in 0..config.candidates {
-            progress(&format!("object {}/{} {id}: screening input view {c}", n + 1, test.len()));
-            let fitted = fit(model, &volumes, &start, &[fit_view(&o, c)?], &screen, &|_, _| true)?;
-            let pairs = render_all(&model.params, &volumes, &fitted.latents, &truth, config.screen_views, samples);
-            let m = scorer.score(&pairs)?;
-            scores.push((c, m.psnr));
-        }
-        scores.sort_by(|a, b| b.1.total_cmp(&a.1));
-        let best = scores[0].0;
-        let mut methods = BTreeMap::new();
-        let baseline = render_all(&model.params, &volumes, &start, &truth, config.held_out, samples);
-        methods.insert("baseline".to_string(), scorer.score(&baseline)?);
-        for (name, mode) in [("latent", FitMode::Latent), ("model", FitMode::Decoder), ("both", FitMode::Both)] {
-            progress(&format!("object {}/{} {id}: fitting ({name}) from view {best}", n + 1, test.len()));
-            let init = initial_latents(model, 1, mode, config.fit.seed);
-            let fitted = fit(model, &volumes, &init, &[fit_view(&o, best)?], &FitConfig { mode, ..config.fit }, &|_, _| true)?;
-            let pairs = render_all(&fitted.params, &volumes, &fitted.latents, &truth, config.held_out, samples);
-            methods.insert(name.to_string(), scorer.score(&pairs)?);
-        }
-        for &k in &config.few_view {
-            let views: Vec<FitView> = scores.iter().take(k).map(|&(c, _)| fit_view(&o, c)).collect::<Result<_>>()?;
-            if views.len() < k {
-                continue;
-            }
-            progress(&format!("object {}/{} {id}: fitting from {k} views", n + 1, test.len()));
-            let fitted = fit(model, &volumes, &start, &views, &FitConfig { mode: FitMode::Latent, ..config.fit }, &|_, _| true)?;
-            let pairs = render_all(&model.params, &volumes, &fitted.latents, &truth, config.held_out, samples);
-            few.entry(k).or_default().push(scorer.score(&pairs)?);
-        }
-        objects.push(ObjectViews { object: id.clone(), input_view: best, methods });
+        let label = format!("object {}/{} {id}", n + 1, test.len());
+        objects.push(cached(out, "objects", id, config, || {
+            evaluate_object(model, dataset, id, config, &scorer, &|m| {
+                progress(&format!("{label}: {m}"))
+            })
+        })?);
     }
     let table = METHODS
         .iter()
         .map(|(m, _)| {
-            let rows: Vec<Metrics> = objects.iter().filter_map(|o| o.methods.get(*m).copied()).collect();
+            let rows: Vec<Metrics> = objects
+                .iter()
+                .filter_map(|o| o.methods.get(*m).copied())
+                .collect();
             (m.to_string(), Metrics::mean(&rows))
         })
         .collect();
-    let few_view = few.iter().map(|(&k, rows)| (k, Metrics::mean(rows))).collect();
-    let falling = evaluate_falling(model, dataset, config, &scorer, progress)?;
-    Ok(ViewEvalReport { config: config.clone(), lpips: scorer.has_lpips(), objects, table, few_view, falling })
+    let mut few: BTreeMap<usize, Vec<Metrics>> = BTreeMap::new();
+    for o in &objects {
+        for (&k, &m) in &o.few_view {
+            few.entry(k).or_default().push(m);
+        }
+    }
+    let few_view = few
+        .iter()
+        .map(|(&k, rows)| (k, Metrics::mean(rows)))
+        .collect();
+    let falling = evaluate_falling(model, dataset, config, &scorer, out, progress)?;
+    Ok(ViewEvalReport {
+        config: config.clone(),
+        lpips: scorer.has_lpips(),
+        objects,
+        table,
+        few_view,
+        falling,
+    })
+}
+
+/// One test object: screen the candidate input views, fit in every mode from the best, and
+/// fit from the best k views for the few-view rows.
+fn evaluate_object(
+    model: &Model,
+    dataset: &Path,
+    id: &str,
+    config: &ViewEvalConfig,
+    scorer: &Scorer,
+    progress: &dyn Fn(&str),
+) -> Result<ObjectViews> {
+    let o = TrainObject::load(dataset, id, false)?;
+    let needed = config.candidates + config.held_out;
+    if o.frames.len() < needed {
+        return Err(Error::invalid(
+            id.to_string(),
+            format!("has {} views; the protocol needs {needed}", o.frames.len()),
+        ));
+    }
+    let volumes = [o.placed()];
+    let samples = config.fit.samples_per_ray;
+    let truth = Truth::load(&o.dir, o.frames[config.candidates..needed].to_vec(), false)?;
+    let start = initial_latents(model, 1, FitMode::Latent, config.fit.seed);
+    let mut scores = Vec::new();
+    let screen = FitConfig {
+        epochs: config.screen_epochs,
+        mode: FitMode::Latent,
+        ..config.fit
+    };
+    for c in 0..config.candidates {
+        progress(&format!("screening input view {c}"));
+        let fitted = fit(
+            model,
+            &volumes,
+            &start,
+            &[FitView::from_frame(&o.dir, &o.frames[c], false)?],
+            &screen,
+            &|_, _| true,
+        )?;
+        scores.push((
+            c,
+            truth
+                .score(
+                    scorer,
+                    &model.params,
+                    &volumes,
+                    &fitted.latents,
+                    config.screen_views,
+                    samples,
+                )?
+                .psnr,
+        ));
+    }
+    scores.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let best = scores[0].0;
+    let mut methods = BTreeMap::new();
+    methods.insert(
+        "baseline".to_string(),
+        truth.score(
+            scorer,
+            &model.params,
+            &volumes,
+            &start,
+            config.held_out,
+            samples,
+        )?,
+    );
+    for (name, mode) in [
+        ("latent", FitMode::Latent),
+        ("model", FitMode::Decoder),
+        ("both", FitMode::Both),
+    ] {
+        progress(&format!("fitting ({name}) from view {best}"));
+        let init = initial_latents(model, 1, mode, config.fit.seed);
+        let fitted = fit(
+            model,
+            &volumes,
+            &init,
+            &[FitView::from_frame(&o.dir, &o.frames[best], false)?],
+            &FitConfig { mode, ..config.fit },
+            &|_, _| true,
+        )?;
+        methods.insert(
+            name.to_string(),
+            truth.score(
+                scorer,
+                &fitted.params,
+                &volumes,
+                &fitted.latents,
+                config.held_out,
+                samples,
+            )?,
+        );
+    }
+    let mut few_view = BTreeMap::new();
+    for &k in config.few_view.iter().filter(|&&k| k <= scores.len()) {
+        // One view is the latent row itself: same view, start and settings.
+        let m = if k == 1 {
+            methods["latent"]
+        } else {
+            progress(&format!("fitting from {k} views"));
+            let views: Vec<FitView> = scores
+                .iter()
+                .take(k)
+                .map(|&(c, _)| FitView::from_frame(&o.dir, &o.frames[c], false))
+                .collect::<Result<_>>()?;
+            let fitted = fit(
+                model,
+                &volumes,
+                &start,
+                &views,
+                &FitConfig {
+                    mode: FitMode::Latent,
+                    ..config.fit
+                },
+                &|_, _| true,
+            )?;
+            truth.score(
+                scorer,
+                &model.params,
+                &volumes,
+                &fitted.latents,
+                config.held_out,
+                samples,
+            )?
+        };
+        few_view.insert(k, m);
+    }
+    Ok(ObjectViews {
+        object: id.to_string(),
+        input_view: best,
+        methods,
+        few_view,
+    })
 }
 
 /// All objects of each falling scene fitted jointly from its view 0 (with instance masks), then
 /// rendered from held-out views; compared on the objects only (floor pixels set to white).
-fn evaluate_falling(model: &Model, dataset: &Path, config: &ViewEvalConfig, scorer: &Scorer, progress: &dyn Fn(&str)) -> Result<Option<FallingEval>> {
+fn evaluate_falling(
+    model: &Model,
+    dataset: &Path,
+    config: &ViewEvalConfig,
+    scorer: &Scorer,
+    out: Option<&Path>,
+    progress: &dyn Fn(&str),
+) -> Result<Option<FallingEval>> {
     let mut ids: Vec<String> = match std::fs::read_dir(dataset.join("scenes")) {
-        Ok(entries) => entries.filter_map(|e| e.ok()).filter(|e| e.path().join("transforms.json").exists()).map(|e| e.file_name().to_string_lossy().into_owned()).collect(),
+        Ok(entries) => entries
+            .filter_map(|e| e.ok())
+            .filter(|e| e.path().join("transforms.json").exists())
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .collect(),
         Err(_) => return Ok(None),
     };
     ids.sort();
@@ -209,28 +405,85 @@ fn evaluate_falling(model: &Model, dataset: &Path, config: &ViewEvalConfig, scor
     if ids.is_empty() {
         return Ok(None);
     }
-    let (mut fitted_rows, mut baseline_rows) = (Vec::new(), Vec::new());
+    let mut rows = Vec::new();
     for (n, id) in ids.iter().enumerate() {
         progress(&format!("falling scene {}/{} {id}", n + 1, ids.len()));
-        let dir = scene_dir(dataset, id);
-        let scene = FallingScene::load(dataset, id)?;
-        let transforms = Transforms::load(dir.join("transforms.json"))?;
-        let input = &transforms.frames[0];
-        let path = Transforms::image_path(&dir, &input.file_path);
-        let image = TargetImage::load(&path)?;
-        image.check_camera(&input.camera, &path)?;
-        let mask_path = input.extra.get("mask_path").and_then(|v| v.as_str()).map(|p| dir.join(p)).ok_or_else(|| Error::invalid("mask_path", format!("{id} frame 0 has no instance mask")))?;
-        let mask = image::open(&mask_path).map_err(|e| Error::Image { path: mask_path.clone(), message: e.to_string() })?.to_luma8().into_raw();
-        let volumes: Vec<PlacedVolume> = scene.objects.iter().map(|o| PlacedVolume::new(o.pose, o.volume)).collect();
-        let start = initial_latents(model, volumes.len(), FitMode::Latent, config.fit.seed);
-        let fitted = fit(model, &volumes, &start, &[FitView { camera: input.camera, image, mask: Some(mask) }], &FitConfig { mode: FitMode::Latent, ..config.fit }, &|_, _| true)?;
-        let frames: Vec<_> = transforms.frames.iter().skip(1).take(config.falling_views).cloned().collect();
-        let images = frames.iter().map(|f| truth_view(&dir, f, true)).collect::<Result<Vec<_>>>()?;
-        let truth = Truth { frames, images };
-        fitted_rows.push(scorer.score(&render_all(&model.params, &volumes, &fitted.latents, &truth, config.falling_views, config.fit.samples_per_ray))?);
-        baseline_rows.push(scorer.score(&render_all(&model.params, &volumes, &start, &truth, config.falling_views, config.fit.samples_per_ray))?);
+        rows.push(cached(out, "scenes", id, config, || {
+            evaluate_scene(model, dataset, id, config, scorer)
+        })?);
     }
-    Ok(Some(FallingEval { scenes: ids.len(), fitted: Metrics::mean(&fitted_rows), baseline: Metrics::mean(&baseline_rows) }))
+    let fitted: Vec<Metrics> = rows.iter().map(|r| r.fitted).collect();
+    let baseline: Vec<Metrics> = rows.iter().map(|r| r.baseline).collect();
+    Ok(Some(FallingEval {
+        scenes: ids.len(),
+        fitted: Metrics::mean(&fitted),
+        baseline: Metrics::mean(&baseline),
+    }))
+}
+
+fn evaluate_scene(
+    model: &Model,
+    dataset: &Path,
+    id: &str,
+    config: &ViewEvalConfig,
+    scorer: &Scorer,
+) -> Result<SceneViews> {
+    let dir = scene_dir(dataset, id);
+    let scene = FallingScene::load(dataset, id)?;
+    let transforms = Transforms::load(dir.join("transforms.json"))?;
+    let input = transforms
+        .frames
+        .first()
+        .ok_or_else(|| Error::invalid("frames", format!("{id} has no views")))?;
+    let view = FitView::from_frame(&dir, input, true)?;
+    let volumes: Vec<PlacedVolume> = scene
+        .objects
+        .iter()
+        .map(|o| PlacedVolume::new(o.pose, o.volume))
+        .collect();
+    let start = initial_latents(model, volumes.len(), FitMode::Latent, config.fit.seed);
+    let fitted = fit(
+        model,
+        &volumes,
+        &start,
+        &[view],
+        &FitConfig {
+            mode: FitMode::Latent,
+            ..config.fit
+        },
+        &|_, _| true,
+    )?;
+    let truth = Truth::load(
+        &dir,
+        transforms
+            .frames
+            .iter()
+            .skip(1)
+            .take(config.falling_views)
+            .cloned()
+            .collect(),
+        true,
+    )?;
+    let samples = config.fit.samples_per_ray;
+    Ok(SceneViews {
+        scene: id.to_string(),
+        fitted: truth.score(
+            scorer,
+            &model.params,
+            &volumes,
+            &fitted.latents,
+            config.falling_views,
+            samples,
+        )?,
+        baseline: truth.score(
+            scorer,
+            &model.params,
+            &volumes,
+            &start,
+            config.falling_views,
+            samples,
+        )?,
+    })
 }
 
 impl ViewEvalReport {
@@ -238,8 +491,22 @@ impl ViewEvalReport {
     pub fn markdown(&self) -> String {
         let lp = |m: &Metrics| m.lpips.map_or("n/a".to_string(), |v| format!("{v:.3}"));
         let mut s = String::new();
-        let _ = writeln!(s, "Novel views of {} test objects: best of {} input views, {} held-out views each.\n", self.objects.len(), self.config.candidates, self.config.held_out);
-        let _ = writeln!(s, "| metric | {} |", METHODS.iter().map(|(_, n)| *n).collect::<Vec<_>>().join(" | "));
+        let _ = writeln!(
+            s,
+            "Novel views of {} test objects: best of {} input views, {} held-out views each.\n",
+            self.objects.len(),
+            self.config.candidates,
+            self.config.held_out
+        );
+        let _ = writeln!(
+            s,
+            "| metric | {} |",
+            METHODS
+                .iter()
+                .map(|(_, n)| *n)
+                .collect::<Vec<_>>()
+                .join(" | ")
+        );
         let _ = writeln!(s, "|---|{}", "---|".repeat(METHODS.len()));
         for (label, f) in [("PSNR ↑", 0usize), ("SSIM ↑", 1), ("LPIPS ↓", 2)] {
             let cells: Vec<String> = METHODS
@@ -256,18 +523,40 @@ impl ViewEvalReport {
             let _ = writeln!(s, "| {label} | {} |", cells.join(" | "));
         }
         if !self.few_view.is_empty() {
-            let _ = writeln!(s, "\nFew-view fitting (latent mode):\n\n| input views | PSNR | SSIM | LPIPS |\n|---|---|---|---|");
+            let _ = writeln!(
+                s,
+                "\nFew-view fitting (latent mode):\n\n| input views | PSNR | SSIM | LPIPS |\n|---|---|---|---|"
+            );
             for (k, m) in &self.few_view {
                 let _ = writeln!(s, "| {k} | {:.2} | {:.3} | {} |", m.psnr, m.ssim, lp(m));
             }
         }
         if let Some(f) = &self.falling {
-            let _ = writeln!(s, "\nFalling scenes ({} scenes, all objects fitted jointly from one view, {} held-out views, objects only):\n\n| | PSNR | SSIM | LPIPS |\n|---|---|---|---|", f.scenes, self.config.falling_views);
-            let _ = writeln!(s, "| no fit (mean latents) | {:.2} | {:.3} | {} |", f.baseline.psnr, f.baseline.ssim, lp(&f.baseline));
-            let _ = writeln!(s, "| latents fitted | {:.2} | {:.3} | {} |", f.fitted.psnr, f.fitted.ssim, lp(&f.fitted));
+            let _ = writeln!(
+                s,
+                "\nFalling scenes ({} scenes, all objects fitted jointly from one view, {} held-out views, objects only):\n\n| | PSNR | SSIM | LPIPS |\n|---|---|---|---|",
+                f.scenes, self.config.falling_views
+            );
+            let _ = writeln!(
+                s,
+                "| no fit (mean latents) | {:.2} | {:.3} | {} |",
+                f.baseline.psnr,
+                f.baseline.ssim,
+                lp(&f.baseline)
+            );
+            let _ = writeln!(
+                s,
+                "| latents fitted | {:.2} | {:.3} | {} |",
+                f.fitted.psnr,
+                f.fitted.ssim,
+                lp(&f.fitted)
+            );
         }
         if !self.lpips {
-            let _ = writeln!(s, "\nLPIPS: weights absent (run `python3 assets/lpips/fetch.py`).");
+            let _ = writeln!(
+                s,
+                "\nLPIPS: weights absent (run `python3 assets/lpips/fetch.py`)."
+            );
         }
         s
     }

@@ -71,7 +71,10 @@ impl Lpips {
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
         let file = TensorFile::load(path, FORMAT, VERSION)?;
-        let bad = |message: String| Error::Weights { path: path.to_path_buf(), message };
+        let bad = |message: String| Error::Weights {
+            path: path.to_path_buf(),
+            message,
+        };
         let mut convs = Vec::new();
         let mut lins = Vec::new();
         for (i, &(kernel, stride, pad, cin, cout)) in LAYERS.iter().enumerate() {
@@ -82,12 +85,26 @@ impl Lpips {
                 pad,
                 cin,
                 cout,
-                weight: file.tensor(&format!("conv{i}.weight"), &[k, cout]).map_err(bad)?.to_vec(),
-                bias: file.tensor(&format!("conv{i}.bias"), &[cout]).map_err(bad)?.to_vec(),
+                weight: file
+                    .tensor(&format!("conv{i}.weight"), &[k, cout])
+                    .map_err(bad)?
+                    .to_vec(),
+                bias: file
+                    .tensor(&format!("conv{i}.bias"), &[cout])
+                    .map_err(bad)?
+                    .to_vec(),
             });
-            lins.push(file.tensor(&format!("lin{i}.weight"), &[cout]).map_err(bad)?.to_vec());
+            lins.push(
+                file.tensor(&format!("lin{i}.weight"), &[cout])
+                    .map_err(bad)?
+                    .to_vec(),
+            );
         }
-        Ok(Lpips { convs, lins, isa: Isa::detect() })
+        Ok(Lpips {
+            convs,
+            lins,
+            isa: Isa::detect(),
+        })
     }
 
     fn input(image: &RgbImage) -> Features {
@@ -98,7 +115,12 @@ impl Lpips {
                 data[c * w * h + i] = ((2.0 * p[c] - 1.0) - SHIFT[c]) / SCALE[c];
             }
         }
-        Features { channels: 3, height: h, width: w, data }
+        Features {
+            channels: 3,
+            height: h,
+            width: w,
+            data,
+        }
     }
 
     /// The five ReLU feature maps of AlexNet.
@@ -110,7 +132,12 @@ impl Lpips {
                 x = max_pool(&x);
             }
             x = dispatch(self.isa, ConvTask { conv, input: &x });
-            out.push(Features { channels: x.channels, height: x.height, width: x.width, data: x.data.clone() });
+            out.push(Features {
+                channels: x.channels,
+                height: x.height,
+                width: x.width,
+                data: x.data.clone(),
+            });
         }
         out
     }
@@ -119,7 +146,10 @@ impl Lpips {
     pub fn distance(&self, a: &RgbImage, b: &RgbImage) -> Result<f64> {
         a.check_same_size(b)?;
         if a.width < 32 || a.height < 32 {
-            return Err(Error::invalid("images", "LPIPS needs images of at least 32×32"));
+            return Err(Error::invalid(
+                "images",
+                "LPIPS needs images of at least 32×32",
+            ));
         }
         let (fa, fb) = (self.features(a), self.features(b));
         let mut total = 0.0f64;
@@ -127,7 +157,13 @@ impl Lpips {
             let pixels = x.height * x.width;
             let mut sum = 0.0f64;
             for p in 0..pixels {
-                let norm = |f: &Features| (0..f.channels).map(|c| f.data[c * pixels + p].powi(2)).sum::<f32>().sqrt() + 1e-10;
+                let norm = |f: &Features| {
+                    (0..f.channels)
+                        .map(|c| f.data[c * pixels + p].powi(2))
+                        .sum::<f32>()
+                        .sqrt()
+                        + 1e-10
+                };
                 let (nx, ny) = (norm(x), norm(y));
                 sum += (0..x.channels)
                     .map(|c| {
@@ -160,7 +196,12 @@ fn max_pool(x: &Features) -> Features {
             }
         }
     }
-    Features { channels: x.channels, height: oh, width: ow, data }
+    Features {
+        channels: x.channels,
+        height: oh,
+        width: ow,
+        data,
+    }
 }
 
 struct ConvTask<'a> {
@@ -207,9 +248,15 @@ impl SimdTask for ConvTask<'_> {
         dense::<S>(&cols, &c.weight, &mut out, k, c.cout, padded, true);
         let mut data = vec![0.0f32; c.cout * pixels];
         for n in 0..c.cout {
-            data[n * pixels..(n + 1) * pixels].copy_from_slice(&out[n * padded..n * padded + pixels]);
+            data[n * pixels..(n + 1) * pixels]
+                .copy_from_slice(&out[n * padded..n * padded + pixels]);
         }
-        Features { channels: c.cout, height: oh, width: ow, data }
+        Features {
+            channels: c.cout,
+            height: oh,
+            width: ow,
+            data,
+        }
     }
 }
 
@@ -218,32 +265,66 @@ mod tests {
     use super::*;
 
     #[test]
-    fn lpips_is_zero_for_equal_images_and_grows_with_blur() {
+    fn lpips_is_zero_for_equal_images_grows_with_blur_and_matches_pytorch() {
         let Some(lpips) = Lpips::find() else {
-            println!("skipping: LPIPS weights absent at {} (run assets/lpips/fetch.py)", Lpips::default_path().display());
+            println!(
+                "skipping: LPIPS weights absent at {} (run assets/lpips/fetch.py)",
+                Lpips::default_path().display()
+            );
             return;
         };
         let lpips = lpips.unwrap();
         let (w, h) = (64u32, 64u32);
-        let sharp = RgbImage::new(w, h, (0..w * h).map(|i| { let (x, y) = (i % w, i / w); let v = (((x / 6) + (y / 6)) % 2) as f32; [v, 0.3 + 0.4 * v, 1.0 - v] }).collect());
+        let sharp = RgbImage::new(
+            w,
+            h,
+            (0..w * h)
+                .map(|i| {
+                    let (x, y) = (i % w, i / w);
+                    let v = (((x / 6) + (y / 6)) % 2) as f32;
+                    [v, 0.3 + 0.4 * v, 1.0 - v]
+                })
+                .collect(),
+        );
         assert!(lpips.distance(&sharp, &sharp).unwrap().abs() < 1e-9);
         let blur = |img: &RgbImage, r: i32| {
-            RgbImage::new(w, h, (0..(w * h) as i32).map(|i| {
-                let (x, y) = (i % w as i32, i / w as i32);
-                let mut acc = [0.0f32; 3];
-                let mut n = 0.0;
-                for dy in -r..=r {
-                    for dx in -r..=r {
-                        let (sx, sy) = ((x + dx).clamp(0, w as i32 - 1), (y + dy).clamp(0, h as i32 - 1));
-                        let p = img.pixels[(sy * w as i32 + sx) as usize];
-                        for c in 0..3 { acc[c] += p[c]; }
-                        n += 1.0;
-                    }
-                }
-                acc.map(|v| v / n)
-            }).collect())
+            RgbImage::new(
+                w,
+                h,
+                (0..(w * h) as i32)
+                    .map(|i| {
+                        let (x, y) = (i % w as i32, i / w as i32);
+                        let mut acc = [0.0f32; 3];
+                        let mut n = 0.0;
+                        for dy in -r..=r {
+                            for dx in -r..=r {
+                                let (sx, sy) = (
+                                    (x + dx).clamp(0, w as i32 - 1),
+                                    (y + dy).clamp(0, h as i32 - 1),
+                                );
+                                let p = img.pixels[(sy * w as i32 + sx) as usize];
+                                for c in 0..3 {
+                                    acc[c] += p[c];
+                                }
+                                n += 1.0;
+                            }
+                        }
+                        acc.map(|v| v / n)
+                    })
+                    .collect(),
+            )
         };
-        let (d1, d2) = (lpips.distance(&sharp, &blur(&sharp, 1)).unwrap(), lpips.distance(&sharp, &blur(&sharp, 3)).unwrap());
+        let (d1, d2) = (
+            lpips.distance(&sharp, &blur(&sharp, 1)).unwrap(),
+            lpips.distance(&sharp, &blur(&sharp, 3)).unwrap(),
+        );
         assert!(0.0 < d1 && d1 < d2, "blur 1: {d1}, blur 3: {d2}");
+        // The same images through PyTorch's conv2d / max_pool2d (assets/lpips/reference.py).
+        for (ours, torch) in [(d1, 0.015386), (d2, 0.069198)] {
+            assert!(
+                (ours - torch).abs() < 2e-5,
+                "LPIPS {ours} against PyTorch's {torch}"
+            );
+        }
     }
 }

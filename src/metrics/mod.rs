@@ -16,14 +16,21 @@ pub struct RgbImage {
 impl RgbImage {
     pub fn new(width: u32, height: u32, pixels: Vec<[f32; 3]>) -> Self {
         assert_eq!(pixels.len(), width as usize * height as usize);
-        RgbImage { width, height, pixels }
+        RgbImage {
+            width,
+            height,
+            pixels,
+        }
     }
 
     fn check_same_size(&self, other: &RgbImage) -> Result<()> {
         if (self.width, self.height) != (other.width, other.height) {
             return Err(Error::invalid(
                 "images",
-                format!("sizes differ: {}×{} and {}×{}", self.width, self.height, other.width, other.height),
+                format!(
+                    "sizes differ: {}×{} and {}×{}",
+                    self.width, self.height, other.width, other.height
+                ),
             ));
         }
         Ok(())
@@ -44,13 +51,19 @@ pub fn psnr(a: &RgbImage, b: &RgbImage) -> Result<f64> {
         .flat_map(|(p, q)| (0..3).map(move |k| (p[k] as f64 - q[k] as f64).powi(2)))
         .sum();
     let mse = se / (3 * a.pixels.len()) as f64;
-    Ok(if mse == 0.0 { f64::INFINITY } else { -10.0 * mse.log10() })
+    Ok(if mse == 0.0 {
+        f64::INFINITY
+    } else {
+        -10.0 * mse.log10()
+    })
 }
 
 /// The normalised 1-D Gaussian of SSIM's window.
 fn gaussian(size: usize, sigma: f64) -> Vec<f64> {
     let half = (size as f64 - 1.0) / 2.0;
-    let g: Vec<f64> = (0..size).map(|i| (-((i as f64 - half).powi(2)) / (2.0 * sigma * sigma)).exp()).collect();
+    let g: Vec<f64> = (0..size)
+        .map(|i| (-((i as f64 - half).powi(2)) / (2.0 * sigma * sigma)).exp())
+        .collect();
     let sum: f64 = g.iter().sum();
     g.iter().map(|v| v / sum).collect()
 }
@@ -80,14 +93,18 @@ pub fn ssim(a: &RgbImage, b: &RgbImage) -> Result<f64> {
     let (w, h) = (a.width as usize, a.height as usize);
     const SIZE: usize = 11;
     if w < SIZE || h < SIZE {
-        return Err(Error::invalid("images", format!("SSIM needs at least {SIZE}×{SIZE} pixels, got {w}×{h}")));
+        return Err(Error::invalid(
+            "images",
+            format!("SSIM needs at least {SIZE}×{SIZE} pixels, got {w}×{h}"),
+        ));
     }
     let kernel = gaussian(SIZE, 1.5);
     let (c1, c2) = (0.01f64.powi(2), 0.03f64.powi(2));
     let mut total = 0.0;
     for c in 0..3 {
         let (x, y) = (a.channel(c), b.channel(c));
-        let product = |p: &[f64], q: &[f64]| p.iter().zip(q).map(|(u, v)| u * v).collect::<Vec<f64>>();
+        let product =
+            |p: &[f64], q: &[f64]| p.iter().zip(q).map(|(u, v)| u * v).collect::<Vec<f64>>();
         let (mu_x, _, _) = filter_valid(&x, w, h, &kernel);
         let (mu_y, _, _) = filter_valid(&y, w, h, &kernel);
         let (xx, _, _) = filter_valid(&product(&x, &x), w, h, &kernel);
@@ -100,7 +117,8 @@ pub fn ssim(a: &RgbImage, b: &RgbImage) -> Result<f64> {
             let sxx = (xx[i] - mx * mx).max(0.0);
             let syy = (yy[i] - my * my).max(0.0);
             let sxy = (xy[i] - mx * my).clamp(-(sxx * syy).sqrt(), (sxx * syy).sqrt());
-            sum += ((2.0 * mx * my + c1) * (2.0 * sxy + c2)) / ((mx * mx + my * my + c1) * (sxx + syy + c2));
+            sum += ((2.0 * mx * my + c1) * (2.0 * sxy + c2))
+                / ((mx * mx + my * my + c1) * (sxx + syy + c2));
         }
         total += sum / n as f64;
     }
@@ -112,7 +130,14 @@ mod tests {
     use super::*;
 
     fn image(w: u32, h: u32, f: impl Fn(u32, u32) -> [f32; 3]) -> RgbImage {
-        RgbImage::new(w, h, (0..h).flat_map(|y| (0..w).map(move |x| (x, y))).map(|(x, y)| f(x, y)).collect())
+        RgbImage::new(
+            w,
+            h,
+            (0..h)
+                .flat_map(|y| (0..w).map(move |x| (x, y)))
+                .map(|(x, y)| f(x, y))
+                .collect(),
+        )
     }
 
     #[test]
@@ -120,26 +145,49 @@ mod tests {
         let a = image(16, 12, |x, y| [x as f32 / 16.0, y as f32 / 12.0, 0.5]);
         assert_eq!(psnr(&a, &a).unwrap(), f64::INFINITY);
         // A constant offset of 0.1 everywhere: MSE = 0.01, PSNR = 20 dB.
-        let b = RgbImage::new(16, 12, a.pixels.iter().map(|p| p.map(|v| v + 0.1)).collect());
+        let b = RgbImage::new(
+            16,
+            12,
+            a.pixels.iter().map(|p| p.map(|v| v + 0.1)).collect(),
+        );
         assert!((psnr(&a, &b).unwrap() - 20.0).abs() < 1e-4);
         assert!(psnr(&a, &image(8, 8, |_, _| [0.0; 3])).is_err());
     }
 
     #[test]
     fn ssim_on_hand_derived_cases() {
-        let a = image(32, 32, |x, y| { let v = ((x / 4 + y / 4) % 2) as f32; [v, 0.5 * v, 1.0 - v] });
+        let a = image(32, 32, |x, y| {
+            let v = ((x / 4 + y / 4) % 2) as f32;
+            [v, 0.5 * v, 1.0 - v]
+        });
         assert!((ssim(&a, &a).unwrap() - 1.0).abs() < 1e-9);
         // Two flat images 0.5 and 0.6: σ = 0, so SSIM = (2·0.5·0.6 + C1) / (0.5² + 0.6² + C1).
         let flat = |v: f32| image(16, 16, move |_, _| [v; 3]);
         let want = (2.0 * 0.5 * 0.6 + 1e-4) / (0.25 + 0.36 + 1e-4);
         assert!((ssim(&flat(0.5), &flat(0.6)).unwrap() - want).abs() < 1e-6);
         // An inverted checkerboard anti-correlates: SSIM well below zero structure-wise.
-        let inverted = RgbImage::new(32, 32, a.pixels.iter().map(|p| p.map(|v| 1.0 - v)).collect());
+        let inverted = RgbImage::new(
+            32,
+            32,
+            a.pixels.iter().map(|p| p.map(|v| 1.0 - v)).collect(),
+        );
         assert!(ssim(&a, &inverted).unwrap() < 0.0);
         // Noise lowers SSIM monotonically.
         let mut rng = crate::rng::Rng::new(1);
-        let noisy = |amount: f32, rng: &mut crate::rng::Rng| RgbImage::new(32, 32, a.pixels.iter().map(|p| p.map(|v| v + amount * rng.normal())).collect());
-        let (s1, s2) = (ssim(&a, &noisy(0.05, &mut rng)).unwrap(), ssim(&a, &noisy(0.2, &mut rng)).unwrap());
+        let noisy = |amount: f32, rng: &mut crate::rng::Rng| {
+            RgbImage::new(
+                32,
+                32,
+                a.pixels
+                    .iter()
+                    .map(|p| p.map(|v| v + amount * rng.normal()))
+                    .collect(),
+            )
+        };
+        let (s1, s2) = (
+            ssim(&a, &noisy(0.05, &mut rng)).unwrap(),
+            ssim(&a, &noisy(0.2, &mut rng)).unwrap(),
+        );
         assert!(1.0 > s1 && s1 > s2, "{s1} {s2}");
     }
 }

@@ -26,6 +26,30 @@ pub struct TargetImage {
     pub rgba: Vec<[u8; 4]>,
 }
 
+/// An instance mask PNG (0 = no object, k = object k), checked against its camera.
+pub fn load_mask(path: &Path, camera: &Camera) -> Result<Vec<u8>> {
+    let image = image::open(path)
+        .map_err(|e| Error::Image {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?
+        .to_luma8();
+    let k = camera.intrinsics;
+    if image.dimensions() != (k.width, k.height) {
+        return Err(Error::Image {
+            path: path.to_path_buf(),
+            message: format!(
+                "mask is {}×{} but its camera is {}×{}",
+                image.width(),
+                image.height(),
+                k.width,
+                k.height
+            ),
+        });
+    }
+    Ok(image.into_raw())
+}
+
 impl TargetImage {
     /// Load a PNG (RGB images count as fully opaque).
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {

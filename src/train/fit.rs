@@ -5,11 +5,13 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::data::{RayBatch, TargetImage, pixels_hitting};
+use super::data::{RayBatch, TargetImage, load_mask, pixels_hitting};
 use super::model::Model;
 use super::optim::RmsProp;
 use super::pretrain::psnr_of_mse;
-use crate::camera::Camera;
+use std::path::Path;
+
+use crate::camera::{Camera, Frame, Transforms};
 use crate::error::{Error, Result};
 use crate::field::DecoderParams;
 use crate::field::cpu::CpuDecoder;
@@ -74,6 +76,40 @@ pub struct FitView {
     pub mask: Option<Vec<u8>>,
 }
 
+impl FitView {
+    /// View `frame` of a dataset folder `dir`: its image, checked against its camera, and with
+    /// `with_mask` its instance mask (`mask_path`), which must then exist.
+    pub fn from_frame(dir: &Path, frame: &Frame, with_mask: bool) -> Result<Self> {
+        let path = Transforms::image_path(dir, &frame.file_path);
+        let image = TargetImage::load(&path)?;
+        image.check_camera(&frame.camera, &path)?;
+        let mask = if with_mask {
+            let mask_path = frame
+                .extra
+                .get("mask_path")
+                .and_then(|v| v.as_str())
+                .ok_or_else(|| {
+                    Error::invalid(
+                        "mask_path",
+                        format!(
+                            "view {} of {} has no instance mask",
+                            frame.file_path,
+                            dir.display()
+                        ),
+                    )
+                })?;
+            Some(load_mask(&dir.join(mask_path), &frame.camera)?)
+        } else {
+            None
+        };
+        Ok(FitView {
+            camera: frame.camera,
+            image,
+            mask,
+        })
+    }
+}
+
 /// The result of a fit.
 #[derive(Clone, Debug)]
 pub struct FitOutcome {
@@ -99,19 +135,30 @@ struct FitPixels {
 }
 
 fn fit_pixels(views: &[FitView], objects: &[PlacedVolume]) -> Result<FitPixels> {
-    let mut out = FitPixels { view: Vec::new(), pixel: Vec::new(), target: Vec::new(), background: Vec::new() };
+    let mut out = FitPixels {
+        view: Vec::new(),
+        pixel: Vec::new(),
+        target: Vec::new(),
+        background: Vec::new(),
+    };
     for (v, view) in views.iter().enumerate() {
         let k = view.camera.intrinsics;
         if (view.image.width, view.image.height) != (k.width, k.height) {
             return Err(Error::invalid(
                 format!("views[{v}]"),
-                format!("image is {}×{} but its camera is {}×{}", view.image.width, view.image.height, k.width, k.height),
+                format!(
+                    "image is {}×{} but its camera is {}×{}",
+                    view.image.width, view.image.height, k.width, k.height
+                ),
             ));
         }
         if let Some(mask) = &view.mask
             && mask.len() != k.pixel_count()
         {
-            return Err(Error::invalid(format!("views[{v}].mask"), format!("has {} pixels, the image {}", mask.len(), k.pixel_count())));
+            return Err(Error::invalid(
+                format!("views[{v}].mask"),
+                format!("has {} pixels, the image {}", mask.len(), k.pixel_count()),
+            ));
         }
         for p in pixels_hitting(&view.camera, objects) {
             let colour = view.image.over(p, WHITE);
@@ -123,7 +170,10 @@ fn fit_pixels(views: &[FitView], objects: &[PlacedVolume]) -> Result<FitPixels> 
         }
     }
     if out.pixel.is_empty() {
-        return Err(Error::invalid("objects", "no pixel of the input views sees any object volume: check the poses and cameras"));
+        return Err(Error::invalid(
+            "objects",
+            "no pixel of the input views sees any object volume: check the poses and cameras",
+        ));
     }
     Ok(out)
 }
@@ -139,11 +189,20 @@ pub fn fit(
     on_epoch: &dyn Fn(usize, f64) -> bool,
 ) -> Result<FitOutcome> {
     let dim = model.config().latent_dim;
-    if objects.is_empty() || initial.len() != objects.len() || initial.iter().any(|z| z.len() != dim) {
-        return Err(Error::invalid("latents", format!("need one latent of {dim} values per object")));
+    if objects.is_empty()
+        || initial.len() != objects.len()
+        || initial.iter().any(|z| z.len() != dim)
+    {
+        return Err(Error::invalid(
+            "latents",
+            format!("need one latent of {dim} values per object"),
+        ));
     }
     if config.epochs == 0 || config.batch_rays == 0 {
-        return Err(Error::invalid("fit", "epochs and batch size must be at least 1"));
+        return Err(Error::invalid(
+            "fit",
+            "epochs and batch size must be at least 1",
+        ));
     }
     let pixels = fit_pixels(views, objects)?;
     let n = pixels.pixel.len();
@@ -167,17 +226,36 @@ pub fn fit(
         for chunk in order.chunks(config.batch_rays) {
             let mut batch = RayBatch::new(config.samples_per_ray);
             for (v, view) in views.iter().enumerate() {
-                let mine: Vec<usize> = chunk.iter().copied().filter(|&i| pixels.view[i] as usize == v).collect();
+                let mine: Vec<usize> = chunk
+                    .iter()
+                    .copied()
+                    .filter(|&i| pixels.view[i] as usize == v)
+                    .collect();
                 if mine.is_empty() {
                     continue;
                 }
-                let rays = view.camera.rays_for_pixels(mine.iter().map(|&i| pixels.pixel[i] as usize));
+                let rays = view
+                    .camera
+                    .rays_for_pixels(mine.iter().map(|&i| pixels.pixel[i] as usize));
                 let targets: Vec<[f32; 3]> = mine.iter().map(|&i| pixels.target[i]).collect();
-                let backgrounds: Vec<[f32; 3]> = mine.iter().map(|&i| pixels.background[i]).collect();
-                batch.push(&rays, &targets, &backgrounds, objects, &latent_of, &mut Placement::Stratified(&mut rng));
+                let backgrounds: Vec<[f32; 3]> =
+                    mine.iter().map(|&i| pixels.background[i]).collect();
+                batch.push(
+                    &rays,
+                    &targets,
+                    &backgrounds,
+                    objects,
+                    &latent_of,
+                    &mut Placement::Stratified(&mut rng),
+                );
             }
             let rays = batch.num_rays().max(1);
-            let grads = kernel.radiance_gradients(&batch.train_rays(), &latents, 1.0 / (3 * rays) as f32, wanted);
+            let grads = kernel.radiance_gradients(
+                &batch.train_rays(),
+                &latents,
+                1.0 / (3 * rays) as f32,
+                wanted,
+            );
             squared += grads.squared_error;
             rays_seen += batch.num_rays();
             if wanted.latents {
@@ -209,7 +287,9 @@ pub fn initial_latents(model: &Model, count: usize, mode: FitMode, seed: u64) ->
     match mode {
         FitMode::Decoder => {
             let mut rng = Rng::new(seed ^ 0xDEC0);
-            (0..count).map(|_| (0..dim).map(|_| rng.normal() * 0.01).collect()).collect()
+            (0..count)
+                .map(|_| (0..dim).map(|_| rng.normal() * 0.01).collect())
+                .collect()
         }
         _ => vec![model.latents.mean(); count],
     }

@@ -77,9 +77,26 @@ pub struct Model {
     pub latents: LatentTable,
 }
 
+/// Where the model the project ships lives, relative to the repository root.
+pub const SHIPPED_MODEL: &str = "assets/models/shoes";
+
 impl Model {
     pub fn config(&self) -> &FieldConfig {
         &self.params.config
+    }
+
+    /// Freshly initialised decoders with one zero latent (a starting point, or for timing).
+    pub fn fresh(config: FieldConfig, seed: u64) -> Result<Self> {
+        let params = DecoderParams::init(config, seed)?;
+        let dim = params.config.latent_dim;
+        Ok(Model {
+            params,
+            latents: LatentTable {
+                ids: vec!["zero".into()],
+                dim,
+                codes: vec![0.0; dim],
+            },
+        })
     }
 
     /// Load a model folder; with `expected`, refuse one made for another decoder config.

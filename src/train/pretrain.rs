@@ -53,8 +53,10 @@ impl Default for PretrainConfig {
             images_per_step: 32,
             grasps_per_step: 512,
             samples_per_ray: 64,
-            lr_decoder: 5e-4,
-            lr_latent: 1e-3,
+            // Chosen by 600-step runs on a 24-shoe set (training PSNR 15.7 dB against 14.7 dB
+            // for 5e-4 / 1e-3, and 13.0 dB before the rotation loss became the paper's MSE).
+            lr_decoder: 1e-3,
+            lr_latent: 1e-2,
             lambda: 0.01,
             latent_init_std: 0.01,
             checkpoint_every: 500,

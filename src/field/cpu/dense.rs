@@ -15,6 +15,8 @@ pub const BLOCK_MULTIPLE: usize = 32;
 ///
 /// # Safety
 /// Offsets must lie inside the slices `dense` checked; the CPU must support `S`.
+// Raw pointers and strides of one tile: a struct would only rename them.
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
 unsafe fn dense_tile<S: Simd, const R: usize, const V: usize>(
     a: *const f32,
@@ -52,7 +54,10 @@ unsafe fn dense_tile<S: Simd, const R: usize, const V: usize>(
         }
         for (r, row) in acc.iter().enumerate() {
             for (v, &x) in row.iter().enumerate() {
-                S::store(out.add((n0 + r) * b + i0 + v * lanes), if relu { S::max(x, zero) } else { x });
+                S::store(
+                    out.add((n0 + r) * b + i0 + v * lanes),
+                    if relu { S::max(x, zero) } else { x },
+                );
             }
         }
     }
@@ -97,7 +102,15 @@ fn dense_tiled<S: Simd, const R: usize, const V: usize>(
 /// and already holds the bias. `n_out` must be a multiple of [`TILE_OUTPUTS`] and `b` of
 /// [`BLOCK_MULTIPLE`].
 #[inline(always)]
-pub fn dense<S: Simd>(a: &[f32], w: &[f32], out: &mut [f32], k_in: usize, n_out: usize, b: usize, relu: bool) {
+pub fn dense<S: Simd>(
+    a: &[f32],
+    w: &[f32],
+    out: &mut [f32],
+    k_in: usize,
+    n_out: usize,
+    b: usize,
+    relu: bool,
+) {
     dense_tiled::<S, 8, 2>(a, w, out, k_in, n_out, b, relu)
 }
 
@@ -161,7 +174,14 @@ unsafe fn outer_tile<S: Simd, const R: usize, const V: usize>(
 }
 
 #[inline(always)]
-fn outer_tiled<S: Simd, const R: usize, const V: usize>(x: &[f32], d_t: &[f32], dw: &mut [f32], k_in: usize, n_out: usize, b: usize) {
+fn outer_tiled<S: Simd, const R: usize, const V: usize>(
+    x: &[f32],
+    d_t: &[f32],
+    dw: &mut [f32],
+    k_in: usize,
+    n_out: usize,
+    b: usize,
+) {
     let step = V * S::LANES;
     assert!(x.len() >= k_in * b && d_t.len() >= b * n_out && dw.len() >= k_in * n_out);
     assert!(n_out.is_multiple_of(step));

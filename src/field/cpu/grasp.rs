@@ -148,7 +148,8 @@ impl SimdTask for GraspTask<'_> {
                 let diff = r - target_r;
                 let mse: f32 = diff.to_cols_array().iter().map(|x| x * x).sum::<f32>() / 9.0;
                 loss.rotation += (target_s * mse) as f64;
-                let (ga, gb) = rotation_vjp(a_raw, b_hat, diff * (2.0 * target_s * self.scale / 9.0));
+                let (ga, gb) =
+                    rotation_vjp(a_raw, b_hat, diff * (2.0 * target_s * self.scale / 9.0));
                 for k in 0..3 {
                     g.d_out[(1 + k) * w + i] = ga[k];
                     g.d_out[(4 + k) * w + i] = gb[k];

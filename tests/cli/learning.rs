@@ -1,0 +1,252 @@
+//! `pretrain`, `fit` and `eval views` from the command line, on a tiny generated dataset.
+
+use super::common::*;
+
+fn tiny_dataset(dir: &Scratch) {
+    let args = [
+        "dataset",
+        "shoes",
+        "--out",
+        "ds",
+        "--objects",
+        "4",
+        "--test",
+        "1",
+        "--views",
+        "8",
+        "--size",
+        "32",
+        "--spp",
+        "1",
+        "--cell",
+        "0.008",
+    ];
+    ok(nerfgrasp(&dir.0, &args));
+}
+
+fn test_object(dir: &Scratch) -> String {
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("ds/dataset.json")).unwrap())
+            .unwrap();
+    manifest["split"]["test"][0].as_str().unwrap().to_string()
+}
+
+#[test]
+fn pretrain_fit_render_and_evaluate() {
+    let dir = Scratch::new("learning");
+    tiny_dataset(&dir);
+    let pretrain = [
+        "pretrain",
+        "--dataset",
+        "ds",
+        "--out",
+        "m",
+        "--steps",
+        "12",
+        "--rays",
+        "128",
+        "--images",
+        "4",
+        "--samples",
+        "16",
+        "--checkpoint-every",
+        "6",
+        "--no-grasps",
+    ];
+    let out = ok(nerfgrasp(&dir.0, &pretrain));
+    assert!(out.contains("3 training objects"), "{out}");
+    for f in [
+        "m/decoders.safetensors",
+        "m/latents.safetensors",
+        "m/model.json",
+        "m/checkpoint.safetensors",
+        "m/train_log.jsonl",
+    ] {
+        assert!(dir.path(f).exists(), "{f} missing");
+    }
+    let log = std::fs::read_to_string(dir.path("m/train_log.jsonl")).unwrap();
+    let last: serde_json::Value = serde_json::from_str(log.lines().last().unwrap()).unwrap();
+    assert_eq!(last["step"], 12, "{log}");
+
+    // One-shot fit of the test object from its view 2, then render the fitted scene.
+    let object = format!("ds/objects/{}", test_object(&dir));
+    let out = ok(nerfgrasp(
+        &dir.0,
+        &[
+            "fit",
+            "--model",
+            "m",
+            "--object",
+            &object,
+            "--frame",
+            "2",
+            "--epochs",
+            "3",
+            "--samples",
+            "16",
+            "--out",
+            "fitted.json",
+        ],
+    ));
+    assert!(out.contains("PSNR on the input pixels"), "{out}");
+    let scene: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("fitted.json")).unwrap()).unwrap();
+    assert_eq!(scene["objects"][0]["latent"].as_array().unwrap().len(), 64);
+    let transforms = format!("{object}/transforms.json");
+    ok(nerfgrasp(
+        &dir.0,
+        &[
+            "render",
+            "--scene",
+            "fitted.json",
+            "--transforms",
+            &transforms,
+            "--frame",
+            "5",
+            "--weights",
+            "m/decoders.safetensors",
+            "--out",
+            "novel.png",
+        ],
+    ));
+    assert_eq!(read_rgb(&dir.path("novel.png")).dimensions(), (32, 32));
+
+    // The evaluation protocol at toy size; a rerun reuses the finished objects.
+    let eval = [
+        "eval",
+        "views",
+        "--model",
+        "m",
+        "--dataset",
+        "ds",
+        "--out",
+        "ev",
+        "--candidates",
+        "2",
+        "--held-out",
+        "3",
+        "--screen-epochs",
+        "1",
+        "--screen-views",
+        "1",
+        "--epochs",
+        "2",
+        "--few-view",
+        "1,2",
+        "--max-scenes",
+        "0",
+    ];
+    let first = ok(nerfgrasp(&dir.0, &eval));
+    for row in [
+        "| PSNR ↑ |",
+        "| SSIM ↑ |",
+        "| LPIPS ↓ |",
+        "no fit (mean latent)",
+        "| 2 |",
+    ] {
+        assert!(first.contains(row), "{row} missing from {first}");
+    }
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("ev/views.json")).unwrap()).unwrap();
+    assert_eq!(report["objects"].as_array().unwrap().len(), 1);
+    assert!(report["table"]["latent"]["psnr"].as_f64().unwrap() > 5.0);
+    let cached = dir.path(&format!("ev/objects/{}.json", test_object(&dir)));
+    assert!(cached.exists());
+    assert_eq!(ok(nerfgrasp(&dir.0, &eval)), first);
+}
+
+#[test]
+fn bad_learning_inputs_are_clear_errors() {
+    let dir = Scratch::new("learning-bad");
+    tiny_dataset(&dir);
+    ok(nerfgrasp(
+        &dir.0,
+        &[
+            "pretrain",
+            "--dataset",
+            "ds",
+            "--out",
+            "m",
+            "--steps",
+            "2",
+            "--rays",
+            "64",
+            "--images",
+            "2",
+            "--samples",
+            "8",
+            "--no-grasps",
+        ],
+    ));
+    let object = format!("ds/objects/{}", test_object(&dir));
+    let view = |k: &str| format!("{object}/images/000{k}.png");
+    let camera = |size: u32| {
+        let json = format!(
+            r#"{{"w": {size}, "h": {size}, "fl_x": 30.0, "fl_y": 30.0, "cx": 12.0, "cy": 12.0,
+                "transform_matrix": [[1, 0, 0, 0], [0, 0, -1, -1], [0, 1, 0, 0], [0, 0, 0, 1]]}}"#
+        );
+        dir.write(&format!("camera{size}.json"), &json)
+            .display()
+            .to_string()
+    };
+    let (camera, camera32) = (camera(24), camera(32));
+    let object_box = dir.write("box.json", r#"{"pose": {"translation": [0, 0, 0], "rotation": [0, 0, 0, 1]}, "volume": {"sphere": {"radius": 0.2}}}"#);
+    let object_box = object_box.display().to_string();
+    // An image whose size is not its camera's.
+    let err = fails(nerfgrasp(
+        &dir.0,
+        &[
+            "fit",
+            "--model",
+            "m",
+            "--image",
+            &view("0"),
+            "--camera",
+            &camera,
+            "--object-box",
+            &object_box,
+            "--out",
+            "f.json",
+        ],
+    ));
+    assert!(err.contains("32×32") && err.contains("24×24"), "{err}");
+    // A mask that does not exist.
+    let err = fails(nerfgrasp(
+        &dir.0,
+        &[
+            "fit",
+            "--model",
+            "m",
+            "--image",
+            &view("0"),
+            "--camera",
+            &camera32,
+            "--mask",
+            "nope.png",
+            "--object-box",
+            &object_box,
+            "--out",
+            "f.json",
+        ],
+    ));
+    assert!(err.contains("nope.png"), "{err}");
+    // A model folder that is not one, and a frame the object does not have.
+    let err = fails(nerfgrasp(
+        &dir.0,
+        &[
+            "fit", "--model", "ds", "--object", &object, "--out", "f.json",
+        ],
+    ));
+    assert!(err.contains("decoders.safetensors"), "{err}");
+    let err = fails(nerfgrasp(
+        &dir.0,
+        &[
+            "fit", "--model", "m", "--object", &object, "--frame", "99", "--out", "f.json",
+        ],
+    ));
+    assert!(
+        err.contains("transforms.json") && err.contains("99"),
+        "{err}"
+    );
+    assert!(!dir.path("f.json").exists());
+}
