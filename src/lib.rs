@@ -17,6 +17,9 @@
 //! - [`raymarch`]: J+1 samples per ray shared among hit volumes;
 //! - [`field`]: positional encoding, decoders Ψ and Φ, weights file, CPU kernel;
 //! - [`render`]: volume integration on the CPU; [`render::tensor`] with autodiff on burn;
+//! - [`occupancy`] and [`export`]: density queries, voxels, meshes, point clouds, files;
+//! - [`grasp`]: grippers, physics trials, labels, proposals and the collision filter;
+//! - [`train`] and [`eval`]: pre-training, one-shot fitting and the paper's evaluations;
 //! - [`bench`]: the benchmark workloads.
 
 pub mod bench;
@@ -24,11 +27,13 @@ pub mod camera;
 pub mod data;
 pub mod error;
 pub mod eval;
+pub mod export;
 pub mod field;
 pub mod grasp;
 pub mod io;
 pub mod mesh;
 pub mod metrics;
+pub mod occupancy;
 pub mod physics;
 pub mod pose;
 pub mod raymarch;

@@ -69,6 +69,8 @@ pub struct LinkShape {
     pub link: String,
     pub origin: Pose,
     pub shape: SharedShape,
+    /// The URDF geometry the shape is the hull of (the grasp filter samples its surface).
+    pub mesh: Arc<TriMesh>,
 }
 
 /// A loaded gripper.
@@ -288,6 +290,7 @@ impl Gripper {
                     link: link.name.clone(),
                     origin: urdf_pose(&c.origin)?,
                     shape,
+                    mesh: Arc::new(mesh),
                 });
             }
         }
@@ -343,6 +346,20 @@ impl Gripper {
                     .map(|p| (p.compose(&s.origin), s.shape.clone()))
             })
             .collect()
+    }
+
+    /// The collision geometry as one mesh placed for palm pose `palm` and finger values `q`.
+    pub fn collision_mesh(&self, palm: &Pose, q: [f32; 2]) -> TriMesh {
+        let poses = self.link_poses(palm, q);
+        let mut out = TriMesh::default();
+        for s in &self.shapes {
+            if let Some(p) = poses.get(&s.link) {
+                let mut part = (*s.mesh).clone();
+                part.transform(&p.compose(&s.origin), Vec3::ONE);
+                out.append(&part);
+            }
+        }
+        out
     }
 
     /// Whether the gripper at (`palm`, `q`) intersects `shape` placed at `shape_pose`.

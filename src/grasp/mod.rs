@@ -7,8 +7,10 @@
 
 pub mod annotate;
 pub mod candidates;
+pub mod filter;
 pub mod gripper;
 pub mod picture;
+pub mod propose;
 pub mod trial;
 
 use glam::{Mat3, Vec3};

@@ -1,0 +1,147 @@
+//! Grasp proposals from the grasp decoder Φ: a res³ grid of points over each object's volume,
+//! Φ's score and rotation at every point, best first; optionally passed through the collision
+//! filter until the top K survive. Grasps come out in the world frame (object pose applied).
+
+use glam::Vec3;
+use serde::{Deserialize, Serialize};
+
+use super::Grasp;
+use super::filter::{FilterVerdict, GraspFilter};
+use crate::error::{Error, Result};
+use crate::field::cpu::CpuDecoder;
+use crate::pose::Pose;
+use crate::scene::Volume;
+
+/// Settings of a proposal.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ProposalConfig {
+    /// Grid points per axis over each volume (the paper: 32).
+    pub resolution: usize,
+    /// Grasps returned.
+    pub top_k: usize,
+}
+
+impl Default for ProposalConfig {
+    fn default() -> Self {
+        ProposalConfig {
+            resolution: 32,
+            top_k: 5,
+        }
+    }
+}
+
+/// One proposed grasp.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Proposal {
+    /// Index of the object in the scene.
+    pub object: usize,
+    /// World frame; `score` is Φ's predicted score; `width` is the gripper's full opening,
+    /// with which it approaches.
+    pub grasp: Grasp,
+    /// What the collision filter measured, when it ran.
+    pub filter: Option<FilterVerdict>,
+}
+
+/// An object as the proposer sees it.
+#[derive(Clone, Copy, Debug)]
+pub struct ProposalObject<'a> {
+    pub pose: Pose,
+    pub volume: Volume,
+    pub latent: &'a [f32],
+}
+
+/// Cell centres of a res³ grid over the volume's bounds that lie inside the volume.
+pub fn grid_points(volume: &Volume, resolution: usize) -> Vec<Vec3> {
+    let h = volume.bounding_half_extents();
+    let step = 2.0 * h / resolution as f32;
+    let mut points = Vec::with_capacity(resolution.pow(3));
+    for z in 0..resolution {
+        for y in 0..resolution {
+            for x in 0..resolution {
+                let p = -h + step * (Vec3::new(x as f32, y as f32, z as f32) + 0.5);
+                if volume.contains(p) {
+                    points.push(p);
+                }
+            }
+        }
+    }
+    points
+}
+
+/// Every grid proposal of every object, best score first (ties: object, then grid order).
+pub fn grid_proposals(
+    decoder: &CpuDecoder,
+    objects: &[ProposalObject],
+    resolution: usize,
+    width: f32,
+) -> Result<Vec<Proposal>> {
+    if !(1..=256).contains(&resolution) {
+        return Err(Error::invalid(
+            "resolution",
+            format!("{resolution} is not in 1..=256"),
+        ));
+    }
+    let dim = decoder.config().latent_dim;
+    let mut all = Vec::new();
+    for (i, o) in objects.iter().enumerate() {
+        if o.latent.len() != dim {
+            return Err(Error::invalid(
+                format!("objects[{i}].latent"),
+                format!("has {} values; the decoder takes {dim}", o.latent.len()),
+            ));
+        }
+        let points = grid_points(&o.volume, resolution);
+        let predicted = decoder.grasp_predict(&vec![0; points.len()], &points, o.latent);
+        all.extend(points.iter().zip(predicted).map(|(&p, (score, rotation))| {
+            Proposal {
+                object: i,
+                grasp: Grasp {
+                    position: p,
+                    rotation,
+                    width,
+                    score,
+                }
+                .transformed(&o.pose),
+                filter: None,
+            }
+        }));
+    }
+    // A stable sort keeps object and grid order among equal scores: deterministic.
+    all.sort_by(|a, b| b.grasp.score.total_cmp(&a.grasp.score));
+    Ok(all)
+}
+
+/// The top `config.top_k` proposals; with a filter, the best that pass it. Candidates are
+/// judged in batches down the ranking, so only as many are filtered as needed.
+pub fn propose(
+    decoder: &CpuDecoder,
+    objects: &[ProposalObject],
+    config: &ProposalConfig,
+    width: f32,
+    filter: Option<&GraspFilter>,
+) -> Result<Vec<Proposal>> {
+    let ranked = grid_proposals(decoder, objects, config.resolution, width)?;
+    let Some(filter) = filter else {
+        return Ok(ranked.into_iter().take(config.top_k).collect());
+    };
+    const BATCH: usize = 64;
+    let mut kept = Vec::with_capacity(config.top_k);
+    for batch in ranked.chunks(BATCH) {
+        let grasps: Vec<Grasp> = batch.iter().map(|p| p.grasp).collect();
+        for (p, verdict) in batch.iter().zip(filter.judge(&grasps)?) {
+            if verdict.keep && kept.len() < config.top_k {
+                kept.push(Proposal {
+                    filter: Some(verdict),
+                    ..*p
+                });
+            }
+        }
+        if kept.len() == config.top_k {
+            break;
+        }
+    }
+    Ok(kept)
+}
+
+#[cfg(test)]
+mod tests;

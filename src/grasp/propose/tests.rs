@@ -1,0 +1,174 @@
+//! Proposals from a decoder and the collision filter on an analytic field.
+
+use glam::Quat;
+
+use super::*;
+use crate::field::solid::SolidField;
+use crate::field::{DecoderParams, FieldConfig};
+use crate::grasp::filter::{FilterConfig, GripperClouds};
+use crate::grasp::grasp_frame;
+use crate::grasp::gripper::{Gripper, project_gripper_path};
+use crate::raytrace::PlacedVolume;
+
+fn decoder() -> CpuDecoder {
+    CpuDecoder::new(&DecoderParams::init(FieldConfig::default(), 3).unwrap())
+}
+
+fn latent(seed: u64) -> Vec<f32> {
+    let mut rng = crate::rng::Rng::new(seed);
+    (0..64).map(|_| rng.normal() * 0.5).collect()
+}
+
+/// Closing along x, approaching from above (−z), tool centre at `at`.
+fn top_grasp(at: Vec3) -> Grasp {
+    Grasp {
+        position: at,
+        rotation: grasp_frame(Vec3::X, -Vec3::Z),
+        width: 0.08,
+        score: 1.0,
+    }
+}
+
+#[test]
+fn proposals_are_ranked_top_k_and_deterministic() {
+    let d = decoder();
+    let z = latent(1);
+    let objects = [ProposalObject {
+        pose: Pose::IDENTITY,
+        volume: Volume::cuboid(Vec3::new(0.12, 0.05, 0.06)).unwrap(),
+        latent: &z,
+    }];
+    let all = grid_proposals(&d, &objects, 8, 0.08).unwrap();
+    assert_eq!(all.len(), 512);
+    assert!(all.windows(2).all(|w| w[0].grasp.score >= w[1].grasp.score));
+    let config = ProposalConfig {
+        resolution: 8,
+        top_k: 5,
+    };
+    let top = propose(&d, &objects, &config, 0.08, None).unwrap();
+    assert_eq!(top, all[..5].to_vec());
+    assert_eq!(propose(&d, &objects, &config, 0.08, None).unwrap(), top);
+    for p in &top {
+        let r = p.grasp.rotation;
+        assert!(
+            (r.transpose() * r - glam::Mat3::IDENTITY).abs_diff_eq(glam::Mat3::ZERO, 1e-4)
+                && (r.determinant() - 1.0).abs() < 1e-4
+        );
+    }
+}
+
+#[test]
+fn moving_an_object_moves_its_grasps() {
+    let d = decoder();
+    let z = latent(2);
+    let volume = Volume::cuboid(Vec3::new(0.1, 0.05, 0.05)).unwrap();
+    let here = [ProposalObject {
+        pose: Pose::IDENTITY,
+        volume,
+        latent: &z,
+    }];
+    let moved_pose = Pose::new(
+        Quat::from_rotation_z(1.1) * Quat::from_rotation_x(0.3),
+        Vec3::new(0.4, -0.2, 0.1),
+    )
+    .unwrap();
+    let there = [ProposalObject {
+        pose: moved_pose,
+        ..here[0]
+    }];
+    let config = ProposalConfig {
+        resolution: 10,
+        top_k: 5,
+    };
+    let (a, b) = (
+        propose(&d, &here, &config, 0.08, None).unwrap(),
+        propose(&d, &there, &config, 0.08, None).unwrap(),
+    );
+    for (a, b) in a.iter().zip(&b) {
+        let expected = a.grasp.transformed(&moved_pose);
+        assert!(expected.position.distance(b.grasp.position) < 1e-5);
+        assert!(expected.rotation.abs_diff_eq(b.grasp.rotation, 1e-5));
+        assert_eq!(a.grasp.score, b.grasp.score);
+    }
+}
+
+/// A 5 cm box at the origin, optionally a neighbour where the open left finger goes, in a
+/// field of density 50/m inside every volume.
+fn filter_scene(neighbour: bool) -> (Vec<PlacedVolume>, SolidField) {
+    let small = Volume::cuboid(Vec3::splat(0.025)).unwrap();
+    let mut volumes = vec![(Pose::IDENTITY, small)];
+    if neighbour {
+        volumes.push((
+            Pose::from_translation(Vec3::new(0.06, 0.0, 0.0)).unwrap(),
+            Volume::cuboid(Vec3::new(0.02, 0.05, 0.05)).unwrap(),
+        ));
+    }
+    let placed = volumes
+        .iter()
+        .map(|&(p, v)| PlacedVolume::new(p, v))
+        .collect();
+    let field = SolidField::flat(
+        &volumes
+            .iter()
+            .map(|&(_, v)| (v, [0.5; 3]))
+            .collect::<Vec<_>>(),
+        50.0,
+    );
+    (placed, field)
+}
+
+#[test]
+fn the_filter_keeps_a_clear_grasp_and_rejects_collisions_and_the_ground() {
+    let gripper = Gripper::load(project_gripper_path(8)).unwrap();
+    let clouds = GripperClouds::sample(&gripper, 1000, 0).unwrap();
+    assert_eq!((clouds.open.len(), clouds.closed.len()), (1000, 1000));
+    let config = FilterConfig {
+        t_open: 20.0,
+        t_closed: 20.0,
+        ..FilterConfig::default()
+    };
+    let grasp = top_grasp(Vec3::ZERO);
+
+    let (volumes, field) = filter_scene(false);
+    let filter = GraspFilter {
+        clouds: &clouds,
+        config: &config,
+        volumes: &volumes,
+        field: &field,
+    };
+    let clear = filter
+        .judge(&[grasp, top_grasp(Vec3::new(0.0, 0.0, 0.3))])
+        .unwrap();
+    assert!(clear[0].keep, "{:?}", clear[0]);
+    assert!(clear[0].open_density < 20.0 && clear[0].closed_density > 20.0);
+    // Far above the box the closed fingers hold nothing.
+    assert!(
+        !clear[1].keep && clear[1].closed_density == 0.0,
+        "{:?}",
+        clear[1]
+    );
+
+    let (volumes, field) = filter_scene(true);
+    let crowded = GraspFilter {
+        clouds: &clouds,
+        config: &config,
+        volumes: &volumes,
+        field: &field,
+    };
+    let verdict = crowded.judge(&[grasp]).unwrap()[0];
+    assert!(!verdict.keep && verdict.open_density > 20.0, "{verdict:?}");
+
+    let (volumes, field) = filter_scene(false);
+    let grounded = FilterConfig {
+        ground: Some(0.0),
+        ..config.clone()
+    };
+    let on_ground = GraspFilter {
+        clouds: &clouds,
+        config: &grounded,
+        volumes: &volumes,
+        field: &field,
+    };
+    let verdict = on_ground.judge(&[grasp]).unwrap()[0];
+    assert!(!verdict.keep && verdict.below_ground, "{verdict:?}");
+}

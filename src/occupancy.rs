@@ -1,0 +1,265 @@
+//! What the fitted latents say about space: the density at world points summed over every
+//! object of a scene (the collision query the grasp filter and the robot use), the same density
+//! on a regular grid, voxel occupancy by a threshold, and a marching-cubes surface.
+
+use glam::Vec3;
+use rayon::prelude::*;
+
+use crate::error::{Error, Result};
+use crate::field::{FieldQuery, RadianceField};
+use crate::mesh::TriMesh;
+use crate::mesh::marching::{Grid, marching_cubes};
+use crate::raytrace::PlacedVolume;
+
+/// Density σ (1/m) at each world point, summed over every volume that contains it; 0 outside
+/// all volumes. Volumes bound their objects, so nothing outside them counts.
+pub fn scene_density(
+    volumes: &[PlacedVolume],
+    field: &dyn RadianceField,
+    points: &[Vec3],
+) -> Vec<f32> {
+    const CHUNK: usize = 4096;
+    let mut density = vec![0.0f32; points.len()];
+    density
+        .par_chunks_mut(CHUNK)
+        .zip(points.par_chunks(CHUNK))
+        .for_each(|(out, points)| {
+            let (mut index, mut volume, mut position) = (Vec::new(), Vec::new(), Vec::new());
+            for (i, &p) in points.iter().enumerate() {
+                for (v, placed) in volumes.iter().enumerate() {
+                    let local = placed.world_to_object.transform_point(p);
+                    if placed.volume.contains(local) {
+                        index.push(i);
+                        volume.push(v as u32);
+                        position.push(local);
+                    }
+                }
+            }
+            // Density does not depend on the view direction; any unit vector will do.
+            let direction = vec![Vec3::Z; index.len()];
+            let (mut sigma, mut rgb) = (vec![0.0; index.len()], vec![[0.0; 3]; index.len()]);
+            field.query(
+                &FieldQuery {
+                    volume: &volume,
+                    position: &position,
+                    direction: &direction,
+                },
+                &mut sigma,
+                &mut rgb,
+            );
+            for (&i, s) in index.iter().zip(sigma) {
+                out[i] += s;
+            }
+        });
+    density
+}
+
+/// Whether each world point lies in matter: summed density above `threshold`.
+pub fn collides(
+    volumes: &[PlacedVolume],
+    field: &dyn RadianceField,
+    points: &[Vec3],
+    threshold: f32,
+) -> Vec<bool> {
+    scene_density(volumes, field, points)
+        .into_iter()
+        .map(|d| d > threshold)
+        .collect()
+}
+
+/// World-frame bounds of a placed volume.
+pub fn world_bounds(placed: &PlacedVolume) -> (Vec3, Vec3) {
+    let to_world = placed.world_to_object.inverse();
+    let h = placed.volume.bounding_half_extents();
+    let mut lo = Vec3::splat(f32::INFINITY);
+    let mut hi = Vec3::splat(f32::NEG_INFINITY);
+    for corner in 0..8 {
+        let c = Vec3::new(
+            if corner & 1 == 0 { -h.x } else { h.x },
+            if corner & 2 == 0 { -h.y } else { h.y },
+            if corner & 4 == 0 { -h.z } else { h.z },
+        );
+        let w = to_world.transform_point(c);
+        lo = lo.min(w);
+        hi = hi.max(w);
+    }
+    (lo, hi)
+}
+
+/// Scene density sampled on a world-aligned grid over all volumes.
+#[derive(Clone, Debug)]
+pub struct DensityGrid {
+    pub grid: Grid,
+    /// One value per grid point, x fastest.
+    pub density: Vec<f32>,
+}
+
+impl DensityGrid {
+    /// About `resolution` cells along the longest side of the volumes' joint bounds, plus one
+    /// empty cell of margin all round so surfaces close.
+    pub fn sample(
+        volumes: &[PlacedVolume],
+        field: &dyn RadianceField,
+        resolution: usize,
+    ) -> Result<Self> {
+        if volumes.is_empty() {
+            return Err(Error::invalid("objects", "the scene has no objects"));
+        }
+        if !(2..=1024).contains(&resolution) {
+            return Err(Error::invalid(
+                "resolution",
+                format!("{resolution} is not in 2..=1024"),
+            ));
+        }
+        let (mut lo, mut hi) = world_bounds(&volumes[0]);
+        for v in &volumes[1..] {
+            let (a, b) = world_bounds(v);
+            lo = lo.min(a);
+            hi = hi.max(b);
+        }
+        let cell = (hi - lo).max_element() / resolution as f32;
+        let grid = Grid::covering(lo - cell, hi + cell, resolution + 2);
+        let [nx, ny, nz] = grid.dims;
+        let points: Vec<Vec3> = (0..nz)
+            .flat_map(|z| (0..ny).flat_map(move |y| (0..nx).map(move |x| (x, y, z))))
+            .map(|(x, y, z)| grid.point(x, y, z))
+            .collect();
+        let density = scene_density(volumes, field, &points);
+        Ok(DensityGrid { grid, density })
+    }
+
+    /// Voxel occupancy: 1 where density exceeds `threshold`, x fastest.
+    pub fn occupancy(&self, threshold: f32) -> Vec<u8> {
+        self.density
+            .iter()
+            .map(|&d| u8::from(d > threshold))
+            .collect()
+    }
+
+    /// The surface `σ = threshold` (world frame), normals pointing out of the matter.
+    pub fn mesh(&self, threshold: f32) -> TriMesh {
+        let negated: Vec<f32> = self.density.iter().map(|d| -d).collect();
+        marching_cubes(&self.grid, &negated, -threshold)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pose::Pose;
+    use crate::scene::Volume;
+    use glam::Quat;
+
+    /// The stand-in decoder of the tests: density 50/m inside a known box (object frame),
+    /// nothing elsewhere in the volume.
+    struct AnalyticBox {
+        half_extents: Vec3,
+    }
+
+    impl RadianceField for AnalyticBox {
+        fn query(&self, q: &FieldQuery, sigma: &mut [f32], rgb: &mut [[f32; 3]]) {
+            for i in 0..q.len() {
+                let inside = q.position[i].abs().cmple(self.half_extents).all();
+                sigma[i] = if inside { 50.0 } else { 0.0 };
+                rgb[i] = [0.5; 3];
+            }
+        }
+    }
+
+    fn scene() -> (Vec<PlacedVolume>, AnalyticBox, Pose) {
+        let pose = Pose::new(Quat::from_rotation_z(0.4), Vec3::new(0.1, -0.05, 0.2)).unwrap();
+        let volume = Volume::cuboid(Vec3::new(0.12, 0.08, 0.06)).unwrap();
+        (
+            vec![PlacedVolume::new(pose, volume)],
+            AnalyticBox {
+                half_extents: Vec3::new(0.08, 0.05, 0.04),
+            },
+            pose,
+        )
+    }
+
+    #[test]
+    fn collision_query_is_true_inside_the_box_and_false_outside() {
+        let (volumes, field, pose) = scene();
+        let local = [
+            Vec3::ZERO,
+            Vec3::new(0.07, 0.04, 0.03),
+            Vec3::new(0.1, 0.0, 0.0),
+            Vec3::new(0.0, 0.0, 0.05),
+            Vec3::new(0.5, 0.0, 0.0),
+        ];
+        let world: Vec<Vec3> = local.iter().map(|&p| pose.transform_point(p)).collect();
+        assert_eq!(
+            collides(&volumes, &field, &world, 1.0),
+            [true, true, false, false, false]
+        );
+    }
+
+    #[test]
+    fn voxels_and_mesh_match_the_box() {
+        let (_, field, _) = scene();
+        // Axis-aligned here, so voxels can be compared cell by cell.
+        let volumes = vec![PlacedVolume::new(
+            Pose::from_translation(Vec3::new(0.1, -0.05, 0.2)).unwrap(),
+            Volume::cuboid(Vec3::new(0.12, 0.08, 0.06)).unwrap(),
+        )];
+        let grid = DensityGrid::sample(&volumes, &field, 48).unwrap();
+        let occupied = grid.occupancy(1.0);
+        let g = grid.grid;
+        let centre = Vec3::new(0.1, -0.05, 0.2);
+        let h = field.half_extents;
+        let mut wrong = 0;
+        for z in 0..g.dims[2] {
+            for y in 0..g.dims[1] {
+                for x in 0..g.dims[0] {
+                    let p = g.point(x, y, z) - centre;
+                    let inside = p.abs().cmple(h).all();
+                    // Within one voxel of the box surface either answer is right.
+                    let d = (p.abs() - h).max_element().abs();
+                    if d > g.spacing && inside != (occupied[g.index(x, y, z)] == 1) {
+                        wrong += 1;
+                    }
+                }
+            }
+        }
+        assert_eq!(wrong, 0);
+        let mesh = grid.mesh(1.0);
+        let (lo, hi) = mesh.bounds().unwrap();
+        assert!(
+            (lo - (centre - h)).abs().max_element() <= g.spacing,
+            "{lo} vs {}",
+            centre - h
+        );
+        assert!(
+            (hi - (centre + h)).abs().max_element() <= g.spacing,
+            "{hi} vs {}",
+            centre + h
+        );
+        assert!(mesh.is_watertight());
+    }
+
+    #[test]
+    fn density_sums_over_overlapping_objects() {
+        let field = AnalyticBox {
+            half_extents: Vec3::splat(0.05),
+        };
+        let v = Volume::cuboid(Vec3::splat(0.05)).unwrap();
+        let volumes = [
+            PlacedVolume::new(Pose::IDENTITY, v),
+            PlacedVolume::new(
+                Pose::from_translation(Vec3::new(0.04, 0.0, 0.0)).unwrap(),
+                v,
+            ),
+        ];
+        let d = scene_density(
+            &volumes,
+            &field,
+            &[
+                Vec3::new(0.02, 0.0, 0.0),
+                Vec3::new(-0.03, 0.0, 0.0),
+                Vec3::new(0.3, 0.0, 0.0),
+            ],
+        );
+        assert_eq!(d, [100.0, 50.0, 0.0]);
+    }
+}
