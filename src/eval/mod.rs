@@ -1,8 +1,12 @@
 //! Evaluation with the paper's protocols: novel-view synthesis from one image (Table 1) and,
 //! later, grasp success.
 
+pub mod grasps;
 pub mod views;
 
+use std::path::Path;
+
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use crate::camera::Camera;
@@ -114,4 +118,45 @@ pub fn truth_view(
         })
         .collect();
     Ok(RgbImage::new(image.width, image.height, pixels))
+}
+
+/// A finished item's results, kept in `<out>/<kind>/<id>.json` with the settings that made
+/// them, so a killed evaluation resumes without redoing finished items; a file made with other
+/// settings is recomputed.
+#[derive(Serialize, Deserialize)]
+struct Cached<C, T> {
+    config: C,
+    result: T,
+}
+
+pub(crate) fn cached<C, T>(
+    out: Option<&Path>,
+    kind: &str,
+    id: &str,
+    config: &C,
+    compute: impl FnOnce() -> Result<T>,
+) -> Result<T>
+where
+    C: Serialize + DeserializeOwned + PartialEq + Clone,
+    T: Serialize + DeserializeOwned,
+{
+    let path = out.map(|o| o.join(kind).join(format!("{id}.json")));
+    if let Some(p) = path.as_ref().filter(|p| p.exists()) {
+        let c: Cached<C, T> = crate::io::load_json(p)?;
+        if c.config == *config {
+            return Ok(c.result);
+        }
+    }
+    let result = compute()?;
+    match path {
+        Some(p) => {
+            let c = Cached {
+                config: config.clone(),
+                result,
+            };
+            crate::io::save_json(&p, &c)?;
+            Ok(c.result)
+        }
+        None => Ok(result),
+    }
 }

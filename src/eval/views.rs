@@ -11,7 +11,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use super::{Metrics, Scorer, render_view, truth_view};
+use super::{Metrics, Scorer, cached, render_view, truth_view};
 use crate::camera::Transforms;
 use crate::data::dataset::DatasetManifest;
 use crate::data::falling::{FallingScene, scene_dir};
@@ -146,42 +146,6 @@ impl Truth {
             .collect();
         scorer.score(&pairs)
     }
-}
-
-/// A finished item's results, cached in `<out>/<kind>/<id>.json` with the settings that made
-/// them, so a killed evaluation resumes without redoing finished objects.
-#[derive(Serialize, Deserialize)]
-struct Cached<T> {
-    config: ViewEvalConfig,
-    result: T,
-}
-
-fn cached<T: Serialize + serde::de::DeserializeOwned>(
-    out: Option<&Path>,
-    kind: &str,
-    id: &str,
-    config: &ViewEvalConfig,
-    compute: impl FnOnce() -> Result<T>,
-) -> Result<T> {
-    let path = out.map(|o| o.join(kind).join(format!("{id}.json")));
-    if let Some(p) = path.as_ref().filter(|p| p.exists()) {
-        let c: Cached<T> = crate::io::load_json(p)?;
-        if c.config == *config {
-            return Ok(c.result);
-        }
-    }
-    let result = compute()?;
-    if let Some(p) = path {
-        crate::io::save_json(
-            &p,
-            &Cached {
-                config: config.clone(),
-                result,
-            },
-        )?;
-        return Ok(crate::io::load_json::<Cached<T>>(&p)?.result);
-    }
-    Ok(result)
 }
 
 /// Run the evaluation; with `out`, finished objects and scenes are kept there and skipped when

@@ -10,6 +10,8 @@ use serde::{Deserialize, Serialize};
 
 use super::Grasp;
 use super::gripper::Gripper;
+use std::path::Path;
+
 use crate::error::{Error, Result};
 use crate::field::RadianceField;
 use crate::occupancy::scene_density;
@@ -44,6 +46,16 @@ impl Default for FilterConfig {
 }
 
 impl FilterConfig {
+    /// The thresholds calibrated for a model (`<model>/filter.json`), or the defaults.
+    pub fn for_model(dir: &Path) -> Result<FilterConfig> {
+        let path = dir.join("filter.json");
+        if path.exists() {
+            Ok(crate::io::load_json::<FilterCalibration>(&path)?.config)
+        } else {
+            Ok(FilterConfig::default())
+        }
+    }
+
     pub fn validate(&self) -> Result<()> {
         if self.points == 0 || !(self.t_open.is_finite() && self.t_closed.is_finite()) {
             return Err(Error::invalid(
@@ -53,6 +65,18 @@ impl FilterConfig {
         }
         Ok(())
     }
+}
+
+/// How the filter's thresholds were chosen, stored as `filter.json` beside a model.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FilterCalibration {
+    pub config: FilterConfig,
+    pub method: String,
+    pub objects: usize,
+    pub grasps: usize,
+    /// Quantiles of the open and closed sums over the good labelled grasps.
+    pub open_quantiles: Vec<(f32, f32)>,
+    pub closed_quantiles: Vec<(f32, f32)>,
 }
 
 /// The gripper's surface as points in the tool-centre frame, open and closed.
