@@ -11,7 +11,7 @@ use crate::camera::Camera;
 use crate::error::Result;
 use crate::mesh::TriMesh;
 use crate::occupancy::DensityGrid;
-use crate::render::integrate::RayColor;
+use crate::render::RenderedImage;
 
 /// Where a voxel grid sits: voxel `[x, y, z]` is centred at `origin + spacing·[x, y, z]` (world
 /// frame, metres).
@@ -120,15 +120,18 @@ pub fn save_ply_mesh(path: impl AsRef<Path>, mesh: &TriMesh) -> Result<()> {
 /// opacity reaches `min_opacity`, coloured by the render. (World frame.)
 pub fn points_from_depth(
     camera: &Camera,
-    colors: &[RayColor],
+    image: &RenderedImage,
     min_opacity: f32,
 ) -> Vec<(Vec3, [f32; 3])> {
     let rays = camera.rays();
-    colors
-        .iter()
-        .enumerate()
-        .filter(|(_, c)| c.opacity >= min_opacity && c.depth > 0.0)
-        .map(|(i, c)| (rays.origins[i] + rays.directions[i] * c.depth, c.rgb))
+    (0..image.depth.len())
+        .filter(|&i| image.opacity[i] >= min_opacity && image.depth[i] > 0.0)
+        .map(|i| {
+            (
+                rays.origins[i] + rays.directions[i] * image.depth[i],
+                image.rgb[i],
+            )
+        })
         .collect()
 }
 

@@ -35,23 +35,45 @@ pub fn scene_density(
                     }
                 }
             }
-            // Density does not depend on the view direction; any unit vector will do.
-            let direction = vec![Vec3::Z; index.len()];
-            let (mut sigma, mut rgb) = (vec![0.0; index.len()], vec![[0.0; 3]; index.len()]);
-            field.query(
+            let mut sigma = vec![0.0; index.len()];
+            field.density(
                 &FieldQuery {
                     volume: &volume,
                     position: &position,
-                    direction: &direction,
+                    direction: &[],
                 },
                 &mut sigma,
-                &mut rgb,
             );
             for (&i, s) in index.iter().zip(sigma) {
                 out[i] += s;
             }
         });
     density
+}
+
+/// Where summed scene densities at world points come from: the field itself, or a grid
+/// sampled from it once and interpolated (many queries in a small region, as the grasp
+/// filter makes).
+pub trait DensitySource: Sync {
+    fn density_at(&self, points: &[Vec3]) -> Vec<f32>;
+}
+
+/// Exact densities: the field queried at every point.
+pub struct SceneDensity<'a> {
+    pub volumes: &'a [PlacedVolume],
+    pub field: &'a dyn RadianceField,
+}
+
+impl DensitySource for SceneDensity<'_> {
+    fn density_at(&self, points: &[Vec3]) -> Vec<f32> {
+        scene_density(self.volumes, self.field, points)
+    }
+}
+
+impl DensitySource for DensityGrid {
+    fn density_at(&self, points: &[Vec3]) -> Vec<f32> {
+        points.par_iter().map(|&p| self.interpolate(p)).collect()
+    }
 }
 
 /// Whether each world point lies in matter: summed density above `threshold`.
@@ -85,6 +107,10 @@ pub fn world_bounds(placed: &PlacedVolume) -> (Vec3, Vec3) {
     }
     (lo, hi)
 }
+
+/// Default density (1/m) that counts as matter for voxels and meshes: a centimetre of it is
+/// 39 % opaque, so the level set sits where a rendered surface becomes visible.
+pub const SURFACE_DENSITY: f32 = 50.0;
 
 /// Scene density sampled on a world-aligned grid over all volumes.
 #[derive(Clone, Debug)]
@@ -126,6 +152,32 @@ impl DensityGrid {
             .collect();
         let density = scene_density(volumes, field, &points);
         Ok(DensityGrid { grid, density })
+    }
+
+    /// Trilinear interpolation of the grid's density; 0 outside the grid (which has an empty
+    /// margin round the volumes).
+    pub fn interpolate(&self, p: Vec3) -> f32 {
+        let g = &self.grid;
+        let u = (p - g.origin) / g.spacing;
+        let [nx, ny, nz] = g.dims;
+        let cell = u.floor();
+        if cell.min_element() < 0.0
+            || cell.x as usize + 1 >= nx
+            || cell.y as usize + 1 >= ny
+            || cell.z as usize + 1 >= nz
+        {
+            return 0.0;
+        }
+        let (x, y, z) = (cell.x as usize, cell.y as usize, cell.z as usize);
+        let f = u - cell;
+        let at = |dx: usize, dy: usize, dz: usize| self.density[g.index(x + dx, y + dy, z + dz)];
+        let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;
+        let along_x = |dy, dz| lerp(at(0, dy, dz), at(1, dy, dz), f.x);
+        lerp(
+            lerp(along_x(0, 0), along_x(1, 0), f.y),
+            lerp(along_x(0, 1), along_x(1, 1), f.y),
+            f.z,
+        )
     }
 
     /// Voxel occupancy: 1 where density exceeds `threshold`, x fastest.
@@ -261,5 +313,48 @@ mod tests {
             ],
         );
         assert_eq!(d, [100.0, 50.0, 0.0]);
+    }
+
+    /// Density linear in the object-frame position: trilinear interpolation reproduces it.
+    struct Ramp;
+
+    impl RadianceField for Ramp {
+        fn query(&self, q: &FieldQuery, sigma: &mut [f32], rgb: &mut [[f32; 3]]) {
+            for i in 0..q.len() {
+                let p = q.position[i];
+                sigma[i] = 40.0 + 300.0 * p.x - 200.0 * p.y + 100.0 * p.z;
+                rgb[i] = [0.5; 3];
+            }
+        }
+    }
+
+    #[test]
+    fn the_density_grid_interpolates_between_exact_samples() {
+        let volumes = [PlacedVolume::new(
+            Pose::IDENTITY,
+            Volume::cuboid(Vec3::new(0.1, 0.05, 0.05)).unwrap(),
+        )];
+        let grid = DensityGrid::sample(&volumes, &Ramp, 32).unwrap();
+        let mut rng = crate::rng::Rng::new(3);
+        let points: Vec<Vec3> = (0..200)
+            .map(|_| {
+                // Well inside, away from the volume's edge where the grid meets empty space.
+                Vec3::new(
+                    rng.uniform(-1.0, 1.0),
+                    rng.uniform(-1.0, 1.0),
+                    rng.uniform(-1.0, 1.0),
+                )
+            })
+            .map(|u| u * Vec3::new(0.09, 0.04, 0.04))
+            .collect();
+        let exact = SceneDensity {
+            volumes: &volumes,
+            field: &Ramp,
+        }
+        .density_at(&points);
+        for (a, b) in grid.density_at(&points).iter().zip(&exact) {
+            assert!((a - b).abs() < 1e-3, "{a} vs {b}");
+        }
+        assert_eq!(grid.interpolate(Vec3::splat(1.0)), 0.0, "outside the grid");
     }
 }

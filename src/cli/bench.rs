@@ -18,6 +18,20 @@ pub enum BenchCommand {
     Kernel,
     /// One-shot latent fit of one 128² image of an unseen shoe (seconds and PSNR).
     Fit(FitBenchArgs),
+    /// Grasp proposal on a res³ grid plus the collision filter, for one unseen shoe.
+    Grasp(GraspBenchArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct GraspBenchArgs {
+    /// Model folder (default: the shipped model, with its calibrated filter).
+    #[arg(long, default_value = nerfgrasp::train::model::SHIPPED_MODEL)]
+    model: PathBuf,
+    #[arg(long, default_value_t = 32)]
+    resolution: usize,
+    /// Runs of each workload; the best is reported.
+    #[arg(long, default_value_t = 3)]
+    repeats: usize,
 }
 
 #[derive(Args, Debug)]
@@ -61,15 +75,29 @@ pub struct RenderBenchArgs {
     python: String,
 }
 
+/// Print one benchmark's figures as a JSON line.
+fn print_line(figures: &impl serde::Serialize) -> Result<()> {
+    println!(
+        "{}",
+        serde_json::to_string(figures).expect("bench figures serialise")
+    );
+    Ok(())
+}
+
 pub fn run(command: BenchCommand) -> Result<()> {
     match command {
         BenchCommand::Render(args) => render(args),
-        BenchCommand::Kernel => {
-            println!(
-                "{}",
-                serde_json::to_string(&bench::kernel()?).expect("bench figures serialise")
-            );
-            Ok(())
+        BenchCommand::Kernel => print_line(&bench::kernel()?),
+        BenchCommand::Grasp(args) => {
+            let model = nerfgrasp::train::model::Model::load(&args.model, None)?;
+            let filter = nerfgrasp::grasp::filter::FilterConfig::for_model(&args.model)?;
+            print_line(&bench::grasp(
+                &model,
+                args.model.display().to_string(),
+                &filter,
+                args.resolution,
+                args.repeats,
+            )?)
         }
         BenchCommand::Fit(args) => {
             let (model, label) = if args.fresh {
@@ -86,29 +114,10 @@ pub fn run(command: BenchCommand) -> Result<()> {
                     args.model.display().to_string(),
                 )
             };
-            println!(
-                "{}",
-                serde_json::to_string(&bench::fit(&model, label, args.size, args.epochs)?)
-                    .expect("bench figures serialise")
-            );
-            Ok(())
+            print_line(&bench::fit(&model, label, args.size, args.epochs)?)
         }
-        BenchCommand::Physics(args) => {
-            let figures = bench::physics(args.trials)?;
-            println!(
-                "{}",
-                serde_json::to_string(&figures).expect("bench figures serialise")
-            );
-            Ok(())
-        }
-        BenchCommand::Groundtruth(args) => {
-            let figures = bench::groundtruth(args.size, args.spp)?;
-            println!(
-                "{}",
-                serde_json::to_string(&figures).expect("bench figures serialise")
-            );
-            Ok(())
-        }
+        BenchCommand::Physics(args) => print_line(&bench::physics(args.trials)?),
+        BenchCommand::Groundtruth(args) => print_line(&bench::groundtruth(args.size, args.spp)?),
     }
 }
 

@@ -1,17 +1,51 @@
 //! `nerfgrasp eval`: the paper's evaluation protocols on a dataset's test split.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use clap::{Args, Subcommand};
 use nerfgrasp::Result;
+use nerfgrasp::eval::grasps::{GraspEvalConfig, evaluate_grasps};
 use nerfgrasp::eval::views::{ViewEvalConfig, evaluate_views};
+use nerfgrasp::grasp::filter::FilterConfig;
+use nerfgrasp::grasp::gripper::Gripper;
 use nerfgrasp::train::fit::FitConfig;
 use nerfgrasp::train::model::Model;
+
+use super::grasps::GripperArgs;
 
 #[derive(Subcommand, Debug)]
 pub enum EvalCommand {
     /// Novel views from one image (the paper's Table 1), few-view fits and falling scenes.
     Views(ViewsArgs),
+    /// Grasps from one image: top-1 / top-5 success in physics, filtered and unfiltered.
+    Grasps(GraspsArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct GraspsArgs {
+    #[arg(long)]
+    model: PathBuf,
+    #[arg(long, default_value = "datasets/shoes")]
+    dataset: PathBuf,
+    /// Folder for `grasps.md`, `grasps.json` and per-object results (a rerun skips finished ones).
+    #[arg(long, default_value = "eval/grasps")]
+    out: PathBuf,
+    #[arg(long, default_value_t = 0)]
+    input_view: usize,
+    #[arg(long, default_value_t = FitConfig::default().epochs)]
+    epochs: usize,
+    #[arg(long, default_value_t = 32)]
+    resolution: usize,
+    /// Perturbed physics trials per executed grasp.
+    #[arg(long, default_value_t = 50)]
+    trials: usize,
+    /// Evaluate only the first N test objects.
+    #[arg(long)]
+    max_objects: Option<usize>,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[command(flatten)]
+    gripper: GripperArgs,
 }
 
 #[derive(Args, Debug)]
@@ -54,7 +88,45 @@ pub struct ViewsArgs {
 pub fn run(command: EvalCommand) -> Result<()> {
     match command {
         EvalCommand::Views(args) => views(args),
+        EvalCommand::Grasps(args) => grasps(args),
     }
+}
+
+fn grasps(args: GraspsArgs) -> Result<()> {
+    let model = Model::load(&args.model, None)?;
+    let gripper = Gripper::load(args.gripper.path())?;
+    let mut config = GraspEvalConfig::new(FilterConfig::for_model(&args.model)?);
+    config.input_view = args.input_view;
+    config.fit.epochs = args.epochs;
+    config.fit.seed = args.seed;
+    config.proposal.resolution = args.resolution;
+    config.trials = args.trials;
+    config.seed = args.seed;
+    config.max_objects = args.max_objects;
+    let report = evaluate_grasps(
+        &model,
+        &args.dataset,
+        &gripper,
+        &config,
+        Some(&args.out),
+        &|m| eprintln!("{m}"),
+    )?;
+    write_report(&args.out, "grasps", &report.markdown(), &report)
+}
+
+/// `<out>/<name>.md` and `<out>/<name>.json`, and the table on stdout.
+fn write_report(
+    out: &Path,
+    name: &str,
+    markdown: &str,
+    report: &impl serde::Serialize,
+) -> Result<()> {
+    let md = out.join(format!("{name}.md"));
+    nerfgrasp::io::write_bytes_atomic(&md, markdown.as_bytes())?;
+    nerfgrasp::io::save_json(out.join(format!("{name}.json")), report)?;
+    println!("{markdown}");
+    println!("wrote {}", md.display());
+    Ok(())
 }
 
 fn views(args: ViewsArgs) -> Result<()> {
@@ -77,10 +149,5 @@ fn views(args: ViewsArgs) -> Result<()> {
     let report = evaluate_views(&model, &args.dataset, &config, Some(&args.out), &|m| {
         eprintln!("{m}")
     })?;
-    let markdown = report.markdown();
-    nerfgrasp::io::write_bytes_atomic(args.out.join("views.md"), markdown.as_bytes())?;
-    nerfgrasp::io::save_json(args.out.join("views.json"), &report)?;
-    println!("{markdown}");
-    println!("wrote {}", args.out.join("views.md").display());
-    Ok(())
+    write_report(&args.out, "views", &report.markdown(), &report)
 }

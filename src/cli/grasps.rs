@@ -8,7 +8,7 @@ use nerfgrasp::data::dataset::DatasetManifest;
 use nerfgrasp::grasp::annotate::{AnnotateJob, GraspFile, Shard, object_dir_grasp_object};
 use nerfgrasp::grasp::candidates::CandidateConfig;
 use nerfgrasp::grasp::gripper::{Gripper, project_gripper_path};
-use nerfgrasp::grasp::picture::{grasp_camera, render_state};
+use nerfgrasp::grasp::picture::{grasp_camera, render_state, strip};
 use nerfgrasp::grasp::trial::{TrialConfig, run_trial, verify};
 use nerfgrasp::{Error, Result};
 
@@ -22,17 +22,37 @@ pub enum GraspsCommand {
     Verify(VerifyArgs),
     /// Picture of one grasp: the gripper closed on the object, and after lifting and shaking.
     Show(ShowArgs),
+    /// Choose the collision filter's thresholds for a model on its training objects
+    /// (writes `<model>/filter.json`, which `grasp` and `eval grasps` then use).
+    CalibrateFilter(CalibrateArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct CalibrateArgs {
+    #[arg(long)]
+    model: PathBuf,
+    /// The dataset the model was trained on (its objects' grasp labels).
+    #[arg(long, default_value = "datasets/shoes")]
+    dataset: PathBuf,
+    /// Training objects to use.
+    #[arg(long, default_value_t = 64)]
+    objects: usize,
+    /// Fraction of the good labelled grasps each threshold keeps.
+    #[arg(long, default_value_t = 0.9)]
+    keep: f32,
+    #[command(flatten)]
+    gripper: GripperArgs,
 }
 
 #[derive(Args, Debug)]
 pub struct GripperArgs {
     /// Gripper URDF (default: the project's 8 cm parallel-jaw gripper).
     #[arg(long)]
-    gripper: Option<PathBuf>,
+    pub gripper: Option<PathBuf>,
 }
 
 impl GripperArgs {
-    fn path(&self) -> PathBuf {
+    pub fn path(&self) -> PathBuf {
         self.gripper
             .clone()
             .unwrap_or_else(|| project_gripper_path(8))
@@ -99,7 +119,44 @@ pub fn run(command: GraspsCommand) -> Result<()> {
         GraspsCommand::Annotate(args) => annotate(args),
         GraspsCommand::Verify(args) => verify_command(args),
         GraspsCommand::Show(args) => show(args),
+        GraspsCommand::CalibrateFilter(args) => calibrate(args),
     }
+}
+
+fn calibrate(args: CalibrateArgs) -> Result<()> {
+    if !(args.keep > 0.0 && args.keep <= 1.0) {
+        return Err(Error::invalid(
+            "--keep",
+            format!("{} is not a fraction in (0, 1]", args.keep),
+        ));
+    }
+    let model = nerfgrasp::train::model::Model::load(&args.model, None)?;
+    let gripper = Gripper::load(args.gripper.path())?;
+    let bar = progress::bar(
+        "calibrate",
+        args.objects.min(model.latents.ids.len()) as u64,
+        "objects",
+    );
+    let calibration = nerfgrasp::eval::grasps::calibrate_filter(
+        &model,
+        &args.dataset,
+        &gripper,
+        args.objects,
+        args.keep,
+        &|done, _| bar.set_position(done as u64),
+    )?;
+    bar.finish_and_clear();
+    let path = args.model.join("filter.json");
+    nerfgrasp::io::save_json(&path, &calibration)?;
+    println!(
+        "wrote {}: T_open = {:.1}, T_closed = {:.1} ({} good grasps on {} objects)",
+        path.display(),
+        calibration.config.t_open,
+        calibration.config.t_closed,
+        calibration.grasps,
+        calibration.objects
+    );
+    Ok(())
 }
 
 fn annotate(args: AnnotateArgs) -> Result<()> {
@@ -220,21 +277,8 @@ fn show(args: ShowArgs) -> Result<()> {
     let a = render_state(&gripper, mesh.clone(), &closed, &camera, 4)?;
     let camera = grasp_camera(&gripper, &end, args.size, 0.45)?;
     let b = render_state(&gripper, mesh, &end, &camera, 4)?;
-    let (w, h) = (args.size as usize, args.size as usize);
-    let mut pixels = vec![255u8; 2 * w * h * 3];
-    for (k, image) in [a, b].iter().enumerate() {
-        for y in 0..h {
-            for x in 0..w {
-                let p = image.rgba[y * w + x];
-                let dst = 3 * (y * 2 * w + k * w + x);
-                for c in 0..3 {
-                    pixels[dst + c] =
-                        ((p[c] * p[3] + (1.0 - p[3])).clamp(0.0, 1.0) * 255.0).round() as u8;
-                }
-            }
-        }
-    }
-    nerfgrasp::render::image::save_rgb8(&args.out, 2 * args.size, args.size, pixels)?;
+    let (width, height, pixels) = strip(&[a, b]);
+    nerfgrasp::render::image::save_rgb8(&args.out, width, height, pixels)?;
     println!(
         "wrote {} (grasp {index}, labelled score {:.2}; this unperturbed trial {})",
         args.out.display(),

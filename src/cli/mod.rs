@@ -4,7 +4,9 @@ mod bench;
 mod dataset;
 mod demo;
 mod eval;
+mod export;
 mod fit;
+mod grasp;
 mod grasps;
 mod progress;
 mod render;
@@ -38,6 +40,11 @@ enum Command {
     Pretrain(train::PretrainArgs),
     /// Fit latents for unseen objects from one image (or a few) through a pre-trained model.
     Fit(fit::FitArgs),
+    /// Grasp proposals for a fitted scene from the grasp decoder, collision-filtered.
+    Grasp(grasp::GraspArgs),
+    /// 3D outputs of a fitted scene: depth, points, voxels, meshes.
+    #[command(subcommand)]
+    Export(export::ExportCommand),
     /// Evaluation with the paper's protocols (tables in markdown and JSON).
     #[command(subcommand)]
     Eval(eval::EvalCommand),
@@ -56,6 +63,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Some(Command::Grasps(command)) => grasps::run(command),
         Some(Command::Pretrain(args)) => train::pretrain(args),
         Some(Command::Fit(args)) => fit::run(args),
+        Some(Command::Grasp(args)) => grasp::run(args),
+        Some(Command::Export(command)) => export::run(command),
         Some(Command::Eval(command)) => eval::run(command),
         Some(Command::Bench(command)) => bench::run(command),
         Some(Command::Demo(args)) => demo::run(args),

@@ -19,19 +19,8 @@ pub struct RenderArgs {
     /// Scene JSON (objects with pose, volume, latent; background).
     #[arg(long)]
     scene: PathBuf,
-    /// Camera JSON (`w h fl_x fl_y cx cy transform_matrix`).
-    #[arg(
-        long,
-        required_unless_present = "transforms",
-        conflicts_with = "transforms"
-    )]
-    camera: Option<PathBuf>,
-    /// A `transforms.json`; the camera is frame `--frame`.
-    #[arg(long)]
-    transforms: Option<PathBuf>,
-    /// Frame of `--transforms` to render.
-    #[arg(long, default_value_t = 0, requires = "transforms")]
-    frame: usize,
+    #[command(flatten)]
+    camera: CameraArgs,
     /// Colour PNG to write.
     #[arg(long)]
     out: PathBuf,
@@ -49,6 +38,37 @@ pub struct RenderArgs {
     samples: usize,
 }
 
+/// The camera: a camera JSON, or one frame of a `transforms.json`.
+#[derive(Args, Debug)]
+pub struct CameraArgs {
+    /// Camera JSON (`w h fl_x fl_y cx cy transform_matrix`).
+    #[arg(
+        long,
+        required_unless_present = "transforms",
+        conflicts_with = "transforms"
+    )]
+    camera: Option<PathBuf>,
+    /// A `transforms.json`; the camera is frame `--frame`.
+    #[arg(long)]
+    transforms: Option<PathBuf>,
+    /// Frame of `--transforms`.
+    #[arg(long, default_value_t = 0, requires = "transforms")]
+    frame: usize,
+}
+
+impl CameraArgs {
+    pub fn load(&self) -> Result<Camera> {
+        match (&self.camera, &self.transforms) {
+            (Some(path), _) => Camera::load(path),
+            (None, Some(path)) => Ok(Transforms::load(path)?
+                .frame(self.frame)
+                .map_err(|e| e.in_file(path))?
+                .camera),
+            (None, None) => unreachable!("clap requires --camera or --transforms"),
+        }
+    }
+}
+
 /// What fills the volumes when rendering.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum FieldKind {
@@ -63,17 +83,7 @@ pub const VOLUMES_DENSITY: f32 = 200.0;
 
 pub fn run(args: RenderArgs) -> Result<()> {
     let scene = Scene::load(&args.scene)?;
-    let camera = match (&args.camera, &args.transforms) {
-        (Some(path), _) => Camera::load(path)?,
-        (None, Some(path)) => {
-            let transforms = Transforms::load(path)?;
-            transforms
-                .frame(args.frame)
-                .map_err(|e| e.in_file(path))?
-                .camera
-        }
-        (None, None) => unreachable!("clap requires --camera or --transforms"),
-    };
+    let camera = args.camera.load()?;
     let options = RenderOptions {
         samples_per_ray: args.samples,
         ..RenderOptions::default()

@@ -197,11 +197,11 @@ fn evaluate_object(
         volume: o.record.volume,
         latent: &fitted.latents[0],
     }];
+    let density = config.filter.density_source(&volumes, &field)?;
     let filter = GraspFilter {
         clouds,
         config: &config.filter,
-        volumes: &volumes,
-        field: &field,
+        density: density.as_ref(),
     };
     let width = gripper.max_opening();
     let (_, object) = dataset_grasp_object(dataset, id)?;
@@ -306,11 +306,11 @@ pub fn calibrate_filter(
             t_closed: f32::NEG_INFINITY,
             ..base.clone()
         };
+        let density = base.density_source(&volumes, &field)?;
         let filter = GraspFilter {
             clouds: &clouds,
             config: &no_thresholds,
-            volumes: &volumes,
-            field: &field,
+            density: density.as_ref(),
         };
         let good: Vec<Grasp> = o
             .grasps
@@ -319,8 +319,9 @@ pub fn calibrate_filter(
             .filter(|g| g.score >= GOOD_LABEL)
             .collect();
         for v in filter.judge(&good)? {
-            open.push(v.open_density);
-            closed.push(v.closed_density);
+            // The thresholds are open, so every sum was measured.
+            open.extend(v.open_density);
+            closed.extend(v.closed_density);
         }
     }
     if open.is_empty() {

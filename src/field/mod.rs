@@ -41,4 +41,11 @@ impl FieldQuery<'_> {
 /// at each queried sample.
 pub trait RadianceField: Sync {
     fn query(&self, query: &FieldQuery, sigma: &mut [f32], rgb: &mut [[f32; 3]]);
+
+    /// Density only (collision queries, voxels, meshes); fields with a separate colour head
+    /// skip it. `query.direction` is ignored and may be empty.
+    fn density(&self, query: &FieldQuery, sigma: &mut [f32]) {
+        let mut rgb = vec![[0.0; 3]; query.len()];
+        self.query(query, sigma, &mut rgb);
+    }
 }

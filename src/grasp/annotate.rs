@@ -41,14 +41,15 @@ impl GraspFile {
         crate::io::load_json(path)
     }
 
-    /// Grasps from a `grasps.json`, or from a file holding just a JSON array of grasps.
+    /// Grasps from a JSON array of grasps, or from any JSON object holding one as `grasps`
+    /// (a `grasps.json`, or what `nerfgrasp grasp` writes).
     pub fn load_grasps(path: impl AsRef<Path>) -> Result<Vec<Grasp>> {
         let path = path.as_ref();
         let text = String::from_utf8_lossy(&crate::io::read(path)?).into_owned();
         if text.trim_start().starts_with('[') {
             crate::io::parse_json(path, &text)
         } else {
-            Ok(crate::io::parse_json::<GraspFile>(path, &text)?.grasps)
+            Ok(crate::io::parse_json::<GraspList>(path, &text)?.grasps)
         }
     }
 
@@ -60,6 +61,12 @@ impl GraspFile {
         }
         bins
     }
+}
+
+/// The `grasps` field of a JSON object; its other fields are not this reader's business.
+#[derive(Deserialize)]
+struct GraspList {
+    grasps: Vec<Grasp>,
 }
 
 /// A shard `i/n`: this machine labels the objects whose index is `i` modulo `n`.

@@ -14,7 +14,7 @@ use std::path::Path;
 
 use crate::error::{Error, Result};
 use crate::field::RadianceField;
-use crate::occupancy::scene_density;
+use crate::occupancy::{DensityGrid, DensitySource, SceneDensity};
 use crate::pose::Pose;
 use crate::raytrace::PlacedVolume;
 use crate::rng::Rng;
@@ -29,6 +29,14 @@ pub struct FilterConfig {
     /// Height (world z) of a ground plane no part of the gripper may go below.
     pub ground: Option<f32>,
     pub seed: u64,
+    /// Sample the scene's density once on a grid of this many cells along its longest side
+    /// and interpolate the clouds' points in it; `None` queries the field at every point.
+    #[serde(default = "default_grid")]
+    pub grid: Option<usize>,
+}
+
+fn default_grid() -> Option<usize> {
+    Some(128)
 }
 
 impl Default for FilterConfig {
@@ -41,6 +49,7 @@ impl Default for FilterConfig {
             t_closed: 100.0,
             ground: None,
             seed: 0,
+            grid: default_grid(),
         }
     }
 }
@@ -54,6 +63,18 @@ impl FilterConfig {
         } else {
             Ok(FilterConfig::default())
         }
+    }
+
+    /// Where the filter's sums come from for a scene: the grid of `self.grid`, or the field.
+    pub fn density_source<'a>(
+        &self,
+        volumes: &'a [PlacedVolume],
+        field: &'a dyn RadianceField,
+    ) -> Result<Box<dyn DensitySource + 'a>> {
+        Ok(match self.grid {
+            Some(resolution) => Box::new(DensityGrid::sample(volumes, field, resolution)?),
+            None => Box::new(SceneDensity { volumes, field }),
+        })
     }
 
     pub fn validate(&self) -> Result<()> {
@@ -116,11 +137,12 @@ impl GripperClouds {
     }
 }
 
-/// What the filter measured for one grasp.
+/// What the filter measured for one grasp. Sums it did not need are not measured: none for a
+/// grasp below the ground, and no open sum when the closed fingers would hold nothing.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FilterVerdict {
-    pub open_density: f32,
-    pub closed_density: f32,
+    pub open_density: Option<f32>,
+    pub closed_density: Option<f32>,
     pub below_ground: bool,
     pub keep: bool,
 }
@@ -129,41 +151,67 @@ pub struct FilterVerdict {
 pub struct GraspFilter<'a> {
     pub clouds: &'a GripperClouds,
     pub config: &'a FilterConfig,
-    pub volumes: &'a [PlacedVolume],
-    pub field: &'a dyn RadianceField,
+    /// The scene's summed density (all objects).
+    pub density: &'a dyn DensitySource,
 }
 
 impl GraspFilter<'_> {
-    /// Judge grasps given in the world frame.
+    /// Judge grasps given in the world frame, cheapest test first: the ground plane (no
+    /// queries), then the closed fingers' sum, then the open gripper's sum for the survivors.
     pub fn judge(&self, grasps: &[Grasp]) -> Result<Vec<FilterVerdict>> {
+        let poses = grasps.iter().map(Grasp::pose).collect::<Result<Vec<_>>>()?;
         let (open, closed) = (&self.clouds.open, &self.clouds.closed);
-        let mut points = Vec::with_capacity(grasps.len() * (open.len() + closed.len()));
-        for g in grasps {
-            let pose = g.pose()?;
-            points.extend(open.iter().chain(closed).map(|&p| pose.transform_point(p)));
-        }
-        let density = scene_density(self.volumes, self.field, &points);
-        let per = open.len() + closed.len();
-        Ok(density
-            .chunks_exact(per)
-            .zip(points.chunks_exact(per))
-            .map(|(d, p)| {
-                let open_density: f32 = d[..open.len()].iter().sum();
-                let closed_density: f32 = d[open.len()..].iter().sum();
-                let below_ground = self
-                    .config
-                    .ground
-                    .is_some_and(|z| p.iter().any(|p| p.z < z));
-                let keep = open_density < self.config.t_open
-                    && closed_density > self.config.t_closed
-                    && !below_ground;
-                FilterVerdict {
-                    open_density,
-                    closed_density,
-                    below_ground,
-                    keep,
-                }
+        let below_ground: Vec<bool> = poses
+            .iter()
+            .map(|pose| {
+                self.config.ground.is_some_and(|z| {
+                    open.iter()
+                        .chain(closed)
+                        .any(|&p| pose.transform_point(p).z < z)
+                })
             })
-            .collect())
+            .collect();
+        let above: Vec<usize> = (0..grasps.len()).filter(|&i| !below_ground[i]).collect();
+        let closed_sums = self.sums(closed, &poses, &above);
+        let holding: Vec<usize> = above
+            .iter()
+            .zip(&closed_sums)
+            .filter(|&(_, &sum)| sum > self.config.t_closed)
+            .map(|(&i, _)| i)
+            .collect();
+        let open_sums = self.sums(open, &poses, &holding);
+        let mut verdicts = vec![
+            FilterVerdict {
+                open_density: None,
+                closed_density: None,
+                below_ground: false,
+                keep: false,
+            };
+            grasps.len()
+        ];
+        for (i, v) in verdicts.iter_mut().enumerate() {
+            v.below_ground = below_ground[i];
+        }
+        for (&i, &sum) in above.iter().zip(&closed_sums) {
+            verdicts[i].closed_density = Some(sum);
+        }
+        for (&i, &sum) in holding.iter().zip(&open_sums) {
+            verdicts[i].open_density = Some(sum);
+            verdicts[i].keep = sum < self.config.t_open;
+        }
+        Ok(verdicts)
+    }
+
+    /// The scene's density summed over `cloud` placed at each of the grasps `which`.
+    fn sums(&self, cloud: &[Vec3], poses: &[Pose], which: &[usize]) -> Vec<f32> {
+        let points: Vec<Vec3> = which
+            .iter()
+            .flat_map(|&i| cloud.iter().map(move |&p| poses[i].transform_point(p)))
+            .collect();
+        self.density
+            .density_at(&points)
+            .chunks_exact(cloud.len())
+            .map(|d| d.iter().sum())
+            .collect()
     }
 }

@@ -11,6 +11,7 @@ use crate::camera::{Camera, Intrinsics};
 use crate::data::groundtruth::{GtImage, GtScene, Instance, Lighting};
 use crate::error::Result;
 use crate::mesh::TriMesh;
+use crate::pose::Pose;
 
 /// A camera `distance` from the tool centre, looking across the hand (perpendicular to the
 /// approach and closing axes) from the side where less of the object is, so the palm and both
@@ -67,4 +68,35 @@ pub fn render_state(
         lighting: Lighting::default(),
     };
     Ok(scene.render(camera, spp))
+}
+
+/// The open gripper at a grasp's tool-centre pose, with the object at `object`.
+pub fn open_at(gripper: &Gripper, tcp: &Pose, object: Pose) -> TrialState {
+    TrialState {
+        palm: gripper.palm_pose(tcp),
+        q: [gripper.fingers[0].upper, gripper.fingers[1].upper],
+        object,
+    }
+}
+
+/// Same-sized images side by side over white, as one RGB8 picture `(width, height, pixels)`.
+pub fn strip(images: &[GtImage]) -> (u32, u32, Vec<u8>) {
+    let (w, h) = images
+        .first()
+        .map_or((0, 0), |i| (i.width as usize, i.height as usize));
+    let total = w * images.len();
+    let mut pixels = vec![255u8; total * h * 3];
+    for (k, image) in images.iter().enumerate() {
+        for y in 0..h {
+            for x in 0..w {
+                let p = image.rgba[y * w + x];
+                let dst = 3 * (y * total + k * w + x);
+                for c in 0..3 {
+                    pixels[dst + c] =
+                        ((p[c] * p[3] + (1.0 - p[3])).clamp(0.0, 1.0) * 255.0).round() as u8;
+                }
+            }
+        }
+    }
+    (total as u32, h as u32, pixels)
 }

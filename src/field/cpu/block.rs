@@ -204,6 +204,32 @@ pub(crate) fn backbone<S: Simd>(
 /// Forward pass of samples `start..start + n` of `q` (n ≤ block width): density and colour,
 /// and every intermediate. With `keep_directions`, per-sample direction encodings are stored.
 #[inline(always)]
+/// The backbone and the density head only: `s.density` (and the backbone's activations).
+pub(crate) fn forward_density<S: Simd>(
+    d: &CpuDecoder,
+    latent_bias: &[Vec<f32>],
+    q: &FieldQuery,
+    start: usize,
+    n: usize,
+    s: &mut Scratch,
+) {
+    let w = s.width;
+    load_positions(q.position, start, n, &mut s.position, w);
+    backbone::<S>(d, latent_bias, &q.volume[start..start + n], s);
+    s.density_pre.fill(d.b_density);
+    dense_narrow(
+        &s.hidden2,
+        &d.w_density,
+        &mut s.density_pre,
+        d.config.hidden,
+        1,
+        w,
+    );
+    for (out, &x) in s.density.iter_mut().zip(&s.density_pre) {
+        *out = math::softplus(x);
+    }
+}
+
 pub(crate) fn forward<S: Simd>(
     d: &CpuDecoder,
     latent_bias: &[Vec<f32>],
@@ -217,15 +243,7 @@ pub(crate) fn forward<S: Simd>(
     let w = s.width;
     let volume = &q.volume[start..start + n];
     let direction = &q.direction[start..start + n];
-    load_positions(q.position, start, n, &mut s.position, w);
-    backbone::<S>(d, latent_bias, volume, s);
-
-    // Density head.
-    s.density_pre.fill(d.b_density);
-    dense_narrow(&s.hidden2, &d.w_density, &mut s.density_pre, c.hidden, 1, w);
-    for (out, &x) in s.density.iter_mut().zip(&s.density_pre) {
-        *out = math::softplus(x);
-    }
+    forward_density::<S>(d, latent_bias, q, start, n, s);
 
     // Colour head: the direction's share as the starting value, once per (volume, direction).
     for (a, b) in runs(n, |a, b| {

@@ -216,7 +216,8 @@ struct QueryTask<'q, 'f> {
     field: &'f CpuRadianceField<'f>,
     query: &'q FieldQuery<'q>,
     sigma: &'q mut [f32],
-    rgb: &'q mut [[f32; 3]],
+    /// `None`: density only.
+    rgb: Option<&'q mut [[f32; 3]]>,
 }
 
 impl SimdTask for QueryTask<'_, '_> {
@@ -227,12 +228,18 @@ impl SimdTask for QueryTask<'_, '_> {
         let shape = BlockShape::render();
         let mut scratch = Scratch::new(&d.config, shape.width);
         let q = self.query;
+        let mut rgb = self.rgb;
         for start in (0..q.len()).step_by(shape.width) {
             let n = shape.width.min(q.len() - start);
+            let Some(rgb) = rgb.as_deref_mut() else {
+                block::forward_density::<S>(d, &self.field.latent_bias, q, start, n, &mut scratch);
+                self.sigma[start..start + n].copy_from_slice(&scratch.density[..n]);
+                continue;
+            };
             block::forward::<S>(d, &self.field.latent_bias, q, start, n, &mut scratch, false);
             self.sigma[start..start + n].copy_from_slice(&scratch.density[..n]);
             let w = shape.width;
-            for (i, out) in self.rgb[start..start + n].iter_mut().enumerate() {
+            for (i, out) in rgb[start..start + n].iter_mut().enumerate() {
                 *out = [
                     scratch.color[i],
                     scratch.color[w + i],
@@ -252,7 +259,20 @@ impl RadianceField for CpuRadianceField<'_> {
                 field: self,
                 query,
                 sigma,
-                rgb,
+                rgb: Some(rgb),
+            },
+        );
+    }
+
+    fn density(&self, query: &FieldQuery, sigma: &mut [f32]) {
+        assert!(sigma.len() >= query.len());
+        dispatch(
+            self.decoder.isa,
+            QueryTask {
+                field: self,
+                query,
+                sigma,
+                rgb: None,
             },
         );
     }

@@ -8,6 +8,7 @@ use crate::field::{DecoderParams, FieldConfig};
 use crate::grasp::filter::{FilterConfig, GripperClouds};
 use crate::grasp::grasp_frame;
 use crate::grasp::gripper::{Gripper, project_gripper_path};
+use crate::occupancy::{DensityGrid, SceneDensity};
 use crate::raytrace::PlacedVolume;
 
 fn decoder() -> CpuDecoder {
@@ -133,17 +134,19 @@ fn the_filter_keeps_a_clear_grasp_and_rejects_collisions_and_the_ground() {
     let filter = GraspFilter {
         clouds: &clouds,
         config: &config,
-        volumes: &volumes,
-        field: &field,
+        density: &SceneDensity {
+            volumes: &volumes,
+            field: &field,
+        },
     };
     let clear = filter
         .judge(&[grasp, top_grasp(Vec3::new(0.0, 0.0, 0.3))])
         .unwrap();
     assert!(clear[0].keep, "{:?}", clear[0]);
-    assert!(clear[0].open_density < 20.0 && clear[0].closed_density > 20.0);
+    assert!(clear[0].open_density.unwrap() < 20.0 && clear[0].closed_density.unwrap() > 20.0);
     // Far above the box the closed fingers hold nothing.
     assert!(
-        !clear[1].keep && clear[1].closed_density == 0.0,
+        !clear[1].keep && clear[1].closed_density == Some(0.0) && clear[1].open_density.is_none(),
         "{:?}",
         clear[1]
     );
@@ -152,11 +155,16 @@ fn the_filter_keeps_a_clear_grasp_and_rejects_collisions_and_the_ground() {
     let crowded = GraspFilter {
         clouds: &clouds,
         config: &config,
-        volumes: &volumes,
-        field: &field,
+        density: &SceneDensity {
+            volumes: &volumes,
+            field: &field,
+        },
     };
     let verdict = crowded.judge(&[grasp]).unwrap()[0];
-    assert!(!verdict.keep && verdict.open_density > 20.0, "{verdict:?}");
+    assert!(
+        !verdict.keep && verdict.open_density.is_some_and(|d| d > 20.0),
+        "{verdict:?}"
+    );
 
     let (volumes, field) = filter_scene(false);
     let grounded = FilterConfig {
@@ -166,9 +174,50 @@ fn the_filter_keeps_a_clear_grasp_and_rejects_collisions_and_the_ground() {
     let on_ground = GraspFilter {
         clouds: &clouds,
         config: &grounded,
-        volumes: &volumes,
-        field: &field,
+        density: &SceneDensity {
+            volumes: &volumes,
+            field: &field,
+        },
     };
     let verdict = on_ground.judge(&[grasp]).unwrap()[0];
     assert!(!verdict.keep && verdict.below_ground, "{verdict:?}");
+}
+
+#[test]
+fn the_gridded_filter_agrees_with_exact_queries() {
+    let gripper = Gripper::load(project_gripper_path(8)).unwrap();
+    let clouds = GripperClouds::sample(&gripper, 1000, 0).unwrap();
+    let config = FilterConfig {
+        t_open: 20.0,
+        t_closed: 20.0,
+        ..FilterConfig::default()
+    };
+    let grasps = [top_grasp(Vec3::ZERO), top_grasp(Vec3::new(0.0, 0.0, 0.3))];
+    for neighbour in [false, true] {
+        let (volumes, field) = filter_scene(neighbour);
+        let exact = SceneDensity {
+            volumes: &volumes,
+            field: &field,
+        };
+        let grid = DensityGrid::sample(&volumes, &field, 128).unwrap();
+        let judge = |density: &dyn crate::occupancy::DensitySource| {
+            GraspFilter {
+                clouds: &clouds,
+                config: &config,
+                density,
+            }
+            .judge(&grasps)
+            .unwrap()
+        };
+        for (a, b) in judge(&exact).iter().zip(judge(&grid)) {
+            assert_eq!(a.keep, b.keep, "{a:?} vs {b:?}");
+            // A step field (the worst case) blurs over one cell at its edges; sums stay close.
+            let near = |x: Option<f32>, y: Option<f32>| match (x, y) {
+                (Some(x), Some(y)) => (x - y).abs() <= 0.2 * x.max(y) + 5.0,
+                (x, y) => x == y,
+            };
+            assert!(near(a.closed_density, b.closed_density), "{a:?} vs {b:?}");
+            assert!(near(a.open_density, b.open_density), "{a:?} vs {b:?}");
+        }
+    }
 }

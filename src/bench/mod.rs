@@ -1,5 +1,9 @@
 //! Benchmark workloads (DESIGN.md "Benchmark workloads"); the CLI prints each as one JSON line.
 
+mod grasp;
+
+pub use grasp::{GraspBench, grasp};
+
 use std::time::Instant;
 
 use burn::prelude::*;

@@ -1,0 +1,197 @@
+//! `nerfgrasp grasp`: grasp proposals for every object of a scene, through their latents,
+//! passed through the collision filter.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use clap::Args;
+use nerfgrasp::field::cpu::CpuDecoder;
+use nerfgrasp::grasp::Grasp;
+use nerfgrasp::grasp::filter::{FilterConfig, FilterVerdict, GripperClouds};
+use nerfgrasp::grasp::gripper::Gripper;
+use nerfgrasp::grasp::picture::{grasp_camera, open_at, render_state, strip};
+use nerfgrasp::grasp::propose::{ProposalConfig, propose_in_scene};
+use nerfgrasp::mesh::TriMesh;
+use nerfgrasp::occupancy::{DensityGrid, SURFACE_DENSITY};
+use nerfgrasp::pose::Pose;
+use nerfgrasp::raytrace::PlacedVolume;
+use nerfgrasp::scene::Scene;
+use nerfgrasp::train::model::Model;
+use nerfgrasp::{Error, Result};
+use serde::Serialize;
+
+use super::grasps::GripperArgs;
+
+#[derive(Args, Debug)]
+pub struct GraspArgs {
+    /// Model folder (decoders; its `filter.json` gives the filter's thresholds).
+    #[arg(long, default_value = nerfgrasp::train::model::SHIPPED_MODEL)]
+    model: PathBuf,
+    /// Scene JSON whose objects carry fitted latents (what `nerfgrasp fit` writes).
+    #[arg(long)]
+    scene: PathBuf,
+    #[arg(long, default_value_t = ProposalConfig::default().top_k)]
+    top_k: usize,
+    /// Grid points per axis over each object's volume.
+    #[arg(long, default_value_t = ProposalConfig::default().resolution)]
+    resolution: usize,
+    #[command(flatten)]
+    filter: FilterArgs,
+    #[command(flatten)]
+    gripper: GripperArgs,
+    /// Proposals JSON to write (world-frame grasps, best first).
+    #[arg(long)]
+    out: PathBuf,
+    /// Also draw each proposal: the open gripper at the grasp on the object's reconstructed
+    /// mesh (marching cubes of the fitted field), side by side in one PNG.
+    #[arg(long)]
+    picture: Option<PathBuf>,
+}
+
+/// The collision filter's settings on the command line.
+#[derive(Args, Debug)]
+pub struct FilterArgs {
+    /// Skip the collision filter (the raw top-K of the grasp decoder).
+    #[arg(long)]
+    no_filter: bool,
+    /// Height (world z) of a ground plane the gripper may not go below.
+    #[arg(long)]
+    ground: Option<f32>,
+    /// Override the model's open-gripper density threshold.
+    #[arg(long)]
+    t_open: Option<f32>,
+    /// Override the model's closed-gripper density threshold.
+    #[arg(long)]
+    t_closed: Option<f32>,
+}
+
+impl FilterArgs {
+    /// The filter to use with the model in `model_dir`, or none with `--no-filter`.
+    pub fn config(&self, model_dir: &Path) -> Result<Option<FilterConfig>> {
+        if self.no_filter {
+            return Ok(None);
+        }
+        let base = FilterConfig::for_model(model_dir)?;
+        let config = FilterConfig {
+            ground: self.ground.or(base.ground),
+            t_open: self.t_open.unwrap_or(base.t_open),
+            t_closed: self.t_closed.unwrap_or(base.t_closed),
+            ..base
+        };
+        config.validate()?;
+        Ok(Some(config))
+    }
+}
+
+/// What `nerfgrasp grasp` writes. `grasps`, `objects` and `filter_verdicts` run in parallel.
+#[derive(Serialize)]
+struct GraspOutput {
+    model: PathBuf,
+    scene: PathBuf,
+    proposal: ProposalConfig,
+    filter: Option<FilterConfig>,
+    /// World frame, best first; `score` is the grasp decoder's predicted success.
+    grasps: Vec<Grasp>,
+    /// Index of the scene object each grasp is on.
+    objects: Vec<usize>,
+    filter_verdicts: Vec<Option<FilterVerdict>>,
+}
+
+pub fn run(args: GraspArgs) -> Result<()> {
+    let model = Model::load(&args.model, None)?;
+    let scene = Scene::load(&args.scene)?;
+    let gripper = Gripper::load(args.gripper.path())?;
+    let proposal = ProposalConfig {
+        resolution: args.resolution,
+        top_k: args.top_k,
+    };
+    let filter = args.filter.config(&args.model)?;
+    let start = Instant::now();
+    let decoder = CpuDecoder::new(&model.params);
+    let clouds = match &filter {
+        Some(f) => Some(GripperClouds::sample(&gripper, f.points, f.seed)?),
+        None => None,
+    };
+    let proposals = propose_in_scene(
+        &decoder,
+        &scene,
+        &gripper,
+        &proposal,
+        clouds.as_ref().zip(filter.as_ref()),
+    )
+    .map_err(|e| e.in_file(&args.scene))?;
+    let seconds = start.elapsed().as_secs_f64();
+    let output = GraspOutput {
+        model: args.model,
+        scene: args.scene,
+        proposal,
+        filter,
+        grasps: proposals.iter().map(|p| p.grasp).collect(),
+        objects: proposals.iter().map(|p| p.object).collect(),
+        filter_verdicts: proposals.iter().map(|p| p.filter).collect(),
+    };
+    nerfgrasp::io::save_json(&args.out, &output)?;
+    println!(
+        "wrote {} ({} grasps on {} objects{}, {seconds:.2} s)",
+        args.out.display(),
+        output.grasps.len(),
+        scene.objects.len(),
+        if output.filter.is_some() {
+            ", collision-filtered"
+        } else {
+            ", unfiltered"
+        },
+    );
+    if let Some(path) = &args.picture {
+        draw(&decoder, &scene, &gripper, &output, path)?;
+        println!("wrote {}", path.display());
+    }
+    for (g, o) in output.grasps.iter().zip(&output.objects) {
+        println!(
+            "  object {o} ({}): score {:.2} at {:.3?}",
+            scene.objects[*o].name,
+            g.score,
+            g.position.to_array()
+        );
+    }
+    Ok(())
+}
+
+/// One tile per proposal: its object's reconstructed mesh and the open gripper at the grasp.
+fn draw(
+    decoder: &CpuDecoder,
+    scene: &Scene,
+    gripper: &Gripper,
+    output: &GraspOutput,
+    path: &Path,
+) -> Result<()> {
+    const SIZE: u32 = 256;
+    let mut meshes: Vec<Option<Arc<TriMesh>>> = vec![None; scene.objects.len()];
+    let mut tiles = Vec::new();
+    for (grasp, &o) in output.grasps.iter().zip(&output.objects) {
+        let object = &scene.objects[o];
+        let mesh = match &meshes[o] {
+            Some(mesh) => mesh.clone(),
+            None => {
+                let field = decoder.bind(&[object.latent.as_slice()]);
+                let volume = [PlacedVolume::new(Pose::IDENTITY, object.volume)];
+                let grid = DensityGrid::sample(&volume, &field, 64)?;
+                let mesh = Arc::new(grid.mesh(SURFACE_DENSITY));
+                meshes[o] = Some(mesh.clone());
+                mesh
+            }
+        };
+        let state = open_at(gripper, &grasp.pose()?, object.pose);
+        let camera = grasp_camera(gripper, &state, SIZE, 0.45)?;
+        tiles.push(render_state(gripper, mesh, &state, &camera, 4)?);
+    }
+    if tiles.is_empty() {
+        return Err(Error::invalid(
+            "--picture",
+            "there are no proposals to draw",
+        ));
+    }
+    let (width, height, pixels) = strip(&tiles);
+    nerfgrasp::render::image::save_rgb8(path, width, height, pixels)
+}
