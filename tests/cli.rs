@@ -6,5 +6,6 @@ mod cli {
     mod dataset;
     mod grasps;
     mod learning;
+    mod outputs;
     mod render;
 }

@@ -122,6 +122,9 @@ pub fn propose(
     width: f32,
     filter: Option<&GraspFilter>,
 ) -> Result<Vec<Proposal>> {
+    if config.top_k == 0 {
+        return Err(Error::invalid("top_k", "asks for no grasps; use 1 or more"));
+    }
     let ranked = grid_proposals(decoder, objects, config.resolution, width)?;
     let Some(filter) = filter else {
         return Ok(ranked.into_iter().take(config.top_k).collect());

@@ -1,0 +1,340 @@
+//! `grasp`, `export`, `grasps calibrate-filter` and `eval grasps` from the command line, on a
+//! tiny generated, annotated dataset and a briefly trained model.
+
+use super::common::*;
+
+fn json(dir: &Scratch, name: &str) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.path(name)).unwrap()).unwrap()
+}
+
+/// A 3-shoe dataset (one test shoe) with grasp labels, a model trained a few steps on it, and
+/// the test shoe fitted from one view (`fitted.json`). Returns the test object's folder.
+fn fitted_scene(dir: &Scratch) -> String {
+    let dataset = [
+        "dataset",
+        "shoes",
+        "--out",
+        "ds",
+        "--objects",
+        "3",
+        "--test",
+        "1",
+        "--views",
+        "4",
+        "--size",
+        "32",
+        "--spp",
+        "1",
+        "--cell",
+        "0.008",
+    ];
+    ok(nerfgrasp(&dir.0, &dataset));
+    let annotate = [
+        "grasps",
+        "annotate",
+        "--dataset",
+        "ds",
+        "--candidates",
+        "8",
+        "--trials",
+        "2",
+    ];
+    ok(nerfgrasp(&dir.0, &annotate));
+    let pretrain = [
+        "pretrain",
+        "--dataset",
+        "ds",
+        "--out",
+        "m",
+        "--steps",
+        "4",
+        "--rays",
+        "128",
+        "--images",
+        "2",
+        "--samples",
+        "16",
+    ];
+    ok(nerfgrasp(&dir.0, &pretrain));
+    let manifest = json(dir, "ds/dataset.json");
+    let object = format!(
+        "ds/objects/{}",
+        manifest["split"]["test"][0].as_str().unwrap()
+    );
+    let fit = [
+        "fit",
+        "--model",
+        "m",
+        "--object",
+        &object,
+        "--epochs",
+        "2",
+        "--samples",
+        "16",
+        "--out",
+        "fitted.json",
+    ];
+    ok(nerfgrasp(&dir.0, &fit));
+    object
+}
+
+fn scores(output: &serde_json::Value) -> Vec<f64> {
+    output["grasps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|g| g["score"].as_f64().unwrap())
+        .collect()
+}
+
+#[test]
+fn grasps_exports_calibration_and_evaluation() {
+    let dir = Scratch::new("outputs");
+    let object = fitted_scene(&dir);
+
+    // Unfiltered: exactly the top K, best first, on object 0.
+    let grasp = [
+        "grasp",
+        "--model",
+        "m",
+        "--scene",
+        "fitted.json",
+        "--top-k",
+        "3",
+        "--resolution",
+        "8",
+        "--no-filter",
+        "--out",
+        "raw.json",
+    ];
+    ok(nerfgrasp(&dir.0, &grasp));
+    let raw = json(&dir, "raw.json");
+    let s = scores(&raw);
+    assert_eq!(s.len(), 3);
+    assert!(s.windows(2).all(|w| w[0] >= w[1]), "{s:?}");
+    assert_eq!(raw["objects"], serde_json::json!([0, 0, 0]));
+    assert!(raw["filter"].is_null());
+
+    // Filtered, with a picture of each kept grasp on the reconstructed mesh.
+    let filtered = [
+        "grasp",
+        "--model",
+        "m",
+        "--scene",
+        "fitted.json",
+        "--top-k",
+        "2",
+        "--resolution",
+        "8",
+        "--t-open",
+        "1e9",
+        "--t-closed=-1",
+        "--out",
+        "kept.json",
+        "--picture",
+        "kept.png",
+    ];
+    ok(nerfgrasp(&dir.0, &filtered));
+    let kept = json(&dir, "kept.json");
+    assert_eq!(kept["filter"]["t_open"], 1e9);
+    let verdicts = kept["filter_verdicts"].as_array().unwrap();
+    assert_eq!(verdicts.len(), 2);
+    assert!(verdicts.iter().all(|v| v["keep"] == true));
+    assert_eq!(read_rgb(&dir.path("kept.png")).dimensions(), (512, 256));
+
+    // Moving the object moves its grasps by the same translation.
+    let mut moved: serde_json::Value = json(&dir, "fitted.json");
+    let t = &mut moved["objects"][0]["pose"]["translation"];
+    let x = t[0].as_f64().unwrap();
+    t[0] = (x + 0.5).into();
+    dir.write("moved.json", &moved.to_string());
+    let mut again = grasp;
+    again[4] = "moved.json";
+    again[11] = "raw_moved.json";
+    ok(nerfgrasp(&dir.0, &again));
+    let shifted = json(&dir, "raw_moved.json");
+    for (a, b) in raw["grasps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(shifted["grasps"].as_array().unwrap())
+    {
+        let (pa, pb) = (&a["position"], &b["position"]);
+        assert!((pb[0].as_f64().unwrap() - pa[0].as_f64().unwrap() - 0.5).abs() < 1e-4);
+        assert!((pb[1].as_f64().unwrap() - pa[1].as_f64().unwrap()).abs() < 1e-4);
+    }
+
+    // 3D outputs.
+    let export = |what: &str, out: &str, extra: &[&str]| {
+        let mut args = vec![
+            "export",
+            what,
+            "--model",
+            "m",
+            "--scene",
+            "fitted.json",
+            "--out",
+            out,
+        ];
+        args.extend_from_slice(extra);
+        ok(nerfgrasp(&dir.0, &args))
+    };
+    let low = ["--resolution", "16", "--threshold", "0.5"];
+    export("mesh", "mesh.obj", &low);
+    export("mesh", "mesh.ply", &low);
+    assert!(
+        std::fs::read(dir.path("mesh.ply"))
+            .unwrap()
+            .starts_with(b"ply\n")
+    );
+    export("voxels", "vox.npy", &low);
+    let info = json(&dir, "vox.json");
+    let shape: Vec<u64> = info["shape"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .collect();
+    let npy = std::fs::read(dir.path("vox.npy")).unwrap();
+    let header_len = u16::from_le_bytes([npy[8], npy[9]]) as usize;
+    assert_eq!(
+        npy.len() - 10 - header_len,
+        shape.iter().product::<u64>() as usize
+    );
+    let transforms = format!("{object}/transforms.json");
+    let view = [
+        "--transforms",
+        transforms.as_str(),
+        "--frame",
+        "1",
+        "--samples",
+        "16",
+    ];
+    export("depth", "depth.png", &view);
+    assert_eq!(
+        image::open(dir.path("depth.png"))
+            .unwrap()
+            .to_luma16()
+            .dimensions(),
+        (32, 32)
+    );
+    let out = export("points", "points.ply", &view);
+    assert!(out.contains("points"), "{out}");
+
+    // Filter thresholds from the training objects' good labels.
+    let calibrate = [
+        "grasps",
+        "calibrate-filter",
+        "--model",
+        "m",
+        "--dataset",
+        "ds",
+        "--objects",
+        "2",
+    ];
+    let out = ok(nerfgrasp(&dir.0, &calibrate));
+    assert!(out.contains("T_open"), "{out}");
+    let calibration = json(&dir, "m/filter.json");
+    assert!(calibration["grasps"].as_u64().unwrap() > 0);
+    assert!(calibration["config"]["t_open"].as_f64().unwrap() >= 0.0);
+
+    // The grasp evaluation at toy size; a rerun reuses the finished object.
+    let eval = [
+        "eval",
+        "grasps",
+        "--model",
+        "m",
+        "--dataset",
+        "ds",
+        "--out",
+        "ev",
+        "--epochs",
+        "1",
+        "--resolution",
+        "8",
+        "--trials",
+        "2",
+    ];
+    let first = ok(nerfgrasp(&dir.0, &eval));
+    for row in [
+        "| collision-filtered |",
+        "| unfiltered (ablation) |",
+        "top-5 success",
+    ] {
+        assert!(first.contains(row), "{row} missing from {first}");
+    }
+    let report = json(&dir, "ev/grasps.json");
+    assert_eq!(report["objects"].as_array().unwrap().len(), 1);
+    let unfiltered = &report["objects"][0]["unfiltered"]["physics_scores"];
+    assert_eq!(unfiltered.as_array().unwrap().len(), 5);
+    assert_eq!(ok(nerfgrasp(&dir.0, &eval)), first);
+
+    // Bad inputs.
+    let err = fails(nerfgrasp(
+        &dir.0,
+        &[
+            "export",
+            "mesh",
+            "--model",
+            "m",
+            "--scene",
+            "fitted.json",
+            "--out",
+            "mesh.stl",
+        ],
+    ));
+    assert!(
+        err.contains("mesh.stl") && err.contains(".obj or .ply"),
+        "{err}"
+    );
+    let err = fails(nerfgrasp(
+        &dir.0,
+        &[
+            "export",
+            "voxels",
+            "--model",
+            "m",
+            "--scene",
+            "fitted.json",
+            "--out",
+            "v.npy",
+            "--threshold=-1",
+        ],
+    ));
+    assert!(err.contains("--threshold"), "{err}");
+    let mut short = json(&dir, "fitted.json");
+    short["objects"][0]["latent"] = serde_json::json!([0.0, 1.0]);
+    dir.write("short.json", &short.to_string());
+    let err = fails(nerfgrasp(
+        &dir.0,
+        &[
+            "grasp",
+            "--model",
+            "m",
+            "--scene",
+            "short.json",
+            "--out",
+            "g.json",
+        ],
+    ));
+    assert!(
+        err.contains("short.json") && err.contains("latent"),
+        "{err}"
+    );
+    let err = fails(nerfgrasp(
+        &dir.0,
+        &[
+            "grasp",
+            "--model",
+            "m",
+            "--scene",
+            "fitted.json",
+            "--top-k",
+            "0",
+            "--out",
+            "g.json",
+        ],
+    ));
+    assert!(err.contains("top_k"), "{err}");
+    assert!(!dir.path("g.json").exists(), "no output on failure");
+}
