@@ -20,6 +20,7 @@
 //! - [`occupancy`] and [`export`]: density queries, voxels, meshes, point clouds, files;
 //! - [`grasp`]: grippers, physics trials, labels, proposals and the collision filter;
 //! - [`train`] and [`eval`]: pre-training, one-shot fitting and the paper's evaluations;
+//! - [`pick`]: the whole pipeline on a table, from one image to a verified grasp;
 //! - [`bench`]: the benchmark workloads.
 
 pub mod bench;
@@ -35,6 +36,7 @@ pub mod mesh;
 pub mod metrics;
 pub mod occupancy;
 pub mod physics;
+pub mod pick;
 pub mod pose;
 pub mod raymarch;
 pub mod raytrace;

@@ -57,7 +57,7 @@ impl Default for FilterConfig {
 impl FilterConfig {
     /// The thresholds calibrated for a model (`<model>/filter.json`), or the defaults.
     pub fn for_model(dir: &Path) -> Result<FilterConfig> {
-        let path = dir.join("filter.json");
+        let path = crate::train::model::locate(dir).join("filter.json");
         if path.exists() {
             Ok(crate::io::load_json::<FilterCalibration>(&path)?.config)
         } else {

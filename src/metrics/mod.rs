@@ -23,6 +23,16 @@ impl RgbImage {
         }
     }
 
+    /// As an 8-bit PNG.
+    pub fn save(&self, path: impl AsRef<std::path::Path>) -> Result<()> {
+        let bytes = self
+            .pixels
+            .iter()
+            .flat_map(|p| p.map(|c| (c.clamp(0.0, 1.0) * 255.0).round() as u8))
+            .collect();
+        crate::render::image::save_rgb8(path.as_ref(), self.width, self.height, bytes)
+    }
+
     fn check_same_size(&self, other: &RgbImage) -> Result<()> {
         if (self.width, self.height) != (other.width, other.height) {
             return Err(Error::invalid(

@@ -80,6 +80,16 @@ pub struct Model {
 /// Where the model the project ships lives, relative to the repository root.
 pub const SHIPPED_MODEL: &str = "assets/models/shoes";
 
+/// Where a model folder is. The shipped model's relative path is also looked for in the source
+/// tree the binary was built from, so the default works from any working directory.
+pub fn locate(dir: &Path) -> std::path::PathBuf {
+    if dir == Path::new(SHIPPED_MODEL) && !dir.is_dir() {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join(SHIPPED_MODEL)
+    } else {
+        dir.to_path_buf()
+    }
+}
+
 impl Model {
     pub fn config(&self) -> &FieldConfig {
         &self.params.config
@@ -101,7 +111,7 @@ impl Model {
 
     /// Load a model folder; with `expected`, refuse one made for another decoder config.
     pub fn load(dir: impl AsRef<Path>, expected: Option<&FieldConfig>) -> Result<Self> {
-        let dir = dir.as_ref();
+        let dir = &locate(dir.as_ref());
         if !dir.is_dir() {
             return Err(Error::io(
                 dir,

@@ -269,6 +269,30 @@ fn grasps_exports_calibration_and_evaluation() {
     assert_eq!(unfiltered.as_array().unwrap().len(), 5);
     assert_eq!(ok(nerfgrasp(&dir.0, &eval)), first);
 
+    // The main job's pipeline at toy size: one image of shoes on a table to an executed grasp.
+    let demo = [
+        "demo", "--model", "m", "--out", "out", "--shoes", "2", "--size", "32", "--views", "2",
+        "--epochs", "1", "--trials", "2",
+    ];
+    let out = ok(nerfgrasp(&dir.0, &demo));
+    assert!(out.contains("Pick and place from one image"), "{out}");
+    assert_eq!(read_rgb(&dir.path("out/input.png")).dimensions(), (32, 32));
+    assert_eq!(
+        read_rgb(&dir.path("out/novel_1.png")).dimensions(),
+        (32, 32)
+    );
+    assert_eq!(
+        read_rgb(&dir.path("out/novel_1_truth.png")).dimensions(),
+        (32, 32)
+    );
+    let report = json(&dir, "out/report.json");
+    assert_eq!(report["shoes"].as_array().unwrap().len(), 2);
+    assert_eq!(report["novel_views"]["views"], 1);
+    let kept = report["grasps"].as_array().unwrap().len();
+    assert_eq!(report["executed"].is_null(), kept == 0, "{report}");
+    let scene = json(&dir, "out/fitted_scene.json");
+    assert_eq!(scene["objects"].as_array().unwrap().len(), 2);
+
     // Bad inputs.
     let err = fails(nerfgrasp(
         &dir.0,

@@ -48,39 +48,51 @@ fn renders_three_boxes_with_the_nearer_box_in_front() {
     assert!((650..1100).contains(&d), "depth {d} mm");
 }
 
+/// The main job's pipeline on the shipped model, at reduced size (the full default is
+/// `cargo run --release`, benchmarked in the README).
 #[test]
 fn main_job_writes_its_outputs() {
     let dir = Scratch::new("demo");
-    let stdout = ok(nerfgrasp(&dir.0, &[]));
-    assert!(stdout.contains("three_boxes.png"), "{stdout}");
+    let demo = [
+        "demo", "--shoes", "2", "--size", "48", "--views", "2", "--epochs", "3", "--trials", "4",
+    ];
+    let stdout = ok(nerfgrasp(&dir.0, &demo));
+    assert!(stdout.contains("held-out views"), "{stdout}");
     for name in [
-        "out/three_boxes.png",
-        "out/three_boxes_depth.png",
-        "out/scene.json",
-        "out/camera.json",
+        "out/input.png",
+        "out/novel_1.png",
+        "out/novel_1_depth.png",
+        "out/novel_1_truth.png",
+        "out/fitted_scene.json",
+        "out/grasps.json",
+        "out/report.md",
+        "out/report.json",
     ] {
         assert!(dir.path(name).exists(), "{name} missing");
     }
-    // The written scene and camera reproduce the image through `render` (the camera's
-    // matrix form rounds its rotation in the last bit, so edge pixels may move by a level).
+    // The saved scene state renders the same novel view again through `render`.
+    let model = repo().join("assets/models/shoes/decoders.safetensors");
     ok(nerfgrasp(
         &dir.0,
         &[
             "render",
             "--scene",
-            "out/scene.json",
-            "--camera",
-            "out/camera.json",
-            "--field",
-            "volumes",
+            "out/fitted_scene.json",
+            "--transforms",
+            "out/data/scenes/scene_0000/transforms.json",
+            "--frame",
+            "1",
+            "--weights",
+            model.to_str().unwrap(),
             "--out",
             "again.png",
         ],
     ));
     let (a, b) = (
         read_rgb(&dir.path("again.png")),
-        read_rgb(&dir.path("out/three_boxes.png")),
+        read_rgb(&dir.path("out/novel_1.png")),
     );
+    assert_eq!(a.dimensions(), (48, 48));
     let differing = a
         .pixels()
         .zip(b.pixels())
