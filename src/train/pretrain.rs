@@ -161,8 +161,13 @@ impl TrainState {
         };
         let stored: PretrainConfig = serde_json::from_str(file.meta("config").map_err(bad)?)
             .map_err(|e| bad(format!("config: {e}")))?;
-        if stored != *config {
-            return Err(bad("the checkpoint was made with other settings; resume with the same options or start a new --out".into()));
+        // The step count only says where to stop, so a run can be extended or cut short.
+        let same = PretrainConfig {
+            steps: config.steps,
+            ..stored
+        };
+        if same != *config {
+            return Err(bad("the checkpoint was made with other settings; resume with the same options (--steps may differ) or start a new --out".into()));
         }
         let stored_ids: Vec<String> = serde_json::from_str(file.meta("ids").map_err(bad)?)
             .map_err(|e| bad(format!("ids: {e}")))?;
@@ -269,6 +274,15 @@ impl PretrainJob {
                 elapsed: 0.0,
             }
         };
+        if state.step > c.steps {
+            return Err(Error::invalid(
+                "--steps",
+                format!(
+                    "the checkpoint is at step {}, past the {} asked for",
+                    state.step, c.steps
+                ),
+            ));
+        }
         let mut cache = ViewCache::new(4096);
         let mut last = None;
         while state.step < c.steps {

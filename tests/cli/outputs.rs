@@ -293,72 +293,56 @@ fn grasps_exports_calibration_and_evaluation() {
     let scene = json(&dir, "out/fitted_scene.json");
     assert_eq!(scene["objects"].as_array().unwrap().len(), 2);
 
-    // Bad inputs.
-    let err = fails(nerfgrasp(
-        &dir.0,
-        &[
-            "export",
-            "mesh",
-            "--model",
-            "m",
-            "--scene",
-            "fitted.json",
-            "--out",
-            "mesh.stl",
-        ],
-    ));
-    assert!(
-        err.contains("mesh.stl") && err.contains(".obj or .ply"),
-        "{err}"
-    );
-    let err = fails(nerfgrasp(
-        &dir.0,
-        &[
-            "export",
-            "voxels",
-            "--model",
-            "m",
-            "--scene",
-            "fitted.json",
-            "--out",
-            "v.npy",
-            "--threshold=-1",
-        ],
-    ));
-    assert!(err.contains("--threshold"), "{err}");
+    // Bad inputs: a clear error naming what is wrong.
     let mut short = json(&dir, "fitted.json");
     short["objects"][0]["latent"] = serde_json::json!([0.0, 1.0]);
     dir.write("short.json", &short.to_string());
-    let err = fails(nerfgrasp(
-        &dir.0,
-        &[
-            "grasp",
-            "--model",
-            "m",
-            "--scene",
-            "short.json",
-            "--out",
-            "g.json",
-        ],
-    ));
-    assert!(
-        err.contains("short.json") && err.contains("latent"),
-        "{err}"
-    );
-    let err = fails(nerfgrasp(
-        &dir.0,
-        &[
-            "grasp",
-            "--model",
-            "m",
-            "--scene",
-            "fitted.json",
-            "--top-k",
-            "0",
-            "--out",
-            "g.json",
-        ],
-    ));
-    assert!(err.contains("top_k"), "{err}");
+    let cases: [(&[&str], &[&str]); 4] = [
+        (
+            &[
+                "export",
+                "mesh",
+                "--scene",
+                "fitted.json",
+                "--out",
+                "mesh.stl",
+            ],
+            &["mesh.stl", ".obj or .ply"],
+        ),
+        (
+            &[
+                "export",
+                "voxels",
+                "--scene",
+                "fitted.json",
+                "--out",
+                "v.npy",
+                "--threshold=-1",
+            ],
+            &["--threshold"],
+        ),
+        (
+            &["grasp", "--scene", "short.json", "--out", "g.json"],
+            &["short.json", "latent"],
+        ),
+        (
+            &[
+                "grasp",
+                "--scene",
+                "fitted.json",
+                "--top-k",
+                "0",
+                "--out",
+                "g.json",
+            ],
+            &["top_k"],
+        ),
+    ];
+    for (args, needles) in cases {
+        let mut args = args.to_vec();
+        args.extend(["--model", "m"]);
+        let err = fails(nerfgrasp(&dir.0, &args));
+        assert!(needles.iter().all(|n| err.contains(n)), "{args:?}: {err}");
+    }
     assert!(!dir.path("g.json").exists(), "no output on failure");
 }

@@ -201,10 +201,8 @@ pub(crate) fn backbone<S: Simd>(
     );
 }
 
-/// Forward pass of samples `start..start + n` of `q` (n ≤ block width): density and colour,
-/// and every intermediate. With `keep_directions`, per-sample direction encodings are stored.
-#[inline(always)]
 /// The backbone and the density head only: `s.density` (and the backbone's activations).
+#[inline(always)]
 pub(crate) fn forward_density<S: Simd>(
     d: &CpuDecoder,
     latent_bias: &[Vec<f32>],
@@ -230,6 +228,9 @@ pub(crate) fn forward_density<S: Simd>(
     }
 }
 
+/// Forward pass of samples `start..start + n` of `q` (n ≤ block width): density and colour,
+/// and every intermediate. With `keep_directions`, per-sample direction encodings are stored.
+#[inline(always)]
 pub(crate) fn forward<S: Simd>(
     d: &CpuDecoder,
     latent_bias: &[Vec<f32>],

@@ -250,30 +250,29 @@ impl SimdTask for QueryTask<'_, '_> {
     }
 }
 
-impl RadianceField for CpuRadianceField<'_> {
-    fn query(&self, query: &FieldQuery, sigma: &mut [f32], rgb: &mut [[f32; 3]]) {
-        assert!(sigma.len() >= query.len() && rgb.len() >= query.len());
+impl CpuRadianceField<'_> {
+    /// Run the kernel over `query`; without `rgb`, only the density head.
+    fn run(&self, query: &FieldQuery, sigma: &mut [f32], rgb: Option<&mut [[f32; 3]]>) {
+        assert!(sigma.len() >= query.len());
+        assert!(rgb.as_ref().is_none_or(|rgb| rgb.len() >= query.len()));
         dispatch(
             self.decoder.isa,
             QueryTask {
                 field: self,
                 query,
                 sigma,
-                rgb: Some(rgb),
+                rgb,
             },
         );
     }
+}
+
+impl RadianceField for CpuRadianceField<'_> {
+    fn query(&self, query: &FieldQuery, sigma: &mut [f32], rgb: &mut [[f32; 3]]) {
+        self.run(query, sigma, Some(rgb));
+    }
 
     fn density(&self, query: &FieldQuery, sigma: &mut [f32]) {
-        assert!(sigma.len() >= query.len());
-        dispatch(
-            self.decoder.isa,
-            QueryTask {
-                field: self,
-                query,
-                sigma,
-                rgb: None,
-            },
-        );
+        self.run(query, sigma, None);
     }
 }

@@ -167,5 +167,17 @@ fn a_killed_run_resumes_to_the_same_result() {
             .to_string()
             .contains("other settings")
     );
+    // The step count may differ: a 12-step run extended to 25 retraces the 25-step run, and
+    // a run cannot be resumed to fewer steps than its checkpoint holds.
+    let job = |steps| PretrainJob {
+        dataset: dir.clone(),
+        out: dir.join("short"),
+        config: config(steps),
+        command: "test".into(),
+    };
+    job(12).run(false, &|_| true).unwrap().unwrap();
+    assert_eq!(job(25).run(true, &|_| true).unwrap().unwrap(), a);
+    let err = job(5).run(true, &|_| true).unwrap_err().to_string();
+    assert!(err.contains("past the 5"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
