@@ -43,6 +43,14 @@ pub struct GraspEvalConfig {
 }
 
 impl GraspEvalConfig {
+    /// What a cached object was computed with (the object limit changes none of them).
+    fn cache_key(&self) -> Self {
+        GraspEvalConfig {
+            max_objects: None,
+            ..self.clone()
+        }
+    }
+
     pub fn new(filter: FilterConfig) -> Self {
         GraspEvalConfig {
             input_view: 0,
@@ -150,7 +158,7 @@ pub fn evaluate_grasps(
     let mut objects = Vec::new();
     for (n, id) in test.iter().enumerate() {
         progress(&format!("object {}/{} {id}", n + 1, test.len()));
-        objects.push(cached(out, "objects", id, config, || {
+        objects.push(cached(out, "objects", id, &config.cache_key(), || {
             evaluate_object(model, dataset, id, gripper, &clouds, config)
         })?);
     }

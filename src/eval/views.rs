@@ -61,6 +61,18 @@ impl Default for ViewEvalConfig {
     }
 }
 
+impl ViewEvalConfig {
+    /// What a cached object or scene was computed with: how many are evaluated does not
+    /// change any one of them, so a rerun with other limits reuses them.
+    fn cache_key(&self) -> Self {
+        ViewEvalConfig {
+            max_objects: None,
+            max_scenes: None,
+            ..self.clone()
+        }
+    }
+}
+
 /// One test object's results.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ObjectViews {
@@ -172,7 +184,7 @@ pub fn evaluate_views(
     let mut objects = Vec::new();
     for (n, id) in test.iter().enumerate() {
         let label = format!("object {}/{} {id}", n + 1, test.len());
-        objects.push(cached(out, "objects", id, config, || {
+        objects.push(cached(out, "objects", id, &config.cache_key(), || {
             evaluate_object(model, dataset, id, config, &scorer, &|m| {
                 progress(&format!("{label}: {m}"))
             })
@@ -372,7 +384,7 @@ fn evaluate_falling(
     let mut rows = Vec::new();
     for (n, id) in ids.iter().enumerate() {
         progress(&format!("falling scene {}/{} {id}", n + 1, ids.len()));
-        rows.push(cached(out, "scenes", id, config, || {
+        rows.push(cached(out, "scenes", id, &config.cache_key(), || {
             evaluate_scene(model, dataset, id, config, scorer)
         })?);
     }

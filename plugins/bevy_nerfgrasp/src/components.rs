@@ -1,0 +1,55 @@
+//! A neural object is an entity: its pose is its `Transform`, plus a bounding volume and a
+//! latent code. Spawning `NeuralObject` brings the rest with defaults.
+
+use std::sync::Arc;
+
+use bevy::prelude::*;
+use nerfgrasp::grasp::Grasp;
+use nerfgrasp::grasp::filter::FilterVerdict;
+use nerfgrasp::mesh::TriMesh;
+use nerfgrasp::scene::Volume;
+
+/// An object of the compositional field. The name is what outputs call it.
+#[derive(Component, Clone, Debug, Default)]
+#[require(Transform, ObjectVolume, Latent)]
+pub struct NeuralObject {
+    pub name: String,
+}
+
+/// The object's bounding volume in its own frame (Y-up, centred on the entity's origin).
+#[derive(Component, Clone, Copy, Debug)]
+pub struct ObjectVolume(pub Volume);
+
+impl Default for ObjectVolume {
+    /// A shoe-sized box: 30 × 12 × 12 cm, long along X, as the shipped model's objects.
+    fn default() -> Self {
+        ObjectVolume(Volume::Cuboid {
+            half_extents: Vec3::new(0.15, 0.06, 0.06),
+        })
+    }
+}
+
+/// The latent code. Empty until fitted or set; the plugin then uses the model's mean
+/// training latent (the paper's no-fit baseline).
+#[derive(Component, Clone, Debug, Default, PartialEq)]
+pub struct Latent(pub Vec<f32>);
+
+/// The object's true shape for physics (object frame, Y-up), where the simulation has it:
+/// grasps on it are executed in the grasp-physics trials.
+#[derive(Component, Clone, Debug)]
+pub struct SimulationMesh(pub Arc<TriMesh>);
+
+/// The latest grasp proposals on this object, best first, in Bevy's world frame.
+#[derive(Component, Clone, Debug, Default)]
+pub struct GraspProposals(pub Vec<ProposedGrasp>);
+
+#[derive(Clone, Copy, Debug)]
+pub struct ProposedGrasp {
+    /// Tool-centre pose in Bevy's world.
+    pub transform: Transform,
+    /// The grasp decoder's predicted success.
+    pub score: f32,
+    /// The grasp in the core's world frame (what `ExecuteGrasp` takes back).
+    pub core: Grasp,
+    pub filter: Option<FilterVerdict>,
+}

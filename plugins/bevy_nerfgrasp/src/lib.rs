@@ -1,0 +1,105 @@
+//! Bevy plugins for nerfgrasp: neural objects as entities, and fitting, rendering, grasp
+//! proposal and grasp execution as messages answered from the `AsyncComputeTaskPool`.
+//!
+//! ```no_run
+//! # fn main() -> nerfgrasp::Result<()> {
+//! use bevy::prelude::*;
+//! use bevy_nerfgrasp::{NerfgraspPlugin, NeuralCamera, NeuralObject, ProposeGrasps};
+//!
+//! let mut app = App::new();
+//! app.add_plugins((MinimalPlugins, TransformPlugin, NerfgraspPlugin::default()));
+//! // One line per object: `NeuralObject` requires a Transform, an ObjectVolume and a Latent.
+//! app.world_mut().spawn((NeuralObject { name: "shoe".into() }, Transform::from_xyz(0.0, 0.06, 0.0)));
+//! app.world_mut().spawn((NeuralCamera::square(128)?, Transform::from_xyz(0.0, 0.3, 0.8)));
+//! app.world_mut().write_message(ProposeGrasps::default());
+//! app.update();
+//! # Ok(())
+//! # }
+//! ```
+//!
+//! The README's example is this one.
+//!
+//! Everything runs headless (`MinimalPlugins` and `TransformPlugin`); the core does the work.
+
+mod components;
+pub mod coords;
+mod messages;
+mod model;
+mod render;
+mod work;
+
+use bevy::prelude::*;
+use bevy::transform::TransformSystems;
+
+pub use components::{
+    GraspProposals, Latent, NeuralObject, ObjectVolume, ProposedGrasp, SimulationMesh,
+};
+pub use messages::{
+    CameraImage, ExecuteGrasp, FitLatents, GraspExecuted, GraspsProposed, LatentsFitted,
+    NerfgraspError, ProposeGrasps,
+};
+pub use model::{Loaded, ModelPaths, NerfgraspModel};
+pub use render::{NeuralCamera, NeuralFrame};
+pub use work::InFlight;
+
+/// The plugin's systems, in `PostUpdate` after transform propagation, so that requests see
+/// this frame's poses: requests start work, then finished work lands.
+#[derive(SystemSet, Debug, Clone, PartialEq, Eq, Hash)]
+pub enum NerfgraspSystems {
+    /// Read requests and start tasks.
+    Start,
+    /// Collect finished tasks into components and messages.
+    Finish,
+}
+
+/// Loads the model and gripper, and answers the requests.
+#[derive(Default)]
+pub struct NerfgraspPlugin {
+    pub paths: ModelPaths,
+}
+
+impl Plugin for NerfgraspPlugin {
+    fn build(&self, app: &mut App) {
+        let model = NerfgraspModel::load(&self.paths.model, &self.paths.gripper);
+        app.insert_resource(model)
+            .init_resource::<InFlight>()
+            .add_message::<FitLatents>()
+            .add_message::<LatentsFitted>()
+            .add_message::<ProposeGrasps>()
+            .add_message::<GraspsProposed>()
+            .add_message::<ExecuteGrasp>()
+            .add_message::<GraspExecuted>()
+            .add_message::<NerfgraspError>()
+            .configure_sets(
+                PostUpdate,
+                (NerfgraspSystems::Start, NerfgraspSystems::Finish)
+                    .chain()
+                    .after(TransformSystems::Propagate),
+            )
+            .add_systems(Startup, report_load_error)
+            .add_systems(
+                PostUpdate,
+                (
+                    (
+                        work::start_fits,
+                        work::start_proposals,
+                        work::start_executions,
+                        work::start_renders,
+                    )
+                        .chain()
+                        .in_set(NerfgraspSystems::Start),
+                    work::finish_work.in_set(NerfgraspSystems::Finish),
+                ),
+            );
+    }
+}
+
+/// A model that failed to load is reported once, as a message; the app runs on.
+fn report_load_error(model: Res<NerfgraspModel>, mut errors: MessageWriter<NerfgraspError>) {
+    if let Err(message) = &model.0 {
+        errors.write(NerfgraspError {
+            request: "load model",
+            message: message.clone(),
+        });
+    }
+}

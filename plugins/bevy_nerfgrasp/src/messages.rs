@@ -1,0 +1,84 @@
+//! Requests and results. Requests are read each frame and start work on the
+//! `AsyncComputeTaskPool`; results arrive as messages (and components) in a later frame.
+
+use bevy::prelude::*;
+use nerfgrasp::grasp::Grasp;
+use nerfgrasp::train::data::TargetImage;
+
+/// Fit the latents of `objects` jointly from camera images (decoders frozen).
+#[derive(Message, Clone, Debug)]
+pub struct FitLatents {
+    pub objects: Vec<Entity>,
+    pub images: Vec<CameraImage>,
+    pub epochs: usize,
+}
+
+/// An image taken by a `NeuralCamera` entity, where it stands now.
+#[derive(Clone, Debug)]
+pub struct CameraImage {
+    pub camera: Entity,
+    pub image: TargetImage,
+    /// Instance mask, row-major: 0 where no object shows, k where the k-th of the request's
+    /// objects does.
+    pub mask: Option<Vec<u8>>,
+}
+
+/// The latents were fitted and written to the objects' `Latent`.
+#[derive(Message, Clone, Debug)]
+pub struct LatentsFitted {
+    pub objects: Vec<Entity>,
+    /// PSNR over the images' object pixels after the last epoch.
+    pub psnr: f64,
+}
+
+/// Propose grasps over every neural object; each gets its `GraspProposals`.
+#[derive(Message, Clone, Debug)]
+pub struct ProposeGrasps {
+    pub top_k: usize,
+    /// Run the collision filter (density summed over all objects).
+    pub filter: bool,
+    /// Height (Bevy world Y) of a ground the gripper may not go below.
+    pub ground: Option<f32>,
+}
+
+impl Default for ProposeGrasps {
+    fn default() -> Self {
+        ProposeGrasps {
+            top_k: 5,
+            filter: true,
+            ground: None,
+        }
+    }
+}
+
+/// The proposals are on the objects; the best `top_k` over all of them, best first.
+#[derive(Message, Clone, Debug)]
+pub struct GraspsProposed {
+    pub best: Vec<(Entity, crate::ProposedGrasp)>,
+}
+
+/// Execute a grasp (as proposed) on an object's `SimulationMesh` in the grasp-physics trials.
+#[derive(Message, Clone, Debug)]
+pub struct ExecuteGrasp {
+    pub object: Entity,
+    /// Core world frame, as in `ProposedGrasp::core`.
+    pub grasp: Grasp,
+    /// Perturbed trials for the score (0: only the unperturbed one).
+    pub trials: usize,
+}
+
+#[derive(Message, Clone, Debug, PartialEq)]
+pub struct GraspExecuted {
+    pub object: Entity,
+    /// Whether the unperturbed trial held the object after lifting and shaking.
+    pub held: bool,
+    /// Fraction of the perturbed trials that held (`None` with no trials).
+    pub score: Option<f32>,
+}
+
+/// A request that could not be done, and why.
+#[derive(Message, Clone, Debug, PartialEq)]
+pub struct NerfgraspError {
+    pub request: &'static str,
+    pub message: String,
+}

@@ -1,0 +1,324 @@
+//! Headless ECS tests: neural objects spawned as entities, rendered, fitted, grasped and the
+//! grasps executed, all through messages, with `MinimalPlugins` and no window or GPU.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+use bevy::prelude::*;
+use bevy_nerfgrasp::*;
+use glam::Mat3;
+use nerfgrasp::camera::Camera;
+use nerfgrasp::field::FieldConfig;
+use nerfgrasp::field::cpu::CpuDecoder;
+use nerfgrasp::grasp::Grasp;
+use nerfgrasp::pose::Pose;
+use nerfgrasp::render::{RenderOptions, render_image};
+use nerfgrasp::scene::{NeuralObject as CoreObject, Scene, Volume};
+use nerfgrasp::train::data::TargetImage;
+use nerfgrasp::train::model::{Model, ModelRecord};
+
+/// A freshly initialised model in a temporary folder (decoders with structure, untrained).
+fn model_dir(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("bevy-nerfgrasp-{tag}-{}", std::process::id()));
+    let model = Model::fresh(FieldConfig::default(), 3).unwrap();
+    let record = ModelRecord {
+        dataset: "none".into(),
+        steps: 0,
+        seed: 3,
+        command: "test".into(),
+        final_loss: 0.0,
+        final_psnr: 0.0,
+        training_seconds: 0.0,
+    };
+    model.save(&dir, &record).unwrap();
+    dir
+}
+
+/// Everything written of message `M`, kept for the test to read.
+#[derive(Resource)]
+struct Seen<M>(Vec<M>);
+
+fn collect<M: Message + Clone>(mut reader: MessageReader<M>, mut seen: ResMut<Seen<M>>) {
+    seen.0.extend(reader.read().cloned());
+}
+
+fn app(model: PathBuf) -> App {
+    let mut app = App::new();
+    app.add_plugins((
+        MinimalPlugins,
+        TransformPlugin,
+        NerfgraspPlugin {
+            paths: ModelPaths {
+                model,
+                ..ModelPaths::default()
+            },
+        },
+    ));
+    watch::<LatentsFitted>(&mut app);
+    watch::<GraspsProposed>(&mut app);
+    watch::<GraspExecuted>(&mut app);
+    watch::<NerfgraspError>(&mut app);
+    app
+}
+
+fn watch<M: Message + Clone>(app: &mut App) {
+    app.insert_resource(Seen::<M>(Vec::new()))
+        .add_systems(Last, collect::<M>);
+}
+
+fn seen<M: Message + Clone>(app: &App) -> Vec<M> {
+    app.world().resource::<Seen<M>>().0.clone()
+}
+
+/// Update until `done` holds (work runs on other threads meanwhile).
+fn pump(app: &mut App, done: impl Fn(&mut App) -> bool) {
+    for _ in 0..20_000 {
+        app.update();
+        if done(app) {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    panic!("the plugin never finished");
+}
+
+fn idle(app: &mut App) -> bool {
+    app.world().resource::<InFlight>().is_idle()
+}
+
+const SIZE: u32 = 24;
+
+fn spawn_scene(app: &mut App, latent: Vec<f32>) -> (Entity, Entity) {
+    let object = app
+        .world_mut()
+        .spawn((
+            NeuralObject {
+                name: "shoe".into(),
+            },
+            Transform::from_xyz(0.0, 0.06, 0.0),
+            Latent(latent),
+        ))
+        .id();
+    let camera = app
+        .world_mut()
+        .spawn((
+            NeuralCamera::square(SIZE).unwrap(),
+            Transform::from_xyz(0.0, 0.25, 0.8).looking_at(Vec3::new(0.0, 0.06, 0.0), Vec3::Y),
+        ))
+        .id();
+    (object, camera)
+}
+
+/// The same scene built directly in the core's Z-up frame.
+fn core_render(dir: &std::path::Path, latent: Vec<f32>, x: f32) -> Vec<[f32; 3]> {
+    let model = Model::load(dir, None).unwrap();
+    let scene = Scene::new(
+        [1.0; 3],
+        vec![
+            CoreObject::new(
+                "shoe",
+                Pose::from_translation(Vec3::new(x, 0.0, 0.06)).unwrap(),
+                Volume::Cuboid {
+                    half_extents: Vec3::new(0.15, 0.06, 0.06),
+                },
+                latent,
+            )
+            .unwrap(),
+        ],
+    )
+    .unwrap();
+    let camera = Camera::look_at(
+        NeuralCamera::square(SIZE).unwrap().intrinsics,
+        Vec3::new(0.0, -0.8, 0.25),
+        Vec3::new(0.0, 0.0, 0.06),
+        Vec3::Z,
+    )
+    .unwrap();
+    let decoder = CpuDecoder::new(&model.params);
+    let field = decoder.for_scene(&scene).unwrap();
+    render_image(&scene, &field, &camera, &RenderOptions::default(), &|_| {}).rgb
+}
+
+fn frame(app: &mut App, camera: Entity) -> Option<Vec<[f32; 3]>> {
+    app.world()
+        .get::<NeuralFrame>(camera)
+        .map(|f| f.0.rgb.clone())
+}
+
+fn max_difference(a: &[[f32; 3]], b: &[[f32; 3]]) -> f32 {
+    a.iter()
+        .zip(b)
+        .flat_map(|(p, q)| (0..3).map(move |c| (p[c] - q[c]).abs()))
+        .fold(0.0, f32::max)
+}
+
+fn latent(seed: u32) -> Vec<f32> {
+    (0..64)
+        .map(|i| ((i as f32 * 0.37 + seed as f32).sin()) * 0.8)
+        .collect()
+}
+
+#[test]
+fn a_camera_renders_what_the_core_renders_and_follows_a_moved_object() {
+    let dir = model_dir("render");
+    let mut app = app(dir.clone());
+    let (object, camera) = spawn_scene(&mut app, latent(1));
+    pump(&mut app, |app| frame(app, camera).is_some());
+    let first = frame(&mut app, camera).unwrap();
+    let core = core_render(&dir, latent(1), 0.0);
+    assert!(
+        max_difference(&first, &core) < 1e-3,
+        "Y-up and Z-up views differ"
+    );
+
+    // Move the object 5 cm along Bevy's X (the core's X): the next render follows it.
+    app.world_mut()
+        .get_mut::<Transform>(object)
+        .unwrap()
+        .translation
+        .x = 0.05;
+    pump(&mut app, |app| {
+        idle(app) && frame(app, camera).is_some_and(|f| max_difference(&f, &first) > 1e-3)
+    });
+    let moved = frame(&mut app, camera).unwrap();
+    assert!(max_difference(&moved, &core_render(&dir, latent(1), 0.05)) < 1e-3);
+    assert!(seen::<NerfgraspError>(&app).is_empty());
+}
+
+#[test]
+fn fitting_from_a_camera_image_recovers_the_latent_that_made_it() {
+    let dir = model_dir("fit");
+    let mut app = app(dir.clone());
+    let (object, camera) = spawn_scene(&mut app, Vec::new());
+    let target = core_render(&dir, latent(2), 0.0);
+    let image = TargetImage {
+        width: SIZE,
+        height: SIZE,
+        rgba: target
+            .iter()
+            .map(|p| {
+                let [r, g, b] = p.map(|c| (c.clamp(0.0, 1.0) * 255.0).round() as u8);
+                [r, g, b, 255]
+            })
+            .collect(),
+    };
+    app.world_mut().write_message(FitLatents {
+        objects: vec![object],
+        images: vec![CameraImage {
+            camera,
+            image,
+            mask: None,
+        }],
+        epochs: 40,
+    });
+    pump(&mut app, |app| !seen::<LatentsFitted>(app).is_empty());
+    let fitted = app.world().get::<Latent>(object).unwrap().0.clone();
+    assert_eq!(fitted.len(), 64);
+    let before = max_difference(&core_render(&dir, vec![0.0; 64], 0.0), &target);
+    let after = max_difference(&core_render(&dir, fitted, 0.0), &target);
+    assert!(
+        after < before,
+        "fitting made the view worse: {before} → {after}"
+    );
+    assert!(seen::<LatentsFitted>(&app)[0].psnr.is_finite());
+}
+
+#[test]
+fn proposals_are_ranked_follow_the_object_and_are_deterministic() {
+    let dir = model_dir("propose");
+    let mut app = app(dir);
+    let (object, _) = spawn_scene(&mut app, latent(3));
+    let request = ProposeGrasps {
+        top_k: 4,
+        filter: false,
+        ground: None,
+    };
+    app.world_mut().write_message(request.clone());
+    pump(&mut app, |app| seen::<GraspsProposed>(app).len() == 1);
+    let first = app.world().get::<GraspProposals>(object).unwrap().0.clone();
+    assert_eq!(first.len(), 4);
+    assert!(first.windows(2).all(|w| w[0].score >= w[1].score));
+
+    app.world_mut()
+        .get_mut::<Transform>(object)
+        .unwrap()
+        .translation
+        .x += 0.5;
+    app.world_mut().write_message(request);
+    pump(&mut app, |app| seen::<GraspsProposed>(app).len() == 2);
+    let moved = app.world().get::<GraspProposals>(object).unwrap().0.clone();
+    for (a, b) in first.iter().zip(&moved) {
+        let shift = b.transform.translation - a.transform.translation;
+        assert!(shift.abs_diff_eq(Vec3::new(0.5, 0.0, 0.0), 1e-4), "{shift}");
+        assert_eq!(a.score, b.score);
+    }
+}
+
+/// A top-down grasp (core frame) at `centre`: closing along X, approaching down −Z.
+fn top_down(centre: Vec3) -> Grasp {
+    Grasp {
+        position: centre,
+        rotation: Mat3::from_cols(Vec3::X, -Vec3::Y, -Vec3::Z),
+        width: 0.08,
+        score: 0.0,
+    }
+}
+
+#[test]
+fn executing_a_grasp_on_a_box_holds_it_and_one_beside_it_does_not() {
+    let dir = model_dir("execute");
+    let mut app = app(dir);
+    let mesh = Arc::new(nerfgrasp::mesh::cuboid(Vec3::splat(0.025)));
+    let cube = app
+        .world_mut()
+        .spawn((
+            NeuralObject {
+                name: "cube".into(),
+            },
+            ObjectVolume(Volume::Cuboid {
+                half_extents: Vec3::splat(0.03),
+            }),
+            Transform::from_xyz(0.2, 0.3, -0.1),
+            SimulationMesh(mesh),
+        ))
+        .id();
+    app.update();
+    // Bevy (0.2, 0.3, −0.1) is the core's (0.2, 0.1, 0.3).
+    let centre = Vec3::new(0.2, 0.1, 0.3);
+    let beside = centre + Vec3::new(0.0, 0.2, 0.0);
+    for (k, (grasp, holds)) in [(top_down(centre), true), (top_down(beside), false)]
+        .into_iter()
+        .enumerate()
+    {
+        app.world_mut().write_message(ExecuteGrasp {
+            object: cube,
+            grasp,
+            trials: 0,
+        });
+        pump(&mut app, |app| seen::<GraspExecuted>(app).len() == k + 1);
+        let outcome = &seen::<GraspExecuted>(&app)[k];
+        assert_eq!((outcome.object, outcome.held), (cube, holds), "{outcome:?}");
+    }
+    assert!(seen::<NerfgraspError>(&app).is_empty());
+}
+
+#[test]
+fn a_missing_model_is_an_error_message_and_the_app_runs_on() {
+    let mut app = app(PathBuf::from("/nonexistent/model"));
+    let (object, _) = spawn_scene(&mut app, Vec::new());
+    app.update();
+    app.world_mut().write_message(ProposeGrasps::default());
+    pump(&mut app, |app| seen::<NerfgraspError>(app).len() >= 2);
+    let errors = seen::<NerfgraspError>(&app);
+    assert_eq!(errors[0].request, "load model");
+    assert!(
+        errors[0].message.contains("/nonexistent/model"),
+        "{errors:?}"
+    );
+    assert_eq!(errors[1].request, "propose grasps");
+    for _ in 0..5 {
+        app.update();
+    }
+    assert!(app.world().get::<GraspProposals>(object).is_none());
+}
