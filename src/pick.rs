@@ -2,8 +2,8 @@
 //! generated and dropped onto the table by physics, one camera image is taken, a latent per
 //! shoe is fitted from it through a pre-trained model, novel views and depth are rendered from
 //! the latents and scored against the truth, grasps are proposed over all shoes and filtered
-//! against the whole scene and the table, and the best one is executed in the grasp-physics
-//! trials on the true shoe. The main job (`cargo run --release`) runs this.
+//! against the whole scene and the table, and every kept grasp is scored in the grasp-physics
+//! trials on its true shoe, the best also executed once unperturbed. `cargo run --release` runs this.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -75,6 +75,8 @@ pub struct PickReport {
     pub grasps: Vec<Grasp>,
     pub grasp_objects: Vec<usize>,
     pub filter_verdicts: Vec<Option<FilterVerdict>>,
+    /// Each kept grasp's fraction of held perturbed trials, in ranking order.
+    pub physics_scores: Vec<f32>,
     /// The executed grasp (the best kept one), its shoe, whether it held in the unperturbed
     /// trial, and the fraction of perturbed trials in which it held.
     pub executed: Option<Executed>,
@@ -220,25 +222,28 @@ pub fn run_pick(
     )?;
     seconds.grasp = clock.elapsed().as_secs_f64();
 
-    progress("executing the best grasp in physics on the true shoe");
+    progress("scoring the kept grasps in physics on the true shoes and executing the best");
     let clock = Instant::now();
-    let executed = match proposals.first() {
-        Some(best) => {
-            let placed = &table.objects[best.object];
-            let (_, object) = dataset_grasp_object(&data, &placed.object)?;
-            // The trials hold the object at the origin: the grasp in the shoe's own frame.
-            let grasp = best.grasp.transformed(&placed.pose.inverse());
-            let trial = TrialConfig::default();
-            let outcome = run_trial(gripper, &object, &grasp.pose()?, &trial);
-            let score = verify(gripper, &object, &[grasp], config.trials, 0, &trial)?[0];
-            Some(Executed {
+    // Every kept proposal is scored in the perturbed trials; the best one is also executed
+    // once unperturbed, as a robot would.
+    let trial = TrialConfig::default();
+    let mut verified = Vec::with_capacity(proposals.len());
+    let mut executed = None;
+    for (k, p) in proposals.iter().enumerate() {
+        let placed = &table.objects[p.object];
+        let (_, object) = dataset_grasp_object(&data, &placed.object)?;
+        // The trials hold the object at the origin: the grasp in the shoe's own frame.
+        let grasp = p.grasp.transformed(&placed.pose.inverse());
+        let score = verify(gripper, &object, &[grasp], config.trials, 0, &trial)?[0];
+        verified.push(score);
+        if k == 0 {
+            executed = Some(Executed {
                 object: placed.object.clone(),
-                held: outcome.held,
+                held: run_trial(gripper, &object, &grasp.pose()?, &trial).held,
                 score,
-            })
+            });
         }
-        None => None,
-    };
+    }
     seconds.execute = clock.elapsed().as_secs_f64();
 
     let report = PickReport {
@@ -253,6 +258,7 @@ pub fn run_pick(
         grasps: proposals.iter().map(|p| p.grasp).collect(),
         grasp_objects: proposals.iter().map(|p| p.object).collect(),
         filter_verdicts: proposals.iter().map(|p| p.filter).collect(),
+        physics_scores: verified,
         executed,
         seconds,
     };
@@ -332,6 +338,17 @@ impl PickReport {
                 self.config.trials
             )),
             None => s.push_str("- no grasp passed the filter, so none was executed\n"),
+        }
+        if !self.physics_scores.is_empty() {
+            let scores: Vec<String> = self
+                .physics_scores
+                .iter()
+                .map(|s| format!("{:.0} %", 100.0 * s))
+                .collect();
+            s.push_str(&format!(
+                "- all kept grasps, best first, held in: {}\n",
+                scores.join(", ")
+            ));
         }
         let t = &self.seconds;
         s.push_str(&format!(
