@@ -87,3 +87,8 @@ pub fn fails_usage(output: Output) -> String {
 pub fn read_rgb(path: &Path) -> image::RgbImage {
     image::open(path).expect("a valid PNG").to_rgb8()
 }
+
+/// A command line's words (no quoting: for arguments without spaces).
+pub fn words(line: &'static str) -> Vec<&'static str> {
+    line.split_whitespace().collect()
+}

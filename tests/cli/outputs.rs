@@ -10,51 +10,14 @@ fn json(dir: &Scratch, name: &str) -> serde_json::Value {
 /// A 3-shoe dataset (one test shoe) with grasp labels, a model trained a few steps on it, and
 /// the test shoe fitted from one view (`fitted.json`). Returns the test object's folder.
 fn fitted_scene(dir: &Scratch) -> String {
-    let dataset = [
-        "dataset",
-        "shoes",
-        "--out",
-        "ds",
-        "--objects",
-        "3",
-        "--test",
-        "1",
-        "--views",
-        "4",
-        "--size",
-        "32",
-        "--spp",
-        "1",
-        "--cell",
-        "0.008",
-    ];
+    let dataset = words(
+        "dataset shoes --out ds --objects 3 --test 1 --views 4 --size 32 --spp 1 --cell 0.008",
+    );
     ok(nerfgrasp(&dir.0, &dataset));
-    let annotate = [
-        "grasps",
-        "annotate",
-        "--dataset",
-        "ds",
-        "--candidates",
-        "8",
-        "--trials",
-        "2",
-    ];
+    let annotate = words("grasps annotate --dataset ds --candidates 8 --trials 2");
     ok(nerfgrasp(&dir.0, &annotate));
-    let pretrain = [
-        "pretrain",
-        "--dataset",
-        "ds",
-        "--out",
-        "m",
-        "--steps",
-        "4",
-        "--rays",
-        "128",
-        "--images",
-        "2",
-        "--samples",
-        "16",
-    ];
+    let pretrain =
+        words("pretrain --dataset ds --out m --steps 4 --rays 128 --images 2 --samples 16");
     ok(nerfgrasp(&dir.0, &pretrain));
     let manifest = json(dir, "ds/dataset.json");
     let object = format!(
@@ -93,20 +56,9 @@ fn grasps_exports_calibration_and_evaluation() {
     let object = fitted_scene(&dir);
 
     // Unfiltered: exactly the top K, best first, on object 0.
-    let grasp = [
-        "grasp",
-        "--model",
-        "m",
-        "--scene",
-        "fitted.json",
-        "--top-k",
-        "3",
-        "--resolution",
-        "8",
-        "--no-filter",
-        "--out",
-        "raw.json",
-    ];
+    let grasp = words(
+        "grasp --model m --scene fitted.json --top-k 3 --resolution 8 --no-filter --out raw.json",
+    );
     ok(nerfgrasp(&dir.0, &grasp));
     let raw = json(&dir, "raw.json");
     let s = scores(&raw);
@@ -116,24 +68,9 @@ fn grasps_exports_calibration_and_evaluation() {
     assert!(raw["filter"].is_null());
 
     // Filtered, with a picture of each kept grasp on the reconstructed mesh.
-    let filtered = [
-        "grasp",
-        "--model",
-        "m",
-        "--scene",
-        "fitted.json",
-        "--top-k",
-        "2",
-        "--resolution",
-        "8",
-        "--t-open",
-        "1e9",
-        "--t-closed=-1",
-        "--out",
-        "kept.json",
-        "--picture",
-        "kept.png",
-    ];
+    let filtered = words(
+        "grasp --model m --scene fitted.json --top-k 2 --resolution 8 --t-open 1e9 --t-closed=-1 --out kept.json --picture kept.png",
+    );
     ok(nerfgrasp(&dir.0, &filtered));
     let kept = json(&dir, "kept.json");
     assert_eq!(kept["filter"]["t_open"], 1e9);
@@ -148,7 +85,7 @@ fn grasps_exports_calibration_and_evaluation() {
     let x = t[0].as_f64().unwrap();
     t[0] = (x + 0.5).into();
     dir.write("moved.json", &moved.to_string());
-    let mut again = grasp;
+    let mut again = grasp.clone();
     again[4] = "moved.json";
     again[11] = "raw_moved.json";
     ok(nerfgrasp(&dir.0, &again));
@@ -222,16 +159,7 @@ fn grasps_exports_calibration_and_evaluation() {
     assert!(out.contains("points"), "{out}");
 
     // Filter thresholds from the training objects' good labels.
-    let calibrate = [
-        "grasps",
-        "calibrate-filter",
-        "--model",
-        "m",
-        "--dataset",
-        "ds",
-        "--objects",
-        "2",
-    ];
+    let calibrate = words("grasps calibrate-filter --model m --dataset ds --objects 2");
     let out = ok(nerfgrasp(&dir.0, &calibrate));
     assert!(out.contains("T_open"), "{out}");
     let calibration = json(&dir, "m/filter.json");
@@ -239,22 +167,8 @@ fn grasps_exports_calibration_and_evaluation() {
     assert!(calibration["config"]["t_open"].as_f64().unwrap() >= 0.0);
 
     // The grasp evaluation at toy size; a rerun reuses the finished object.
-    let eval = [
-        "eval",
-        "grasps",
-        "--model",
-        "m",
-        "--dataset",
-        "ds",
-        "--out",
-        "ev",
-        "--epochs",
-        "1",
-        "--resolution",
-        "8",
-        "--trials",
-        "2",
-    ];
+    let eval =
+        words("eval grasps --model m --dataset ds --out ev --epochs 1 --resolution 8 --trials 2");
     let first = ok(nerfgrasp(&dir.0, &eval));
     for row in [
         "| collision-filtered |",
