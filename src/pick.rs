@@ -10,25 +10,23 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::camera::Transforms;
 use crate::data::dataset::{ShoesJob, load_object};
 use crate::data::falling::{FallingJob, FallingScene, scene_dir, scene_id};
 use crate::data::shoes::SHOE_CELL;
 use crate::data::views::ViewConfig;
 use crate::error::{Error, Result};
-use crate::eval::{Metrics, Scorer, truth_view};
+use crate::eval::{Metrics, SceneFit, Scorer, fit_scene_from_first_view, truth_view};
 use crate::field::cpu::CpuDecoder;
 use crate::grasp::annotate::dataset_grasp_object;
 use crate::grasp::filter::{FilterConfig, GripperClouds};
 use crate::grasp::gripper::Gripper;
 use crate::grasp::propose::{ProposalConfig, propose_in_scene};
-use crate::grasp::trial::{TrialConfig, run_trial, verify};
+use crate::grasp::trial::{GraspObject, TrialConfig, run_trial, verify};
 use crate::grasp::{Grasp, filter::FilterVerdict};
 use crate::metrics::RgbImage;
-use crate::raytrace::PlacedVolume;
 use crate::render::{RenderOptions, render_image};
 use crate::scene::{NeuralObject, Scene};
-use crate::train::fit::{FitConfig, FitMode, FitView, fit, initial_latents};
+use crate::train::fit::{FitConfig, FitMode};
 use crate::train::model::Model;
 
 /// Settings of a pick-and-place run.
@@ -144,30 +142,17 @@ pub fn run_pick(
 
     progress("fitting a latent per shoe from the input image");
     let clock = Instant::now();
-    let transforms = Transforms::load(dir.join("transforms.json"))?;
-    let input = &transforms.frames[0];
-    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
-    crate::io::write_bytes_atomic(
-        out.join(files::INPUT),
-        &crate::io::read(dir.join(&input.file_path))?,
-    )?;
-    let volumes: Vec<PlacedVolume> = table
-        .objects
-        .iter()
-        .map(|o| PlacedVolume::new(o.pose, o.volume))
-        .collect();
     let fit_config = FitConfig {
         mode: FitMode::Latent,
         ..config.fit
     };
-    let start = initial_latents(&model, volumes.len(), FitMode::Latent, fit_config.seed);
-    let fitted = fit(
-        &model,
-        &volumes,
-        &start,
-        &[FitView::from_frame(&dir, input, true)?],
-        &fit_config,
-        &|_, _| true,
+    let SceneFit {
+        transforms, fitted, ..
+    } = fit_scene_from_first_view(&model, &dir, &table, &fit_config)?;
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    crate::io::write_bytes_atomic(
+        out.join(files::INPUT),
+        &crate::io::read(dir.join(&transforms.frames[0].file_path))?,
     )?;
     let scene = Scene::new(
         [1.0; 3],
@@ -229,17 +214,21 @@ pub fn run_pick(
     let trial = TrialConfig::default();
     let mut verified = Vec::with_capacity(proposals.len());
     let mut executed = None;
+    let mut shoes: Vec<Option<GraspObject>> = vec![None; table.objects.len()];
     for (k, p) in proposals.iter().enumerate() {
         let placed = &table.objects[p.object];
-        let (_, object) = dataset_grasp_object(&data, &placed.object)?;
+        let object = match &mut shoes[p.object] {
+            Some(object) => object,
+            slot => slot.insert(dataset_grasp_object(&data, &placed.object)?.1),
+        };
         // The trials hold the object at the origin: the grasp in the shoe's own frame.
         let grasp = p.grasp.transformed(&placed.pose.inverse());
-        let score = verify(gripper, &object, &[grasp], config.trials, 0, &trial)?[0];
+        let score = verify(gripper, object, &[grasp], config.trials, 0, &trial)?[0];
         verified.push(score);
         if k == 0 {
             executed = Some(Executed {
                 object: placed.object.clone(),
-                held: run_trial(gripper, &object, &grasp.pose()?, &trial).held,
+                held: run_trial(gripper, object, &grasp.pose()?, &trial).held,
                 score,
             });
         }

@@ -11,7 +11,6 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use super::cached;
-use crate::data::dataset::DatasetManifest;
 use crate::error::{Error, Result};
 use crate::field::cpu::CpuDecoder;
 use crate::grasp::annotate::dataset_grasp_object;
@@ -143,17 +142,7 @@ pub fn evaluate_grasps(
     progress: &dyn Fn(&str),
 ) -> Result<GraspEvalReport> {
     config.filter.validate()?;
-    let manifest = DatasetManifest::load(dataset)?;
-    let mut test = manifest.split.test.clone();
-    if let Some(n) = config.max_objects {
-        test.truncate(n);
-    }
-    if test.is_empty() {
-        return Err(Error::invalid(
-            "split.test",
-            format!("{} has no test objects", dataset.display()),
-        ));
-    }
+    let test = super::test_objects(dataset, config.max_objects)?;
     let clouds = GripperClouds::sample(gripper, config.filter.points, config.filter.seed)?;
     let mut objects = Vec::new();
     for (n, id) in test.iter().enumerate() {

@@ -160,3 +160,67 @@ where
         None => Ok(result),
     }
 }
+
+/// The dataset's test objects, the first `max` of them when given; none is an error.
+pub(crate) fn test_objects(dataset: &Path, max: Option<usize>) -> Result<Vec<String>> {
+    let mut test = crate::data::dataset::DatasetManifest::load(dataset)?
+        .split
+        .test;
+    if let Some(n) = max {
+        test.truncate(n);
+    }
+    if test.is_empty() {
+        return Err(crate::error::Error::invalid(
+            "split.test",
+            format!("{} has no test objects", dataset.display()),
+        ));
+    }
+    Ok(test)
+}
+
+/// A falling scene's objects fitted jointly from its first view (latents only, decoders
+/// frozen), as the falling-scene evaluation and the pick-and-place pipeline do.
+pub(crate) struct SceneFit {
+    pub transforms: crate::camera::Transforms,
+    pub volumes: Vec<PlacedVolume>,
+    /// The latents the fit started from (the no-fit baseline).
+    pub start: Vec<Vec<f32>>,
+    pub fitted: crate::train::fit::FitOutcome,
+}
+
+pub(crate) fn fit_scene_from_first_view(
+    model: &crate::train::model::Model,
+    dir: &Path,
+    scene: &crate::data::falling::FallingScene,
+    config: &crate::train::fit::FitConfig,
+) -> Result<SceneFit> {
+    use crate::train::fit::{FitConfig, FitMode, fit, initial_latents};
+    let transforms = crate::camera::Transforms::load(dir.join("transforms.json"))?;
+    let input = transforms.frames.first().ok_or_else(|| {
+        crate::error::Error::invalid("frames", format!("{} has no views", dir.display()))
+    })?;
+    let view = FitView::from_frame(dir, input, true)?;
+    let volumes: Vec<PlacedVolume> = scene
+        .objects
+        .iter()
+        .map(|o| PlacedVolume::new(o.pose, o.volume))
+        .collect();
+    let start = initial_latents(model, volumes.len(), FitMode::Latent, config.seed);
+    let fitted = fit(
+        model,
+        &volumes,
+        &start,
+        &[view],
+        &FitConfig {
+            mode: FitMode::Latent,
+            ..*config
+        },
+        &|_, _| true,
+    )?;
+    Ok(SceneFit {
+        transforms,
+        volumes,
+        start,
+        fitted,
+    })
+}

@@ -11,9 +11,10 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use super::{Metrics, Scorer, cached, render_view, truth_view};
-use crate::camera::Transforms;
-use crate::data::dataset::DatasetManifest;
+use super::{
+    Metrics, SceneFit, Scorer, cached, fit_scene_from_first_view, render_view, test_objects,
+    truth_view,
+};
 use crate::data::falling::{FallingScene, scene_dir};
 use crate::error::{Error, Result};
 use crate::field::DecoderParams;
@@ -169,18 +170,8 @@ pub fn evaluate_views(
     out: Option<&Path>,
     progress: &dyn Fn(&str),
 ) -> Result<ViewEvalReport> {
-    let manifest = DatasetManifest::load(dataset)?;
     let scorer = Scorer::new()?;
-    let mut test = manifest.split.test.clone();
-    if let Some(n) = config.max_objects {
-        test.truncate(n);
-    }
-    if test.is_empty() {
-        return Err(Error::invalid(
-            "split.test",
-            format!("{} has no test objects", dataset.display()),
-        ));
-    }
+    let test = test_objects(dataset, config.max_objects)?;
     let mut objects = Vec::new();
     for (n, id) in test.iter().enumerate() {
         let label = format!("object {}/{} {id}", n + 1, test.len());
@@ -406,29 +397,12 @@ fn evaluate_scene(
 ) -> Result<SceneViews> {
     let dir = scene_dir(dataset, id);
     let scene = FallingScene::load(dataset, id)?;
-    let transforms = Transforms::load(dir.join("transforms.json"))?;
-    let input = transforms
-        .frames
-        .first()
-        .ok_or_else(|| Error::invalid("frames", format!("{id} has no views")))?;
-    let view = FitView::from_frame(&dir, input, true)?;
-    let volumes: Vec<PlacedVolume> = scene
-        .objects
-        .iter()
-        .map(|o| PlacedVolume::new(o.pose, o.volume))
-        .collect();
-    let start = initial_latents(model, volumes.len(), FitMode::Latent, config.fit.seed);
-    let fitted = fit(
-        model,
-        &volumes,
-        &start,
-        &[view],
-        &FitConfig {
-            mode: FitMode::Latent,
-            ..config.fit
-        },
-        &|_, _| true,
-    )?;
+    let SceneFit {
+        transforms,
+        volumes,
+        start,
+        fitted,
+    } = fit_scene_from_first_view(model, &dir, &scene, &config.fit)?;
     let truth = Truth::load(
         &dir,
         transforms

@@ -67,6 +67,15 @@ pub(crate) type ObjectQuery<'w, 's> = Query<
     ),
 >;
 
+/// An object's latent, or the mean training latent while it has none.
+fn latent_or_mean(latent: &Latent, loaded: &Loaded) -> Vec<f32> {
+    if latent.0.is_empty() {
+        loaded.mean_latent.as_ref().clone()
+    } else {
+        latent.0.clone()
+    }
+}
+
 /// The objects as a core scene (white background), in query order.
 pub(crate) fn snapshot(
     objects: &ObjectQuery,
@@ -75,11 +84,7 @@ pub(crate) fn snapshot(
     let mut entities = Vec::new();
     let mut core = Vec::new();
     for (entity, object, global, volume, latent) in objects {
-        let latent = if latent.0.is_empty() {
-            loaded.mean_latent.as_ref().clone()
-        } else {
-            latent.0.clone()
-        };
+        let latent = latent_or_mean(latent, loaded);
         let pose = object_pose(global).map_err(|e| e.to_string())?;
         core.push(
             CoreObject::new(object.name.clone(), pose, object_volume(&volume.0), latent)
@@ -128,11 +133,7 @@ pub(crate) fn start_fits(
                     .map_err(|_| format!("{entity} is not a neural object"))?;
                 let pose = object_pose(global).map_err(|e| format!("{}: {e}", object.name))?;
                 volumes.push(PlacedVolume::new(pose, object_volume(&volume.0)));
-                start.push(if latent.0.is_empty() {
-                    loaded.mean_latent.as_ref().clone()
-                } else {
-                    latent.0.clone()
-                });
+                start.push(latent_or_mean(latent, &loaded));
             }
             let mut views = Vec::new();
             for image in &request.images {
