@@ -16,7 +16,9 @@ use crate::field::cpu::CpuDecoder;
 use crate::grasp::annotate::dataset_grasp_object;
 use crate::grasp::filter::{FilterCalibration, FilterConfig, GraspFilter, GripperClouds};
 use crate::grasp::gripper::Gripper;
-use crate::grasp::propose::{Proposal, ProposalConfig, ProposalObject, propose};
+use crate::grasp::propose::{
+    Proposal, ProposalConfig, ProposalObject, grid_proposals, top_proposals,
+};
 use crate::grasp::trial::{TrialConfig, verify};
 use crate::grasp::{Grasp, filter::FilterVerdict};
 use crate::pose::Pose;
@@ -200,7 +202,14 @@ fn evaluate_object(
         config: &config.filter,
         density: density.as_ref(),
     };
-    let width = gripper.max_opening();
+    // One ranking serves both the filtered list and the unfiltered ablation.
+    let ranked = grid_proposals(
+        &decoder,
+        &objects,
+        config.proposal.resolution,
+        gripper.max_opening(),
+    )?;
+    let k = config.proposal.top_k;
     let (_, object) = dataset_grasp_object(dataset, id)?;
     let execute = |proposals: Vec<Proposal>| -> Result<Executed> {
         let grasps: Vec<Grasp> = proposals.iter().map(|p| p.grasp).collect();
@@ -221,14 +230,8 @@ fn evaluate_object(
     Ok(ObjectGrasps {
         object: id.to_string(),
         fit_psnr: fitted.psnr.last().copied().unwrap_or(f64::NAN),
-        filtered: execute(propose(
-            &decoder,
-            &objects,
-            &config.proposal,
-            width,
-            Some(&filter),
-        )?)?,
-        unfiltered: execute(propose(&decoder, &objects, &config.proposal, width, None)?)?,
+        filtered: execute(top_proposals(&ranked, k, Some(&filter))?)?,
+        unfiltered: execute(top_proposals(&ranked, k, None)?)?,
     })
 }
 

@@ -113,8 +113,7 @@ pub fn grid_proposals(
     Ok(all)
 }
 
-/// The top `config.top_k` proposals; with a filter, the best that pass it. Candidates are
-/// judged in batches down the ranking, so only as many are filtered as needed.
+/// The top `config.top_k` proposals; with a filter, the best that pass it.
 pub fn propose(
     decoder: &CpuDecoder,
     objects: &[ProposalObject],
@@ -122,26 +121,36 @@ pub fn propose(
     width: f32,
     filter: Option<&GraspFilter>,
 ) -> Result<Vec<Proposal>> {
-    if config.top_k == 0 {
+    let ranked = grid_proposals(decoder, objects, config.resolution, width)?;
+    top_proposals(&ranked, config.top_k, filter)
+}
+
+/// The first `top_k` of a ranking; with a filter, the first that pass it. Candidates are
+/// judged in batches down the ranking, so only as many are filtered as needed.
+pub fn top_proposals(
+    ranked: &[Proposal],
+    top_k: usize,
+    filter: Option<&GraspFilter>,
+) -> Result<Vec<Proposal>> {
+    if top_k == 0 {
         return Err(Error::invalid("top_k", "asks for no grasps; use 1 or more"));
     }
-    let ranked = grid_proposals(decoder, objects, config.resolution, width)?;
     let Some(filter) = filter else {
-        return Ok(ranked.into_iter().take(config.top_k).collect());
+        return Ok(ranked.iter().take(top_k).copied().collect());
     };
     const BATCH: usize = 64;
-    let mut kept = Vec::with_capacity(config.top_k);
+    let mut kept = Vec::with_capacity(top_k);
     for batch in ranked.chunks(BATCH) {
         let grasps: Vec<Grasp> = batch.iter().map(|p| p.grasp).collect();
         for (p, verdict) in batch.iter().zip(filter.judge(&grasps)?) {
-            if verdict.keep && kept.len() < config.top_k {
+            if verdict.keep && kept.len() < top_k {
                 kept.push(Proposal {
                     filter: Some(verdict),
                     ..*p
                 });
             }
         }
-        if kept.len() == config.top_k {
+        if kept.len() == top_k {
             break;
         }
     }
