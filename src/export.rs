@@ -116,6 +116,28 @@ pub fn save_ply_mesh(path: impl AsRef<Path>, mesh: &TriMesh) -> Result<()> {
     crate::io::write_bytes_atomic(path, &out)
 }
 
+/// Refuse a mesh file name that is neither `.obj` nor `.ply` (before any work is done).
+pub fn check_mesh_path(path: &Path) -> Result<()> {
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("obj" | "ply") => Ok(()),
+        _ => Err(crate::Error::invalid(
+            "out",
+            format!("{}: a mesh is written as .obj or .ply", path.display()),
+        )),
+    }
+}
+
+/// A mesh as `.obj` or binary `.ply`, by the file's extension.
+pub fn save_mesh(path: impl AsRef<Path>, mesh: &TriMesh) -> Result<()> {
+    let path = path.as_ref();
+    check_mesh_path(path)?;
+    if path.extension().is_some_and(|e| e == "ply") {
+        save_ply_mesh(path, mesh)
+    } else {
+        crate::mesh::obj::save(path, mesh)
+    }
+}
+
 /// Surface points seen by `camera`: each pixel's expected depth along its ray, where the ray's
 /// opacity reaches `min_opacity`, coloured by the render. (World frame.)
 pub fn points_from_depth(

@@ -5,7 +5,8 @@
 //! latent code); a small decoder shared by a whole category turns the latent into a radiance
 //! field (for rendering, reconstruction and collision queries) and a grasp field.
 //!
-//! The crate has no Bevy dependency; the Bevy plugins under `plugins/` build on it.
+//! The crate has no Bevy dependency; the Bevy plugins under `plugins/` build on it, and the
+//! `nerfgrasp` command line (`src/cli`, its own package) on both.
 //!
 //! Conventions: metres and radians; world frame Z-up; cameras in the NeRF-synthetic (OpenGL)
 //! convention; decoder inputs in the object frame, whose origin is the volume's centre.
@@ -20,7 +21,7 @@
 //! - [`occupancy`] and [`export`]: density queries, voxels, meshes, point clouds, files;
 //! - [`grasp`]: grippers, physics trials, labels, proposals and the collision filter;
 //! - [`train`] and [`eval`]: pre-training, one-shot fitting and the paper's evaluations;
-//! - [`pick`]: the whole pipeline on a table, from one image to a verified grasp;
+//! - [`data::truth`]: true shapes for photographs, drops and grasp execution in scene scripts;
 //! - [`bench`]: the benchmark workloads.
 
 pub mod bench;
@@ -36,7 +37,6 @@ pub mod mesh;
 pub mod metrics;
 pub mod occupancy;
 pub mod physics;
-pub mod pick;
 pub mod pose;
 pub mod raymarch;
 pub mod raytrace;

@@ -8,4 +8,5 @@ mod cli {
     mod learning;
     mod outputs;
     mod render;
+    mod scenes;
 }

@@ -4,7 +4,9 @@
 use std::path::PathBuf;
 
 use clap::{Args, Subcommand};
-use nerfgrasp::export::{points_from_depth, save_ply_mesh, save_ply_points, save_voxels};
+use nerfgrasp::export::{
+    check_mesh_path, points_from_depth, save_mesh, save_ply_points, save_voxels,
+};
 use nerfgrasp::field::cpu::CpuDecoder;
 use nerfgrasp::occupancy::{DensityGrid, SURFACE_DENSITY};
 use nerfgrasp::raytrace::PlacedVolume;
@@ -126,12 +128,8 @@ fn grid(args: GridExportArgs, output: GridOutput) -> Result<()> {
         ));
     }
     let out = &args.scene.out;
-    let mesh_format = out.extension().and_then(|e| e.to_str());
-    if matches!(output, GridOutput::Mesh) && !matches!(mesh_format, Some("obj" | "ply")) {
-        return Err(Error::invalid(
-            "--out",
-            format!("{}: a mesh is written as .obj or .ply", out.display()),
-        ));
+    if matches!(output, GridOutput::Mesh) {
+        check_mesh_path(out)?;
     }
     let (model, scene) = load(&args.scene)?;
     let decoder = CpuDecoder::new(&model.params);
@@ -155,11 +153,7 @@ fn grid(args: GridExportArgs, output: GridOutput) -> Result<()> {
         }
         GridOutput::Mesh => {
             let mesh = grid.mesh(args.threshold);
-            if mesh_format == Some("ply") {
-                save_ply_mesh(out, &mesh)?;
-            } else {
-                nerfgrasp::mesh::obj::save(out, &mesh)?;
-            }
+            save_mesh(out, &mesh)?;
             println!(
                 "wrote {} ({} vertices, {} triangles)",
                 out.display(),

@@ -6,4 +6,5 @@ pub mod falling;
 pub mod groundtruth;
 pub mod import;
 pub mod shoes;
+pub mod truth;
 pub mod views;

@@ -33,7 +33,8 @@ impl Drop for Scratch {
 
 /// The repository root (where `scenes/` lives).
 pub fn repo() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
+    // This test belongs to the CLI package in src/cli.
+    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../.."))
 }
 
 /// Run `nerfgrasp args...` in `dir`.

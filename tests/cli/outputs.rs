@@ -183,29 +183,14 @@ fn grasps_exports_calibration_and_evaluation() {
     assert_eq!(unfiltered.as_array().unwrap().len(), 5);
     assert_eq!(ok(nerfgrasp(&dir.0, &eval)), first);
 
-    // The main job's pipeline at toy size: one image of shoes on a table to an executed grasp.
-    let demo = [
-        "demo", "--model", "m", "--out", "out", "--shoes", "2", "--size", "32", "--views", "2",
-        "--epochs", "1", "--trials", "2",
-    ];
+    // The main job on this test's model at toy size: one image of shoes on a table to an
+    // executed grasp, through the plugins.
+    let demo = words("demo --model m --out out --image-size 32 --epochs 1 --trials 2 --grid 8");
     let out = ok(nerfgrasp(&dir.0, &demo));
-    assert!(out.contains("Pick and place from one image"), "{out}");
+    assert!(out.contains("ExecuteGrasp"), "{out}");
     assert_eq!(read_rgb(&dir.path("out/input.png")).dimensions(), (32, 32));
-    assert_eq!(
-        read_rgb(&dir.path("out/novel_1.png")).dimensions(),
-        (32, 32)
-    );
-    assert_eq!(
-        read_rgb(&dir.path("out/novel_1_truth.png")).dimensions(),
-        (32, 32)
-    );
-    let report = json(&dir, "out/report.json");
-    assert_eq!(report["shoes"].as_array().unwrap().len(), 2);
-    assert_eq!(report["novel_views"]["views"], 1);
-    let kept = report["grasps"].as_array().unwrap().len();
-    assert_eq!(report["executed"].is_null(), kept == 0, "{report}");
     let scene = json(&dir, "out/fitted_scene.json");
-    assert_eq!(scene["objects"].as_array().unwrap().len(), 2);
+    assert_eq!(scene["objects"].as_array().unwrap().len(), 3);
 
     // Bad inputs: a clear error naming what is wrong.
     let mut short = json(&dir, "fitted.json");

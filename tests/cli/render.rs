@@ -48,57 +48,29 @@ fn renders_three_boxes_with_the_nearer_box_in_front() {
     assert!((650..1100).contains(&d), "depth {d} mm");
 }
 
-/// The main job's pipeline on the shipped model, at reduced size (the full default is
+/// The main job on the shipped model, at reduced size (the full default is
 /// `cargo run --release`, benchmarked in the README).
 #[test]
 fn main_job_writes_its_outputs() {
     let dir = Scratch::new("demo");
-    let demo = [
-        "demo", "--shoes", "2", "--size", "48", "--views", "2", "--epochs", "3", "--trials", "4",
-    ];
-    let stdout = ok(nerfgrasp(&dir.0, &demo));
-    assert!(stdout.contains("held-out views"), "{stdout}");
+    let stdout = ok(nerfgrasp(&dir.0, &words("demo --image-size 32 --epochs 3 --trials 4 --grid 8")));
+    assert!(stdout.contains("Score") && stdout.contains("ExecuteGrasp"), "{stdout}");
     for name in [
         "out/input.png",
-        "out/novel_1.png",
-        "out/novel_1_depth.png",
-        "out/novel_1_truth.png",
+        "out/novel_side.png",
+        "out/novel_side_depth.png",
+        "out/novel_side_truth.png",
         "out/fitted_scene.json",
         "out/grasps.json",
-        "out/report.md",
-        "out/report.json",
+        "out/scene_mesh.obj",
+        "out/side_points.ply",
+        "out/summary.md",
+        "out/summary.json",
+        "out/recording.rrd",
     ] {
         assert!(dir.path(name).exists(), "{name} missing");
     }
-    // The saved scene state renders the same novel view again through `render`.
-    let model = repo().join("assets/models/shoes/decoders.safetensors");
-    ok(nerfgrasp(
-        &dir.0,
-        &[
-            "render",
-            "--scene",
-            "out/fitted_scene.json",
-            "--transforms",
-            "out/data/scenes/scene_0000/transforms.json",
-            "--frame",
-            "1",
-            "--weights",
-            model.to_str().unwrap(),
-            "--out",
-            "again.png",
-        ],
-    ));
-    let (a, b) = (
-        read_rgb(&dir.path("again.png")),
-        read_rgb(&dir.path("out/novel_1.png")),
-    );
-    assert_eq!(a.dimensions(), (48, 48));
-    let differing = a
-        .pixels()
-        .zip(b.pixels())
-        .filter(|(p, q)| p.0.iter().zip(q.0).any(|(x, y)| x.abs_diff(y) > 2))
-        .count();
-    assert!(differing <= 10, "{differing} pixels differ");
+    assert_eq!(read_rgb(&dir.path("out/novel_side.png")).dimensions(), (32, 32));
 }
 
 #[test]

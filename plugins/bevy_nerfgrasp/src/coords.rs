@@ -75,6 +75,22 @@ pub fn camera_pose(global: &GlobalTransform) -> nerfgrasp::Result<Pose> {
     Pose::new((r * rotation).normalize(), r * translation)
 }
 
+/// A core camera-to-world pose as a Bevy camera transform (the inverse of [`camera_pose`]).
+pub fn camera_transform(pose: &Pose) -> Transform {
+    let r = y_up_to_z_up();
+    Transform {
+        translation: r.inverse() * pose.translation(),
+        rotation: (r.inverse() * pose.rotation()).normalize(),
+        scale: Vec3::ONE,
+    }
+}
+
+/// A core (Z-up) object-frame volume in the object's Y-up frame. The axis swap is its own
+/// inverse.
+pub fn volume_from_core(volume: &Volume) -> Volume {
+    object_volume(volume)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -108,5 +124,8 @@ mod tests {
         assert!(forward.abs_diff_eq(to_core_point(-Vec3::Z), 1e-6));
         let up = pose.transform_vector(Vec3::Y);
         assert!(up.abs_diff_eq(Vec3::Z, 1e-6));
+        let back = camera_transform(&pose);
+        assert!(back.translation.abs_diff_eq(t.translation, 1e-6));
+        assert!(back.rotation.angle_between(t.rotation) < 1e-5);
     }
 }

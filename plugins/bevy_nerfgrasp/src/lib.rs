@@ -26,6 +26,7 @@ pub mod coords;
 mod messages;
 mod model;
 mod render;
+pub mod script;
 mod work;
 
 use bevy::prelude::*;

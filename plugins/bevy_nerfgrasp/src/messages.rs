@@ -39,6 +39,8 @@ pub struct ProposeGrasps {
     pub filter: bool,
     /// Height (Bevy world Y) of a ground the gripper may not go below.
     pub ground: Option<f32>,
+    /// Grid points per axis over each object's volume.
+    pub resolution: usize,
 }
 
 impl Default for ProposeGrasps {
@@ -47,6 +49,7 @@ impl Default for ProposeGrasps {
             top_k: 5,
             filter: true,
             ground: None,
+            resolution: nerfgrasp::grasp::propose::ProposalConfig::default().resolution,
         }
     }
 }

@@ -215,7 +215,7 @@ pub(crate) fn start_proposals(
             let decoder = CpuDecoder::new(&loaded.model.params);
             let config = ProposalConfig {
                 top_k: request.top_k,
-                ..ProposalConfig::default()
+                resolution: request.resolution,
             };
             let filter_with = request.filter.then_some((loaded.clouds.as_ref(), &filter));
             match propose_in_scene(&decoder, &scene, &loaded.gripper, &config, filter_with) {

@@ -232,7 +232,7 @@ fn proposals_are_ranked_follow_the_object_and_are_deterministic() {
     let request = ProposeGrasps {
         top_k: 4,
         filter: false,
-        ground: None,
+        ..ProposeGrasps::default()
     };
     app.world_mut().write_message(request.clone());
     pump(&mut app, |app| seen::<GraspsProposed>(app).len() == 1);

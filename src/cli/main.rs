@@ -1,4 +1,5 @@
-//! Subcommands of the `nerfgrasp` binary. Each lives in its own module; this one parses.
+//! The `nerfgrasp` command line. With no arguments it runs the main job on the embedded default.
+//! Each subcommand lives in its own module; this one parses and dispatches.
 
 mod bench;
 mod dataset;
@@ -10,8 +11,11 @@ mod grasp;
 mod grasps;
 mod progress;
 mod render;
+mod scene;
 mod train;
 mod weights;
+
+use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use nerfgrasp::Result;
@@ -19,7 +23,7 @@ use nerfgrasp::Result;
 /// One-shot neural object fields: render, reconstruct and grasp objects from one image.
 #[derive(Parser, Debug)]
 #[command(name = "nerfgrasp", version, about)]
-pub struct Cli {
+struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
 }
@@ -51,11 +55,14 @@ enum Command {
     /// Benchmarks; each prints one JSON line.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// Scripted scene-editing sessions, run headless through the Bevy plugins.
+    #[command(subcommand)]
+    Scene(scene::SceneCommand),
     /// The main job on the embedded default (what `cargo run --release` runs).
     Demo(demo::DemoArgs),
 }
 
-pub fn run(cli: Cli) -> Result<()> {
+fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Some(Command::Render(args)) => render::run(args),
         Some(Command::InitWeights(args)) => weights::run(args),
@@ -67,7 +74,24 @@ pub fn run(cli: Cli) -> Result<()> {
         Some(Command::Export(command)) => export::run(command),
         Some(Command::Eval(command)) => eval::run(command),
         Some(Command::Bench(command)) => bench::run(command),
+        Some(Command::Scene(command)) => scene::run(command),
         Some(Command::Demo(args)) => demo::run(args),
         None => demo::run(demo::DemoArgs::default()),
+    }
+}
+
+/// burn allocates a fresh buffer per tensor op; mimalloc reuses freed ones instead of returning
+/// them to the OS, which removes most page-fault time from training and fitting.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+fn main() -> ExitCode {
+    let args = Cli::parse();
+    match run(args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
     }
 }

@@ -1,0 +1,322 @@
+//! Records a nerfgrasp Bevy app to a rerun `.rrd` file: every neural object's box and pose,
+//! every neural camera's pose, render and depth, the images latents are fitted from, grasp
+//! proposals with their scores, and fits, executed grasps and errors as a text log. All in the
+//! core's Z-up world (`world/...`), one `frame` tick per app update.
+//!
+//! ```no_run
+//! use bevy::prelude::*;
+//! use bevy_nerfgrasp::NerfgraspPlugin;
+//! use bevy_nerfgrasp_rerun::RerunRecordingPlugin;
+//!
+//! App::new()
+//!     .add_plugins((MinimalPlugins, TransformPlugin, NerfgraspPlugin::default()))
+//!     .add_plugins(RerunRecordingPlugin::to_file("out/recording.rrd"))
+//!     .run();
+//! ```
+//!
+//! rerun uses another glam than Bevy, so everything crosses as plain arrays.
+
+mod paths;
+
+use std::collections::HashMap;
+use std::path::PathBuf;
+
+use bevy::prelude::*;
+use bevy_nerfgrasp::coords::{camera_pose, object_pose, object_volume};
+use bevy_nerfgrasp::{
+    FitLatents, GraspExecuted, GraspsProposed, LatentsFitted, NerfgraspError, NerfgraspSystems,
+    NeuralCamera, NeuralFrame, NeuralObject, ObjectVolume,
+};
+use nerfgrasp::pose::Pose;
+use rerun::RecordingStream;
+
+pub use paths::{camera_path, object_path};
+
+/// Writes the recording to `path`.
+pub struct RerunRecordingPlugin {
+    pub path: PathBuf,
+}
+
+impl RerunRecordingPlugin {
+    pub fn to_file(path: impl Into<PathBuf>) -> Self {
+        RerunRecordingPlugin { path: path.into() }
+    }
+}
+
+/// The open recording (none when the file could not be created: that was reported as a
+/// `NerfgraspError` and the app runs on unrecorded).
+#[derive(Resource)]
+pub struct Recording {
+    stream: Option<RecordingStream>,
+    frame: i64,
+    /// Entity paths of the objects logged so far, to clear them when they go.
+    objects: HashMap<Entity, String>,
+}
+
+impl Recording {
+    /// Write out everything logged so far.
+    pub fn flush(&self) -> Result<(), String> {
+        match &self.stream {
+            Some(stream) => stream.flush_blocking().map_err(|e| e.to_string()),
+            None => Ok(()),
+        }
+    }
+}
+
+/// Systems that record, after the plugin's work has landed.
+#[derive(SystemSet, Debug, Clone, PartialEq, Eq, Hash)]
+pub struct RecordSystems;
+
+impl Plugin for RerunRecordingPlugin {
+    fn build(&self, app: &mut App) {
+        let opened = open(&self.path);
+        let error = opened.as_ref().err().cloned();
+        app.insert_resource(Recording {
+            stream: opened.ok(),
+            frame: 0,
+            objects: HashMap::new(),
+        })
+        .configure_sets(PostUpdate, RecordSystems.after(NerfgraspSystems::Finish))
+        .add_systems(
+            PostUpdate,
+            (
+                tick,
+                record_objects,
+                record_cameras,
+                record_fit_inputs,
+                record_grasps,
+                record_events,
+            )
+                .chain()
+                .in_set(RecordSystems),
+        );
+        if let Some(message) = error {
+            app.add_systems(Startup, move |mut errors: MessageWriter<NerfgraspError>| {
+                errors.write(NerfgraspError {
+                    request: "open rerun recording",
+                    message: message.clone(),
+                });
+            });
+        }
+    }
+}
+
+fn open(path: &std::path::Path) -> Result<RecordingStream, String> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    let stream = rerun::RecordingStreamBuilder::new("nerfgrasp")
+        .save(path)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    stream
+        .log_static("world", &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())
+        .map_err(|e| e.to_string())?;
+    Ok(stream)
+}
+
+fn transform(pose: &Pose) -> rerun::Transform3D {
+    rerun::Transform3D::from_translation_rotation(
+        pose.translation().to_array(),
+        rerun::Quaternion::from_xyzw(pose.rotation().to_array()),
+    )
+}
+
+/// Log, dropping the error: a recording must never stop the simulation it records.
+fn log(stream: &RecordingStream, path: &str, what: &impl rerun::AsComponents) {
+    if let Err(e) = stream.log(path, what) {
+        eprintln!("rerun: {path}: {e}");
+    }
+}
+
+fn tick(mut recording: ResMut<Recording>) {
+    recording.frame += 1;
+    if let Some(stream) = &recording.stream {
+        stream.set_time_sequence("frame", recording.frame);
+    }
+}
+
+type ChangedObjects<'w, 's> = Query<
+    'w,
+    's,
+    (Entity, &'static NeuralObject, &'static GlobalTransform, &'static ObjectVolume),
+    Or<(Changed<GlobalTransform>, Changed<ObjectVolume>)>,
+>;
+
+fn record_objects(
+    mut recording: ResMut<Recording>,
+    objects: ChangedObjects,
+    mut removed: RemovedComponents<NeuralObject>,
+) {
+    let Recording {
+        stream: Some(stream),
+        objects: known,
+        ..
+    } = &mut *recording
+    else {
+        return;
+    };
+    for entity in removed.read() {
+        if let Some(path) = known.remove(&entity) {
+            log(stream, &path, &rerun::Clear::recursive());
+        }
+    }
+    for (entity, object, global, volume) in &objects {
+        let Ok(pose) = object_pose(global) else {
+            continue;
+        };
+        let path = object_path(&object.name, entity);
+        let half = object_volume(&volume.0).bounding_half_extents();
+        log(stream, &path, &transform(&pose));
+        log(
+            stream,
+            &format!("{path}/box"),
+            &rerun::Boxes3D::from_half_sizes([half.to_array()]).with_labels([object.name.clone()]),
+        );
+        known.insert(entity, path);
+    }
+}
+
+fn record_cameras(
+    recording: Res<Recording>,
+    cameras: Query<
+        (Entity, &NeuralCamera, &GlobalTransform, &NeuralFrame, Option<&Name>),
+        Changed<NeuralFrame>,
+    >,
+) {
+    let Some(stream) = &recording.stream else {
+        return;
+    };
+    for (entity, camera, global, frame, name) in &cameras {
+        let Ok(pose) = camera_pose(global) else {
+            continue;
+        };
+        let path = camera_path(name.map(Name::as_str), entity);
+        let k = camera.intrinsics;
+        log(stream, &path, &transform(&pose));
+        // The core's cameras look down −Z with +Y up: rerun's RUB.
+        log(
+            stream,
+            &path,
+            &rerun::Pinhole::from_focal_length_and_resolution(
+                [k.fx, k.fy],
+                [k.width as f32, k.height as f32],
+            )
+            .with_camera_xyz(rerun::components::ViewCoordinates::RUB),
+        );
+        let image = &frame.0;
+        log(
+            stream,
+            &format!("{path}/render"),
+            &rerun::Image::from_rgb24(image.rgb8(), [image.width, image.height]),
+        );
+        let depth: Vec<u8> = image.depth.iter().flat_map(|d| d.to_le_bytes()).collect();
+        log(
+            stream,
+            &format!("{path}/depth"),
+            &rerun::DepthImage::from_data_type_and_bytes(
+                depth,
+                [image.width, image.height],
+                rerun::ChannelDatatype::F32,
+            )
+            .with_meter(1.0),
+        );
+    }
+}
+
+fn record_fit_inputs(
+    recording: Res<Recording>,
+    mut requests: MessageReader<FitLatents>,
+    names: Query<Option<&Name>>,
+) {
+    let Some(stream) = &recording.stream else {
+        return;
+    };
+    for request in requests.read() {
+        for input in &request.images {
+            let name = names.get(input.camera).ok().flatten();
+            let path = camera_path(name.map(Name::as_str), input.camera);
+            let bytes: Vec<u8> = input.image.rgba.iter().flatten().copied().collect();
+            log(
+                stream,
+                &format!("{path}/input"),
+                &rerun::Image::from_rgba32(bytes, [input.image.width, input.image.height]),
+            );
+        }
+    }
+}
+
+fn record_grasps(recording: Res<Recording>, mut proposed: MessageReader<GraspsProposed>) {
+    let Some(stream) = &recording.stream else {
+        return;
+    };
+    for message in proposed.read() {
+        let grasps = &message.best;
+        // Each grasp as its tool centre, and an arrow back along its approach to where the
+        // palm comes from.
+        let centres: Vec<[f32; 3]> = grasps.iter().map(|(_, g)| g.core.position.to_array()).collect();
+        let labels: Vec<String> = grasps
+            .iter()
+            .enumerate()
+            .map(|(k, (_, g))| format!("#{k} {:.2}", g.score))
+            .collect();
+        let approach: Vec<[f32; 3]> = grasps
+            .iter()
+            .map(|(_, g)| (g.core.rotation.z_axis * 0.08).to_array())
+            .collect();
+        let origins: Vec<[f32; 3]> = grasps
+            .iter()
+            .map(|(_, g)| (g.core.position - g.core.rotation.z_axis * 0.08).to_array())
+            .collect();
+        log(
+            stream,
+            "world/grasps",
+            &rerun::Points3D::new(centres).with_labels(labels).with_radii([0.006]),
+        );
+        log(
+            stream,
+            "world/grasps/approach",
+            &rerun::Arrows3D::from_vectors(approach).with_origins(origins),
+        );
+    }
+}
+
+fn record_events(
+    recording: Res<Recording>,
+    mut fitted: MessageReader<LatentsFitted>,
+    mut executed: MessageReader<GraspExecuted>,
+    mut errors: MessageReader<NerfgraspError>,
+    objects: Query<&NeuralObject>,
+) {
+    let Some(stream) = &recording.stream else {
+        return;
+    };
+    let name = |e: Entity| objects.get(e).map_or_else(|_| e.to_string(), |o| o.name.clone());
+    for f in fitted.read() {
+        let names: Vec<String> = f.objects.iter().map(|&e| name(e)).collect();
+        log(
+            stream,
+            "log/fit",
+            &rerun::TextLog::new(format!("fitted {}: PSNR {:.2} dB", names.join(", "), f.psnr)),
+        );
+    }
+    for e in executed.read() {
+        let score = e.score.map_or(String::new(), |s| format!(", held in {:.0} % of perturbed trials", 100.0 * s));
+        log(
+            stream,
+            "log/grasp",
+            &rerun::TextLog::new(format!(
+                "grasp on {}: {}{score}",
+                name(e.object),
+                if e.held { "held" } else { "dropped" }
+            )),
+        );
+    }
+    for e in errors.read() {
+        log(
+            stream,
+            "log/errors",
+            &rerun::TextLog::new(format!("{}: {}", e.request, e.message))
+                .with_level(rerun::TextLogLevel::ERROR),
+        );
+    }
+}

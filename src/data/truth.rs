@@ -1,0 +1,77 @@
+//! An object's true shape, where a simulation has one: its mesh for the ground-truth renderer
+//! and its convex parts for physics. Scene scripts use it to photograph a scene, drop objects
+//! onto the table, score neural renders against the truth and execute grasps on real shapes.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use rapier3d::prelude::SharedShape;
+
+use crate::camera::Camera;
+use crate::data::dataset::{centre_and_box, load_object, object_dir, shoe_params};
+use crate::data::groundtruth::{GtImage, GtScene, Ground, Instance, Lighting};
+use crate::data::shoes::{SHOE_CELL, Shoe};
+use crate::error::Result;
+use crate::mesh::TriMesh;
+use crate::physics::collider::{ConvexParts, DEFAULT_RESOLUTION};
+use crate::pose::Pose;
+use crate::scene::Volume;
+
+/// A true object in its own frame (Z-up, centred on its bounding box).
+#[derive(Clone)]
+pub struct TrueObject {
+    pub mesh: Arc<TriMesh>,
+    /// The bounding box with the datasets' margin: the volume its neural field fills.
+    pub volume: Volume,
+    /// For the ray tracer (the mesh at the origin).
+    pub instance: Instance,
+    /// Collider for drops and grasp trials.
+    pub shape: SharedShape,
+}
+
+impl TrueObject {
+    /// Shoe `index` of the procedural generator's `seed`: the same shoe `dataset shoes --seed`
+    /// writes as `shoe_<index>`.
+    pub fn generated_shoe(seed: u64, index: usize) -> Result<Self> {
+        let mut mesh = Shoe::new(shoe_params(seed, index)).mesh(SHOE_CELL);
+        let (volume, _) = centre_and_box(&mut mesh)?;
+        let parts = ConvexParts::decompose(&mesh, DEFAULT_RESOLUTION)?;
+        Ok(Self::new(mesh, volume, parts.shape()?))
+    }
+
+    /// Object `id` of a dataset, with its recorded volume (convex parts cached beside it).
+    pub fn from_dataset(dataset: &Path, id: &str) -> Result<Self> {
+        let (record, mesh) = load_object(dataset, id)?;
+        let parts = ConvexParts::cached(&object_dir(dataset, id), &mesh, DEFAULT_RESOLUTION)?;
+        Ok(Self::new(mesh, record.volume, parts.shape()?))
+    }
+
+    fn new(mesh: TriMesh, volume: Volume, shape: SharedShape) -> Self {
+        let mesh = Arc::new(mesh);
+        TrueObject {
+            instance: Instance::new(mesh.clone(), Pose::IDENTITY),
+            mesh,
+            volume,
+            shape,
+        }
+    }
+}
+
+/// Ray-trace true objects at their poses, with an optional table that receives shadows:
+/// what a camera in the simulation sees.
+pub fn photograph(
+    objects: &[(&TrueObject, Pose)],
+    ground: Option<Ground>,
+    camera: &Camera,
+    spp: u32,
+) -> GtImage {
+    GtScene {
+        instances: objects
+            .iter()
+            .map(|(o, pose)| o.instance.placed(*pose))
+            .collect(),
+        ground,
+        lighting: Lighting::default(),
+    }
+    .render(camera, spp)
+}
