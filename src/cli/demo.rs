@@ -54,7 +54,10 @@ mod tests {
 
     #[test]
     fn the_built_in_script_is_the_shipped_one_and_checks() {
-        let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scenes/pick_and_place.ron");
+        let shipped = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../scenes/pick_and_place.ron"
+        );
         assert_eq!(std::fs::read_to_string(shipped).unwrap(), PICK_AND_PLACE);
         let path = Path::new("pick_and_place.ron");
         let script = bevy_nerfgrasp::script::Script::parse(path, PICK_AND_PLACE).unwrap();

@@ -53,7 +53,12 @@ pub struct SessionArgs {
 pub fn run(command: SceneCommand) -> Result<()> {
     let SceneCommand::Run(args) = command;
     let bytes = nerfgrasp::io::read(&args.script)?;
-    run_session(&args.script, &String::from_utf8_lossy(&bytes), &args.out, &args.session)?;
+    run_session(
+        &args.script,
+        &String::from_utf8_lossy(&bytes),
+        &args.out,
+        &args.session,
+    )?;
     Ok(())
 }
 
@@ -66,7 +71,10 @@ pub fn run_session(script: &Path, text: &str, out: &Path, args: &SessionArgs) ->
         trials: args.trials,
         grasp_grid: args.grid,
     };
-    let rrd = args.rrd.clone().unwrap_or_else(|| out.join("recording.rrd"));
+    let rrd = args
+        .rrd
+        .clone()
+        .unwrap_or_else(|| out.join("recording.rrd"));
     let recorder = RerunRecordingPlugin::to_file(&rrd);
     let bar = progress::bar("scene", 0, "commands");
     let summary = run_text(

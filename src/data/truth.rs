@@ -9,7 +9,7 @@ use rapier3d::prelude::SharedShape;
 
 use crate::camera::Camera;
 use crate::data::dataset::{centre_and_box, load_object, object_dir, shoe_params};
-use crate::data::groundtruth::{GtImage, GtScene, Ground, Instance, Lighting};
+use crate::data::groundtruth::{Ground, GtImage, GtScene, Instance, Lighting};
 use crate::data::shoes::{SHOE_CELL, Shoe};
 use crate::error::Result;
 use crate::mesh::TriMesh;

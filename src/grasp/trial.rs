@@ -77,7 +77,7 @@ impl Default for TrialConfig {
 }
 
 impl TrialConfig {
-    fn physics(&self) -> PhysicsConfig {
+    pub(crate) fn physics(&self) -> PhysicsConfig {
         PhysicsConfig {
             dt: self.dt,
             solver_iterations: self.solver_iterations,
@@ -180,126 +180,23 @@ pub fn run_trial(
         object_body,
         &mut world.bodies,
     );
-
-    let options = UrdfLoaderOptions {
-        squeeze_empty_fixed_links: false,
-        make_roots_fixed: false,
-        enable_joint_collisions: false,
-        rigid_body_blueprint: RigidBodyBuilder::dynamic().can_sleep(false),
-        collider_blueprint: ColliderBuilder::default()
-            .density(0.0)
-            .friction(config.friction)
-            .collision_groups(InteractionGroups::new(
-                GRIPPER_GROUP,
-                !GRIPPER_GROUP,
-                InteractionTestMode::And,
-            )),
-        ..Default::default()
-    };
-    let robot = UrdfRobot::from_robot(
-        &gripper.robot,
-        options,
-        gripper.path.parent().unwrap_or(Path::new("")),
-    );
-    let handles = robot.insert_using_impulse_joints(
-        &mut world.bodies,
-        &mut world.colliders,
-        &mut world.impulse_joints,
-    );
-    let body_of = |name: &str| -> RigidBodyHandle {
-        let i = gripper
-            .robot
-            .links
-            .iter()
-            .position(|l| l.name == name)
-            .expect("link exists");
-        handles.links[i].body
-    };
-    let joint_of = |name: &str| -> ImpulseJointHandle {
-        let i = gripper
-            .robot
-            .joints
-            .iter()
-            .position(|j| j.name == name)
-            .expect("joint exists");
-        handles.joints[i].joint
-    };
-    let palm = body_of(&gripper.spec.palm_link);
-    world.bodies[palm].set_body_type(RigidBodyType::KinematicPositionBased, true);
-    for (name, pose) in gripper.link_poses(&palm0, open) {
-        let b = body_of(&name);
-        world.bodies[b].set_position(to_rapier(&pose), true);
-    }
-    let fingers = [
-        joint_of(&gripper.fingers[0].joint),
-        joint_of(&gripper.fingers[1].joint),
-    ];
-    let finger_colliders: Vec<Vec<ColliderHandle>> = gripper
-        .fingers
-        .iter()
-        .map(|f| world.bodies[body_of(&f.link)].colliders().to_vec())
-        .collect();
-    // Both fingers are force-capped velocity motors. Two equal forces leave a squeezed object
-    // free to drift sideways (the pair is neutrally stable), so the caps are skewed by how far
-    // the object sits off centre, as a real hand's linkage keeps its fingers symmetric.
-    let force = config.finger_force.min(
-        gripper.fingers[0]
-            .effort
-            .min(gripper.fingers[1].effort)
-            .max(1e-3),
-    );
-    let drive = |world: &mut World, speed: f32| {
-        let (q0, q1) = (
-            joint_value(world, fingers[0]),
-            joint_value(world, fingers[1]),
-        );
-        let skew = (CENTRING_GAIN * (q0 - q1)).clamp(-MAX_SKEW, MAX_SKEW);
-        for (k, &j) in fingers.iter().enumerate() {
-            let cap = force * if k == 0 { 1.0 + skew } else { 1.0 - skew };
-            if let Some(joint) = world.impulse_joints.get_mut(j, true)
-                && let Some(prismatic) = joint.data.as_prismatic_mut()
-            {
-                prismatic
-                    .set_motor_model(MotorModel::ForceBased)
-                    .set_motor_velocity(-speed, MOTOR_GAIN)
-                    .set_motor_max_force(cap);
-            }
-        }
-    };
-
-    let dt = config.dt;
+    let hand = Hand::insert(&mut world, gripper, &palm0, config);
+    let palm = hand.palm;
     let record = |world: &World, outcome: &mut TrialOutcome| {
-        for (travel, &j) in outcome.finger_travel.iter_mut().zip(&fingers) {
-            let q = joint_value(world, j);
+        for (travel, q) in outcome.finger_travel.iter_mut().zip(hand.q(world)) {
             *travel = (travel.0.min(q), travel.1.max(q));
         }
     };
     let state = |world: &World| TrialState {
         palm: world.pose(palm),
-        q: [
-            joint_value(world, fingers[0]),
-            joint_value(world, fingers[1]),
-        ],
+        q: hand.q(world),
         object: world.pose(object_body),
     };
 
-    // Close at the approach speed; once a pad touches, squeeze: a velocity target far beyond
-    // what contact allows keeps the motors at their force caps.
-    let mut squeezing = false;
-    let mut speed = config.close_speed;
-    for _ in 0..(config.close_time / dt).round() as usize {
-        if !squeezing
-            && finger_colliders
-                .iter()
-                .any(|c| touching(&world, c, object_collider))
-        {
-            squeezing = true;
-            speed = SQUEEZE_SPEED;
-        }
-        drive(&mut world, speed);
-        world.step();
-        record(&world, &mut outcome);
-    }
+    let dt = config.dt;
+    let speed = hand.close(&mut world, object_collider, config, &mut |world| {
+        record(world, &mut outcome)
+    });
     outcome.closed = Some(state(&world));
     world.gravity = Vec3::new(0.0, 0.0, -9.81);
 
@@ -333,21 +230,174 @@ pub fn run_trial(
             about_pivot.compose(&lifted)
         };
         world.bodies[palm].set_next_kinematic_position(to_rapier(&target));
-        drive(&mut world, speed);
+        hand.drive(&mut world, speed);
         world.step();
         record(&world, &mut outcome);
         // Once neither pad touches the object it can only fall: the trial has failed.
-        if step % 24 == 0
-            && !touching(&world, &finger_colliders[0], object_collider)
-            && !touching(&world, &finger_colliders[1], object_collider)
-        {
+        if step % 24 == 0 && hand.touching(&world, object_collider) == [false, false] {
             break;
         }
     }
     outcome.end = Some(state(&world));
-    outcome.held = touching(&world, &finger_colliders[0], object_collider)
-        && touching(&world, &finger_colliders[1], object_collider);
+    outcome.held = hand.touching(&world, object_collider) == [true, true];
     outcome
+}
+
+/// The gripper inserted into a world through rapier3d-urdf: its palm kinematic (the arm moves
+/// it), each finger a prismatic joint driven by a force-capped velocity motor.
+pub(crate) struct Hand {
+    pub palm: RigidBodyHandle,
+    fingers: [ImpulseJointHandle; 2],
+    finger_colliders: [Vec<ColliderHandle>; 2],
+    /// Finger force cap, newtons.
+    force: f32,
+}
+
+impl Hand {
+    /// Insert `gripper` with its palm at `palm0` and its fingers open.
+    pub(crate) fn insert(
+        world: &mut World,
+        gripper: &Gripper,
+        palm0: &Pose,
+        config: &TrialConfig,
+    ) -> Hand {
+        let open = [gripper.fingers[0].upper, gripper.fingers[1].upper];
+        let options = UrdfLoaderOptions {
+            squeeze_empty_fixed_links: false,
+            make_roots_fixed: false,
+            enable_joint_collisions: false,
+            rigid_body_blueprint: RigidBodyBuilder::dynamic().can_sleep(false),
+            collider_blueprint: ColliderBuilder::default()
+                .density(0.0)
+                .friction(config.friction)
+                .collision_groups(InteractionGroups::new(
+                    GRIPPER_GROUP,
+                    !GRIPPER_GROUP,
+                    InteractionTestMode::And,
+                )),
+            ..Default::default()
+        };
+        let robot = UrdfRobot::from_robot(
+            &gripper.robot,
+            options,
+            gripper.path.parent().unwrap_or(Path::new("")),
+        );
+        let handles = robot.insert_using_impulse_joints(
+            &mut world.bodies,
+            &mut world.colliders,
+            &mut world.impulse_joints,
+        );
+        let body_of = |name: &str| -> RigidBodyHandle {
+            let i = gripper
+                .robot
+                .links
+                .iter()
+                .position(|l| l.name == name)
+                .expect("link exists");
+            handles.links[i].body
+        };
+        let joint_of = |name: &str| -> ImpulseJointHandle {
+            let i = gripper
+                .robot
+                .joints
+                .iter()
+                .position(|j| j.name == name)
+                .expect("joint exists");
+            handles.joints[i].joint
+        };
+        let palm = body_of(&gripper.spec.palm_link);
+        world.bodies[palm].set_body_type(RigidBodyType::KinematicPositionBased, true);
+        for (name, pose) in gripper.link_poses(palm0, open) {
+            let b = body_of(&name);
+            world.bodies[b].set_position(to_rapier(&pose), true);
+        }
+        let finger_colliders = [0, 1].map(|k| {
+            world.bodies[body_of(&gripper.fingers[k].link)]
+                .colliders()
+                .to_vec()
+        });
+        let force = config.finger_force.min(
+            gripper.fingers[0]
+                .effort
+                .min(gripper.fingers[1].effort)
+                .max(1e-3),
+        );
+        Hand {
+            palm,
+            fingers: [
+                joint_of(&gripper.fingers[0].joint),
+                joint_of(&gripper.fingers[1].joint),
+            ],
+            finger_colliders,
+            force,
+        }
+    }
+
+    /// Each finger's joint value (opening), metres.
+    pub(crate) fn q(&self, world: &World) -> [f32; 2] {
+        self.fingers.map(|j| joint_value(world, j))
+    }
+
+    /// Whether each finger touches `object`.
+    pub(crate) fn touching(&self, world: &World, object: ColliderHandle) -> [bool; 2] {
+        [0, 1].map(|k| touching(world, &self.finger_colliders[k], object))
+    }
+
+    /// The smallest distance between a finger and `object`, metres (0 when they overlap).
+    pub(crate) fn gap(&self, world: &World, object: ColliderHandle) -> f32 {
+        let o = &world.colliders[object];
+        self.finger_colliders
+            .iter()
+            .flatten()
+            .map(|&c| {
+                let f = &world.colliders[c];
+                rapier3d::parry::query::distance(f.position(), f.shape(), o.position(), o.shape())
+                    .unwrap_or(0.0)
+            })
+            .fold(f32::INFINITY, f32::min)
+    }
+
+    /// Drive the fingers closed at `speed` (open when negative). Two equal forces leave a
+    /// squeezed object free to drift sideways (the pair is neutrally stable), so the caps are
+    /// skewed by how far the object sits off centre, as a real hand's linkage keeps its
+    /// fingers symmetric.
+    pub(crate) fn drive(&self, world: &mut World, speed: f32) {
+        let [q0, q1] = self.q(world);
+        let skew = (CENTRING_GAIN * (q0 - q1)).clamp(-MAX_SKEW, MAX_SKEW);
+        for (k, &j) in self.fingers.iter().enumerate() {
+            let cap = self.force * if k == 0 { 1.0 + skew } else { 1.0 - skew };
+            if let Some(joint) = world.impulse_joints.get_mut(j, true)
+                && let Some(prismatic) = joint.data.as_prismatic_mut()
+            {
+                prismatic
+                    .set_motor_model(MotorModel::ForceBased)
+                    .set_motor_velocity(-speed, MOTOR_GAIN)
+                    .set_motor_max_force(cap);
+            }
+        }
+    }
+
+    /// Close at the approach speed for `config.close_time`; once a pad touches, squeeze: a
+    /// velocity target far beyond what contact allows keeps the motors at their force caps.
+    /// `after_step` sees the world after every step. Returns the speed to keep driving at.
+    pub(crate) fn close(
+        &self,
+        world: &mut World,
+        object: ColliderHandle,
+        config: &TrialConfig,
+        after_step: &mut dyn FnMut(&World),
+    ) -> f32 {
+        let mut speed = config.close_speed;
+        for _ in 0..(config.close_time / config.dt).round() as usize {
+            if speed < SQUEEZE_SPEED && self.touching(world, object).contains(&true) {
+                speed = SQUEEZE_SPEED;
+            }
+            self.drive(world, speed);
+            world.step();
+            after_step(world);
+        }
+        speed
+    }
 }
 
 /// `tcp` moved by a random offset within `translation` and a random rotation of at most

@@ -53,8 +53,14 @@ fn renders_three_boxes_with_the_nearer_box_in_front() {
 #[test]
 fn main_job_writes_its_outputs() {
     let dir = Scratch::new("demo");
-    let stdout = ok(nerfgrasp(&dir.0, &words("demo --image-size 32 --epochs 3 --trials 4 --grid 8")));
-    assert!(stdout.contains("Score") && stdout.contains("ExecuteGrasp"), "{stdout}");
+    let stdout = ok(nerfgrasp(
+        &dir.0,
+        &words("demo --image-size 32 --epochs 3 --trials 4 --grid 8"),
+    ));
+    assert!(
+        stdout.contains("Score") && stdout.contains("ExecuteGrasp"),
+        "{stdout}"
+    );
     for name in [
         "out/input.png",
         "out/novel_side.png",
@@ -70,7 +76,10 @@ fn main_job_writes_its_outputs() {
     ] {
         assert!(dir.path(name).exists(), "{name} missing");
     }
-    assert_eq!(read_rgb(&dir.path("out/novel_side.png")).dimensions(), (32, 32));
+    assert_eq!(
+        read_rgb(&dir.path("out/novel_side.png")).dimensions(),
+        (32, 32)
+    );
 }
 
 #[test]

@@ -36,16 +36,26 @@ fn check_outputs(out: &Path) -> serde_json::Value {
     for step in summary["steps"].as_array().unwrap() {
         for file in step["files"].as_array().unwrap() {
             let path = out.join(file.as_str().unwrap());
-            let bytes = std::fs::read(&path).unwrap_or_else(|_| panic!("{} missing", path.display()));
+            let bytes =
+                std::fs::read(&path).unwrap_or_else(|_| panic!("{} missing", path.display()));
             match path.extension().and_then(|e| e.to_str()) {
                 Some("png") => {
                     let image = image::open(&path).expect("a valid PNG");
-                    assert_eq!((image.width(), image.height()), (32, 32), "{}", path.display());
+                    assert_eq!(
+                        (image.width(), image.height()),
+                        (32, 32),
+                        "{}",
+                        path.display()
+                    );
                 }
                 Some("json") => {
                     serde_json::from_slice::<serde_json::Value>(&bytes).expect("valid JSON");
                 }
-                Some("obj") => assert!(String::from_utf8_lossy(&bytes).contains("\nf "), "{}", path.display()),
+                Some("obj") => assert!(
+                    String::from_utf8_lossy(&bytes).contains("\nf "),
+                    "{}",
+                    path.display()
+                ),
                 Some("ply") => assert!(bytes.starts_with(b"ply\n"), "{}", path.display()),
                 other => panic!("unexpected output {other:?}"),
             }
@@ -154,7 +164,10 @@ fn malformed_scripts_are_reported_at_their_line_and_column() {
         "(\n    objects: [(name: \"a\", from: Shoe(seed: 1, index: 0))],\n    cameras: [Orbit(name: \"cam\", azimuth: 0.0, elevation: 30.0, distance: 0.9)],\n    commands: [\n        Render(camera: \"cam\", rgb: \"x.png\"),\n        Remove(object: \"ghost\"),\n    ],\n)",
     );
     let stderr = fails(nerfgrasp(&dir.0, &words("scene run unknown.ron --out out")));
-    assert!(stderr.contains("unknown.ron:6:24: commands[1]: Remove"), "{stderr}");
+    assert!(
+        stderr.contains("unknown.ron:6:24: commands[1]: Remove"),
+        "{stderr}"
+    );
     assert!(stderr.contains("no object named \"ghost\""), "{stderr}");
     assert!(!dir.path("out/x.png").exists());
     // A failure while running keeps what was already written, and names the command.
@@ -162,7 +175,10 @@ fn malformed_scripts_are_reported_at_their_line_and_column() {
         "late.ron",
         "(\n    objects: [(name: \"a\", from: Shoe(seed: 1, index: 0))],\n    cameras: [Orbit(name: \"cam\", azimuth: 0.0, elevation: 30.0, distance: 0.9)],\n    commands: [\n        Render(camera: \"cam\", rgb: \"x.png\"),\n        Export(kind: Mesh(resolution: 8), file: \"mesh.stl\"),\n    ],\n)",
     );
-    let stderr = fails(nerfgrasp(&dir.0, &words("scene run late.ron --out out --image-size 16")));
+    let stderr = fails(nerfgrasp(
+        &dir.0,
+        &words("scene run late.ron --out out --image-size 16"),
+    ));
     assert!(stderr.contains("commands[1] (Export)"), "{stderr}");
     assert!(stderr.contains(".obj or .ply"), "{stderr}");
     assert!(dir.path("out/x.png").exists());

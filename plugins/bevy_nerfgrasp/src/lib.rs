@@ -23,6 +23,7 @@
 
 mod components;
 pub mod coords;
+mod execute;
 mod messages;
 mod model;
 mod render;
@@ -37,7 +38,7 @@ pub use components::{
 };
 pub use messages::{
     CameraImage, ExecuteGrasp, FitLatents, GraspExecuted, GraspsProposed, LatentsFitted,
-    NerfgraspError, ProposeGrasps,
+    NerfgraspError, Placed, ProposeGrasps, TrajectorySample,
 };
 pub use model::{Loaded, ModelPaths, NerfgraspModel};
 pub use render::{NeuralCamera, NeuralFrame};
@@ -84,7 +85,7 @@ impl Plugin for NerfgraspPlugin {
                     (
                         work::start_fits,
                         work::start_proposals,
-                        work::start_executions,
+                        execute::start_executions,
                         work::start_renders,
                     )
                         .chain()

@@ -68,6 +68,10 @@ pub struct ExecuteGrasp {
     pub grasp: Grasp,
     /// Perturbed trials for the score (0: only the unperturbed one).
     pub trials: usize,
+    /// Also pick the object up and place it here (a point on the table, Bevy world): the
+    /// pick-and-place run on the table, with every object that has a `SimulationMesh`. The
+    /// objects' `Transform`s then take where physics left them.
+    pub place_at: Option<Vec3>,
 }
 
 #[derive(Message, Clone, Debug, PartialEq)]
@@ -77,6 +81,30 @@ pub struct GraspExecuted {
     pub held: bool,
     /// Fraction of the perturbed trials that held (`None` with no trials).
     pub score: Option<f32>,
+    /// The pick-and-place run, when one was asked for.
+    pub placed: Option<Placed>,
+}
+
+/// How a pick and place went (Bevy world frame).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Placed {
+    /// Held through the carry.
+    pub held: bool,
+    /// At rest on the table within tolerance of the target, out of the hand.
+    pub placed: bool,
+    /// Horizontal distance from the object's centre to the target, metres.
+    pub distance: f32,
+    /// The gripper's tool centre and the object over time, with each sample's phase.
+    pub trajectory: Vec<TrajectorySample>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrajectorySample {
+    /// Simulated seconds since the approach began.
+    pub time: f32,
+    pub phase: nerfgrasp::grasp::pick_place::Phase,
+    pub tcp: Transform,
+    pub object: Transform,
 }
 
 /// A request that could not be done, and why.

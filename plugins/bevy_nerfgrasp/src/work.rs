@@ -8,29 +8,25 @@ use nerfgrasp::camera::Camera;
 use nerfgrasp::field::cpu::CpuDecoder;
 use nerfgrasp::grasp::Grasp;
 use nerfgrasp::grasp::propose::{ProposalConfig, propose_in_scene};
-use nerfgrasp::grasp::trial::{GraspObject, TrialConfig, run_trial, verify};
-use nerfgrasp::physics::collider::{ConvexParts, DEFAULT_RESOLUTION};
 use nerfgrasp::raytrace::PlacedVolume;
 use nerfgrasp::render::{RenderOptions, RenderedImage, render_image};
 use nerfgrasp::scene::{NeuralObject as CoreObject, Scene};
 use nerfgrasp::train::fit::{FitConfig, FitMode, FitView, fit};
 
-use crate::coords::{
-    camera_pose, from_core_point, from_core_rotation, object_frame_to_core, object_pose,
-    object_volume,
-};
+use crate::coords::{camera_pose, from_core_point, from_core_rotation, object_pose, object_volume};
 use crate::model::{Loaded, NerfgraspModel};
 use crate::render::{NeuralCamera, NeuralFrame};
 use crate::{
-    ExecuteGrasp, FitLatents, GraspExecuted, GraspProposals, GraspsProposed, Latent, LatentsFitted,
-    NerfgraspError, NeuralObject, ObjectVolume, ProposeGrasps, ProposedGrasp, SimulationMesh,
+    FitLatents, GraspExecuted, GraspProposals, GraspsProposed, Latent, LatentsFitted,
+    NerfgraspError, NeuralObject, ObjectVolume, ProposeGrasps, ProposedGrasp,
 };
 
 /// What a finished task hands back.
 pub(crate) enum Done {
     Fitted(LatentsFitted, Vec<Vec<f32>>),
     Proposed(Vec<(Entity, ProposedGrasp)>, Vec<Entity>),
-    Executed(GraspExecuted),
+    /// The result, and where physics left the objects (a pick and place moves them).
+    Executed(GraspExecuted, Vec<(Entity, Transform)>),
     Rendered(Entity, RenderedImage),
     RenderFailed(Entity, NerfgraspError),
     Failed(NerfgraspError),
@@ -49,7 +45,7 @@ impl InFlight {
         self.tasks.is_empty()
     }
 
-    fn spawn(&mut self, work: impl FnOnce() -> Done + Send + 'static) {
+    pub(crate) fn spawn(&mut self, work: impl FnOnce() -> Done + Send + 'static) {
         self.tasks
             .push(AsyncComputeTaskPool::get().spawn(async move { work() }));
     }
@@ -110,7 +106,7 @@ pub(crate) fn core_camera(
     })
 }
 
-fn fail(request: &'static str, message: String) -> Done {
+pub(crate) fn fail(request: &'static str, message: String) -> Done {
     Done::Failed(NerfgraspError { request, message })
 }
 
@@ -232,72 +228,6 @@ pub(crate) fn start_proposals(
     }
 }
 
-pub(crate) fn start_executions(
-    mut requests: MessageReader<ExecuteGrasp>,
-    objects: Query<(&GlobalTransform, Option<&SimulationMesh>), With<NeuralObject>>,
-    model: Res<NerfgraspModel>,
-    mut in_flight: ResMut<InFlight>,
-) {
-    for request in requests.read() {
-        let request = request.clone();
-        let prepared = (|| {
-            let loaded = model.get()?.clone();
-            let (global, mesh) = objects
-                .get(request.object)
-                .map_err(|_| format!("{} is not a neural object", request.object))?;
-            let mesh = mesh.ok_or_else(|| {
-                format!(
-                    "{} has no SimulationMesh to execute a grasp on",
-                    request.object
-                )
-            })?;
-            let pose = object_pose(global).map_err(|e| e.to_string())?;
-            Ok::<_, String>((loaded, mesh.0.clone(), pose))
-        })();
-        in_flight.spawn(move || {
-            let (loaded, mesh, pose) = match prepared {
-                Ok(p) => p,
-                Err(message) => return fail("execute grasp", message),
-            };
-            let run = || -> nerfgrasp::Result<GraspExecuted> {
-                // The trials hold the object at the origin of its own (core, Z-up) frame.
-                let mut mesh = mesh.as_ref().clone();
-                mesh.transform(&object_frame_to_core()?, Vec3::ONE);
-                let parts = ConvexParts::decompose(&mesh, DEFAULT_RESOLUTION)?;
-                let object = GraspObject {
-                    shape: parts.shape()?,
-                };
-                let grasp = request.grasp.transformed(&pose.inverse());
-                let trial = TrialConfig::default();
-                let held = run_trial(&loaded.gripper, &object, &grasp.pose()?, &trial).held;
-                let score = if request.trials > 0 {
-                    Some(
-                        verify(
-                            &loaded.gripper,
-                            &object,
-                            &[grasp],
-                            request.trials,
-                            0,
-                            &trial,
-                        )?[0],
-                    )
-                } else {
-                    None
-                };
-                Ok(GraspExecuted {
-                    object: request.object,
-                    held,
-                    score,
-                })
-            };
-            match run() {
-                Ok(done) => Done::Executed(done),
-                Err(e) => fail("execute grasp", e.to_string()),
-            }
-        });
-    }
-}
-
 /// A neural object that moved or changed since the system last ran.
 type ChangedObject = (
     With<NeuralObject>,
@@ -412,7 +342,12 @@ pub(crate) fn finish_work(
                 }
                 proposed_out.write(GraspsProposed { best });
             }
-            Done::Executed(message) => {
+            Done::Executed(message, moved) => {
+                for (entity, transform) in moved {
+                    if let Ok(mut e) = commands.get_entity(entity) {
+                        e.insert(transform);
+                    }
+                }
                 executed.write(message);
             }
             Done::Rendered(camera, image) => {

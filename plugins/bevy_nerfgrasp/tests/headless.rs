@@ -295,11 +295,83 @@ fn executing_a_grasp_on_a_box_holds_it_and_one_beside_it_does_not() {
             object: cube,
             grasp,
             trials: 0,
+            place_at: None,
         });
         pump(&mut app, |app| seen::<GraspExecuted>(app).len() == k + 1);
         let outcome = &seen::<GraspExecuted>(&app)[k];
         assert_eq!((outcome.object, outcome.held), (cube, holds), "{outcome:?}");
     }
+    assert!(seen::<NerfgraspError>(&app).is_empty());
+}
+
+#[test]
+fn a_box_on_the_table_is_picked_and_placed_and_its_entity_moves_there() {
+    let dir = model_dir("place");
+    let mut app = app(dir);
+    let mesh = Arc::new(nerfgrasp::mesh::cuboid(Vec3::splat(0.025)));
+    // A 5 cm cube resting on the table (Bevy y = 0) at the origin, and a neighbour.
+    let cube = app
+        .world_mut()
+        .spawn((
+            NeuralObject {
+                name: "cube".into(),
+            },
+            Transform::from_xyz(0.0, 0.025, 0.0),
+            SimulationMesh(mesh.clone()),
+        ))
+        .id();
+    let other = app
+        .world_mut()
+        .spawn((
+            NeuralObject {
+                name: "other".into(),
+            },
+            Transform::from_xyz(-0.15, 0.025, 0.0),
+            SimulationMesh(mesh),
+        ))
+        .id();
+    app.update();
+    // Bevy (0.2, 0, −0.1) on the table is the core's (0.2, 0.1, 0).
+    let target = Vec3::new(0.2, 0.0, -0.1);
+    for (k, (at, places)) in [
+        (Vec3::new(0.0, 0.0, 0.03), true),
+        (Vec3::new(0.0, 0.1, 0.03), false),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        app.world_mut().write_message(ExecuteGrasp {
+            object: cube,
+            grasp: top_down(at),
+            trials: 0,
+            place_at: Some(target),
+        });
+        pump(&mut app, |app| seen::<GraspExecuted>(app).len() == k + 1);
+        app.update();
+        let outcome = seen::<GraspExecuted>(&app)[k].clone();
+        let placed = outcome.placed.expect("a pick and place was asked for");
+        assert_eq!(placed.placed, places, "{:?}", placed.distance);
+        let now = app.world().get::<Transform>(cube).unwrap().translation;
+        if places {
+            assert!(placed.held);
+            assert!(
+                (now - Vec3::new(0.2, 0.025, -0.1)).length() < 0.05,
+                "cube at {now}"
+            );
+            assert!(!placed.trajectory.is_empty());
+        } else {
+            // Missed: the cube stays where the first run put it.
+            assert!(
+                (now - Vec3::new(0.2, 0.025, -0.1)).length() < 0.05,
+                "cube at {now}"
+            );
+        }
+    }
+    let neighbour = app.world().get::<Transform>(other).unwrap().translation;
+    assert!(
+        (neighbour - Vec3::new(-0.15, 0.025, 0.0)).length() < 0.01,
+        "{neighbour}"
+    );
     assert!(seen::<NerfgraspError>(&app).is_empty());
 }
 

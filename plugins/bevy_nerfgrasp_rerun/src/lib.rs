@@ -138,7 +138,12 @@ fn tick(mut recording: ResMut<Recording>) {
 type ChangedObjects<'w, 's> = Query<
     'w,
     's,
-    (Entity, &'static NeuralObject, &'static GlobalTransform, &'static ObjectVolume),
+    (
+        Entity,
+        &'static NeuralObject,
+        &'static GlobalTransform,
+        &'static ObjectVolume,
+    ),
     Or<(Changed<GlobalTransform>, Changed<ObjectVolume>)>,
 >;
 
@@ -179,7 +184,13 @@ fn record_objects(
 fn record_cameras(
     recording: Res<Recording>,
     cameras: Query<
-        (Entity, &NeuralCamera, &GlobalTransform, &NeuralFrame, Option<&Name>),
+        (
+            Entity,
+            &NeuralCamera,
+            &GlobalTransform,
+            &NeuralFrame,
+            Option<&Name>,
+        ),
         Changed<NeuralFrame>,
     >,
 ) {
@@ -253,7 +264,10 @@ fn record_grasps(recording: Res<Recording>, mut proposed: MessageReader<GraspsPr
         let grasps = &message.best;
         // Each grasp as its tool centre, and an arrow back along its approach to where the
         // palm comes from.
-        let centres: Vec<[f32; 3]> = grasps.iter().map(|(_, g)| g.core.position.to_array()).collect();
+        let centres: Vec<[f32; 3]> = grasps
+            .iter()
+            .map(|(_, g)| g.core.position.to_array())
+            .collect();
         let labels: Vec<String> = grasps
             .iter()
             .enumerate()
@@ -270,7 +284,9 @@ fn record_grasps(recording: Res<Recording>, mut proposed: MessageReader<GraspsPr
         log(
             stream,
             "world/grasps",
-            &rerun::Points3D::new(centres).with_labels(labels).with_radii([0.006]),
+            &rerun::Points3D::new(centres)
+                .with_labels(labels)
+                .with_radii([0.006]),
         );
         log(
             stream,
@@ -278,6 +294,48 @@ fn record_grasps(recording: Res<Recording>, mut proposed: MessageReader<GraspsPr
             &rerun::Arrows3D::from_vectors(approach).with_origins(origins),
         );
     }
+}
+
+/// A pick and place: the tool centre's and the object's paths, and the gripper's pose at every
+/// sample on its own `sim_step` timeline.
+fn record_trajectory(stream: &RecordingStream, object: &str, placed: &bevy_nerfgrasp::Placed) {
+    // Objects turn on both sides between the frames; tools, as cameras, on the world side only.
+    let tcp: Vec<Pose> = placed
+        .trajectory
+        .iter()
+        .filter_map(|s| camera_pose(&GlobalTransform::from(s.tcp)).ok())
+        .collect();
+    let carried: Vec<Pose> = placed
+        .trajectory
+        .iter()
+        .filter_map(|s| object_pose(&GlobalTransform::from(s.object)).ok())
+        .collect();
+    let strip = |poses: &[Pose]| -> Vec<[f32; 3]> {
+        poses.iter().map(|p| p.translation().to_array()).collect()
+    };
+    log(
+        stream,
+        "world/gripper/path",
+        &rerun::LineStrips3D::new([strip(&tcp)]),
+    );
+    log(
+        stream,
+        &format!("{}/path", object_path(object, Entity::PLACEHOLDER)),
+        &rerun::LineStrips3D::new([strip(&carried)]),
+    );
+    for (k, (sample, pose)) in placed.trajectory.iter().zip(&tcp).enumerate() {
+        stream.set_time_sequence("sim_step", k as i64);
+        // The tool frame as a pose, and its phase as a label on a marker at the tool centre.
+        log(stream, "world/gripper", &transform(pose));
+        log(
+            stream,
+            "world/gripper/tool",
+            &rerun::Points3D::new([[0.0, 0.0, 0.0]])
+                .with_radii([0.01])
+                .with_labels([format!("{:?}", sample.phase)]),
+        );
+    }
+    stream.disable_timeline("sim_step");
 }
 
 fn record_events(
@@ -290,17 +348,30 @@ fn record_events(
     let Some(stream) = &recording.stream else {
         return;
     };
-    let name = |e: Entity| objects.get(e).map_or_else(|_| e.to_string(), |o| o.name.clone());
+    let name = |e: Entity| {
+        objects
+            .get(e)
+            .map_or_else(|_| e.to_string(), |o| o.name.clone())
+    };
     for f in fitted.read() {
         let names: Vec<String> = f.objects.iter().map(|&e| name(e)).collect();
         log(
             stream,
             "log/fit",
-            &rerun::TextLog::new(format!("fitted {}: PSNR {:.2} dB", names.join(", "), f.psnr)),
+            &rerun::TextLog::new(format!(
+                "fitted {}: PSNR {:.2} dB",
+                names.join(", "),
+                f.psnr
+            )),
         );
     }
     for e in executed.read() {
-        let score = e.score.map_or(String::new(), |s| format!(", held in {:.0} % of perturbed trials", 100.0 * s));
+        if let Some(placed) = &e.placed {
+            record_trajectory(stream, &name(e.object), placed);
+        }
+        let score = e.score.map_or(String::new(), |s| {
+            format!(", held in {:.0} % of perturbed trials", 100.0 * s)
+        });
         log(
             stream,
             "log/grasp",

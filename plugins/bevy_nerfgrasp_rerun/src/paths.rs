@@ -5,7 +5,13 @@ use bevy::prelude::Entity;
 
 fn part(name: &str) -> String {
     name.chars()
-        .map(|c| if c.is_ascii_alphanumeric() || c == '_' || c == '-' { c } else { '_' })
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
         .collect()
 }
 
@@ -33,7 +39,10 @@ mod tests {
     #[test]
     fn names_cannot_escape_their_path() {
         let e = Entity::from_raw_u32(7).unwrap();
-        assert_eq!(object_path("left shoe/../x", e), "world/objects/left_shoe____x");
+        assert_eq!(
+            object_path("left shoe/../x", e),
+            "world/objects/left_shoe____x"
+        );
         assert_eq!(camera_path(Some("input"), e), "world/cameras/input");
         assert!(camera_path(None, e).starts_with("world/cameras/"));
     }

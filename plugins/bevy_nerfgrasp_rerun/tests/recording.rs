@@ -30,7 +30,10 @@ fn model_dir(dir: &Path) -> PathBuf {
         final_psnr: 0.0,
         training_seconds: 0.0,
     };
-    Model::fresh(FieldConfig::default(), 3).unwrap().save(&path, &record).unwrap();
+    Model::fresh(FieldConfig::default(), 3)
+        .unwrap()
+        .save(&path, &record)
+        .unwrap();
     path
 }
 
@@ -40,17 +43,30 @@ fn entity_paths(rrd: &Path) -> BTreeSet<String> {
     let mut paths = BTreeSet::new();
     for message in re_log_encoding::Decoder::<LogMsg>::decode_eager(file).unwrap() {
         if let LogMsg::ArrowMsg(_, arrow) = message.unwrap() {
-            paths.insert(Chunk::from_arrow_msg(&arrow).unwrap().entity_path().to_string());
+            paths.insert(
+                Chunk::from_arrow_msg(&arrow)
+                    .unwrap()
+                    .entity_path()
+                    .to_string(),
+            );
         }
     }
     paths
 }
 
 #[derive(Resource, Default)]
-struct Proposed(usize);
+struct Seen {
+    proposed: usize,
+    executed: usize,
+}
 
-fn count(mut reader: MessageReader<GraspsProposed>, mut seen: ResMut<Proposed>) {
-    seen.0 += reader.read().count();
+fn count(
+    mut proposed: MessageReader<GraspsProposed>,
+    mut executed: MessageReader<GraspExecuted>,
+    mut seen: ResMut<Seen>,
+) {
+    seen.proposed += proposed.read().count();
+    seen.executed += executed.read().count();
 }
 
 #[test]
@@ -69,9 +85,21 @@ fn a_recording_holds_objects_cameras_renders_and_grasps() {
         },
         RerunRecordingPlugin::to_file(&rrd),
     ))
-    .init_resource::<Proposed>()
+    .init_resource::<Seen>()
     .add_systems(Last, count);
-    app.world_mut().spawn((NeuralObject { name: "left shoe".into() }, Transform::from_xyz(0.0, 0.06, 0.0)));
+    // A 5 cm cube on the table, with its true shape for the pick and place.
+    let cube = app
+        .world_mut()
+        .spawn((
+            NeuralObject {
+                name: "left shoe".into(),
+            },
+            Transform::from_xyz(0.0, 0.025, 0.0),
+            SimulationMesh(std::sync::Arc::new(nerfgrasp::mesh::cuboid(Vec3::splat(
+                0.025,
+            )))),
+        ))
+        .id();
     let mut camera = NeuralCamera::square(16).unwrap();
     camera.samples_per_ray = 8;
     app.world_mut().spawn((
@@ -85,11 +113,29 @@ fn a_recording_holds_objects_cameras_renders_and_grasps() {
         resolution: 6,
         ..ProposeGrasps::default()
     });
+    // From above, closing along X (core frame), then carried 20 cm along the table.
+    app.world_mut().write_message(ExecuteGrasp {
+        object: cube,
+        grasp: nerfgrasp::grasp::Grasp {
+            position: Vec3::new(0.0, 0.0, 0.03),
+            rotation: glam::Mat3::from_cols(Vec3::X, -Vec3::Y, -Vec3::Z),
+            width: 0.05,
+            score: 0.0,
+        },
+        trials: 0,
+        place_at: Some(Vec3::new(0.2, 0.0, 0.0)),
+    });
     let mut ticks = 0;
     while ticks < 20_000
-        && !(app.world().resource::<Proposed>().0 == 1
+        && !(app.world().resource::<Seen>().proposed == 1
+            && app.world().resource::<Seen>().executed == 1
             && app.world().resource::<InFlight>().is_idle()
-            && app.world_mut().query::<&NeuralFrame>().iter(app.world()).count() == 1)
+            && app
+                .world_mut()
+                .query::<&NeuralFrame>()
+                .iter(app.world())
+                .count()
+                == 1)
     {
         app.update();
         std::thread::sleep(Duration::from_millis(2));
@@ -107,8 +153,16 @@ fn a_recording_holds_objects_cameras_renders_and_grasps() {
         "/world/cameras/front/depth",
         "/world/grasps",
         "/world/grasps/approach",
+        "/world/gripper",
+        "/world/gripper/tool",
+        "/world/gripper/path",
+        "/world/objects/left_shoe/path",
+        "/log/grasp",
     ] {
-        assert!(paths.contains(expected), "{expected} missing from {paths:?}");
+        assert!(
+            paths.contains(expected),
+            "{expected} missing from {paths:?}"
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -144,6 +198,10 @@ fn an_unwritable_recording_is_an_error_message_and_the_app_runs_on() {
     let errors = &app.world().resource::<Errors>().0;
     assert_eq!(errors.len(), 1, "{errors:?}");
     assert_eq!(errors[0].request, "open rerun recording");
-    assert!(errors[0].message.contains("blocked"), "{}", errors[0].message);
+    assert!(
+        errors[0].message.contains("blocked"),
+        "{}",
+        errors[0].message
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

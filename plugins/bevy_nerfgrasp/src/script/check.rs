@@ -97,6 +97,7 @@ pub fn check(path: &Path, text: &str, script: &Script) -> nerfgrasp::Result<()> 
         }
     }
     let mut photographed = HashSet::new();
+    let mut proposed = false;
     // How often each quoted name was seen in earlier references, to point at the right one.
     let mut seen: Vec<String> = Vec::new();
     for (index, command) in script.commands.iter().enumerate() {
@@ -130,7 +131,10 @@ pub fn check(path: &Path, text: &str, script: &Script) -> nerfgrasp::Result<()> 
                         n,
                         index,
                         command,
-                        format!("no object named \"{o}\" at this point (objects: {})", live()),
+                        format!(
+                            "no object named \"{o}\" at this point (objects: {})",
+                            live()
+                        ),
                     ));
                 }
                 Ref::TrueObject(o, why) if !objects.iter().any(|(n, t)| n == o && *t) => {
@@ -139,7 +143,9 @@ pub fn check(path: &Path, text: &str, script: &Script) -> nerfgrasp::Result<()> 
                         n,
                         index,
                         command,
-                        format!("\"{o}\" {why} but has no true shape (it was loaded from a saved latent)"),
+                        format!(
+                            "\"{o}\" {why} but has no true shape (it was loaded from a saved latent)"
+                        ),
                     ));
                 }
                 _ => {}
@@ -172,7 +178,9 @@ pub fn check(path: &Path, text: &str, script: &Script) -> nerfgrasp::Result<()> 
                     n,
                     index,
                     command,
-                    format!("fits from camera \"{camera}\"'s latest photograph, and there is none yet: add a Photograph before it or give an image"),
+                    format!(
+                        "fits from camera \"{camera}\"'s latest photograph, and there is none yet: add a Photograph before it or give an image"
+                    ),
                 ));
             }
             Command::Duplicate { object, name, .. } => {
@@ -191,6 +199,14 @@ pub fn check(path: &Path, text: &str, script: &Script) -> nerfgrasp::Result<()> 
                 seen.push(name.clone());
             }
             Command::Remove { object } => objects.retain(|(n, _)| n != object),
+            Command::ProposeGrasps { .. } => proposed = true,
+            Command::ExecuteGrasp { .. } if !proposed => {
+                return Err(nerfgrasp::Error::invalid(
+                    format!("commands[{index}]"),
+                    "ExecuteGrasp: executes one of the latest proposals, and there are none yet: add a ProposeGrasps before it",
+                )
+                .in_file(path));
+            }
             _ => {}
         }
     }
@@ -238,5 +254,11 @@ mod tests {
         let text = format!("{HEAD}        Fit(camera: \"cam\", objects: [\"a\"]),\n    ],\n)");
         let message = check_text(&text).unwrap_err();
         assert!(message.contains("there is none yet"), "{message}");
+        let text = format!("{HEAD}        ExecuteGrasp(rank: 0),\n    ],\n)");
+        let message = check_text(&text).unwrap_err();
+        assert!(
+            message.contains("add a ProposeGrasps before it"),
+            "{message}"
+        );
     }
 }

@@ -112,7 +112,10 @@ pub enum Command {
     },
     /// Ray-trace what the camera sees of the true objects and the table (with shadows) and
     /// save it; `Fit` uses the latest photograph of its camera.
-    Photograph { camera: String, file: String },
+    Photograph {
+        camera: String,
+        file: String,
+    },
     /// Fit the latents of `objects` jointly from the camera's latest photograph, or from an
     /// image file (relative to the script) taken from that camera.
     Fit {
@@ -124,9 +127,15 @@ pub enum Command {
         epochs: Option<usize>,
     },
     /// Put an object at a position, keeping its orientation.
-    Move { object: String, to: [f32; 3] },
+    Move {
+        object: String,
+        to: [f32; 3],
+    },
     /// Turn an object about the vertical through its centre.
-    Rotate { object: String, yaw: f32 },
+    Rotate {
+        object: String,
+        yaw: f32,
+    },
     /// Stand an object upright with its box on the table at (x, y), turned by `yaw`.
     PlaceOnTable {
         object: String,
@@ -141,9 +150,14 @@ pub enum Command {
         #[serde(default)]
         offset: [f32; 3],
     },
-    Remove { object: String },
+    Remove {
+        object: String,
+    },
     /// Exchange two objects' latents: each takes the other's appearance and shape.
-    SwapLatents { a: String, b: String },
+    SwapLatents {
+        a: String,
+        b: String,
+    },
     /// The neural render of the scene from a camera: colour, and depth when named.
     Render {
         camera: String,
@@ -159,7 +173,10 @@ pub enum Command {
         truth: Option<String>,
     },
     /// A 3D output of the whole scene.
-    Export { kind: ExportKind, file: String },
+    Export {
+        kind: ExportKind,
+        file: String,
+    },
     /// Grasp proposals over every object, collision-filtered against all of them and the table.
     ProposeGrasps {
         #[serde(default = "default_top_k")]
@@ -168,16 +185,21 @@ pub enum Command {
         file: Option<String>,
     },
     /// Execute the `rank`-th grasp of the latest proposals in physics on its object's true
-    /// shape, and score it over `trials` perturbed trials.
+    /// shape, and score it over `trials` perturbed trials; with `place_at` (x, y on the
+    /// table), also pick the object up and place it there, among all the objects on the table.
     ExecuteGrasp {
         #[serde(default)]
         rank: usize,
         #[serde(default = "default_trials")]
         trials: usize,
+        #[serde(default)]
+        place_at: Option<[f32; 2]>,
     },
     /// Write the scene (objects with poses, volumes, latents) as a scene file that `Saved`
     /// objects, `nerfgrasp render` and `nerfgrasp grasp` load.
-    Save { file: String },
+    Save {
+        file: String,
+    },
 }
 
 fn default_top_k() -> usize {
@@ -257,7 +279,13 @@ mod tests {
     fn a_script_parses_with_defaults() {
         let script = Script::parse(Path::new("s.ron"), SMALL).unwrap();
         assert_eq!(script.image_size, 128);
-        assert_eq!(script.objects[0].from, Source::Shoe { seed: 1000, index: 0 });
+        assert_eq!(
+            script.objects[0].from,
+            Source::Shoe {
+                seed: 1000,
+                index: 0
+            }
+        );
         assert_eq!(script.cameras[0].name(), "front");
         assert_eq!(
             script.commands[1],
@@ -274,13 +302,20 @@ mod tests {
     fn a_malformed_script_names_the_line_and_column() {
         // Line 7, column 9: a command that does not exist.
         let bad = SMALL.replace("Photograph(camera", "Photgraph(camera");
-        let message = Script::parse(Path::new("s.ron"), &bad).unwrap_err().to_string();
+        let message = Script::parse(Path::new("s.ron"), &bad)
+            .unwrap_err()
+            .to_string();
         assert!(message.starts_with("s.ron:7:9: "), "{message}");
-        assert!(message.contains("expected one of `Drop`, `Photograph`"), "{message}");
+        assert!(
+            message.contains("expected one of `Drop`, `Photograph`"),
+            "{message}"
+        );
         assert!(message.contains("Photgraph"), "{message}");
         // A missing comma between fields, on line 5 after `azimuth: 30.0`.
         let bad = SMALL.replace("azimuth: 30.0,", "azimuth: 30.0");
-        let message = Script::parse(Path::new("s.ron"), &bad).unwrap_err().to_string();
+        let message = Script::parse(Path::new("s.ron"), &bad)
+            .unwrap_err()
+            .to_string();
         assert!(message.starts_with("s.ron:5:"), "{message}");
     }
 }

@@ -13,7 +13,9 @@ use std::path::Path;
 use bevy::prelude::App;
 
 pub use check::check;
-pub use format::{CameraSpec, Command, ExportKind, ObjectSpec, Overrides, Placement, Script, Source};
+pub use format::{
+    CameraSpec, Command, ExportKind, ObjectSpec, Overrides, Placement, Script, Source,
+};
 pub use runner::{GraspOutcome, Step, Summary, run};
 pub use session::{Session, TrueShape};
 
@@ -27,7 +29,14 @@ pub fn run_file(
     on_step: &dyn Fn(usize, usize, &str),
 ) -> nerfgrasp::Result<Summary> {
     let bytes = nerfgrasp::io::read(path)?;
-    run_text(path, &String::from_utf8_lossy(&bytes), overrides, out, plugins, on_step)
+    run_text(
+        path,
+        &String::from_utf8_lossy(&bytes),
+        overrides,
+        out,
+        plugins,
+        on_step,
+    )
 }
 
 /// The same for a script's text; `path` names it in errors and anchors its relative inputs.

@@ -9,11 +9,11 @@ use std::time::Instant;
 
 use bevy::prelude::*;
 use nerfgrasp::data::falling::{DropConfig, simulate_drop};
-use nerfgrasp::physics::PhysicsConfig;
 use nerfgrasp::data::truth::TrueObject;
 use nerfgrasp::eval::{Metrics, Scorer};
 use nerfgrasp::field::cpu::CpuDecoder;
 use nerfgrasp::occupancy::{DensityGrid, SURFACE_DENSITY};
+use nerfgrasp::physics::PhysicsConfig;
 use nerfgrasp::raytrace::PlacedVolume;
 use nerfgrasp::render::image::DEPTH_MIN_OPACITY;
 use nerfgrasp::scene::Scene;
@@ -55,6 +55,10 @@ pub struct GraspOutcome {
     pub predicted: f32,
     pub held: bool,
     pub score: Option<f32>,
+    /// With `place_at`: held through the carry, placed within tolerance, and how far off.
+    pub carried: Option<bool>,
+    pub placed: Option<bool>,
+    pub distance_to_target: Option<f32>,
 }
 
 /// What a run did: `summary.json` in the output folder.
@@ -134,9 +138,12 @@ pub fn run(
                 (None, truth.volume, Vec::new(), Some(truth))
             }
             Source::Dataset { path, id } => {
-                let truth = TrueObject::from_dataset(&input_path(&script_dir, path), id)
-                    .map_err(within)?;
-                let latent = latent_table.get(id).map(<[f32]>::to_vec).unwrap_or_default();
+                let truth =
+                    TrueObject::from_dataset(&input_path(&script_dir, path), id).map_err(within)?;
+                let latent = latent_table
+                    .get(id)
+                    .map(<[f32]>::to_vec)
+                    .unwrap_or_default();
                 (None, truth.volume, latent, Some(truth))
             }
             Source::Saved { path, object } => {
@@ -182,9 +189,13 @@ pub fn run(
     for (index, command) in script.commands.iter().enumerate() {
         on_step(index, script.commands.len(), command.name());
         let started = Instant::now();
-        let mut step = runner
-            .execute(command)
-            .map_err(|e| Error::invalid(format!("commands[{index}] ({})", command.name()), e.to_string()).in_file(path))?;
+        let mut step = runner.execute(command).map_err(|e| {
+            Error::invalid(
+                format!("commands[{index}] ({})", command.name()),
+                e.to_string(),
+            )
+            .in_file(path)
+        })?;
         // One more tick, so that what the command changed is seen (by a recorder, say).
         runner.session.app.update();
         step.index = index;
@@ -218,7 +229,11 @@ impl Summary {
                 step.files.join(", ")
             ));
         }
-        s.push_str(&format!("\n{} commands in {:.1} s.\n", self.steps.len(), self.seconds));
+        s.push_str(&format!(
+            "\n{} commands in {:.1} s.\n",
+            self.steps.len(),
+            self.seconds
+        ));
         s
     }
 }
@@ -280,9 +295,14 @@ impl Runner {
             }
             Command::PlaceOnTable { object, at, yaw } => {
                 let e = self.names.object(object)?;
-                let volume = self.session.world().get::<ObjectVolume>(e).map(|v| object_volume(&v.0));
+                let volume = self
+                    .session
+                    .world()
+                    .get::<ObjectVolume>(e)
+                    .map(|v| object_volume(&v.0));
                 let hz = volume.map_or(0.0, |v| v.bounding_half_extents().z);
-                self.session.set_pose(e, &upright([at[0], at[1], hz], *yaw)?);
+                self.session
+                    .set_pose(e, &upright([at[0], at[1], hz], *yaw)?);
                 Ok(step(format!("{object} upright at {at:?}, {yaw}°"), vec![]))
             }
             Command::Duplicate {
@@ -313,16 +333,26 @@ impl Runner {
                     image.save_depth(self.out.join(depth))?;
                     files.push(depth.clone());
                 }
-                Ok(step(format!("{camera}: {}×{}", image.width, image.height), files))
+                Ok(step(
+                    format!("{camera}: {}×{}", image.width, image.height),
+                    files,
+                ))
             }
             Command::Score { camera, truth } => self.score(camera, truth.as_deref()),
             Command::Export { kind, file } => self.export(kind, file),
             Command::ProposeGrasps { top_k, file } => self.propose(*top_k, file.as_deref()),
-            Command::ExecuteGrasp { rank, trials } => self.execute_grasp(*rank, *trials),
+            Command::ExecuteGrasp {
+                rank,
+                trials,
+                place_at,
+            } => self.execute_grasp(*rank, *trials, *place_at),
             Command::Save { file } => {
                 let (_, scene) = self.session.scene()?;
                 scene.save(self.out.join(file))?;
-                Ok(step(format!("{} objects", scene.objects.len()), vec![file.clone()]))
+                Ok(step(
+                    format!("{} objects", scene.objects.len()),
+                    vec![file.clone()],
+                ))
             }
         }
     }
@@ -331,16 +361,28 @@ impl Runner {
         let all = self.session.true_objects()?;
         let chosen: Vec<_> = all
             .into_iter()
-            .filter(|(e, _, _)| names.is_empty() || names.iter().any(|n| self.names.object(n).ok() == Some(*e)))
+            .filter(|(e, _, _)| {
+                names.is_empty() || names.iter().any(|n| self.names.object(n).ok() == Some(*e))
+            })
             .collect();
         let shapes: Vec<_> = chosen.iter().map(|(_, t, _)| t.shape.clone()).collect();
         let starts: Vec<_> = chosen.iter().map(|(_, _, p)| *p).collect();
-        let (poses, seconds) =
-            simulate_drop(&shapes, &starts, &DropConfig::default(), &PhysicsConfig::default());
+        let (poses, seconds) = simulate_drop(
+            &shapes,
+            &starts,
+            &DropConfig::default(),
+            &PhysicsConfig::default(),
+        );
         for ((e, _, _), pose) in chosen.iter().zip(&poses) {
             self.session.set_pose(*e, pose);
         }
-        Ok(step(format!("{} objects came to rest after {seconds:.2} simulated s", chosen.len()), vec![]))
+        Ok(step(
+            format!(
+                "{} objects came to rest after {seconds:.2} simulated s",
+                chosen.len()
+            ),
+            vec![],
+        ))
     }
 
     fn take_photograph(&mut self, camera: &str, file: &str) -> Result<Step> {
@@ -362,12 +404,29 @@ impl Runner {
         };
         self.session.photographs.retain(|(c, _)| *c != entity);
         self.session.photographs.push((entity, photograph));
-        Ok(step(format!("{camera}: {} objects, {}×{}", objects.len(), image.width, image.height), vec![file.into()]))
+        Ok(step(
+            format!(
+                "{camera}: {} objects, {}×{}",
+                objects.len(),
+                image.width,
+                image.height
+            ),
+            vec![file.into()],
+        ))
     }
 
-    fn fit(&mut self, camera: &str, objects: &[String], image: Option<&Path>, epochs: Option<usize>) -> Result<Step> {
+    fn fit(
+        &mut self,
+        camera: &str,
+        objects: &[String],
+        image: Option<&Path>,
+        epochs: Option<usize>,
+    ) -> Result<Step> {
         let camera_entity = self.names.camera(camera)?;
-        let entities: Vec<Entity> = objects.iter().map(|o| self.names.object(o)).collect::<Result<_>>()?;
+        let entities: Vec<Entity> = objects
+            .iter()
+            .map(|o| self.names.object(o))
+            .collect::<Result<_>>()?;
         let (target, mask) = match image {
             Some(file) => {
                 let file = input_path(&self.script_dir, file);
@@ -381,12 +440,17 @@ impl Runner {
                     .photographs
                     .iter()
                     .find(|(c, _)| *c == camera_entity)
-                    .ok_or_else(|| Error::invalid("camera", format!("\"{camera}\" has no photograph")))?;
+                    .ok_or_else(|| {
+                        Error::invalid("camera", format!("\"{camera}\" has no photograph"))
+                    })?;
                 // Pixels of the fitted objects are 1..=n, in the request's order; the rest 0.
                 let mask = photo
                     .objects
                     .iter()
-                    .map(|o| o.and_then(|e| entities.iter().position(|&x| x == e)).map_or(0, |k| k as u8 + 1))
+                    .map(|o| {
+                        o.and_then(|e| entities.iter().position(|&x| x == e))
+                            .map_or(0, |k| k as u8 + 1)
+                    })
                     .collect();
                 (photo.image.clone(), Some(mask))
             }
@@ -405,21 +469,38 @@ impl Runner {
             }],
             epochs,
         )?;
-        Ok(step(format!("{} objects from {camera}, {epochs} epochs: PSNR {psnr:.2} dB on their pixels", objects.len()), vec![]))
+        Ok(step(
+            format!(
+                "{} objects from {camera}, {epochs} epochs: PSNR {psnr:.2} dB on their pixels",
+                objects.len()
+            ),
+            vec![],
+        ))
     }
 
     fn duplicate(&mut self, object: &str, name: &str, offset: [f32; 3]) -> Result<Step> {
         let source = self.names.object(object)?;
         let pose = self.session.pose(source)?;
         let world = self.session.world();
-        let volume = world.get::<ObjectVolume>(source).map(|v| object_volume(&v.0));
+        let volume = world
+            .get::<ObjectVolume>(source)
+            .map(|v| object_volume(&v.0));
         let latent = world.get::<Latent>(source).cloned().unwrap_or_default();
         let truth = world.get::<TrueShape>(source).map(|t| t.0.clone());
-        let volume = volume.ok_or_else(|| Error::invalid("object", format!("\"{object}\" has no volume")))?;
-        let moved = nerfgrasp::pose::Pose::new(pose.rotation(), pose.translation() + Vec3::from_array(offset))?;
-        let entity = self.session.spawn_object(name, &moved, &volume, latent.0, truth)?;
+        let volume = volume
+            .ok_or_else(|| Error::invalid("object", format!("\"{object}\" has no volume")))?;
+        let moved = nerfgrasp::pose::Pose::new(
+            pose.rotation(),
+            pose.translation() + Vec3::from_array(offset),
+        )?;
+        let entity = self
+            .session
+            .spawn_object(name, &moved, &volume, latent.0, truth)?;
         self.names.objects.push((name.into(), entity));
-        Ok(step(format!("{object} as {name}, moved by {offset:?}"), vec![]))
+        Ok(step(
+            format!("{object} as {name}, moved by {offset:?}"),
+            vec![],
+        ))
     }
 
     fn score(&mut self, camera: &str, truth_file: Option<&str>) -> Result<Step> {
@@ -436,10 +517,19 @@ impl Runner {
             self.scorer = Some(Scorer::new()?);
         }
         let rendered = nerfgrasp::metrics::RgbImage::new(render.width, render.height, render.rgb);
-        let metrics = self.scorer.as_ref().expect("made above").score(&[(rendered, truth)])?;
-        let lpips = metrics.lpips.map_or("n/a (no LPIPS weights)".into(), |l| format!("{l:.3}"));
+        let metrics = self
+            .scorer
+            .as_ref()
+            .expect("made above")
+            .score(&[(rendered, truth)])?;
+        let lpips = metrics
+            .lpips
+            .map_or("n/a (no LPIPS weights)".into(), |l| format!("{l:.3}"));
         let mut done = step(
-            format!("{camera}: PSNR {:.2} dB, SSIM {:.3}, LPIPS {lpips}", metrics.psnr, metrics.ssim),
+            format!(
+                "{camera}: PSNR {:.2} dB, SSIM {:.3}, LPIPS {lpips}",
+                metrics.psnr, metrics.ssim
+            ),
             files,
         );
         done.metrics = Some(metrics);
@@ -452,27 +542,47 @@ impl Runner {
             nerfgrasp::export::check_mesh_path(&path)?;
         }
         let (_, scene) = self.session.scene()?;
-        let model = self.session.app.world().resource::<crate::NerfgraspModel>().get().map_err(|m| Error::invalid("model", m))?.model.clone();
+        let model = self
+            .session
+            .app
+            .world()
+            .resource::<crate::NerfgraspModel>()
+            .get()
+            .map_err(|m| Error::invalid("model", m))?
+            .model
+            .clone();
         let decoder = CpuDecoder::new(&model.params);
         let field = decoder.for_scene(&scene)?;
         let grid = |resolution: usize| {
-            let resolution = self.overrides.grasp_grid.map_or(resolution, |r| r.min(resolution));
+            let resolution = self
+                .overrides
+                .grasp_grid
+                .map_or(resolution, |r| r.min(resolution));
             DensityGrid::sample(&PlacedVolume::of_scene(&scene), &field, resolution)
         };
         let detail = match kind {
             ExportKind::Mesh { resolution } => {
                 let mesh = grid(*resolution)?.mesh(SURFACE_DENSITY);
                 nerfgrasp::export::save_mesh(&path, &mesh)?;
-                format!("{} vertices, {} triangles", mesh.positions.len(), mesh.triangles.len())
+                format!(
+                    "{} vertices, {} triangles",
+                    mesh.positions.len(),
+                    mesh.triangles.len()
+                )
             }
             ExportKind::Voxels { resolution } => {
-                let info = nerfgrasp::export::save_voxels(&path, &grid(*resolution)?, SURFACE_DENSITY)?;
+                let info =
+                    nerfgrasp::export::save_voxels(&path, &grid(*resolution)?, SURFACE_DENSITY)?;
                 format!("{:?} voxels of {:.1} mm", info.shape, info.spacing * 1000.0)
             }
             ExportKind::Points { camera } => {
                 let entity = self.names.camera(camera)?;
                 let image = self.session.render(entity)?;
-                let points = nerfgrasp::export::points_from_depth(&self.session.camera(entity)?, &image, DEPTH_MIN_OPACITY);
+                let points = nerfgrasp::export::points_from_depth(
+                    &self.session.camera(entity)?,
+                    &image,
+                    DEPTH_MIN_OPACITY,
+                );
                 nerfgrasp::export::save_ply_points(&path, &points)?;
                 format!("{} points seen from {camera}", points.len())
             }
@@ -482,7 +592,10 @@ impl Runner {
 
     fn propose(&mut self, top_k: usize, file: Option<&str>) -> Result<Step> {
         let k = self.session.seen::<GraspsProposed>();
-        let resolution = self.overrides.grasp_grid.unwrap_or(crate::ProposeGrasps::default().resolution);
+        let resolution = self
+            .overrides
+            .grasp_grid
+            .unwrap_or(crate::ProposeGrasps::default().resolution);
         self.session.world().write_message(crate::ProposeGrasps {
             top_k,
             filter: true,
@@ -490,7 +603,9 @@ impl Runner {
             ground: Some(0.0),
             resolution,
         });
-        let proposed = self.session.wait_for::<GraspsProposed>("propose grasps", k)?;
+        let proposed = self
+            .session
+            .wait_for::<GraspsProposed>("propose grasps", k)?;
         self.session.proposals = proposed.best.clone();
         let mut files = Vec::new();
         if let Some(file) = file {
@@ -507,27 +622,48 @@ impl Runner {
             files.push(file.to_string());
         }
         let best = proposed.best.first().map_or("none".into(), |(e, g)| {
-            format!("best on {} (predicted {:.2})", self.names.name_of(*e), g.score)
+            format!(
+                "best on {} (predicted {:.2})",
+                self.names.name_of(*e),
+                g.score
+            )
         });
         Ok(step(
-            format!("{} grasps kept by the filter at {resolution}³; {best}", proposed.best.len()),
+            format!(
+                "{} grasps kept by the filter at {resolution}³; {best}",
+                proposed.best.len()
+            ),
             files,
         ))
     }
 
-    fn execute_grasp(&mut self, rank: usize, trials: usize) -> Result<Step> {
+    fn execute_grasp(
+        &mut self,
+        rank: usize,
+        trials: usize,
+        place_at: Option<[f32; 2]>,
+    ) -> Result<Step> {
         let Some(&(object, grasp)) = self.session.proposals.get(rank) else {
-            return Err(Error::invalid(
-                "rank",
+            // The filter may keep fewer grasps than asked for: the session goes on.
+            return Ok(step(
                 format!(
-                    "there are {} proposals (run ProposeGrasps first; ranks count from 0)",
+                    "nothing executed: the filter kept {} proposals and rank {rank} was asked for",
                     self.session.proposals.len()
                 ),
+                vec![],
             ));
         };
         let name = self.names.name_of(object);
-        if self.session.world().get::<crate::SimulationMesh>(object).is_none() {
-            return Err(Error::invalid("object", format!("\"{name}\" has no true shape to grasp")));
+        if self
+            .session
+            .world()
+            .get::<crate::SimulationMesh>(object)
+            .is_none()
+        {
+            return Err(Error::invalid(
+                "object",
+                format!("\"{name}\" has no true shape to grasp"),
+            ));
         }
         let trials = self.overrides.trials.unwrap_or(trials);
         let k = self.session.seen::<GraspExecuted>();
@@ -535,6 +671,7 @@ impl Runner {
             object,
             grasp: grasp.core,
             trials,
+            place_at: place_at.map(|[x, y]| crate::coords::from_core_point(Vec3::new(x, y, 0.0))),
         });
         let executed = self.session.wait_for::<GraspExecuted>("execute grasp", k)?;
         let outcome = GraspOutcome {
@@ -542,13 +679,24 @@ impl Runner {
             predicted: grasp.score,
             held: executed.held,
             score: executed.score,
+            carried: executed.placed.as_ref().map(|p| p.held),
+            placed: executed.placed.as_ref().map(|p| p.placed),
+            distance_to_target: executed.placed.as_ref().map(|p| p.distance),
         };
-        let held_in = executed
-            .score
-            .map_or(String::new(), |s| format!("; held in {:.0} % of {trials} perturbed trials", 100.0 * s));
+        let held_in = executed.score.map_or(String::new(), |s| {
+            format!("; held in {:.0} % of {trials} perturbed trials", 100.0 * s)
+        });
+        let place = executed.placed.as_ref().map_or(String::new(), |p| {
+            format!(
+                "; pick and place: {}, {} ({:.0} mm from the target)",
+                if p.held { "carried" } else { "not carried" },
+                if p.placed { "placed" } else { "not placed" },
+                1000.0 * p.distance
+            )
+        });
         let mut done = step(
             format!(
-                "grasp {rank} on {name}: {} in the unperturbed trial{held_in}",
+                "grasp {rank} on {name}: {} in the unperturbed trial{held_in}{place}",
                 if executed.held { "held" } else { "dropped" }
             ),
             vec![],

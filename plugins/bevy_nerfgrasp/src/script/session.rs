@@ -11,7 +11,7 @@ use bevy::ecs::system::RunSystemOnce;
 use bevy::prelude::*;
 use glam::Quat;
 use nerfgrasp::camera::Camera;
-use nerfgrasp::data::groundtruth::{GtImage, Ground};
+use nerfgrasp::data::groundtruth::{Ground, GtImage};
 use nerfgrasp::data::truth::TrueObject;
 use nerfgrasp::metrics::RgbImage;
 use nerfgrasp::pose::Pose;
@@ -95,12 +95,18 @@ impl Session {
     }
 
     /// Tick the app until `done` gives a result or the plugin reports an error.
-    pub fn pump<T>(&mut self, request: &str, mut done: impl FnMut(&mut App) -> Option<T>) -> Result<T> {
+    pub fn pump<T>(
+        &mut self,
+        request: &str,
+        mut done: impl FnMut(&mut App) -> Option<T>,
+    ) -> Result<T> {
         let errors_before = self.app.world().resource::<Seen<NerfgraspError>>().0.len();
         let start = Instant::now();
         loop {
             self.app.update();
-            if let Some(error) = self.app.world().resource::<Seen<NerfgraspError>>().0[errors_before..].first() {
+            if let Some(error) =
+                self.app.world().resource::<Seen<NerfgraspError>>().0[errors_before..].first()
+            {
                 return Err(Error::invalid(error.request, error.message.clone()));
             }
             if let Some(result) = done(&mut self.app) {
@@ -120,12 +126,16 @@ impl Session {
 
     /// Tick until the `k`-th message of type `M` (counting from 0 since the start) arrives.
     pub(crate) fn wait_for<M: Message + Clone>(&mut self, request: &str, k: usize) -> Result<M> {
-        self.pump(request, |app| app.world().resource::<Seen<M>>().0.get(k).cloned())
+        self.pump(request, |app| {
+            app.world().resource::<Seen<M>>().0.get(k).cloned()
+        })
     }
 
     /// Wait until no work is in flight.
     pub fn settle(&mut self) -> Result<()> {
-        self.pump("settle", |app| app.world().resource::<InFlight>().is_idle().then_some(()))
+        self.pump("settle", |app| {
+            app.world().resource::<InFlight>().is_idle().then_some(())
+        })
     }
 
     /// Spawn a neural object at a core pose, with its true shape where it has one.
@@ -156,7 +166,11 @@ impl Session {
         Ok(self
             .app
             .world_mut()
-            .spawn((NeuralCamera::square(size)?, camera_transform(pose), Name::new(name.to_string())))
+            .spawn((
+                NeuralCamera::square(size)?,
+                camera_transform(pose),
+                Name::new(name.to_string()),
+            ))
             .id())
     }
 
@@ -179,8 +193,14 @@ impl Session {
     /// A camera as the core sees it.
     pub fn camera(&self, entity: Entity) -> Result<Camera> {
         let world = self.app.world();
-        let (Some(camera), Some(t)) = (world.get::<NeuralCamera>(entity), world.get::<Transform>(entity)) else {
-            return Err(Error::invalid("camera", format!("{entity} is not a neural camera")));
+        let (Some(camera), Some(t)) = (
+            world.get::<NeuralCamera>(entity),
+            world.get::<Transform>(entity),
+        ) else {
+            return Err(Error::invalid(
+                "camera",
+                format!("{entity} is not a neural camera"),
+            ));
         };
         Ok(Camera {
             intrinsics: camera.intrinsics,
@@ -225,11 +245,18 @@ impl Session {
     }
 
     /// Ray-trace the true objects from a camera, with or without the table.
-    pub fn photograph(&mut self, camera: Entity, with_table: bool, spp: u32) -> Result<(GtImage, Vec<Entity>)> {
+    pub fn photograph(
+        &mut self,
+        camera: Entity,
+        with_table: bool,
+        spp: u32,
+    ) -> Result<(GtImage, Vec<Entity>)> {
         let camera = self.camera(camera)?;
         let objects = self.true_objects()?;
-        let placed: Vec<(&TrueObject, Pose)> = objects.iter().map(|(_, t, p)| (t.as_ref(), *p)).collect();
-        let image = nerfgrasp::data::truth::photograph(&placed, with_table.then(table), &camera, spp);
+        let placed: Vec<(&TrueObject, Pose)> =
+            objects.iter().map(|(_, t, p)| (t.as_ref(), *p)).collect();
+        let image =
+            nerfgrasp::data::truth::photograph(&placed, with_table.then(table), &camera, spp);
         Ok((image, objects.iter().map(|(e, _, _)| *e).collect()))
     }
 
@@ -237,14 +264,28 @@ impl Session {
     pub fn render(&mut self, camera: Entity) -> Result<nerfgrasp::render::RenderedImage> {
         // Renders started before the last edit may still land; wait for them, then ask anew.
         self.settle()?;
-        self.app.world_mut().entity_mut(camera).remove::<NeuralFrame>();
-        self.pump("render", |app| app.world().get::<NeuralFrame>(camera).map(|f| f.0.clone()))
+        self.app
+            .world_mut()
+            .entity_mut(camera)
+            .remove::<NeuralFrame>();
+        self.pump("render", |app| {
+            app.world().get::<NeuralFrame>(camera).map(|f| f.0.clone())
+        })
     }
 
     /// Fit the objects' latents from images of cameras; returns the PSNR after the fit.
-    pub fn fit(&mut self, objects: Vec<Entity>, images: Vec<CameraImage>, epochs: usize) -> Result<f64> {
+    pub fn fit(
+        &mut self,
+        objects: Vec<Entity>,
+        images: Vec<CameraImage>,
+        epochs: usize,
+    ) -> Result<f64> {
         let k = self.seen::<LatentsFitted>();
-        self.world().write_message(crate::FitLatents { objects, images, epochs });
+        self.world().write_message(crate::FitLatents {
+            objects,
+            images,
+            epochs,
+        });
         Ok(self.wait_for::<LatentsFitted>("fit latents", k)?.psnr)
     }
 }
@@ -280,19 +321,31 @@ pub fn camera_spec_pose(spec: &super::format::CameraSpec) -> Result<Pose> {
         } => {
             let (az, el) = (azimuth.to_radians(), elevation.to_radians());
             let t = Vec3::from_array(*target);
-            (t + *distance * Vec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin()), t)
+            (
+                t + *distance * Vec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin()),
+                t,
+            )
         }
-        CameraSpec::LookAt { eye, target, .. } => (Vec3::from_array(*eye), Vec3::from_array(*target)),
+        CameraSpec::LookAt { eye, target, .. } => {
+            (Vec3::from_array(*eye), Vec3::from_array(*target))
+        }
     };
     Pose::look_at(eye, target, Vec3::Z).map_err(|e| e.within(&format!("cameras.{}", spec.name())))
 }
 
 /// An upright pose at `position`, turned `yaw` degrees about the vertical.
 pub fn upright(position: [f32; 3], yaw: f32) -> Result<Pose> {
-    Pose::new(Quat::from_rotation_z(yaw.to_radians()), Vec3::from_array(position))
+    Pose::new(
+        Quat::from_rotation_z(yaw.to_radians()),
+        Vec3::from_array(position),
+    )
 }
 
 /// Resolve a script-relative input path.
 pub fn input_path(script_dir: &Path, path: &Path) -> PathBuf {
-    if path.is_absolute() { path.to_path_buf() } else { script_dir.join(path) }
+    if path.is_absolute() {
+        path.to_path_buf()
+    } else {
+        script_dir.join(path)
+    }
 }

@@ -1,0 +1,314 @@
+//! Pick and place on a table in rapier: the objects rest on the table under gravity, and the
+//! gripper runs approach → close → lift → carry → place → open → retreat with the grasp
+//! trials' physics (time step, solver, contact stiffness, friction, force-capped finger
+//! motors). The outcome says whether the object was held over the carry and whether it came
+//! to rest within tolerance of the place target; the trajectory samples every phase.
+
+use glam::Vec3;
+use rapier3d::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::Grasp;
+use super::gripper::Gripper;
+use super::trial::{GraspObject, Hand, TrialConfig};
+use crate::error::{Error, Result};
+use crate::physics::{World, to_rapier};
+use crate::pose::Pose;
+
+/// How a pick-and-place run moves.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PickPlaceConfig {
+    /// Physics, finger force and closing, as in the grasp trials.
+    pub trial: TrialConfig,
+    /// The palm starts this far back along the approach axis, metres.
+    pub approach_distance: f32,
+    pub approach_time: f32,
+    pub lift_height: f32,
+    pub lift_time: f32,
+    /// Horizontal speed of the carry, m/s.
+    pub carry_speed: f32,
+    /// The object is set down from this high above where it was picked, metres.
+    pub place_clearance: f32,
+    pub open_time: f32,
+    /// Simulated seconds after the retreat for the object to come to rest.
+    pub settle_time: f32,
+    /// A placement counts within this distance of the target (horizontal), metres.
+    pub tolerance: f32,
+    /// Trajectory samples per simulated second.
+    pub sample_hz: f32,
+}
+
+impl Default for PickPlaceConfig {
+    fn default() -> Self {
+        PickPlaceConfig {
+            trial: TrialConfig::default(),
+            approach_distance: 0.08,
+            approach_time: 0.4,
+            lift_height: 0.15,
+            lift_time: 0.6,
+            carry_speed: 0.3,
+            place_clearance: 0.005,
+            open_time: 0.4,
+            settle_time: 0.5,
+            tolerance: 0.05,
+            sample_hz: 30.0,
+        }
+    }
+}
+
+/// The phases, in order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Phase {
+    Approach,
+    Close,
+    Lift,
+    Carry,
+    Place,
+    Open,
+    Retreat,
+    Settle,
+}
+
+/// The gripper and the picked object at one moment.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Sample {
+    pub time: f32,
+    pub phase: Phase,
+    /// Tool-centre pose.
+    pub tcp: Pose,
+    pub fingers: [f32; 2],
+    pub object: Pose,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PickPlaceOutcome {
+    /// The open gripper already intersected an object at the grasp or approach pose: nothing
+    /// was run.
+    pub collided_open: bool,
+    /// Both fingers still touched the object at the end of the carry.
+    pub held: bool,
+    /// The object rests within tolerance of the target, on the table, out of the hand.
+    pub placed: bool,
+    /// Horizontal distance from the object's final centre to the target, metres.
+    pub distance: f32,
+    pub final_object: Pose,
+    /// Where every object ended up (they may be bumped), in input order.
+    pub final_poses: Vec<Pose>,
+    pub trajectory: Vec<Sample>,
+}
+
+/// Pick `objects[picked]` with `grasp` (world frame) and place its centre at `target` (x, y on
+/// the table `z = table`). Every object rests at its pose on the table and takes part.
+pub fn pick_and_place(
+    gripper: &Gripper,
+    objects: &[(GraspObject, Pose)],
+    picked: usize,
+    grasp: &Grasp,
+    target: [f32; 2],
+    table: f32,
+    config: &PickPlaceConfig,
+) -> Result<PickPlaceOutcome> {
+    if picked >= objects.len() {
+        return Err(Error::invalid(
+            "picked",
+            format!("object {picked} of {}", objects.len()),
+        ));
+    }
+    let trial = &config.trial;
+    let tcp = grasp.pose()?;
+    let approach = grasp.approach();
+    let palm_at_grasp = gripper.palm_pose(&tcp);
+    let back = Pose::from_translation(-approach * config.approach_distance)?;
+    let palm_start = back.compose(&palm_at_grasp);
+    let open = [gripper.fingers[0].upper, gripper.fingers[1].upper];
+    let start_object = objects[picked].1;
+    let outcome_without_run = |collided_open| PickPlaceOutcome {
+        collided_open,
+        held: false,
+        placed: false,
+        distance: (start_object.translation().truncate() - glam::Vec2::from(target)).length(),
+        final_object: start_object,
+        final_poses: objects.iter().map(|(_, p)| *p).collect(),
+        trajectory: Vec::new(),
+    };
+    for (object, pose) in objects {
+        for palm in [&palm_at_grasp, &palm_start] {
+            if gripper.intersects(palm, open, object.shape.as_ref(), pose) {
+                return Ok(outcome_without_run(true));
+            }
+        }
+    }
+
+    let mut world = World::new(&crate::physics::PhysicsConfig {
+        gravity: 9.81,
+        ..trial.physics()
+    });
+    world.add_ground(table, trial.friction);
+    let mut picked_body = None;
+    let mut picked_collider = None;
+    let mut bodies = Vec::with_capacity(objects.len());
+    for (k, (object, pose)) in objects.iter().enumerate() {
+        let body = world.bodies.insert(
+            RigidBodyBuilder::dynamic()
+                .pose(to_rapier(pose))
+                .can_sleep(false),
+        );
+        let collider = world.colliders.insert_with_parent(
+            ColliderBuilder::new(object.shape.clone())
+                .density(trial.object_density)
+                .friction(trial.friction),
+            body,
+            &mut world.bodies,
+        );
+        bodies.push(body);
+        if k == picked {
+            picked_body = Some(body);
+            picked_collider = Some(collider);
+        }
+    }
+    let (body, collider) = (
+        picked_body.expect("picked < len"),
+        picked_collider.expect("picked < len"),
+    );
+    let hand = Hand::insert(&mut world, gripper, &palm_start, trial);
+    let dt = trial.dt;
+    let every = ((1.0 / config.sample_hz) / dt).round().max(1.0) as usize;
+    let mut trajectory = Vec::new();
+    let mut steps = 0usize;
+    let mut sample = |world: &World, phase: Phase, force: bool| {
+        steps += 1;
+        if force || steps.is_multiple_of(every) {
+            trajectory.push(Sample {
+                time: steps as f32 * dt,
+                phase,
+                tcp: world.pose(hand.palm).compose(&gripper.tcp),
+                fingers: hand.q(world),
+                object: world.pose(body),
+            });
+        }
+    };
+
+    // Move the palm in a straight line from where it is to `to` over `time`, driving the
+    // fingers at `speed`.
+    let mut palm_now = palm_start;
+    let mut speed = -trial.close_speed;
+    let move_palm = |world: &mut World,
+                     palm_now: &mut Pose,
+                     to: Pose,
+                     time: f32,
+                     speed: f32,
+                     phase: Phase,
+                     sample: &mut dyn FnMut(&World, Phase, bool)| {
+        let from = *palm_now;
+        let n = (time / dt).round().max(1.0) as usize;
+        for i in 1..=n {
+            let s = i as f32 / n as f32;
+            let pose = Pose::new(
+                from.rotation().slerp(to.rotation(), s),
+                from.translation().lerp(to.translation(), s),
+            )
+            .expect("rigid");
+            world.bodies[hand.palm].set_next_kinematic_position(to_rapier(&pose));
+            hand.drive(world, speed);
+            world.step();
+            sample(world, phase, i == n);
+        }
+        *palm_now = to;
+    };
+
+    move_palm(
+        &mut world,
+        &mut palm_now,
+        palm_at_grasp,
+        config.approach_time,
+        speed,
+        Phase::Approach,
+        &mut sample,
+    );
+    speed = hand.close(&mut world, collider, trial, &mut |w| {
+        sample(w, Phase::Close, false)
+    });
+    let lifted = Pose::from_translation(Vec3::Z * config.lift_height)?.compose(&palm_at_grasp);
+    move_palm(
+        &mut world,
+        &mut palm_now,
+        lifted,
+        config.lift_time,
+        speed,
+        Phase::Lift,
+        &mut sample,
+    );
+    let object_now = world.pose(body).translation();
+    let shift = Vec3::new(target[0] - object_now.x, target[1] - object_now.y, 0.0);
+    let carried = Pose::from_translation(shift)?.compose(&lifted);
+    let carry_time = (shift.length() / config.carry_speed).max(dt);
+    move_palm(
+        &mut world,
+        &mut palm_now,
+        carried,
+        carry_time,
+        speed,
+        Phase::Carry,
+        &mut sample,
+    );
+    let held = hand.touching(&world, collider) == [true, true];
+    let lowered = Pose::from_translation(-Vec3::Z * (config.lift_height - config.place_clearance))?
+        .compose(&carried);
+    move_palm(
+        &mut world,
+        &mut palm_now,
+        lowered,
+        config.lift_time,
+        speed,
+        Phase::Place,
+        &mut sample,
+    );
+    move_palm(
+        &mut world,
+        &mut palm_now,
+        lowered,
+        config.open_time,
+        -trial.close_speed,
+        Phase::Open,
+        &mut sample,
+    );
+    let retreat = Pose::from_translation(-approach * config.approach_distance)?.compose(&lowered);
+    move_palm(
+        &mut world,
+        &mut palm_now,
+        retreat,
+        config.approach_time,
+        -trial.close_speed,
+        Phase::Retreat,
+        &mut sample,
+    );
+    move_palm(
+        &mut world,
+        &mut palm_now,
+        retreat,
+        config.settle_time,
+        -trial.close_speed,
+        Phase::Settle,
+        &mut sample,
+    );
+
+    let final_object = world.pose(body);
+    let distance = (final_object.translation().truncate() - glam::Vec2::from(target)).length();
+    // On the table: no higher than when it was picked (plus a little), and out of the hand
+    // (by geometry: a contact pair can outlive the contact it was made for).
+    let resting = final_object.translation().z < start_object.translation().z + 0.02
+        && hand.gap(&world, collider) > 1e-3;
+    Ok(PickPlaceOutcome {
+        collided_open: false,
+        held,
+        placed: held && resting && distance <= config.tolerance,
+        distance,
+        final_object,
+        final_poses: bodies.iter().map(|&b| world.pose(b)).collect(),
+        trajectory,
+    })
+}
+
+#[cfg(test)]
+mod tests;
