@@ -4,6 +4,7 @@
 
 pub mod image;
 pub mod integrate;
+pub mod shadow;
 pub mod tensor;
 
 use glam::Vec3;
@@ -18,12 +19,14 @@ pub use image::RenderedImage;
 pub use integrate::{RayColor, integrate};
 
 /// How to render.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RenderOptions {
     /// Samples per ray that hits anything (the paper's J+1).
     pub samples_per_ray: usize,
     /// Rays per parallel work item; bounds memory (a few MB per item at the defaults).
     pub chunk_rays: usize,
+    /// Shadows between objects and on a table (none: each object as its field shows it).
+    pub shadows: Option<shadow::Shadows>,
 }
 
 impl Default for RenderOptions {
@@ -31,6 +34,7 @@ impl Default for RenderOptions {
         RenderOptions {
             samples_per_ray: 64,
             chunk_rays: 64,
+            shadows: None,
         }
     }
 }
@@ -147,6 +151,17 @@ pub fn render_rays(
             background,
             options.samples_per_ray,
         ));
+        if let Some(shadows) = &options.shadows {
+            shadow::shade(
+                slot,
+                &part,
+                volumes,
+                field,
+                background,
+                shadows,
+                options.samples_per_ray,
+            );
+        }
         on_chunk(slot.len());
     });
     out

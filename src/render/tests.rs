@@ -160,6 +160,7 @@ fn chunked_parallel_rendering_equals_one_batch() {
     let options = RenderOptions {
         samples_per_ray: 16,
         chunk_rays: 7,
+        shadows: None,
     };
     let counted = std::sync::atomic::AtomicUsize::new(0);
     let many = render_rays(&placed, &field, &rays, BG, &options, &|n| {
@@ -168,4 +169,133 @@ fn chunked_parallel_rendering_equals_one_batch() {
     assert_eq!(one, many);
     assert_eq!(counted.into_inner(), rays.len());
     assert!(one.iter().any(|c| c.opacity > 0.5) && one.iter().any(|c| c.opacity == 0.0));
+}
+
+/// Two dense boxes, one floating above the other, lit from straight above.
+fn stacked_boxes() -> (Vec<PlacedVolume>, SolidField) {
+    let lower = Volume::cuboid(Vec3::new(0.1, 0.1, 0.05)).unwrap();
+    let upper = Volume::cuboid(Vec3::new(0.04, 0.04, 0.02)).unwrap();
+    let volumes = vec![
+        PlacedVolume::new(
+            Pose::from_translation(Vec3::new(0.0, 0.0, 0.05)).unwrap(),
+            lower,
+        ),
+        PlacedVolume::new(
+            Pose::from_translation(Vec3::new(0.0, 0.0, 0.3)).unwrap(),
+            upper,
+        ),
+    ];
+    // Flat colours (no shading of their own) and opaque within a millimetre or so.
+    let field = SolidField::flat(
+        &[(lower, [0.8, 0.8, 0.8]), (upper, [0.2, 0.5, 0.9])],
+        3000.0,
+    );
+    (volumes, field)
+}
+
+fn shadows(ground: Option<crate::data::groundtruth::Ground>) -> shadow::Shadows {
+    shadow::Shadows {
+        lighting: crate::data::groundtruth::Lighting {
+            to_light: Vec3::Z,
+            ambient: 0.25,
+        },
+        ground,
+    }
+}
+
+#[test]
+fn an_object_shadows_the_one_below_it_and_nothing_else() {
+    let (volumes, field) = stacked_boxes();
+    // Straight down onto the lower box's top: under the upper box (shadowed), beside it (lit).
+    let rays = Rays {
+        origins: vec![Vec3::new(0.0, 0.0, 1.0), Vec3::new(0.08, 0.08, 1.0)],
+        directions: vec![-Vec3::Z; 2],
+    };
+    let plain = render_rays(
+        &volumes,
+        &field,
+        &rays,
+        BG,
+        &RenderOptions::default(),
+        &|_| {},
+    );
+    let options = RenderOptions {
+        shadows: Some(shadows(None)),
+        ..RenderOptions::default()
+    };
+    let shaded = render_rays(&volumes, &field, &rays, BG, &options, &|_| {});
+    let same = |a: &RayColor, b: &RayColor| (0..3).all(|k| (a.rgb[k] - b.rgb[k]).abs() < 1e-6);
+    // The first ray ends on the upper box, whose way to the light is clear: unchanged.
+    assert!(
+        same(&plain[0], &shaded[0]),
+        "{:?} vs {:?}",
+        plain[0],
+        shaded[0]
+    );
+    // A ray that sees the lower box's top under the upper box, from the side.
+    let side = Rays {
+        origins: vec![Vec3::new(0.0, -0.5, 0.2)],
+        directions: vec![(Vec3::new(0.0, 0.0, 0.1) - Vec3::new(0.0, -0.5, 0.2)).normalize()],
+    };
+    let plain_side = render_rays(
+        &volumes,
+        &field,
+        &side,
+        BG,
+        &RenderOptions::default(),
+        &|_| {},
+    );
+    let shaded_side = render_rays(&volumes, &field, &side, BG, &options, &|_| {});
+    assert!(plain_side[0].opacity > 0.99);
+    for k in 0..3 {
+        // Only ambient light reaches it: a quarter of its colour.
+        let want = plain_side[0].rgb[k] * 0.25;
+        assert!(
+            (shaded_side[0].rgb[k] - want).abs() < 0.01,
+            "{:?} vs {want}",
+            shaded_side[0].rgb
+        );
+    }
+    // Beside the upper box's shadow the lower box is fully lit: unchanged.
+    assert!(
+        same(&plain[1], &shaded[1]),
+        "{:?} vs {:?}",
+        plain[1],
+        shaded[1]
+    );
+}
+
+#[test]
+fn objects_cast_shadows_on_the_table() {
+    let (volumes, field) = stacked_boxes();
+    let ground = crate::data::groundtruth::Ground {
+        height: 0.0,
+        color: [0.6, 0.6, 0.6],
+    };
+    let options = RenderOptions {
+        shadows: Some(shadows(Some(ground))),
+        ..RenderOptions::default()
+    };
+    // Down onto the table far from the boxes, and at a slant onto the table just beside the
+    // lower box (lit), and a ray that misses the table (up into the sky).
+    let rays = Rays {
+        origins: vec![
+            Vec3::new(0.5, 0.5, 1.0),
+            Vec3::new(0.0, 0.0, 1.0),
+            Vec3::ZERO + Vec3::Z,
+        ],
+        directions: vec![-Vec3::Z, -Vec3::Z, Vec3::Z],
+    };
+    let out = render_rays(&volumes, &field, &rays, BG, &options, &|_| {});
+    // Open table: fully lit (light from straight above, Lambert 1).
+    for k in 0..3 {
+        assert!((out[0].rgb[k] - 0.6).abs() < 1e-5, "{:?}", out[0].rgb);
+    }
+    // The sky ray keeps the background.
+    assert_eq!(out[2].rgb, BG);
+    // Table points: in the open, and under the boxes.
+    let table_point = [Vec3::new(0.3, 0.0, 0.0), Vec3::new(0.05, 0.0, 0.0)];
+    let light =
+        shadow::transmittance_to_light(&volumes, &field, &table_point, Vec3::Z, &|_, _| false, 64);
+    assert!(light[0] > 0.999 && light[1] < 1e-3, "{light:?}");
 }

@@ -41,7 +41,7 @@ pub use messages::{
     NerfgraspError, Placed, ProposeGrasps, TrajectorySample,
 };
 pub use model::{Loaded, ModelPaths, NerfgraspModel};
-pub use render::{NeuralCamera, NeuralFrame};
+pub use render::{CameraShadows, NeuralCamera, NeuralFrame};
 pub use work::InFlight;
 
 /// The plugin's systems, in `PostUpdate` after transform propagation, so that requests see

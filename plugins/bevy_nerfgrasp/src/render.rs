@@ -1,7 +1,7 @@
 //! Neural renders for cameras: an entity with `NeuralCamera` gets a `NeuralFrame` (colour,
 //! depth and opacity of every neural object, over white), rendered again whenever the camera
 //! or any object moves or changes. This is the CPU path: the core renderer, run on the
-//! `AsyncComputeTaskPool`.
+//! `AsyncComputeTaskPool`. With `shadows` the objects shadow each other and a table.
 
 use bevy::prelude::*;
 use nerfgrasp::camera::Intrinsics;
@@ -14,6 +14,46 @@ use nerfgrasp::render::RenderedImage;
 pub struct NeuralCamera {
     pub intrinsics: Intrinsics,
     pub samples_per_ray: usize,
+    /// Shadows between the neural objects and on a table, with this light.
+    pub shadows: Option<CameraShadows>,
+}
+
+/// A directional light and, optionally, a table that receives the objects' shadows (Bevy's
+/// world frame).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CameraShadows {
+    /// Unit vector toward the light.
+    pub to_light: Vec3,
+    /// Share of the light that reaches shadowed surfaces.
+    pub ambient: f32,
+    /// The table's height (world Y) and colour.
+    pub table: Option<(f32, [f32; 3])>,
+}
+
+impl Default for CameraShadows {
+    /// The datasets' light (as the ground-truth renderer lights them) and the table at y = 0.
+    fn default() -> Self {
+        let light = nerfgrasp::data::groundtruth::Lighting::default();
+        CameraShadows {
+            to_light: crate::coords::from_core_point(light.to_light),
+            ambient: light.ambient,
+            table: Some((0.0, nerfgrasp::data::falling::GROUND_COLOR)),
+        }
+    }
+}
+
+impl CameraShadows {
+    /// The same in the core's frame.
+    pub(crate) fn to_core(self) -> nerfgrasp::render::shadow::Shadows {
+        use nerfgrasp::data::groundtruth::{Ground, Lighting};
+        nerfgrasp::render::shadow::Shadows {
+            lighting: Lighting {
+                to_light: crate::coords::to_core_point(self.to_light).normalize(),
+                ambient: self.ambient,
+            },
+            ground: self.table.map(|(height, color)| Ground { height, color }),
+        }
+    }
 }
 
 impl NeuralCamera {
@@ -22,6 +62,7 @@ impl NeuralCamera {
         Ok(NeuralCamera {
             intrinsics: Intrinsics::from_fov_x(size, size, 0.6911)?,
             samples_per_ray: 64,
+            shadows: None,
         })
     }
 }

@@ -15,7 +15,7 @@ use nerfgrasp::train::fit::{FitConfig, FitMode, FitView, fit};
 
 use crate::coords::{camera_pose, from_core_point, from_core_rotation, object_pose, object_volume};
 use crate::model::{Loaded, NerfgraspModel};
-use crate::render::{NeuralCamera, NeuralFrame};
+use crate::render::{CameraShadows, NeuralCamera, NeuralFrame};
 use crate::{
     FitLatents, GraspExecuted, GraspProposals, GraspsProposed, Latent, LatentsFitted,
     NerfgraspError, NeuralObject, ObjectVolume, ProposeGrasps, ProposedGrasp,
@@ -267,7 +267,11 @@ pub(crate) fn start_renders(
         stale.retain(|&e| e != entity);
         let prepared =
             core_camera(camera, &global).and_then(|c| Ok((c, snapshot(&objects, loaded)?.1)));
-        let (params, samples) = (loaded.model.clone(), camera.samples_per_ray);
+        let (params, samples, shadows) = (
+            loaded.model.clone(),
+            camera.samples_per_ray,
+            camera.shadows.map(CameraShadows::to_core),
+        );
         in_flight.rendering.push(entity);
         in_flight.spawn(move || {
             let failed = |message: String| {
@@ -290,6 +294,7 @@ pub(crate) fn start_renders(
             };
             let options = RenderOptions {
                 samples_per_ray: samples,
+                shadows,
                 ..RenderOptions::default()
             };
             Done::Rendered(

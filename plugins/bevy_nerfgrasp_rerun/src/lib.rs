@@ -181,19 +181,21 @@ fn record_objects(
     }
 }
 
-fn record_cameras(
-    recording: Res<Recording>,
-    cameras: Query<
-        (
-            Entity,
-            &NeuralCamera,
-            &GlobalTransform,
-            &NeuralFrame,
-            Option<&Name>,
-        ),
-        Changed<NeuralFrame>,
-    >,
-) {
+/// Cameras with a new render.
+type RenderedCameras<'w, 's> = Query<
+    'w,
+    's,
+    (
+        Entity,
+        &'static NeuralCamera,
+        &'static GlobalTransform,
+        &'static NeuralFrame,
+        Option<&'static Name>,
+    ),
+    Changed<NeuralFrame>,
+>;
+
+fn record_cameras(recording: Res<Recording>, cameras: RenderedCameras) {
     let Some(stream) = &recording.stream else {
         return;
     };

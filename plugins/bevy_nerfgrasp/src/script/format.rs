@@ -158,12 +158,15 @@ pub enum Command {
         a: String,
         b: String,
     },
-    /// The neural render of the scene from a camera: colour, and depth when named.
+    /// The neural render of the scene from a camera: colour, and depth when named; with
+    /// `shadows`, on the table with the objects' shadows under the photographs' light.
     Render {
         camera: String,
         rgb: String,
         #[serde(default)]
         depth: Option<String>,
+        #[serde(default)]
+        shadows: bool,
     },
     /// Render the scene from a camera and score it against the ray-traced truth of the same
     /// configuration (objects only, over white): PSNR, SSIM, LPIPS in the summary.

@@ -325,8 +325,14 @@ impl Runner {
                 world.entity_mut(eb).insert(la);
                 Ok(step(format!("{a} ↔ {b}"), vec![]))
             }
-            Command::Render { camera, rgb, depth } => {
-                let image = self.session.render(self.names.camera(camera)?)?;
+            Command::Render {
+                camera,
+                rgb,
+                depth,
+                shadows,
+            } => {
+                let shadows = shadows.then(crate::CameraShadows::default);
+                let image = self.session.render(self.names.camera(camera)?, shadows)?;
                 image.save_rgb(self.out.join(rgb))?;
                 let mut files = vec![rgb.clone()];
                 if let Some(depth) = depth {
@@ -505,7 +511,7 @@ impl Runner {
 
     fn score(&mut self, camera: &str, truth_file: Option<&str>) -> Result<Step> {
         let entity = self.names.camera(camera)?;
-        let render = self.session.render(entity)?;
+        let render = self.session.render(entity, None)?;
         let (truth, _) = self.session.photograph(entity, false, PHOTO_SPP)?;
         let truth = over_white(&truth);
         let mut files = Vec::new();
@@ -577,7 +583,7 @@ impl Runner {
             }
             ExportKind::Points { camera } => {
                 let entity = self.names.camera(camera)?;
-                let image = self.session.render(entity)?;
+                let image = self.session.render(entity, None)?;
                 let points = nerfgrasp::export::points_from_depth(
                     &self.session.camera(entity)?,
                     &image,

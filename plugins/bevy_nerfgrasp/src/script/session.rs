@@ -260,10 +260,17 @@ impl Session {
         Ok((image, objects.iter().map(|(e, _, _)| *e).collect()))
     }
 
-    /// The camera's neural render of the scene as it is now.
-    pub fn render(&mut self, camera: Entity) -> Result<nerfgrasp::render::RenderedImage> {
+    /// The camera's neural render of the scene as it is now, with or without shadows.
+    pub fn render(
+        &mut self,
+        camera: Entity,
+        shadows: Option<crate::CameraShadows>,
+    ) -> Result<nerfgrasp::render::RenderedImage> {
         // Renders started before the last edit may still land; wait for them, then ask anew.
         self.settle()?;
+        if let Some(mut c) = self.app.world_mut().get_mut::<NeuralCamera>(camera) {
+            c.shadows = shadows;
+        }
         self.app
             .world_mut()
             .entity_mut(camera)
