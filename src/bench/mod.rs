@@ -262,6 +262,97 @@ pub fn physics(trials: usize) -> Result<PhysicsBench> {
     })
 }
 
+/// Figures of `bench place`.
+#[derive(Clone, Debug, Serialize)]
+pub struct PlaceBench {
+    pub workload: &'static str,
+    /// Simulated seconds of the pick and place (approach to settle).
+    pub simulated_s: f64,
+    /// Wall seconds for it (median of 3), one core: rapier steps serially.
+    pub wall_s: f64,
+    /// Simulated seconds per wall second.
+    pub realtime_factor: f64,
+    pub steps: usize,
+    pub carried: bool,
+    pub placed: bool,
+}
+
+/// A pick and place of a generated shoe standing on the table beside another, carried 30 cm
+/// with the most top-down of 16 antipodal candidates.
+pub fn place() -> Result<PlaceBench> {
+    use crate::data::truth::TrueObject;
+    use crate::grasp::candidates::{CandidateConfig, sample_candidates};
+    use crate::grasp::gripper::{Gripper, project_gripper_path};
+    use crate::grasp::pick_place::{PickPlaceConfig, pick_and_place};
+    use crate::grasp::trial::GraspObject;
+    use crate::mesh::bvh::Bvh;
+    use crate::pose::Pose;
+    use glam::Vec3;
+
+    let shoe = TrueObject::generated_shoe(0, 0)?;
+    let lift = -shoe.mesh.bounds().map_or(0.0, |(lo, _)| lo.z);
+    let standing = |x: f32, y: f32| Pose::from_translation(Vec3::new(x, y, lift));
+    let objects = [
+        (
+            GraspObject {
+                shape: shoe.shape.clone(),
+            },
+            standing(0.0, 0.0)?,
+        ),
+        (
+            GraspObject {
+                shape: shoe.shape.clone(),
+            },
+            standing(0.0, 0.2)?,
+        ),
+    ];
+    let gripper = Gripper::load(project_gripper_path(8))?;
+    let candidates = sample_candidates(
+        &gripper,
+        &shoe.mesh,
+        &Bvh::new(&shoe.mesh),
+        shoe.shape.as_ref(),
+        &CandidateConfig {
+            count: 16,
+            ..CandidateConfig::default()
+        },
+        &mut Rng::new(0),
+    );
+    let grasp = candidates
+        .iter()
+        .min_by(|a, b| a.approach().z.total_cmp(&b.approach().z))
+        .ok_or_else(|| crate::Error::invalid("shoe", "no clear antipodal candidate"))?
+        .transformed(&objects[0].1);
+    let config = PickPlaceConfig::default();
+    let mut times = Vec::new();
+    let mut out = None;
+    for _ in 0..3 {
+        let start = Instant::now();
+        out = Some(pick_and_place(
+            &gripper,
+            &objects,
+            0,
+            &grasp,
+            [0.3, 0.0],
+            0.0,
+            &config,
+        )?);
+        times.push(start.elapsed().as_secs_f64());
+    }
+    let out = out.expect("ran three times");
+    let wall_s = median(times);
+    let simulated_s = out.trajectory.last().map_or(0.0, |s| s.time as f64);
+    Ok(PlaceBench {
+        workload: "place",
+        simulated_s,
+        wall_s,
+        realtime_factor: simulated_s / wall_s,
+        steps: (simulated_s / config.trial.dt as f64).round() as usize,
+        carried: out.held,
+        placed: out.placed,
+    })
+}
+
 /// Figures of `bench render`; field names match `reference_torch.py`.
 #[derive(Clone, Debug, Serialize)]
 pub struct RenderBench {

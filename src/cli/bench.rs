@@ -14,6 +14,8 @@ pub enum BenchCommand {
     Groundtruth(GroundTruthBenchArgs),
     /// One 50-trial grasp score on a generated shoe.
     Physics(PhysicsBenchArgs),
+    /// A pick and place on the table: simulated seconds per wall second.
+    Place,
     /// The CPU decoder kernel: forward, latent backward and full backward throughput.
     Kernel,
     /// One-shot latent fit of one 128² image of an unseen shoe (seconds and PSNR).
@@ -117,6 +119,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
             print_line(&bench::fit(&model, label, args.size, args.epochs)?)
         }
         BenchCommand::Physics(args) => print_line(&bench::physics(args.trials)?),
+        BenchCommand::Place => print_line(&bench::place()?),
         BenchCommand::Groundtruth(args) => print_line(&bench::groundtruth(args.size, args.spp)?),
     }
 }

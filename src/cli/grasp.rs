@@ -36,6 +36,9 @@ pub struct GraspArgs {
     /// Grid points per axis over each object's volume.
     #[arg(long, default_value_t = ProposalConfig::default().resolution)]
     resolution: usize,
+    /// Skip grasps closer than this (metres) to a better one on the same object.
+    #[arg(long, default_value_t = ProposalConfig::default().min_separation)]
+    min_separation: f32,
     #[command(flatten)]
     filter: FilterArgs,
     #[command(flatten)]
@@ -105,6 +108,7 @@ pub fn run(args: GraspArgs) -> Result<()> {
     let proposal = ProposalConfig {
         resolution: args.resolution,
         top_k: args.top_k,
+        min_separation: args.min_separation,
     };
     let filter = args.filter.config(&args.model)?;
     let start = Instant::now();

@@ -230,8 +230,8 @@ fn evaluate_object(
     Ok(ObjectGrasps {
         object: id.to_string(),
         fit_psnr: fitted.psnr.last().copied().unwrap_or(f64::NAN),
-        filtered: execute(top_proposals(&ranked, k, Some(&filter))?)?,
-        unfiltered: execute(top_proposals(&ranked, k, None)?)?,
+        filtered: execute(top_proposals(&ranked, k, 0.0, Some(&filter))?)?,
+        unfiltered: execute(top_proposals(&ranked, k, 0.0, None)?)?,
     })
 }
 

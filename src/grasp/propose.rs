@@ -21,6 +21,10 @@ pub struct ProposalConfig {
     pub resolution: usize,
     /// Grasps returned.
     pub top_k: usize,
+    /// A grasp closer than this (metres, tool centre) to a better one on the same object is
+    /// skipped, so that the top K are K different grasps. 0: the paper's plain top K.
+    #[serde(default)]
+    pub min_separation: f32,
 }
 
 impl Default for ProposalConfig {
@@ -28,6 +32,7 @@ impl Default for ProposalConfig {
         ProposalConfig {
             resolution: 32,
             top_k: 5,
+            min_separation: 0.0,
         }
     }
 }
@@ -122,28 +127,58 @@ pub fn propose(
     filter: Option<&GraspFilter>,
 ) -> Result<Vec<Proposal>> {
     let ranked = grid_proposals(decoder, objects, config.resolution, width)?;
-    top_proposals(&ranked, config.top_k, filter)
+    top_proposals(&ranked, config.top_k, config.min_separation, filter)
 }
 
-/// The first `top_k` of a ranking; with a filter, the first that pass it. Candidates are
-/// judged in batches down the ranking, so only as many are filtered as needed.
+/// Whether `p` is at least `min_separation` from every kept grasp on its object.
+fn separated(kept: &[Proposal], p: &Proposal, min_separation: f32) -> bool {
+    kept.iter().all(|k| {
+        k.object != p.object || k.grasp.position.distance(p.grasp.position) >= min_separation
+    })
+}
+
+/// The first `top_k` of a ranking, each at least `min_separation` from the better ones on its
+/// object; with a filter, the first such that pass it. Candidates are judged in batches down
+/// the ranking, so only as many are filtered as needed.
 pub fn top_proposals(
     ranked: &[Proposal],
     top_k: usize,
+    min_separation: f32,
     filter: Option<&GraspFilter>,
 ) -> Result<Vec<Proposal>> {
     if top_k == 0 {
         return Err(Error::invalid("top_k", "asks for no grasps; use 1 or more"));
     }
+    if !(min_separation.is_finite() && min_separation >= 0.0) {
+        return Err(Error::invalid(
+            "min_separation",
+            format!("{min_separation} is not a distance ≥ 0"),
+        ));
+    }
     let Some(filter) = filter else {
-        return Ok(ranked.iter().take(top_k).copied().collect());
+        let mut kept: Vec<Proposal> = Vec::with_capacity(top_k);
+        for p in ranked {
+            if kept.len() == top_k {
+                break;
+            }
+            if separated(&kept, p, min_separation) {
+                kept.push(*p);
+            }
+        }
+        return Ok(kept);
     };
     const BATCH: usize = 64;
     let mut kept = Vec::with_capacity(top_k);
     for batch in ranked.chunks(BATCH) {
+        // Only candidates far enough from those kept so far are worth judging.
+        let batch: Vec<Proposal> = batch
+            .iter()
+            .filter(|p| separated(&kept, p, min_separation))
+            .copied()
+            .collect();
         let grasps: Vec<Grasp> = batch.iter().map(|p| p.grasp).collect();
         for (p, verdict) in batch.iter().zip(filter.judge(&grasps)?) {
-            if verdict.keep && kept.len() < top_k {
+            if verdict.keep && kept.len() < top_k && separated(&kept, p, min_separation) {
                 kept.push(Proposal {
                     filter: Some(verdict),
                     ..*p

@@ -98,6 +98,7 @@ fn every_shipped_script_runs_and_its_outputs_are_valid() {
         }
         for s in step(&summary, "ExecuteGrasp") {
             assert!(s["grasp"]["held"].is_boolean(), "{name}: {s}");
+            assert!(s["grasp"]["rank"].is_u64(), "{name}: {s}");
         }
         ran += 1;
     }

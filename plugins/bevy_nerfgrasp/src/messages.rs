@@ -41,6 +41,9 @@ pub struct ProposeGrasps {
     pub ground: Option<f32>,
     /// Grid points per axis over each object's volume.
     pub resolution: usize,
+    /// Skip grasps closer than this (metres) to a better one on the same object (0: plain
+    /// top K).
+    pub min_separation: f32,
 }
 
 impl Default for ProposeGrasps {
@@ -50,6 +53,7 @@ impl Default for ProposeGrasps {
             filter: true,
             ground: None,
             resolution: nerfgrasp::grasp::propose::ProposalConfig::default().resolution,
+            min_separation: 0.0,
         }
     }
 }

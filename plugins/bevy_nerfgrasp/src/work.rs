@@ -212,6 +212,7 @@ pub(crate) fn start_proposals(
             let config = ProposalConfig {
                 top_k: request.top_k,
                 resolution: request.resolution,
+                min_separation: request.min_separation,
             };
             let filter_with = request.filter.then_some((loaded.clouds.as_ref(), &filter));
             match propose_in_scene(&decoder, &scene, &loaded.gripper, &config, filter_with) {

@@ -45,10 +45,31 @@ fn proposals_are_ranked_top_k_and_deterministic() {
     let config = ProposalConfig {
         resolution: 8,
         top_k: 5,
+        ..ProposalConfig::default()
     };
     let top = propose(&d, &objects, &config, 0.08, None).unwrap();
     assert_eq!(top, all[..5].to_vec());
     assert_eq!(propose(&d, &objects, &config, 0.08, None).unwrap(), top);
+    // Spread out: the best still leads, every pair is at least 5 cm apart, and each kept
+    // grasp is the best of those far enough from the ones before it.
+    let spread = top_proposals(&all, 5, 0.05, None).unwrap();
+    assert_eq!(spread.len(), 5);
+    assert_eq!(spread[0], all[0]);
+    for (i, a) in spread.iter().enumerate() {
+        for b in &spread[..i] {
+            assert!(a.grasp.position.distance(b.grasp.position) >= 0.05);
+        }
+        let next = all
+            .iter()
+            .find(|p| {
+                spread[..i]
+                    .iter()
+                    .all(|b| p.grasp.position.distance(b.grasp.position) >= 0.05)
+            })
+            .unwrap();
+        assert_eq!(a, next);
+    }
+    assert!(top_proposals(&all, 5, -1.0, None).is_err());
     for p in &top {
         let r = p.grasp.rotation;
         assert!(
@@ -80,6 +101,7 @@ fn moving_an_object_moves_its_grasps() {
     let config = ProposalConfig {
         resolution: 10,
         top_k: 5,
+        ..ProposalConfig::default()
     };
     let (a, b) = (
         propose(&d, &here, &config, 0.08, None).unwrap(),

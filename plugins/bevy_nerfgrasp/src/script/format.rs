@@ -180,10 +180,13 @@ pub enum Command {
         kind: ExportKind,
         file: String,
     },
-    /// Grasp proposals over every object, collision-filtered against all of them and the table.
+    /// Grasp proposals over every object, collision-filtered against all of them and the table;
+    /// each at least `min_separation` metres from the better ones on its object.
     ProposeGrasps {
         #[serde(default = "default_top_k")]
         top_k: usize,
+        #[serde(default)]
+        min_separation: f32,
         #[serde(default)]
         file: Option<String>,
     },
@@ -197,6 +200,10 @@ pub enum Command {
         trials: usize,
         #[serde(default)]
         place_at: Option<[f32; 2]>,
+        /// Try up to this many proposals, from `rank` down the list, until one holds (with
+        /// `place_at`: until one is carried), as a robot tries its next grasp after a miss.
+        #[serde(default = "one")]
+        attempts: usize,
     },
     /// Write the scene (objects with poses, volumes, latents) as a scene file that `Saved`
     /// objects, `nerfgrasp render` and `nerfgrasp grasp` load.
@@ -211,6 +218,10 @@ fn default_top_k() -> usize {
 
 fn default_trials() -> usize {
     50
+}
+
+fn one() -> usize {
+    1
 }
 
 impl Command {

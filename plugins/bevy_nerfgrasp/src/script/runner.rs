@@ -51,6 +51,8 @@ pub struct Step {
 /// An executed grasp.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct GraspOutcome {
+    /// Its rank among the proposals.
+    pub rank: usize,
     pub object: String,
     pub predicted: f32,
     pub held: bool,
@@ -346,12 +348,17 @@ impl Runner {
             }
             Command::Score { camera, truth } => self.score(camera, truth.as_deref()),
             Command::Export { kind, file } => self.export(kind, file),
-            Command::ProposeGrasps { top_k, file } => self.propose(*top_k, file.as_deref()),
+            Command::ProposeGrasps {
+                top_k,
+                min_separation,
+                file,
+            } => self.propose(*top_k, *min_separation, file.as_deref()),
             Command::ExecuteGrasp {
                 rank,
                 trials,
                 place_at,
-            } => self.execute_grasp(*rank, *trials, *place_at),
+                attempts,
+            } => self.execute_grasp(*rank, *trials, *place_at, *attempts),
             Command::Save { file } => {
                 let (_, scene) = self.session.scene()?;
                 scene.save(self.out.join(file))?;
@@ -596,7 +603,7 @@ impl Runner {
         Ok(step(detail, vec![file.into()]))
     }
 
-    fn propose(&mut self, top_k: usize, file: Option<&str>) -> Result<Step> {
+    fn propose(&mut self, top_k: usize, min_separation: f32, file: Option<&str>) -> Result<Step> {
         let k = self.session.seen::<GraspsProposed>();
         let resolution = self
             .overrides
@@ -608,6 +615,7 @@ impl Runner {
             // The table is Bevy's y = 0.
             ground: Some(0.0),
             resolution,
+            min_separation,
         });
         let proposed = self
             .session
@@ -648,17 +656,42 @@ impl Runner {
         rank: usize,
         trials: usize,
         place_at: Option<[f32; 2]>,
+        attempts: usize,
     ) -> Result<Step> {
-        let Some(&(object, grasp)) = self.session.proposals.get(rank) else {
-            // The filter may keep fewer grasps than asked for: the session goes on.
-            return Ok(step(
-                format!(
-                    "nothing executed: the filter kept {} proposals and rank {rank} was asked for",
+        let trials = self.overrides.trials.unwrap_or(trials);
+        let mut lines = Vec::new();
+        let mut last = None;
+        for r in rank..rank + attempts.max(1) {
+            let Some(&(object, grasp)) = self.session.proposals.get(r) else {
+                // The filter may keep fewer grasps than asked for: the session goes on.
+                lines.push(format!(
+                    "no proposal {r} to execute (the filter kept {})",
                     self.session.proposals.len()
-                ),
-                vec![],
-            ));
-        };
+                ));
+                break;
+            };
+            let (outcome, line) = self.execute_one(r, object, grasp, trials, place_at)?;
+            lines.push(line);
+            let done = outcome.carried.unwrap_or(outcome.held);
+            last = Some(outcome);
+            if done {
+                break;
+            }
+        }
+        let mut done = step(lines.join("; then "), vec![]);
+        done.grasp = last;
+        Ok(done)
+    }
+
+    /// Execute proposal `rank`; the outcome and one line saying how it went.
+    fn execute_one(
+        &mut self,
+        rank: usize,
+        object: Entity,
+        grasp: crate::ProposedGrasp,
+        trials: usize,
+        place_at: Option<[f32; 2]>,
+    ) -> Result<(GraspOutcome, String)> {
         let name = self.names.name_of(object);
         if self
             .session
@@ -671,7 +704,6 @@ impl Runner {
                 format!("\"{name}\" has no true shape to grasp"),
             ));
         }
-        let trials = self.overrides.trials.unwrap_or(trials);
         let k = self.session.seen::<GraspExecuted>();
         self.session.world().write_message(crate::ExecuteGrasp {
             object,
@@ -681,6 +713,7 @@ impl Runner {
         });
         let executed = self.session.wait_for::<GraspExecuted>("execute grasp", k)?;
         let outcome = GraspOutcome {
+            rank,
             object: name.clone(),
             predicted: grasp.score,
             held: executed.held,
@@ -690,25 +723,21 @@ impl Runner {
             distance_to_target: executed.placed.as_ref().map(|p| p.distance),
         };
         let held_in = executed.score.map_or(String::new(), |s| {
-            format!("; held in {:.0} % of {trials} perturbed trials", 100.0 * s)
+            format!(", held in {:.0} % of {trials} perturbed trials", 100.0 * s)
         });
         let place = executed.placed.as_ref().map_or(String::new(), |p| {
             format!(
-                "; pick and place: {}, {} ({:.0} mm from the target)",
+                ", pick and place: {}, {} ({:.0} mm from the target)",
                 if p.held { "carried" } else { "not carried" },
                 if p.placed { "placed" } else { "not placed" },
                 1000.0 * p.distance
             )
         });
-        let mut done = step(
-            format!(
-                "grasp {rank} on {name}: {} in the unperturbed trial{held_in}{place}",
-                if executed.held { "held" } else { "dropped" }
-            ),
-            vec![],
+        let line = format!(
+            "grasp {rank} on {name}: {} in the unperturbed trial{held_in}{place}",
+            if executed.held { "held" } else { "dropped" }
         );
-        done.grasp = Some(outcome);
-        Ok(done)
+        Ok((outcome, line))
     }
 }
 
