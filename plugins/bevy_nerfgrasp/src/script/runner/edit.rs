@@ -1,0 +1,116 @@
+//! Commands that rearrange the scene: drops in physics, moves, turns, placing, copies,
+//! removals and latent swaps.
+
+use bevy::prelude::*;
+use nerfgrasp::data::falling::{DropConfig, simulate_drop};
+use nerfgrasp::physics::PhysicsConfig;
+use nerfgrasp::pose::Pose;
+use nerfgrasp::{Error, Result};
+
+use super::super::session::{TrueShape, upright};
+use super::{Runner, Step, step};
+use crate::coords::object_volume;
+use crate::{Latent, ObjectVolume};
+
+impl Runner {
+    pub(super) fn drop_objects(&mut self, names: &[String]) -> Result<Step> {
+        let all = self.session.true_objects()?;
+        let chosen: Vec<_> = all
+            .into_iter()
+            .filter(|(e, _, _)| {
+                names.is_empty() || names.iter().any(|n| self.names.object(n).ok() == Some(*e))
+            })
+            .collect();
+        let shapes: Vec<_> = chosen.iter().map(|(_, t, _)| t.shape.clone()).collect();
+        let starts: Vec<_> = chosen.iter().map(|(_, _, p)| *p).collect();
+        let (poses, seconds) = simulate_drop(
+            &shapes,
+            &starts,
+            &DropConfig::default(),
+            &PhysicsConfig::default(),
+        );
+        for ((e, _, _), pose) in chosen.iter().zip(&poses) {
+            self.session.set_pose(*e, pose);
+        }
+        Ok(step(
+            format!(
+                "{} objects came to rest after {seconds:.2} simulated s",
+                chosen.len()
+            ),
+            vec![],
+        ))
+    }
+
+    pub(super) fn move_to(&mut self, object: &str, to: [f32; 3]) -> Result<Step> {
+        let e = self.names.object(object)?;
+        let pose = self.session.pose(e)?;
+        self.session
+            .set_pose(e, &Pose::new(pose.rotation(), Vec3::from_array(to))?);
+        Ok(step(format!("{object} to {to:?}"), vec![]))
+    }
+
+    pub(super) fn rotate(&mut self, object: &str, yaw: f32) -> Result<Step> {
+        let e = self.names.object(object)?;
+        let pose = self.session.pose(e)?;
+        let turned = Pose::new(
+            Quat::from_rotation_z(yaw.to_radians()) * pose.rotation(),
+            pose.translation(),
+        )?;
+        self.session.set_pose(e, &turned);
+        Ok(step(format!("{object} by {yaw}°"), vec![]))
+    }
+
+    pub(super) fn place_on_table(&mut self, object: &str, at: [f32; 2], yaw: f32) -> Result<Step> {
+        let e = self.names.object(object)?;
+        let volume = self
+            .session
+            .world()
+            .get::<ObjectVolume>(e)
+            .map(|v| object_volume(&v.0));
+        let hz = volume.map_or(0.0, |v| v.bounding_half_extents().z);
+        self.session.set_pose(e, &upright([at[0], at[1], hz], yaw)?);
+        Ok(step(format!("{object} upright at {at:?}, {yaw}°"), vec![]))
+    }
+
+    pub(super) fn duplicate(&mut self, object: &str, name: &str, offset: [f32; 3]) -> Result<Step> {
+        let source = self.names.object(object)?;
+        let pose = self.session.pose(source)?;
+        let world = self.session.world();
+        let volume = world
+            .get::<ObjectVolume>(source)
+            .map(|v| object_volume(&v.0));
+        let latent = world.get::<Latent>(source).cloned().unwrap_or_default();
+        let truth = world.get::<TrueShape>(source).map(|t| t.0.clone());
+        let volume = volume
+            .ok_or_else(|| Error::invalid("object", format!("\"{object}\" has no volume")))?;
+        let moved = nerfgrasp::pose::Pose::new(
+            pose.rotation(),
+            pose.translation() + Vec3::from_array(offset),
+        )?;
+        let entity = self
+            .session
+            .spawn_object(name, &moved, &volume, latent.0, truth)?;
+        self.names.objects.push((name.into(), entity));
+        Ok(step(
+            format!("{object} as {name}, moved by {offset:?}"),
+            vec![],
+        ))
+    }
+
+    pub(super) fn remove(&mut self, object: &str) -> Result<Step> {
+        let e = self.names.object(object)?;
+        self.session.world().despawn(e);
+        self.names.objects.retain(|(n, _)| n != object);
+        Ok(step(format!("{object} removed"), vec![]))
+    }
+
+    pub(super) fn swap_latents(&mut self, a: &str, b: &str) -> Result<Step> {
+        let (ea, eb) = (self.names.object(a)?, self.names.object(b)?);
+        let world = self.session.world();
+        let la = world.get::<Latent>(ea).cloned().unwrap_or_default();
+        let lb = world.get::<Latent>(eb).cloned().unwrap_or_default();
+        world.entity_mut(ea).insert(lb);
+        world.entity_mut(eb).insert(la);
+        Ok(step(format!("{a} ↔ {b}"), vec![]))
+    }
+}

@@ -1,0 +1,240 @@
+//! Commands that look at the scene or write it out: photographs of the truth, fits from them,
+//! neural renders, scores against the truth, 3D exports and saved scenes.
+
+use std::path::Path;
+
+use bevy::prelude::*;
+use nerfgrasp::eval::Scorer;
+use nerfgrasp::field::cpu::CpuDecoder;
+use nerfgrasp::occupancy::{DensityGrid, SURFACE_DENSITY};
+use nerfgrasp::raytrace::PlacedVolume;
+use nerfgrasp::render::image::DEPTH_MIN_OPACITY;
+use nerfgrasp::train::data::TargetImage;
+use nerfgrasp::train::fit::FitConfig;
+use nerfgrasp::{Error, Result};
+
+use super::super::format::ExportKind;
+use super::super::session::{Photograph, input_path, over_white};
+use super::{PHOTO_SPP, Runner, Step, step};
+use crate::CameraImage;
+
+impl Runner {
+    pub(super) fn take_photograph(&mut self, camera: &str, file: &str) -> Result<Step> {
+        let entity = self.names.camera(camera)?;
+        let (image, objects) = self.session.photograph(entity, true, PHOTO_SPP)?;
+        let rgba = image.rgba8();
+        save_rgba(&self.out.join(file), image.width, image.height, &rgba)?;
+        let photograph = Photograph {
+            image: TargetImage {
+                width: image.width,
+                height: image.height,
+                rgba,
+            },
+            objects: image
+                .instance
+                .iter()
+                .map(|&k| (k > 0).then(|| objects[k as usize - 1]))
+                .collect(),
+        };
+        self.session.photographs.retain(|(c, _)| *c != entity);
+        self.session.photographs.push((entity, photograph));
+        Ok(step(
+            format!(
+                "{camera}: {} objects, {}×{}",
+                objects.len(),
+                image.width,
+                image.height
+            ),
+            vec![file.into()],
+        ))
+    }
+
+    pub(super) fn fit(
+        &mut self,
+        camera: &str,
+        objects: &[String],
+        image: Option<&Path>,
+        epochs: Option<usize>,
+    ) -> Result<Step> {
+        let camera_entity = self.names.camera(camera)?;
+        let entities: Vec<Entity> = objects
+            .iter()
+            .map(|o| self.names.object(o))
+            .collect::<Result<_>>()?;
+        let (target, mask) = match image {
+            Some(file) => {
+                let file = input_path(&self.script_dir, file);
+                let target = TargetImage::load(&file)?;
+                target.check_camera(&self.session.camera(camera_entity)?, &file)?;
+                (target, None)
+            }
+            None => {
+                let (_, photo) = self
+                    .session
+                    .photographs
+                    .iter()
+                    .find(|(c, _)| *c == camera_entity)
+                    .ok_or_else(|| {
+                        Error::invalid("camera", format!("\"{camera}\" has no photograph"))
+                    })?;
+                // Pixels of the fitted objects are 1..=n, in the request's order; the rest 0.
+                let mask = photo
+                    .objects
+                    .iter()
+                    .map(|o| {
+                        o.and_then(|e| entities.iter().position(|&x| x == e))
+                            .map_or(0, |k| k as u8 + 1)
+                    })
+                    .collect();
+                (photo.image.clone(), Some(mask))
+            }
+        };
+        let epochs = self
+            .overrides
+            .epochs
+            .or(epochs)
+            .unwrap_or(FitConfig::default().epochs);
+        let psnr = self.session.fit(
+            entities,
+            vec![CameraImage {
+                camera: camera_entity,
+                image: target,
+                mask,
+            }],
+            epochs,
+        )?;
+        Ok(step(
+            format!(
+                "{} objects from {camera}, {epochs} epochs: PSNR {psnr:.2} dB on their pixels",
+                objects.len()
+            ),
+            vec![],
+        ))
+    }
+
+    pub(super) fn render(
+        &mut self,
+        camera: &str,
+        rgb: &str,
+        depth: Option<&str>,
+        shadows: bool,
+    ) -> Result<Step> {
+        let shadows = shadows.then(crate::CameraShadows::default);
+        let image = self.session.render(self.names.camera(camera)?, shadows)?;
+        image.save_rgb(self.out.join(rgb))?;
+        let mut files = vec![rgb.to_string()];
+        if let Some(depth) = depth {
+            image.save_depth(self.out.join(depth))?;
+            files.push(depth.to_string());
+        }
+        Ok(step(
+            format!("{camera}: {}×{}", image.width, image.height),
+            files,
+        ))
+    }
+
+    pub(super) fn score(&mut self, camera: &str, truth_file: Option<&str>) -> Result<Step> {
+        let entity = self.names.camera(camera)?;
+        let render = self.session.render(entity, None)?;
+        let (truth, _) = self.session.photograph(entity, false, PHOTO_SPP)?;
+        let truth = over_white(&truth);
+        let mut files = Vec::new();
+        if let Some(file) = truth_file {
+            truth.save(self.out.join(file))?;
+            files.push(file.to_string());
+        }
+        if self.scorer.is_none() {
+            self.scorer = Some(Scorer::new()?);
+        }
+        let rendered = nerfgrasp::metrics::RgbImage::new(render.width, render.height, render.rgb);
+        let metrics = self
+            .scorer
+            .as_ref()
+            .expect("made above")
+            .score(&[(rendered, truth)])?;
+        let lpips = metrics
+            .lpips
+            .map_or("n/a (no LPIPS weights)".into(), |l| format!("{l:.3}"));
+        let mut done = step(
+            format!(
+                "{camera}: PSNR {:.2} dB, SSIM {:.3}, LPIPS {lpips}",
+                metrics.psnr, metrics.ssim
+            ),
+            files,
+        );
+        done.metrics = Some(metrics);
+        Ok(done)
+    }
+
+    pub(super) fn export(&mut self, kind: &ExportKind, file: &str) -> Result<Step> {
+        let path = self.out.join(file);
+        if matches!(kind, ExportKind::Mesh { .. }) {
+            nerfgrasp::export::check_mesh_path(&path)?;
+        }
+        let (_, scene) = self.session.scene()?;
+        let model = self
+            .session
+            .app
+            .world()
+            .resource::<crate::NerfgraspModel>()
+            .get()
+            .map_err(|m| Error::invalid("model", m))?
+            .model
+            .clone();
+        let decoder = CpuDecoder::new(&model.params);
+        let field = decoder.for_scene(&scene)?;
+        let grid = |resolution: usize| {
+            let resolution = self
+                .overrides
+                .grasp_grid
+                .map_or(resolution, |r| r.min(resolution));
+            DensityGrid::sample(&PlacedVolume::of_scene(&scene), &field, resolution)
+        };
+        let detail = match kind {
+            ExportKind::Mesh { resolution } => {
+                let mesh = grid(*resolution)?.mesh(SURFACE_DENSITY);
+                nerfgrasp::export::save_mesh(&path, &mesh)?;
+                format!(
+                    "{} vertices, {} triangles",
+                    mesh.positions.len(),
+                    mesh.triangles.len()
+                )
+            }
+            ExportKind::Voxels { resolution } => {
+                let info =
+                    nerfgrasp::export::save_voxels(&path, &grid(*resolution)?, SURFACE_DENSITY)?;
+                format!("{:?} voxels of {:.1} mm", info.shape, info.spacing * 1000.0)
+            }
+            ExportKind::Points { camera } => {
+                let entity = self.names.camera(camera)?;
+                let image = self.session.render(entity, None)?;
+                let points = nerfgrasp::export::points_from_depth(
+                    &self.session.camera(entity)?,
+                    &image,
+                    DEPTH_MIN_OPACITY,
+                );
+                nerfgrasp::export::save_ply_points(&path, &points)?;
+                format!("{} points seen from {camera}", points.len())
+            }
+        };
+        Ok(step(detail, vec![file.into()]))
+    }
+
+    pub(super) fn save(&mut self, file: &str) -> Result<Step> {
+        let (_, scene) = self.session.scene()?;
+        scene.save(self.out.join(file))?;
+        Ok(step(
+            format!("{} objects", scene.objects.len()),
+            vec![file.to_string()],
+        ))
+    }
+}
+
+/// An RGBA8 image as PNG, atomically.
+fn save_rgba(path: &Path, width: u32, height: u32, rgba: &[[u8; 4]]) -> Result<()> {
+    let rgb: Vec<[f32; 3]> = rgba
+        .iter()
+        .map(|p| std::array::from_fn(|k| p[k] as f32 / 255.0))
+        .collect();
+    nerfgrasp::metrics::RgbImage::new(width, height, rgb).save(path)
+}
