@@ -283,7 +283,7 @@ pub fn place() -> Result<PlaceBench> {
     use crate::data::truth::TrueObject;
     use crate::grasp::candidates::{CandidateConfig, sample_candidates};
     use crate::grasp::gripper::{Gripper, project_gripper_path};
-    use crate::grasp::pick_place::{PickPlaceConfig, pick_and_place};
+    use crate::grasp::pick_place::{PickPlaceConfig, Place, pick_and_place};
     use crate::grasp::trial::GraspObject;
     use crate::mesh::bvh::Bvh;
     use crate::pose::Pose;
@@ -333,7 +333,7 @@ pub fn place() -> Result<PlaceBench> {
             &objects,
             0,
             &grasp,
-            [0.3, 0.0],
+            &Place::Spot([0.3, 0.0]),
             0.0,
             &config,
         )?);

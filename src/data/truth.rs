@@ -12,6 +12,7 @@ use crate::data::dataset::{centre_and_box, load_object, object_dir, shoe_params}
 use crate::data::groundtruth::{Ground, GtImage, GtScene, Instance, Lighting};
 use crate::data::shoes::{SHOE_CELL, Shoe};
 use crate::error::Result;
+use crate::grasp::pick_place::Bin;
 use crate::mesh::TriMesh;
 use crate::physics::collider::{ConvexParts, DEFAULT_RESOLUTION};
 use crate::pose::Pose;
@@ -57,10 +58,27 @@ impl TrueObject {
     }
 }
 
-/// Ray-trace true objects at their poses, with an optional table that receives shadows:
-/// what a camera in the simulation sees.
+/// A bin's walls as ray-tracer instances, standing on the table `z = table`.
+pub fn bin_instances(bin: &Bin, table: f32) -> Vec<Instance> {
+    bin.walls(table)
+        .into_iter()
+        .map(|(pose, half)| {
+            let mut wall = crate::mesh::cuboid(half);
+            wall.colors = Some(vec![BIN_COLOR; wall.positions.len()]);
+            Instance::new(Arc::new(wall), pose)
+        })
+        .collect()
+}
+
+/// A plastic-crate blue.
+const BIN_COLOR: [f32; 3] = [0.2, 0.35, 0.6];
+
+/// Ray-trace true objects at their poses, then `scenery` (a bin's walls, say), with an
+/// optional table that receives shadows: what a camera in the simulation sees. Instance `k`
+/// of the image is `objects[k - 1]` for `k` up to `objects.len()`, then the scenery.
 pub fn photograph(
     objects: &[(&TrueObject, Pose)],
+    scenery: &[Instance],
     ground: Option<Ground>,
     camera: &Camera,
     spp: u32,
@@ -69,6 +87,7 @@ pub fn photograph(
         instances: objects
             .iter()
             .map(|(o, pose)| o.instance.placed(*pose))
+            .chain(scenery.iter().cloned())
             .collect(),
         ground,
         lighting: Lighting::default(),

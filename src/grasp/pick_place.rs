@@ -56,6 +56,58 @@ impl Default for PickPlaceConfig {
     }
 }
 
+/// Where the object goes: a spot on the table, or into a bin standing on it.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Place {
+    /// Its centre within the config's tolerance of (x, y).
+    Spot([f32; 2]),
+    Bin(Bin),
+}
+
+/// An open box on the table: four walls around an inner rectangle, axis-aligned.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Bin {
+    pub centre: [f32; 2],
+    /// Half the inner length and width, metres.
+    pub inner_half: [f32; 2],
+    pub wall_height: f32,
+    pub wall_thickness: f32,
+}
+
+impl Bin {
+    /// The walls as boxes on the table `z = table`: centre pose and half extents.
+    pub fn walls(&self, table: f32) -> Vec<(Pose, Vec3)> {
+        let [cx, cy] = self.centre;
+        let [hx, hy] = self.inner_half;
+        let (t, h) = (self.wall_thickness / 2.0, self.wall_height / 2.0);
+        let z = table + h;
+        [
+            (Vec3::new(cx + hx + t, cy, z), Vec3::new(t, hy + 2.0 * t, h)),
+            (Vec3::new(cx - hx - t, cy, z), Vec3::new(t, hy + 2.0 * t, h)),
+            (Vec3::new(cx, cy + hy + t, z), Vec3::new(hx, t, h)),
+            (Vec3::new(cx, cy - hy - t, z), Vec3::new(hx, t, h)),
+        ]
+        .into_iter()
+        .map(|(c, half)| (Pose::from_translation(c).expect("finite"), half))
+        .collect()
+    }
+
+    /// Whether a point's (x, y) lies inside the walls.
+    pub fn contains(&self, p: Vec3) -> bool {
+        (p.x - self.centre[0]).abs() <= self.inner_half[0]
+            && (p.y - self.centre[1]).abs() <= self.inner_half[1]
+    }
+}
+
+impl Place {
+    fn centre(&self) -> glam::Vec2 {
+        match self {
+            Place::Spot(at) => (*at).into(),
+            Place::Bin(bin) => bin.centre.into(),
+        }
+    }
+}
+
 /// The phases, in order.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -88,9 +140,10 @@ pub struct PickPlaceOutcome {
     pub collided_open: bool,
     /// Both fingers still touched the object at the end of the carry.
     pub held: bool,
-    /// The object rests within tolerance of the target, on the table, out of the hand.
+    /// The object rests within tolerance of the spot (or inside the bin), on the table, out of
+    /// the hand.
     pub placed: bool,
-    /// Horizontal distance from the object's final centre to the target, metres.
+    /// Horizontal distance from the object's final centre to the spot or the bin's centre.
     pub distance: f32,
     pub final_object: Pose,
     /// Where every object ended up (they may be bumped), in input order.
@@ -98,17 +151,19 @@ pub struct PickPlaceOutcome {
     pub trajectory: Vec<Sample>,
 }
 
-/// Pick `objects[picked]` with `grasp` (world frame) and place its centre at `target` (x, y on
-/// the table `z = table`). Every object rests at its pose on the table and takes part.
+/// Pick `objects[picked]` with `grasp` (world frame) and set it down at `place` on the table
+/// `z = table`. Every object rests at its pose on the table and takes part (and the bin's
+/// walls, when there is one).
 pub fn pick_and_place(
     gripper: &Gripper,
     objects: &[(GraspObject, Pose)],
     picked: usize,
     grasp: &Grasp,
-    target: [f32; 2],
+    place: &Place,
     table: f32,
     config: &PickPlaceConfig,
 ) -> Result<PickPlaceOutcome> {
+    let target = place.centre();
     if picked >= objects.len() {
         return Err(Error::invalid(
             "picked",
@@ -127,7 +182,7 @@ pub fn pick_and_place(
         collided_open,
         held: false,
         placed: false,
-        distance: (start_object.translation().truncate() - glam::Vec2::from(target)).length(),
+        distance: (start_object.translation().truncate() - target).length(),
         final_object: start_object,
         final_poses: objects.iter().map(|(_, p)| *p).collect(),
         trajectory: Vec::new(),
@@ -145,6 +200,15 @@ pub fn pick_and_place(
         ..trial.physics()
     });
     world.add_ground(table, trial.friction);
+    if let Place::Bin(bin) = place {
+        for (pose, half) in bin.walls(table) {
+            world.colliders.insert(
+                ColliderBuilder::cuboid(half.x, half.y, half.z)
+                    .position(to_rapier(&pose))
+                    .friction(trial.friction),
+            );
+        }
+    }
     let mut picked_body = None;
     let mut picked_collider = None;
     let mut bodies = Vec::with_capacity(objects.len());
@@ -240,7 +304,7 @@ pub fn pick_and_place(
         &mut sample,
     );
     let object_now = world.pose(body).translation();
-    let shift = Vec3::new(target[0] - object_now.x, target[1] - object_now.y, 0.0);
+    let shift = Vec3::new(target.x - object_now.x, target.y - object_now.y, 0.0);
     let carried = Pose::from_translation(shift)?.compose(&lifted);
     let carry_time = (shift.length() / config.carry_speed).max(dt);
     move_palm(
@@ -294,7 +358,11 @@ pub fn pick_and_place(
     );
 
     let final_object = world.pose(body);
-    let distance = (final_object.translation().truncate() - glam::Vec2::from(target)).length();
+    let distance = (final_object.translation().truncate() - target).length();
+    let on_target = match place {
+        Place::Spot(_) => distance <= config.tolerance,
+        Place::Bin(bin) => bin.contains(final_object.translation()),
+    };
     // On the table: no higher than when it was picked (plus a little), and out of the hand
     // (by geometry: a contact pair can outlive the contact it was made for).
     let resting = final_object.translation().z < start_object.translation().z + 0.02
@@ -302,7 +370,7 @@ pub fn pick_and_place(
     Ok(PickPlaceOutcome {
         collided_open: false,
         held,
-        placed: held && resting && distance <= config.tolerance,
+        placed: held && resting && on_target,
         distance,
         final_object,
         final_poses: bodies.iter().map(|&b| world.pose(b)).collect(),

@@ -148,6 +148,46 @@ fn a_saved_scene_loads_back_and_renders_the_same_image() {
 }
 
 #[test]
+fn a_bin_stands_in_the_photographs_and_takes_a_placed_object() {
+    let dir = Scratch::new("scene-bin");
+    dir.write(
+        "bin.ron",
+        r#"(
+    image_size: 32,
+    objects: [(name: "a", from: Shoe(seed: 1000, index: 0), at: Some((position: (0.0, 0.0, 0.06), yaw: 0.0)))],
+    bin: Some((centre: (0.0, 0.3), inner_size: (0.4, 0.2))),
+    cameras: [LookAt(name: "top", eye: (0.0, -0.4, 1.1), target: (0.0, 0.15, 0.0))],
+    commands: [
+        Photograph(camera: "top", file: "with_bin.png"),
+        ProposeGrasps(top_k: 3, min_separation: 0.03),
+        ExecuteGrasp(place: Some(Bin), attempts: 3, trials: 0),
+    ],
+)"#,
+    );
+    ok(nerfgrasp(
+        &dir.0,
+        &words("scene run bin.ron --out out --epochs 1 --grid 8"),
+    ));
+    // The bin's blue walls are in the photograph, beside the shoe.
+    let photo = read_rgb(&dir.path("out/with_bin.png"));
+    assert!(
+        photo.pixels().any(|p| p.0[2] > p.0[0] + 40),
+        "no bin in the photograph"
+    );
+    let summary = json(&dir.path("out/summary.json"));
+    let executed = &summary["steps"][2];
+    assert!(executed["grasp"]["placed"].is_boolean(), "{executed}");
+    // Placing into a bin the script does not have is refused before any work.
+    dir.write(
+        "nobin.ron",
+        "(\n    objects: [(name: \"a\", from: Shoe(seed: 1, index: 0))],\n    commands: [\n        ProposeGrasps(),\n        ExecuteGrasp(place: Some(Bin)),\n    ],\n)",
+    );
+    let stderr = fails(nerfgrasp(&dir.0, &words("scene run nobin.ron --out out2")));
+    assert!(stderr.contains("the script has none"), "{stderr}");
+    assert!(!dir.path("out2").exists());
+}
+
+#[test]
 fn malformed_scripts_are_reported_at_their_line_and_column() {
     let dir = Scratch::new("scene-bad");
     // A misspelt command on line 5, column 9.

@@ -12,7 +12,6 @@ use nerfgrasp::pose::Pose;
 
 use crate::coords::{
     from_core_point, from_core_rotation, object_frame_to_core, object_pose, object_transform,
-    to_core_point,
 };
 use crate::model::{Loaded, NerfgraspModel};
 use crate::work::{Done, InFlight, fail};
@@ -58,7 +57,7 @@ pub(crate) fn start_executions(
             })?;
             let pose = object_pose(global).map_err(|e| e.to_string())?;
             let mut table = vec![(request.object, mesh.0.clone(), pose)];
-            if request.place_at.is_some() {
+            if request.place.is_some() {
                 for (entity, global, mesh) in &objects {
                     if let (Some(mesh), true) = (mesh, entity != request.object) {
                         let pose = object_pose(global).map_err(|e| e.to_string())?;
@@ -104,7 +103,7 @@ fn execute(
         None
     };
     let mut moved = Vec::new();
-    let placed = match request.place_at {
+    let placed = match request.place {
         None => None,
         Some(target) => {
             let on_table: Vec<(GraspObject, Pose)> = run
@@ -112,14 +111,14 @@ fn execute(
                 .iter()
                 .map(|(_, mesh, pose)| Ok((grasp_object(mesh)?, *pose)))
                 .collect::<nerfgrasp::Result<_>>()?;
-            let target = to_core_point(target);
+            let (place, table) = target.to_core();
             let out = pick_and_place(
                 gripper,
                 &on_table,
                 0,
                 &request.grasp,
-                [target.x, target.y],
-                target.z,
+                &place,
+                table,
                 &PickPlaceConfig::default(),
             )?;
             for ((entity, _, _), pose) in run.table.iter().zip(&out.final_poses) {

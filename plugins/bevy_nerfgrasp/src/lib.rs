@@ -37,8 +37,8 @@ pub use components::{
     GraspProposals, Latent, NeuralObject, ObjectVolume, ProposedGrasp, SimulationMesh,
 };
 pub use messages::{
-    CameraImage, ExecuteGrasp, FitLatents, GraspExecuted, GraspsProposed, LatentsFitted,
-    NerfgraspError, Placed, ProposeGrasps, TrajectorySample,
+    BinWalls, CameraImage, ExecuteGrasp, FitLatents, GraspExecuted, GraspsProposed, LatentsFitted,
+    NerfgraspError, PlaceTarget, Placed, ProposeGrasps, TrajectorySample,
 };
 pub use model::{Loaded, ModelPaths, NerfgraspModel};
 pub use render::{CameraShadows, NeuralCamera, NeuralFrame};

@@ -72,10 +72,47 @@ pub struct ExecuteGrasp {
     pub grasp: Grasp,
     /// Perturbed trials for the score (0: only the unperturbed one).
     pub trials: usize,
-    /// Also pick the object up and place it here (a point on the table, Bevy world): the
-    /// pick-and-place run on the table, with every object that has a `SimulationMesh`. The
-    /// objects' `Transform`s then take where physics left them.
-    pub place_at: Option<Vec3>,
+    /// Also pick the object up and set it down there: the pick-and-place run on the table,
+    /// with every object that has a `SimulationMesh`. The objects' `Transform`s then take
+    /// where physics left them.
+    pub place: Option<PlaceTarget>,
+}
+
+/// Where a pick and place sets the object down (Bevy world frame).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlaceTarget {
+    /// A point on the table: the spot, or the bin's centre.
+    pub at: Vec3,
+    /// Walls around `at`, which the object must end up inside.
+    pub bin: Option<BinWalls>,
+}
+
+/// An open box standing on the table, axis-aligned.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BinWalls {
+    /// Half the inner size along world X and Z.
+    pub inner_half: Vec2,
+    pub height: f32,
+    pub thickness: f32,
+}
+
+impl PlaceTarget {
+    /// The same in the core's frame, and the table's height there.
+    pub fn to_core(&self) -> (nerfgrasp::grasp::pick_place::Place, f32) {
+        use nerfgrasp::grasp::pick_place::{Bin, Place};
+        let at = crate::coords::to_core_point(self.at);
+        let place = match self.bin {
+            None => Place::Spot([at.x, at.y]),
+            // Bevy's X and Z are the core's X and −Y: the same half sizes.
+            Some(walls) => Place::Bin(Bin {
+                centre: [at.x, at.y],
+                inner_half: walls.inner_half.to_array(),
+                wall_height: walls.height,
+                wall_thickness: walls.thickness,
+            }),
+        };
+        (place, at.z)
+    }
 }
 
 #[derive(Message, Clone, Debug, PartialEq)]

@@ -295,7 +295,7 @@ fn executing_a_grasp_on_a_box_holds_it_and_one_beside_it_does_not() {
             object: cube,
             grasp,
             trials: 0,
-            place_at: None,
+            place: None,
         });
         pump(&mut app, |app| seen::<GraspExecuted>(app).len() == k + 1);
         let outcome = &seen::<GraspExecuted>(&app)[k];
@@ -344,7 +344,10 @@ fn a_box_on_the_table_is_picked_and_placed_and_its_entity_moves_there() {
             object: cube,
             grasp: top_down(at),
             trials: 0,
-            place_at: Some(target),
+            place: Some(PlaceTarget {
+                at: target,
+                bin: None,
+            }),
         });
         pump(&mut app, |app| seen::<GraspExecuted>(app).len() == k + 1);
         app.update();

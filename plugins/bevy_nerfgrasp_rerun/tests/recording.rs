@@ -123,7 +123,10 @@ fn a_recording_holds_objects_cameras_renders_and_grasps() {
             score: 0.0,
         },
         trials: 0,
-        place_at: Some(Vec3::new(0.2, 0.0, 0.0)),
+        place: Some(PlaceTarget {
+            at: Vec3::new(0.2, 0.0, 0.0),
+            bin: None,
+        }),
     });
     let mut ticks = 0;
     while ticks < 20_000

@@ -37,7 +37,7 @@ fn a_box_is_carried_to_the_target_and_set_down_there() {
         &objects,
         0,
         &top_grasp(Vec3::new(0.0, 0.0, 0.03)),
-        [0.25, 0.1],
+        &Place::Spot([0.25, 0.1]),
         0.0,
         &config,
     )
@@ -53,12 +53,20 @@ fn a_box_is_carried_to_the_target_and_set_down_there() {
     let phases: Vec<Phase> = out.trajectory.iter().map(|s| s.phase).collect::<Vec<_>>();
     let mut order = phases.clone();
     order.dedup();
-    use Phase::*;
     assert_eq!(
         order,
-        [Approach, Close, Lift, Carry, Place, Open, Retreat, Settle]
+        [
+            Phase::Approach,
+            Phase::Close,
+            Phase::Lift,
+            Phase::Carry,
+            Phase::Place,
+            Phase::Open,
+            Phase::Retreat,
+            Phase::Settle
+        ]
     );
-    let carried = out.trajectory.iter().filter(|s| s.phase == Carry);
+    let carried = out.trajectory.iter().filter(|s| s.phase == Phase::Carry);
     assert!(
         carried.clone().all(|s| s.object.translation().z > 0.1),
         "carried low"
@@ -69,7 +77,7 @@ fn a_box_is_carried_to_the_target_and_set_down_there() {
         &objects,
         0,
         &top_grasp(Vec3::new(0.0, 0.0, 0.03)),
-        [0.25, 0.1],
+        &Place::Spot([0.25, 0.1]),
         0.0,
         &config,
     )
@@ -85,7 +93,7 @@ fn a_grasp_beside_the_box_lifts_nothing_and_places_nothing() {
         &objects,
         0,
         &top_grasp(Vec3::new(0.0, 0.09, 0.03)),
-        [0.25, 0.1],
+        &Place::Spot([0.25, 0.1]),
         0.0,
         &PickPlaceConfig::default(),
     )
@@ -107,10 +115,39 @@ fn a_grasp_through_a_neighbour_is_refused_before_anything_moves() {
         &objects,
         0,
         &top_grasp(Vec3::new(0.0, 0.0, 0.03)),
-        [0.25, 0.1],
+        &Place::Spot([0.25, 0.1]),
         0.0,
         &PickPlaceConfig::default(),
     )
     .unwrap();
     assert!(out.collided_open && !out.placed && out.trajectory.is_empty());
+}
+
+#[test]
+fn a_box_is_carried_over_the_walls_into_a_bin() {
+    let bin = Bin {
+        centre: [0.3, 0.0],
+        inner_half: [0.06, 0.06],
+        wall_height: 0.06,
+        wall_thickness: 0.01,
+    };
+    let out = pick_and_place(
+        &gripper(),
+        &[box_on_table(0.0, 0.0)],
+        0,
+        &top_grasp(Vec3::new(0.0, 0.0, 0.03)),
+        &Place::Bin(bin),
+        0.0,
+        &PickPlaceConfig::default(),
+    )
+    .unwrap();
+    assert!(out.held && out.placed, "{:?}", out.final_object);
+    assert!(bin.contains(out.final_object.translation()));
+    // On the table inside, not on a wall.
+    assert!(
+        out.final_object.translation().z < 0.03,
+        "{:?}",
+        out.final_object
+    );
+    assert_eq!(bin.walls(0.0).len(), 4);
 }

@@ -6,7 +6,7 @@
 use std::collections::HashSet;
 use std::path::Path;
 
-use super::format::{Command, ExportKind, Script, Source};
+use super::format::{Command, ExportKind, PlaceSpec, Script, Source};
 
 /// A name a command refers to, and what it must be.
 enum Ref<'a> {
@@ -200,6 +200,16 @@ pub fn check(path: &Path, text: &str, script: &Script) -> nerfgrasp::Result<()> 
             }
             Command::Remove { object } => objects.retain(|(n, _)| n != object),
             Command::ProposeGrasps { .. } => proposed = true,
+            Command::ExecuteGrasp {
+                place: Some(PlaceSpec::Bin),
+                ..
+            } if script.bin.is_none() => {
+                return Err(nerfgrasp::Error::invalid(
+                    format!("commands[{index}]"),
+                    "ExecuteGrasp: places into the bin, and the script has none: add bin: Some((centre: (x, y), inner_size: (l, w)))",
+                )
+                .in_file(path));
+            }
             Command::ExecuteGrasp { .. } if !proposed => {
                 return Err(nerfgrasp::Error::invalid(
                     format!("commands[{index}]"),

@@ -17,6 +17,9 @@ pub struct Script {
     #[serde(default = "default_image_size")]
     pub image_size: u32,
     pub objects: Vec<ObjectSpec>,
+    /// An open box standing on the table: in photographs, and a place to put objects.
+    #[serde(default)]
+    pub bin: Option<BinSpec>,
     #[serde(default)]
     pub cameras: Vec<CameraSpec>,
     pub commands: Vec<Command>,
@@ -51,6 +54,46 @@ pub enum Source {
     /// An object of a scene file written by `Save` (or `nerfgrasp fit`): its latent, volume
     /// and pose. It has no true shape.
     Saved { path: PathBuf, object: String },
+}
+
+/// An open box on the table, axis-aligned: inner size (x, y), wall height and thickness.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct BinSpec {
+    pub centre: [f32; 2],
+    pub inner_size: [f32; 2],
+    #[serde(default = "default_wall_height")]
+    pub wall_height: f32,
+    #[serde(default = "default_wall_thickness")]
+    pub wall_thickness: f32,
+}
+
+fn default_wall_height() -> f32 {
+    0.06
+}
+
+fn default_wall_thickness() -> f32 {
+    0.01
+}
+
+impl BinSpec {
+    pub fn bin(&self) -> nerfgrasp::grasp::pick_place::Bin {
+        nerfgrasp::grasp::pick_place::Bin {
+            centre: self.centre,
+            inner_half: [self.inner_size[0] / 2.0, self.inner_size[1] / 2.0],
+            wall_height: self.wall_height,
+            wall_thickness: self.wall_thickness,
+        }
+    }
+}
+
+/// Where `ExecuteGrasp` sets an object down.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+pub enum PlaceSpec {
+    /// A spot (x, y) on the table.
+    Spot([f32; 2]),
+    /// Inside the script's bin.
+    Bin,
 }
 
 /// A pose on or above the table: position and a turn about the vertical.
@@ -191,17 +234,17 @@ pub enum Command {
         file: Option<String>,
     },
     /// Execute the `rank`-th grasp of the latest proposals in physics on its object's true
-    /// shape, and score it over `trials` perturbed trials; with `place_at` (x, y on the
-    /// table), also pick the object up and place it there, among all the objects on the table.
+    /// shape, and score it over `trials` perturbed trials; with `place`, also pick the object
+    /// up and set it down on a spot of the table or in the bin, among all the objects there.
     ExecuteGrasp {
         #[serde(default)]
         rank: usize,
         #[serde(default = "default_trials")]
         trials: usize,
         #[serde(default)]
-        place_at: Option<[f32; 2]>,
+        place: Option<PlaceSpec>,
         /// Try up to this many proposals, from `rank` down the list, until one holds (with
-        /// `place_at`: until one is carried), as a robot tries its next grasp after a miss.
+        /// `place`: until one is carried), as a robot tries its next grasp after a miss.
         #[serde(default = "one")]
         attempts: usize,
     },

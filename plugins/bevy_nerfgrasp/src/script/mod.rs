@@ -14,7 +14,8 @@ use bevy::prelude::App;
 
 pub use check::check;
 pub use format::{
-    CameraSpec, Command, ExportKind, ObjectSpec, Overrides, Placement, Script, Source,
+    BinSpec, CameraSpec, Command, ExportKind, ObjectSpec, Overrides, PlaceSpec, Placement, Script,
+    Source,
 };
 pub use runner::{GraspOutcome, Step, Summary, run};
 pub use session::{Session, TrueShape};

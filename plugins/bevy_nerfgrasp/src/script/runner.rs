@@ -49,7 +49,8 @@ pub struct GraspOutcome {
     pub predicted: f32,
     pub held: bool,
     pub score: Option<f32>,
-    /// With `place_at`: held through the carry, placed within tolerance, and how far off.
+    /// With `place`: held through the carry, placed (within tolerance, or inside the bin),
+    /// and how far from the target's centre.
     pub carried: Option<bool>,
     pub placed: Option<bool>,
     pub distance_to_target: Option<f32>,
@@ -172,6 +173,7 @@ pub fn run(
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
 
     let mut steps = Vec::new();
+    session.bin = script.bin.map(|b| b.bin());
     let mut runner = Runner {
         session,
         names,
@@ -296,9 +298,9 @@ impl Runner {
             Command::ExecuteGrasp {
                 rank,
                 trials,
-                place_at,
+                place,
                 attempts,
-            } => self.execute_grasp(*rank, *trials, *place_at, *attempts),
+            } => self.execute_grasp(*rank, *trials, *place, *attempts),
             Command::Save { file } => self.save(file),
         }
     }

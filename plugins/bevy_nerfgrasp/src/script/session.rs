@@ -54,6 +54,8 @@ pub struct Session {
     pub(crate) proposals: Vec<(Entity, ProposedGrasp)>,
     /// How long to wait for one request before giving up.
     pub timeout: Duration,
+    /// An open box on the table: in photographs, and where objects can be put.
+    pub bin: Option<nerfgrasp::grasp::pick_place::Bin>,
 }
 
 /// The table: the plane z = 0 of the core's world, in the datasets' colour.
@@ -87,6 +89,7 @@ impl Session {
             photographs: Vec::new(),
             proposals: Vec::new(),
             timeout: Duration::from_secs(3600),
+            bin: None,
         })
     }
 
@@ -255,8 +258,19 @@ impl Session {
         let objects = self.true_objects()?;
         let placed: Vec<(&TrueObject, Pose)> =
             objects.iter().map(|(_, t, p)| (t.as_ref(), *p)).collect();
-        let image =
-            nerfgrasp::data::truth::photograph(&placed, with_table.then(table), &camera, spp);
+        // The bin stands on the table: both are scenery of the photographs, not of the truth
+        // that neural renders are scored against.
+        let scenery = match (with_table, &self.bin) {
+            (true, Some(bin)) => nerfgrasp::data::truth::bin_instances(bin, 0.0),
+            _ => Vec::new(),
+        };
+        let image = nerfgrasp::data::truth::photograph(
+            &placed,
+            &scenery,
+            with_table.then(table),
+            &camera,
+            spp,
+        );
         Ok((image, objects.iter().map(|(e, _, _)| *e).collect()))
     }
 

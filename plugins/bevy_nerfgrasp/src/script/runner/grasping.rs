@@ -5,6 +5,7 @@ use bevy::prelude::*;
 use nerfgrasp::{Error, Result};
 use serde::Serialize;
 
+use super::super::format::PlaceSpec;
 use super::{GraspOutcome, Runner, Step, step};
 use crate::{GraspExecuted, GraspsProposed};
 
@@ -66,7 +67,7 @@ impl Runner {
         &mut self,
         rank: usize,
         trials: usize,
-        place_at: Option<[f32; 2]>,
+        place: Option<PlaceSpec>,
         attempts: usize,
     ) -> Result<Step> {
         let trials = self.overrides.trials.unwrap_or(trials);
@@ -81,7 +82,7 @@ impl Runner {
                 ));
                 break;
             };
-            let (outcome, line) = self.execute_one(r, object, grasp, trials, place_at)?;
+            let (outcome, line) = self.execute_one(r, object, grasp, trials, place)?;
             lines.push(line);
             let done = outcome.carried.unwrap_or(outcome.held);
             last = Some(outcome);
@@ -95,13 +96,38 @@ impl Runner {
     }
 
     /// Execute proposal `rank`; the outcome and one line saying how it went.
+    /// A script's place on the table (Z-up, z = 0) as the plugin takes it.
+    fn place_target(&self, place: PlaceSpec) -> Result<crate::PlaceTarget> {
+        let on_table = |[x, y]: [f32; 2]| crate::coords::from_core_point(Vec3::new(x, y, 0.0));
+        Ok(match place {
+            PlaceSpec::Spot(at) => crate::PlaceTarget {
+                at: on_table(at),
+                bin: None,
+            },
+            PlaceSpec::Bin => {
+                let bin = self
+                    .session
+                    .bin
+                    .ok_or_else(|| Error::invalid("place", "Bin: the script has no bin"))?;
+                crate::PlaceTarget {
+                    at: on_table(bin.centre),
+                    bin: Some(crate::BinWalls {
+                        inner_half: Vec2::from(bin.inner_half),
+                        height: bin.wall_height,
+                        thickness: bin.wall_thickness,
+                    }),
+                }
+            }
+        })
+    }
+
     fn execute_one(
         &mut self,
         rank: usize,
         object: Entity,
         grasp: crate::ProposedGrasp,
         trials: usize,
-        place_at: Option<[f32; 2]>,
+        place: Option<PlaceSpec>,
     ) -> Result<(GraspOutcome, String)> {
         let name = self.names.name_of(object);
         if self
@@ -116,11 +142,12 @@ impl Runner {
             ));
         }
         let k = self.session.seen::<GraspExecuted>();
+        let place = place.map(|p| self.place_target(p)).transpose()?;
         self.session.world().write_message(crate::ExecuteGrasp {
             object,
             grasp: grasp.core,
             trials,
-            place_at: place_at.map(|[x, y]| crate::coords::from_core_point(Vec3::new(x, y, 0.0))),
+            place,
         });
         let executed = self.session.wait_for::<GraspExecuted>("execute grasp", k)?;
         let outcome = GraspOutcome {

@@ -33,7 +33,11 @@ impl Runner {
             objects: image
                 .instance
                 .iter()
-                .map(|&k| (k > 0).then(|| objects[k as usize - 1]))
+                .map(|&k| {
+                    (k as usize)
+                        .checked_sub(1)
+                        .and_then(|i| objects.get(i).copied())
+                })
                 .collect(),
         };
         self.session.photographs.retain(|(c, _)| *c != entity);
