@@ -70,6 +70,21 @@ pub struct ModelRecord {
     pub training_seconds: f64,
 }
 
+impl ModelRecord {
+    /// The record of a model saved straight after initialisation, by `command`.
+    pub fn untrained(seed: u64, command: &str) -> Self {
+        ModelRecord {
+            dataset: "none".into(),
+            steps: 0,
+            seed,
+            command: command.into(),
+            final_loss: 0.0,
+            final_psnr: 0.0,
+            training_seconds: 0.0,
+        }
+    }
+}
+
 /// Decoders plus the latent table of their training objects.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Model {

@@ -30,9 +30,8 @@ fn grasp_object(mesh: &nerfgrasp::mesh::TriMesh) -> nerfgrasp::Result<GraspObjec
 /// Everything an execution needs, taken from the world when it starts.
 struct Execution {
     loaded: Loaded,
-    mesh: Arc<nerfgrasp::mesh::TriMesh>,
-    pose: Pose,
-    /// For a pick and place: every object with a simulation mesh, the picked one first.
+    /// The grasped object first; for a pick and place, then every other object with a
+    /// simulation mesh.
     table: Vec<(Entity, Arc<nerfgrasp::mesh::TriMesh>, Pose)>,
 }
 
@@ -65,12 +64,7 @@ pub(crate) fn start_executions(
                     }
                 }
             }
-            Ok::<_, String>(Execution {
-                loaded,
-                mesh: mesh.0.clone(),
-                pose,
-                table,
-            })
+            Ok::<_, String>(Execution { loaded, table })
         })();
         in_flight.spawn(move || {
             let execution = match prepared {
@@ -92,9 +86,10 @@ fn execute(
     run: &Execution,
 ) -> nerfgrasp::Result<(GraspExecuted, Vec<(Entity, Transform)>)> {
     let gripper = run.loaded.gripper.as_ref();
-    let object = grasp_object(&run.mesh)?;
+    let (_, mesh, pose) = &run.table[0];
+    let object = grasp_object(mesh)?;
     // The trials hold the object at the origin of its own (core, Z-up) frame.
-    let grasp = request.grasp.transformed(&run.pose.inverse());
+    let grasp = request.grasp.transformed(&pose.inverse());
     let trial = TrialConfig::default();
     let held = run_trial(gripper, &object, &grasp.pose()?, &trial).held;
     let score = if request.trials > 0 {
@@ -106,11 +101,11 @@ fn execute(
     let placed = match request.place {
         None => None,
         Some(target) => {
-            let on_table: Vec<(GraspObject, Pose)> = run
-                .table
-                .iter()
-                .map(|(_, mesh, pose)| Ok((grasp_object(mesh)?, *pose)))
-                .collect::<nerfgrasp::Result<_>>()?;
+            // The grasped object's collider is the trials' one; the others are decomposed here.
+            let mut on_table = vec![(object.clone(), *pose)];
+            for (_, mesh, pose) in &run.table[1..] {
+                on_table.push((grasp_object(mesh)?, *pose));
+            }
             let (place, table) = target.to_core();
             let out = pick_and_place(
                 gripper,

@@ -22,16 +22,9 @@ use nerfgrasp::train::model::{Model, ModelRecord};
 fn model_dir(tag: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("bevy-nerfgrasp-{tag}-{}", std::process::id()));
     let model = Model::fresh(FieldConfig::default(), 3).unwrap();
-    let record = ModelRecord {
-        dataset: "none".into(),
-        steps: 0,
-        seed: 3,
-        command: "test".into(),
-        final_loss: 0.0,
-        final_psnr: 0.0,
-        training_seconds: 0.0,
-    };
-    model.save(&dir, &record).unwrap();
+    model
+        .save(&dir, &ModelRecord::untrained(3, "test"))
+        .unwrap();
     dir
 }
 

@@ -21,18 +21,9 @@ fn scratch(tag: &str) -> PathBuf {
 /// A freshly initialised model (untrained decoders with structure).
 fn model_dir(dir: &Path) -> PathBuf {
     let path = dir.join("model");
-    let record = ModelRecord {
-        dataset: "none".into(),
-        steps: 0,
-        seed: 3,
-        command: "test".into(),
-        final_loss: 0.0,
-        final_psnr: 0.0,
-        training_seconds: 0.0,
-    };
     Model::fresh(FieldConfig::default(), 3)
         .unwrap()
-        .save(&path, &record)
+        .save(&path, &ModelRecord::untrained(3, "test"))
         .unwrap();
     path
 }

@@ -114,10 +114,18 @@ pub fn run(
         },
         ..crate::ModelPaths::default()
     };
-    let model_dir = paths.model.clone();
     let mut session = Session::new(paths)?;
     plugins(&mut session.app);
-    let latent_table = nerfgrasp::train::model::Model::load(&model_dir, None)?.latents;
+    // The plugin has loaded the model (`Session::new` refused a broken one): its latent table.
+    let model = session
+        .app
+        .world()
+        .resource::<crate::NerfgraspModel>()
+        .get()
+        .map_err(|m| Error::invalid("model", m))?
+        .model
+        .clone();
+    let latent_table = &model.latents;
     let size = overrides.image_size.unwrap_or(script.image_size);
 
     // Load every object before any command runs: a missing file fails here.
