@@ -4,6 +4,7 @@
 
 pub mod image;
 pub mod integrate;
+pub mod packed;
 pub mod shadow;
 pub mod tensor;
 

@@ -27,7 +27,7 @@ pub struct Shadows {
 }
 
 /// How far along the shadow ray it starts, metres: off the surface it leaves.
-const SHADOW_BIAS: f32 = 1e-3;
+pub(crate) const SHADOW_BIAS: f32 = 1e-3;
 
 /// Transmittance toward the light from each point, through `volumes` except, for point `i`,
 /// the volumes `skip(i)` says it lies in.
@@ -70,8 +70,8 @@ pub fn transmittance_to_light(
 /// Light reaching a surface, as the ground-truth renderer shades: ambient plus the direct
 /// Lambert share that the transmittance lets by. Objects pass `lambert = 1`: their colours
 /// hold their own shading already.
-fn lit(lighting: &Lighting, lambert: f32, transmittance: f32) -> f32 {
-    lighting.ambient + (1.0 - lighting.ambient) * lambert * transmittance
+pub(crate) fn lit(ambient: f32, lambert: f32, transmittance: f32) -> f32 {
+    ambient + (1.0 - ambient) * lambert * transmittance
 }
 
 /// Add shadows (and the table) to rendered rays. `colors` were composited over `background`.
@@ -101,7 +101,7 @@ pub fn shade(
     let light = transmittance_to_light(volumes, field, &points, to_light, &inside, samples_per_ray);
     for (k, &i) in surfaces.iter().enumerate() {
         let c = &mut colors[i];
-        let s = lit(&shadows.lighting, 1.0, light[k]);
+        let s = lit(shadows.lighting.ambient, 1.0, light[k]);
         // Dim the object's share of the pixel, not the background's.
         for (ch, bg) in c.rgb.iter_mut().zip(background) {
             let behind = (1.0 - c.opacity) * bg;
@@ -130,7 +130,7 @@ pub fn shade(
     );
     for (k, &(i, _)) in hits.iter().enumerate() {
         let c = &mut colors[i];
-        let s = lit(&shadows.lighting, to_light.z.max(0.0), light[k]);
+        let s = lit(shadows.lighting.ambient, to_light.z.max(0.0), light[k]);
         for (ch, (bg, table)) in c.rgb.iter_mut().zip(background.iter().zip(ground.color)) {
             *ch += (1.0 - c.opacity) * (table * s - bg);
         }
