@@ -16,6 +16,8 @@ pub enum BenchCommand {
     Physics(PhysicsBenchArgs),
     /// A pick and place on the table: simulated seconds per wall second.
     Place,
+    /// The `render` workload's frame through the Bevy plugin's GPU pass (needs an adapter).
+    Gpu(GpuBenchArgs),
     /// The CPU decoder kernel: forward, latent backward and full backward throughput.
     Kernel,
     /// One-shot latent fit of one 128² image of an unseen shoe (seconds and PSNR).
@@ -47,6 +49,12 @@ pub struct FitBenchArgs {
     size: u32,
     #[arg(long, default_value_t = nerfgrasp::train::fit::FitConfig::default().epochs)]
     epochs: usize,
+}
+
+#[derive(Args, Debug)]
+pub struct GpuBenchArgs {
+    #[arg(long, default_value_t = 128)]
+    size: u32,
 }
 
 #[derive(Args, Debug)]
@@ -120,6 +128,10 @@ pub fn run(command: BenchCommand) -> Result<()> {
         }
         BenchCommand::Physics(args) => print_line(&bench::physics(args.trials)?),
         BenchCommand::Place => print_line(&bench::place()?),
+        BenchCommand::Gpu(args) => print_line(
+            &bevy_nerfgrasp::gpu::bench::gpu(args.size, Default::default())
+                .map_err(|e| Error::invalid("bench gpu", e))?,
+        ),
         BenchCommand::Groundtruth(args) => print_line(&bench::groundtruth(args.size, args.spp)?),
     }
 }

@@ -24,6 +24,8 @@
 mod components;
 pub mod coords;
 mod execute;
+#[cfg(feature = "gpu")]
+pub mod gpu;
 mod messages;
 mod model;
 mod render;

@@ -241,13 +241,22 @@ type ChangedObject = (
 
 /// Renders every `NeuralCamera` on the CPU path when it or any object changed (or it has no
 /// frame yet), one render per camera in flight.
+/// Cameras the CPU renders: those the GPU path does not.
+#[cfg(feature = "gpu")]
+type CpuRendered = Without<crate::gpu::GpuNeuralCamera>;
+#[cfg(not(feature = "gpu"))]
+type CpuRendered = ();
+
 pub(crate) fn start_renders(
-    cameras: Query<(
-        Entity,
-        &NeuralCamera,
-        Ref<GlobalTransform>,
-        Option<&NeuralFrame>,
-    )>,
+    cameras: Query<
+        (
+            Entity,
+            &NeuralCamera,
+            Ref<GlobalTransform>,
+            Option<&NeuralFrame>,
+        ),
+        CpuRendered,
+    >,
     objects: ObjectQuery,
     changed: Query<(), ChangedObject>,
     model: Res<NerfgraspModel>,

@@ -1,0 +1,107 @@
+//! `bench gpu`: the `bench render` workload (DESIGN.md) through the render-graph pass: one
+//! shoe-sized box at the origin seen from (0.35, −0.35, 0.25), the default-sized decoder, 64
+//! samples per ray.
+
+use std::time::Instant;
+
+use bevy::prelude::*;
+use bevy::render::render_resource::PollType;
+use bevy::render::renderer::RenderDevice;
+use nerfgrasp::pose::Pose;
+use nerfgrasp::rng::Rng;
+use nerfgrasp::scene::Volume;
+use serde::Serialize;
+
+use super::{GpuNeuralCamera, NerfgraspGpuPlugin, adapter, headless_render_plugins};
+use crate::coords::{camera_transform, object_transform, volume_from_core};
+use crate::{Latent, ModelPaths, NerfgraspPlugin, NeuralCamera, NeuralObject, ObjectVolume};
+
+/// Figures of `bench gpu`.
+#[derive(Clone, Debug, Serialize)]
+pub struct GpuBench {
+    pub workload: &'static str,
+    pub adapter: String,
+    pub image: u32,
+    pub samples_per_ray: usize,
+    /// Median of 5 frames after a warm-up: `App::update` until the GPU is idle.
+    pub frame_s: f64,
+    /// The same frame with the camera untagged (Bevy's own work and the wait).
+    pub idle_frame_s: f64,
+    /// What the raymarching pass adds: `frame_s − idle_frame_s`.
+    pub pass_s: f64,
+}
+
+fn median(mut xs: Vec<f64>) -> f64 {
+    xs.sort_by(f64::total_cmp);
+    xs[xs.len() / 2]
+}
+
+/// Time the pass at `size`² with the decoders of `paths` (their sizes are what count).
+pub fn gpu(size: u32, paths: ModelPaths) -> Result<GpuBench, String> {
+    let adapter = adapter()?;
+    let mut app = App::new();
+    app.add_plugins((
+        headless_render_plugins(),
+        NerfgraspPlugin { paths },
+        NerfgraspGpuPlugin,
+    ));
+    app.finish();
+    app.cleanup();
+    let latent_dim = {
+        let model = app.world().resource::<crate::NerfgraspModel>();
+        model.get()?.model.config().latent_dim
+    };
+    let mut rng = Rng::new(0);
+    let latent = (0..latent_dim).map(|_| rng.normal() * 0.01).collect();
+    let volume = Volume::cuboid(Vec3::new(0.15, 0.06, 0.06)).map_err(|e| e.to_string())?;
+    app.world_mut().spawn((
+        NeuralObject { name: "box".into() },
+        object_transform(&Pose::IDENTITY),
+        ObjectVolume(volume_from_core(&volume)),
+        Latent(latent),
+    ));
+    let eye = Pose::look_at(Vec3::new(0.35, -0.35, 0.25), Vec3::ZERO, Vec3::Z)
+        .map_err(|e| e.to_string())?;
+    let mut camera = NeuralCamera::square(size).map_err(|e| e.to_string())?;
+    camera.samples_per_ray = 64;
+    let entity = app
+        .world_mut()
+        .spawn((camera, GpuNeuralCamera, camera_transform(&eye)))
+        .id();
+    let frame = |app: &mut App| -> Result<f64, String> {
+        let start = Instant::now();
+        app.update();
+        app.world()
+            .resource::<RenderDevice>()
+            .poll(PollType::wait_indefinitely())
+            .map_err(|e| e.to_string())?;
+        Ok(start.elapsed().as_secs_f64())
+    };
+    let time = |app: &mut App| -> Result<f64, String> {
+        for _ in 0..2 {
+            frame(app)?;
+        }
+        Ok(median(
+            (0..5).map(|_| frame(app)).collect::<Result<_, _>>()?,
+        ))
+    };
+    let frame_s = time(&mut app)?;
+    // Check that it rendered something, then time the frame without the pass.
+    let image = super::read_frame(&app, entity)?;
+    if !image.opacity.iter().any(|&a| a > 0.5) {
+        return Err("the GPU pass rendered nothing".into());
+    }
+    app.world_mut()
+        .entity_mut(entity)
+        .remove::<GpuNeuralCamera>();
+    let idle_frame_s = time(&mut app)?;
+    Ok(GpuBench {
+        workload: "render",
+        adapter,
+        image: size,
+        samples_per_ray: camera.samples_per_ray,
+        frame_s,
+        idle_frame_s,
+        pass_s: frame_s - idle_frame_s,
+    })
+}
