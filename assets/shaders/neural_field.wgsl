@@ -75,6 +75,8 @@ struct View {
 // Per sample of every pixel: (t, δ, object, valid) from stage 1, (rgb, σ) from stage 2.
 @group(0) @binding(6) var<storage, read_write> samples: array<vec4<f32>>;
 @group(0) @binding(7) var<storage, read_write> radiance: array<vec4<f32>>;
+// Per pixel, for the shadow stages: (rgb, opacity), then (depth, 0, 0, 0) after W·H entries.
+@group(0) @binding(8) var<storage, read_write> pixels: array<vec4<f32>>;
 
 fn transform_point(o: Object, p: vec3<f32>) -> vec3<f32> {
     return vec3<f32>(dot(o.row0.xyz, p) + o.row0.w, dot(o.row1.xyz, p) + o.row1.w, dot(o.row2.xyz, p) + o.row2.w);
@@ -393,6 +395,130 @@ fn integrate(@builtin(global_invocation_id) id: vec3<u32>) {
     }
     let opacity = 1.0 - transmittance;
     let rgb = color + transmittance * view.background.xyz;
+    let expected = select(0.0, depth / opacity, opacity > 0.0);
     textureStore(color_out, vec2<i32>(id.xy), vec4<f32>(rgb, opacity));
-    textureStore(depth_out, vec2<i32>(id.xy), vec4<f32>(select(0.0, depth / opacity, opacity > 0.0), 0.0, 0.0, 0.0));
+    textureStore(depth_out, vec2<i32>(id.xy), vec4<f32>(expected, 0.0, 0.0, 0.0));
+    let pixel = id.y * view.size.x + id.x;
+    pixels[pixel] = vec4<f32>(rgb, opacity);
+    pixels[view.size.x * view.size.y + pixel] = vec4<f32>(expected, 0.0, 0.0, 0.0);
+}
+
+// The shadow stages (views with shadows only), as `render::shadow`: from each pixel's expected
+// surface point (opacity ≥ ½), and from where its ray meets the table, one shadow ray toward
+// the light. Their samples follow the primary ones: 2·S per pixel after W·H·S, the surface
+// ray's first (leaving out samples in the volumes the surface lies in), then the table's.
+fn shadow_base(pixel: u32) -> u32 {
+    let count = view.size.w;
+    return view.size.x * view.size.y * count + pixel * 2u * count;
+}
+
+// Where pixel's ray meets the table, if the table is drawn and the ray goes down to it.
+fn table_hit(o: vec3<f32>, d: vec3<f32>) -> f32 {
+    let t = (view.ground.x - o.z) / d.z;
+    return select(-1.0, t, view.flags.x == 1u && d.z < 0.0 && t > 0.0);
+}
+
+fn march_shadow_ray(point: vec3<f32>, skip_own: bool, base: u32) {
+    let l = view.light.xyz;
+    let count = view.size.w;
+    trace(point + l * SHADOW_BIAS, l, count);
+    for (var j = 0u; j < count; j++) {
+        var value = vec4<f32>(0.0);
+        if iv_len > 0u {
+            let s = next_sample();
+            let own = skip_own && contains(objects[s.object], point);
+            value = vec4<f32>(s.t, s.delta, f32(s.object), select(1.0, 0.0, own));
+        }
+        samples[base + j] = value;
+    }
+}
+
+// Stage 4, per pixel: lay out both shadow rays' samples (empty where a ray is not cast).
+@compute @workgroup_size(8, 8, 1)
+fn march_shadows(@builtin(global_invocation_id) id: vec3<u32>) {
+    if id.x >= view.size.x || id.y >= view.size.y {
+        return;
+    }
+    let pixel = id.y * view.size.x + id.x;
+    let base = shadow_base(pixel);
+    let count = view.size.w;
+    let ray = pixel_ray(id.xy);
+    let c = pixels[pixel];
+    if c.w >= DEPTH_MIN_OPACITY {
+        let depth = pixels[view.size.x * view.size.y + pixel].x;
+        march_shadow_ray(ray[0] + ray[1] * depth, true, base);
+    } else {
+        for (var j = 0u; j < count; j++) {
+            samples[base + j] = vec4<f32>(0.0);
+        }
+    }
+    let t = table_hit(ray[0], ray[1]);
+    if t > 0.0 {
+        march_shadow_ray(ray[0] + ray[1] * t, false, base + count);
+    } else {
+        for (var j = 0u; j < count; j++) {
+            samples[base + count + j] = vec4<f32>(0.0);
+        }
+    }
+}
+
+// Stage 5, one invocation per shadow sample: σ only. A sample's position is rebuilt from its
+// pixel's shadow ray (surface or table).
+@compute @workgroup_size(64, 1, 1)
+fn decode_shadow_samples(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let k = id.x + id.y * groups.x * 64u;
+    let count = view.size.w;
+    let pixel_count = view.size.x * view.size.y;
+    if k >= pixel_count * 2u * count {
+        return;
+    }
+    let i = pixel_count * count + k;
+    let s = samples[i];
+    if s.w == 0.0 {
+        radiance[i] = vec4<f32>(0.0);
+        return;
+    }
+    let pixel = k / (2u * count);
+    let ray = pixel_ray(vec2<u32>(pixel % view.size.x, pixel / view.size.x));
+    var along = pixels[pixel_count + pixel].x;
+    if (k / count) % 2u == 1u {
+        along = table_hit(ray[0], ray[1]);
+    }
+    let l = view.light.xyz;
+    let start = ray[0] + ray[1] * along + l * SHADOW_BIAS;
+    let object_index = u32(s.z);
+    backbone(object_index, transform_point(objects[object_index], start + s.x * l));
+    radiance[i] = vec4<f32>(0.0, 0.0, 0.0, density_head());
+}
+
+fn optical_depth(base: u32) -> f32 {
+    var sum = 0.0;
+    for (var j = 0u; j < view.size.w; j++) {
+        sum += radiance[base + j].w * samples[base + j].y * samples[base + j].w;
+    }
+    return sum;
+}
+
+// Stage 6, per pixel: dim what the shadow rays' transmittance holds back, draw the table.
+@compute @workgroup_size(8, 8, 1)
+fn shade(@builtin(global_invocation_id) id: vec3<u32>) {
+    if id.x >= view.size.x || id.y >= view.size.y {
+        return;
+    }
+    let pixel = id.y * view.size.x + id.x;
+    let base = shadow_base(pixel);
+    let c = pixels[pixel];
+    let background = view.background.xyz;
+    var rgb = c.xyz;
+    if c.w >= DEPTH_MIN_OPACITY {
+        let s = lit(1.0, exp(-optical_depth(base)));
+        let behind = (1.0 - c.w) * background;
+        rgb = (rgb - behind) * s + behind;
+    }
+    let ray = pixel_ray(id.xy);
+    if table_hit(ray[0], ray[1]) > 0.0 {
+        let s = lit(max(view.light.z, 0.0), exp(-optical_depth(base + view.size.w)));
+        rgb += (1.0 - c.w) * (view.ground.yzw * s - background);
+    }
+    textureStore(color_out, vec2<i32>(id.xy), vec4<f32>(rgb, c.w));
 }

@@ -72,14 +72,21 @@ impl From<&PackedView> for GpuView {
     }
 }
 
-/// The shader's three stages, in the order they run.
-const STAGES: [&str; 3] = ["march_rays", "decode_samples", "integrate"];
+/// The shader's stages, in the order they run; the last three only for views with shadows.
+const STAGES: [&str; 6] = [
+    "march_rays",
+    "decode_samples",
+    "integrate",
+    "march_shadows",
+    "decode_shadow_samples",
+    "shade",
+];
 
 /// The bind group layout, and the stages' pipelines for the current decoder's sizes.
 #[derive(Resource)]
 pub(crate) struct RaymarchPipeline {
     layout: BindGroupLayoutDescriptor,
-    pipelines: Option<(FieldConfig, [CachedComputePipelineId; 3])>,
+    pipelines: Option<(FieldConfig, [CachedComputePipelineId; 6])>,
 }
 
 pub(crate) fn init_pipeline(mut commands: Commands) {
@@ -94,6 +101,7 @@ pub(crate) fn init_pipeline(mut commands: Commands) {
                 uniform_buffer::<GpuView>(false),
                 texture_storage_2d(TextureFormat::Rgba32Float, StorageTextureAccess::WriteOnly),
                 texture_storage_2d(TextureFormat::R32Float, StorageTextureAccess::WriteOnly),
+                storage_buffer::<Vec<Vec4>>(false),
                 storage_buffer::<Vec<Vec4>>(false),
                 storage_buffer::<Vec<Vec4>>(false),
             ),
@@ -112,10 +120,12 @@ pub(crate) struct RaymarchBuffers {
     weights: StorageBuffer<Vec<f32>>,
     objects: StorageBuffer<Vec<GpuObject>>,
     layer1: StorageBuffer<Vec<f32>>,
-    /// Per camera, the stages' scratch: samples and their decoded radiance (16 bytes each).
-    scratch: Vec<[Option<Buffer>; 2]>,
-    /// One bind group and image size (pixels, samples per ray) per camera, this frame.
-    passes: Vec<(BindGroup, UVec3)>,
+    /// Per camera, the stages' scratch: samples, their decoded radiance (16 bytes each, shadow
+    /// rays' samples after the primary ones), and the pixels between the stages.
+    scratch: Vec<[Option<Buffer>; 3]>,
+    /// One bind group, image size (pixels, samples per ray) and whether shadows are cast, per
+    /// camera, this frame.
+    passes: Vec<(BindGroup, UVec3, bool)>,
 }
 
 /// A scratch buffer of `bytes`, or the one already there when it is that size.
@@ -195,7 +205,7 @@ pub(crate) fn prepare(
     let layout = pipeline_cache.get_bind_group_layout(&pipeline.layout);
     let mut passes = Vec::new();
     let mut scratch = std::mem::take(&mut buffers.scratch);
-    scratch.resize_with(neural.cameras.len(), || [None, None]);
+    scratch.resize_with(neural.cameras.len(), || [None, None, None]);
     for (camera, slots) in neural.cameras.iter().zip(scratch.iter_mut()) {
         let (Some(color), Some(depth)) = (
             images.get(&camera.targets.color),
@@ -206,10 +216,14 @@ pub(crate) fn prepare(
         let mut view = UniformBuffer::from(GpuView::from(&camera.view));
         view.write_buffer(&device, &queue);
         let [w, h, _, spr] = camera.view.size;
-        let bytes = u64::from(w) * u64::from(h) * u64::from(spr.max(1)) * 16;
-        let [samples_slot, radiance_slot] = slots;
+        let shadows = camera.view.background.w != 0.0;
+        let rays_per_pixel = if shadows { 3 } else { 1 };
+        let pixels = u64::from(w) * u64::from(h);
+        let bytes = pixels * u64::from(spr.max(1)) * rays_per_pixel * 16;
+        let [samples_slot, radiance_slot, pixels_slot] = slots;
         let samples = scratch_buffer(&device, samples_slot, bytes);
         let radiance = scratch_buffer(&device, radiance_slot, bytes);
+        let pixel_buffer = scratch_buffer(&device, pixels_slot, pixels * 2 * 16);
         let bind_group = device.create_bind_group(
             "nerfgrasp_raymarch",
             &layout,
@@ -222,9 +236,10 @@ pub(crate) fn prepare(
                 &depth.texture_view,
                 samples.as_entire_buffer_binding(),
                 radiance.as_entire_buffer_binding(),
+                pixel_buffer.as_entire_buffer_binding(),
             )),
         );
-        passes.push((bind_group, UVec3::new(w, h, spr)));
+        passes.push((bind_group, UVec3::new(w, h, spr), shadows));
     }
     buffers.scratch = scratch;
     buffers.passes = passes;
@@ -242,8 +257,9 @@ fn raymarch_pass(
         return;
     };
     let Some(stages) = pipeline.pipelines.and_then(|(_, ids)| {
-        let [a, b, c] = ids.map(|id| pipeline_cache.get_compute_pipeline(id));
-        Some([a?, b?, c?])
+        ids.iter()
+            .map(|&id| pipeline_cache.get_compute_pipeline(id))
+            .collect::<Option<Vec<_>>>()
     }) else {
         return;
     };
@@ -256,16 +272,26 @@ fn raymarch_pass(
             label: Some("nerfgrasp_raymarch"),
             ..default()
         });
-    for (bind_group, size) in &buffers.passes {
+    for (bind_group, size, shadows) in &buffers.passes {
         let pixels = (size.truncate() + UVec2::splat(7)) / 8;
-        let groups = (size.x * size.y * size.z).div_ceil(64);
-        let rows = groups.div_ceil(MAX_GROUPS_PER_ROW);
+        let per_sample = |rays: u32| {
+            let groups = (rays * size.x * size.y * size.z).div_ceil(64);
+            (
+                groups.min(MAX_GROUPS_PER_ROW),
+                groups.div_ceil(MAX_GROUPS_PER_ROW),
+            )
+        };
+        let grids = [
+            (pixels.x, pixels.y),
+            per_sample(1),
+            (pixels.x, pixels.y),
+            (pixels.x, pixels.y),
+            per_sample(2),
+            (pixels.x, pixels.y),
+        ];
+        let stages_run = if *shadows { 6 } else { 3 };
         pass.set_bind_group(0, bind_group, &[]);
-        for (stage, (x, y)) in stages.iter().zip([
-            (pixels.x, pixels.y),
-            (groups.min(MAX_GROUPS_PER_ROW), rows),
-            (pixels.x, pixels.y),
-        ]) {
+        for (stage, (x, y)) in stages.iter().zip(grids).take(stages_run) {
             pass.set_pipeline(stage);
             pass.dispatch_workgroups(x, y, 1);
         }
