@@ -1,4 +1,5 @@
-// Compositional neural-field raymarching on the GPU in three stages, as nerfacc splits it:
+// Compositional neural-field raymarching on the GPU in stages, as nerfacc splits it (three; six
+// with shadows, see the shadow stages below):
 // `march_rays` (per pixel: trace every object's volume, share the ray's samples among the
 // volumes it hits, merge their evenly spaced samples in depth order), `decode_samples` (one
 // invocation per sample: Ψ) and `integrate` (per pixel: the volume rendering integral). The
@@ -97,8 +98,7 @@ fn slab(o: f32, d: f32, h: f32, t: vec2<f32>) -> vec2<f32> {
     return vec2<f32>(max(t.x, min(a, b)), min(t.y, max(a, b)));
 }
 
-// Entry and exit depth (x, y); a miss has y <= x. The three slabs are written out rather than
-// looped over: Mesa lavapipe skipped the later iterations of that loop.
+// Entry and exit depth (x, y); a miss has y <= x: the slab method, one slab per axis.
 fn ray_box(o: vec3<f32>, d: vec3<f32>, h: vec3<f32>) -> vec2<f32> {
     var t = vec2<f32>(0.0, FAR);
     t = slab(o.x, d.x, h.x, t);
@@ -159,9 +159,8 @@ fn trace(o: vec3<f32>, d: vec3<f32>, count: u32) {
     for (var v = 0u; v < view.size.z; v++) {
         let t = intersect(objects[v], o, d);
         if t.y > t.x {
-            // Insertion sort. The test of `i` is its own statement: WGSL's `&&` is not
-            // guaranteed to short-circuit, and `iv_t0[i - 1]` at i = 0 would read out of bounds
-            // (undefined behaviour in Bevy's unchecked shaders; lavapipe miscompiled the loops).
+            // Insertion sort. The test of `i` is its own statement so that `iv_t0[i - 1]` is
+            // never read at i = 0.
             var i = iv_len;
             loop {
                 if i == 0u {
@@ -221,8 +220,7 @@ fn next_sample() -> Sample {
 fn sin_cos_pi(x: f32) -> vec2<f32> {
     let n = round(x);
     let a = PI * (x - n);
-    // Odd multiples flip both signs. `select`, not an `if`: lanes that took such a branch
-    // inside the sample loop stopped iterating on Mesa lavapipe.
+    // Odd multiples flip both signs.
     return vec2<f32>(sin(a), cos(a)) * select(1.0, -1.0, (i32(n) & 1) != 0);
 }
 

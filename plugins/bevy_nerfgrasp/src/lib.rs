@@ -20,6 +20,8 @@
 //! The README's example is this one.
 //!
 //! Everything runs headless (`MinimalPlugins` and `TransformPlugin`); the core does the work.
+//! The GPU path ([`gpu`], default feature `gpu`) adds a render-graph raymarching pass and needs
+//! Bevy's renderer.
 
 mod components;
 pub mod coords;

@@ -247,16 +247,16 @@ type CpuRendered = Without<crate::gpu::GpuNeuralCamera>;
 #[cfg(not(feature = "gpu"))]
 type CpuRendered = ();
 
+/// What a CPU render needs of a camera.
+type CpuCamera<'a> = (
+    Entity,
+    &'a NeuralCamera,
+    Ref<'a, GlobalTransform>,
+    Option<&'a NeuralFrame>,
+);
+
 pub(crate) fn start_renders(
-    cameras: Query<
-        (
-            Entity,
-            &NeuralCamera,
-            Ref<GlobalTransform>,
-            Option<&NeuralFrame>,
-        ),
-        CpuRendered,
-    >,
+    cameras: Query<CpuCamera, CpuRendered>,
     objects: ObjectQuery,
     changed: Query<(), ChangedObject>,
     model: Res<NerfgraspModel>,

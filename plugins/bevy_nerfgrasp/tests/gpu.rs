@@ -74,10 +74,10 @@ fn camera_transform() -> Transform {
 fn cpu_frame(app: &mut App, camera: Entity) -> RenderedImage {
     for _ in 0..20_000 {
         app.update();
-        if let Some(frame) = app.world().get::<NeuralFrame>(camera) {
-            if app.world().resource::<InFlight>().is_idle() {
-                return frame.0.clone();
-            }
+        if let Some(frame) = app.world().get::<NeuralFrame>(camera)
+            && app.world().resource::<InFlight>().is_idle()
+        {
+            return frame.0.clone();
         }
         std::thread::sleep(std::time::Duration::from_millis(2));
     }

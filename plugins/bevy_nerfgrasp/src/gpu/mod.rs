@@ -90,6 +90,7 @@ impl Plugin for NerfgraspGpuPlugin {
         let field = include_str!("../../../../assets/shaders/neural_field.wgsl");
         let composite = include_str!("../../../../assets/shaders/neural_composite.wgsl");
         // UUID handles never fail to insert.
+        // Bounds-checked: its indices come from user data (object counts, sample counts).
         let mut field_shader = Shader::from_wgsl(field, "nerfgrasp/neural_field.wgsl");
         field_shader.validate_shader = bevy::shader::ValidateShader::Enabled;
         let _ = shaders.insert(&FIELD_SHADER, field_shader);
@@ -120,10 +121,13 @@ impl Plugin for NerfgraspGpuPlugin {
     }
 }
 
+/// GPU cameras that have no images yet.
+type NewGpuCameras = (With<GpuNeuralCamera>, Without<NeuralTargets>);
+
 /// Give every new GPU camera its images, at its intrinsics' size.
 fn attach_targets(
     mut commands: Commands,
-    cameras: Query<(Entity, &NeuralCamera), (With<GpuNeuralCamera>, Without<NeuralTargets>)>,
+    cameras: Query<(Entity, &NeuralCamera), NewGpuCameras>,
     mut images: ResMut<Assets<Image>>,
 ) {
     for (entity, camera) in &cameras {
