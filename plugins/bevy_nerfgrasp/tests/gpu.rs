@@ -300,3 +300,44 @@ fn the_composite_hides_what_is_behind_bevy_geometry_and_shows_what_is_in_front()
     image::save_buffer(&path, &png, size, size, image::ColorType::Rgb8).unwrap();
     eprintln!("composite: written to {}", path.display());
 }
+
+#[derive(Resource, Default)]
+struct Errors(Vec<NerfgraspError>);
+
+fn collect_errors(mut reader: MessageReader<NerfgraspError>, mut seen: ResMut<Errors>) {
+    seen.0.extend(reader.read().cloned());
+}
+
+#[test]
+fn more_objects_than_the_pass_traces_is_an_error_message_and_the_app_runs_on() {
+    let Some(mut app) = gpu_app("too many objects") else {
+        return;
+    };
+    app.init_resource::<Errors>()
+        .add_systems(Last, collect_errors);
+    for i in 0..17 {
+        app.world_mut().spawn((
+            NeuralObject {
+                name: format!("shoe{i}"),
+            },
+            Transform::from_xyz(i as f32 * 0.4, 0.06, 0.0),
+        ));
+    }
+    app.world_mut().spawn((
+        NeuralCamera::square(16).unwrap(),
+        GpuNeuralCamera,
+        camera_transform(),
+    ));
+    for _ in 0..3 {
+        app.update();
+    }
+    let errors = &app.world().resource::<Errors>().0;
+    assert_eq!(errors.len(), 1, "{errors:?}");
+    assert!(
+        errors[0]
+            .message
+            .contains("at most 16 objects, the scene has 17"),
+        "{}",
+        errors[0].message
+    );
+}

@@ -6,9 +6,13 @@
 //!
 //! - [`extract`]: the decoder, objects and cameras, packed, into the render world.
 //! - [`raymarch`]: buffers (the decoder's weights uploaded only when the model changes), the
-//!   compute pipeline and its pass before the cameras' graphs.
+//!   compute pipelines of the shader's stages and their pass before the cameras' graphs.
 //! - [`composite`]: the depth-tested fullscreen pass in `Core3d`.
 //! - [`readback`]: a frame's images back on the CPU, for headless apps and tests.
+//! - [`bench`]: `nerfgrasp bench gpu`.
+//!
+//! At most [`MAX_OBJECTS`] objects are traced; with more, GPU cameras keep their last frame and a
+//! `NerfgraspError` says why.
 //!
 //! Where no adapter exists Bevy's renderer cannot start; [`adapter`] says so beforehand, and
 //! the CPU path ([`crate::NeuralCamera`] with [`crate::NeuralFrame`]) serves instead.

@@ -1,6 +1,6 @@
-//! The raymarching compute pass: buffers, pipeline, bind groups, and the pass itself, a system
-//! in the `RenderGraph` schedule that runs before the cameras' own graphs (so a composite in
-//! `Core3d` sees this frame's render).
+//! The raymarching compute pass: buffers, the pipelines of the shader's stages, bind groups,
+//! and the pass itself, a system in the `RenderGraph` schedule that runs before the cameras'
+//! own graphs (so a composite in `Core3d` sees this frame's render).
 
 use std::sync::Arc;
 
@@ -13,7 +13,7 @@ use bevy::render::render_resource::binding_types::{
 use bevy::render::render_resource::*;
 use bevy::render::renderer::{RenderContext, RenderDevice, RenderGraph, RenderQueue};
 use bevy::render::texture::GpuImage;
-use bevy::shader::ShaderDefVal;
+use bevy::shader::{ShaderCacheError, ShaderDefVal};
 use nerfgrasp::field::params::FieldConfig;
 use nerfgrasp::render::packed::{PackedDecoder, PackedObject, PackedView};
 
@@ -87,6 +87,8 @@ const STAGES: [&str; 6] = [
 pub(crate) struct RaymarchPipeline {
     layout: BindGroupLayoutDescriptor,
     pipelines: Option<(FieldConfig, [CachedComputePipelineId; 6])>,
+    /// A stage failed to compile and the error was logged (once per decoder config).
+    failed: bool,
 }
 
 pub(crate) fn init_pipeline(mut commands: Commands) {
@@ -110,6 +112,7 @@ pub(crate) fn init_pipeline(mut commands: Commands) {
     commands.insert_resource(RaymarchPipeline {
         layout,
         pipelines: None,
+        failed: false,
     });
 }
 
@@ -180,7 +183,9 @@ pub(crate) fn prepare(
             })
         });
         pipeline.pipelines = Some((config, ids));
+        pipeline.failed = false;
     }
+    report_failed_stages(&mut pipeline, &pipeline_cache);
     if !buffers
         .decoder
         .as_ref()
@@ -245,7 +250,24 @@ pub(crate) fn prepare(
     buffers.passes = passes;
 }
 
-/// Run the three stages for every GPU camera: per-pixel stages in 8 × 8 workgroups, the
+/// A stage that does not compile leaves GPU cameras unrendered: say why, once.
+fn report_failed_stages(pipeline: &mut RaymarchPipeline, cache: &PipelineCache) {
+    let Some((_, ids)) = pipeline.pipelines else {
+        return;
+    };
+    for (stage, id) in STAGES.iter().zip(ids) {
+        match cache.get_compute_pipeline_state(id) {
+            CachedPipelineState::Err(ShaderCacheError::ShaderNotLoaded(_)) => {}
+            CachedPipelineState::Err(e) if !pipeline.failed => {
+                error!("nerfgrasp GPU pass: stage {stage} does not compile: {e}");
+                pipeline.failed = true;
+            }
+            _ => {}
+        }
+    }
+}
+
+/// Run the stages for every GPU camera: per-pixel stages in 8 × 8 workgroups, the
 /// per-sample decode in workgroups of 64 (rows of at most 65,535 groups).
 fn raymarch_pass(
     mut ctx: RenderContext,
