@@ -14,7 +14,7 @@ use crate::field::cpu::math::{sigmoid, sin_cos_pi, softplus};
 use crate::raymarch::share;
 use crate::raytrace::{ray_box, ray_sphere};
 use crate::render::image::DEPTH_MIN_OPACITY;
-use crate::render::integrate::RayColor;
+use crate::render::integrate::{RayColor, integrate};
 use crate::render::shadow::{SHADOW_BIAS, lit};
 
 /// The world ray through the centre of pixel (x, y).
@@ -204,29 +204,20 @@ fn layer1<'a>(scene: &'a PackedScene, decoder: &PackedDecoder, object: usize) ->
 /// view's background.
 pub fn render_ray(scene: &PackedScene, decoder: &PackedDecoder, o: Vec3, d: Vec3) -> RayColor {
     let background = scene.view.background.truncate().to_array();
-    let mut transmittance = 1.0f32;
-    let mut color = [0.0f32; 3];
-    let mut depth = 0.0f32;
     let spr = scene.view.size[3] as usize;
+    // As the shader's stages: lay out and decode the samples, then integrate them.
+    let (mut t, mut delta, mut sigma, mut rgb) = (vec![], vec![], vec![], vec![]);
     march(&intervals(scene, o, d), spr, |s| {
         let object = &scene.objects[s.object];
         let p = object.transform_point(o + s.t * d);
         let dir = object.transform_vector(d);
-        let (sigma, rgb) = radiance(decoder, layer1(scene, decoder, s.object), p, dir);
-        let alpha = 1.0 - (-sigma * s.delta).exp();
-        let w = transmittance * alpha;
-        for (acc, c) in color.iter_mut().zip(rgb) {
-            *acc += w * c;
-        }
-        depth += w * s.t;
-        transmittance *= 1.0 - alpha;
+        let (density, c) = radiance(decoder, layer1(scene, decoder, s.object), p, dir);
+        t.push(s.t);
+        delta.push(s.delta);
+        sigma.push(density);
+        rgb.push(c);
     });
-    let opacity = 1.0 - transmittance;
-    RayColor {
-        rgb: std::array::from_fn(|k| color[k] + transmittance * background[k]),
-        depth: if opacity > 0.0 { depth / opacity } else { 0.0 },
-        opacity,
-    }
+    integrate(&t, &delta, &sigma, &rgb, background)
 }
 
 /// Transmittance from `point` toward the light through every volume, leaving out the volumes
