@@ -277,65 +277,80 @@ pub struct PlaceBench {
     pub placed: bool,
 }
 
-/// A pick and place of a generated shoe standing on the table beside another, carried 30 cm
-/// with the most top-down of 16 antipodal candidates.
-pub fn place() -> Result<PlaceBench> {
-    use crate::data::truth::TrueObject;
-    use crate::grasp::candidates::{CandidateConfig, sample_candidates};
-    use crate::grasp::gripper::{Gripper, project_gripper_path};
-    use crate::grasp::pick_place::{PickPlaceConfig, Place, pick_and_place};
-    use crate::grasp::trial::GraspObject;
-    use crate::mesh::bvh::Bvh;
-    use crate::pose::Pose;
-    use glam::Vec3;
+/// The `bench place` scene: a generated shoe standing on the table beside another, to be
+/// carried 30 cm with the most top-down of 16 antipodal candidates.
+pub struct PlaceWorkload {
+    pub gripper: crate::grasp::gripper::Gripper,
+    pub shoe: crate::data::truth::TrueObject,
+    /// Where the two shoes stand (world, on the table `z = 0`); the first is picked.
+    pub poses: [crate::pose::Pose; 2],
+    /// World frame.
+    pub grasp: crate::grasp::Grasp,
+    pub place: crate::grasp::pick_place::Place,
+}
 
-    let shoe = TrueObject::generated_shoe(0, 0)?;
-    let lift = -shoe.mesh.bounds().map_or(0.0, |(lo, _)| lo.z);
-    let standing = |x: f32, y: f32| Pose::from_translation(Vec3::new(x, y, lift));
-    let objects = [
+impl PlaceWorkload {
+    pub fn new() -> Result<Self> {
+        use crate::data::truth::TrueObject;
+        use crate::grasp::candidates::{CandidateConfig, sample_candidates};
+        use crate::grasp::gripper::{Gripper, project_gripper_path};
+        use crate::grasp::pick_place::Place;
+        use crate::mesh::bvh::Bvh;
+        use crate::pose::Pose;
+        use glam::Vec3;
+
+        let shoe = TrueObject::generated_shoe(0, 0)?;
+        let lift = -shoe.mesh.bounds().map_or(0.0, |(lo, _)| lo.z);
+        let standing = |x: f32, y: f32| Pose::from_translation(Vec3::new(x, y, lift));
+        let poses = [standing(0.0, 0.0)?, standing(0.0, 0.2)?];
+        let gripper = Gripper::load(project_gripper_path(8))?;
+        let candidates = sample_candidates(
+            &gripper,
+            &shoe.mesh,
+            &Bvh::new(&shoe.mesh),
+            shoe.shape.as_ref(),
+            &CandidateConfig {
+                count: 16,
+                ..CandidateConfig::default()
+            },
+            &mut Rng::new(0),
+        );
+        let grasp = candidates
+            .iter()
+            .min_by(|a, b| a.approach().z.total_cmp(&b.approach().z))
+            .ok_or_else(|| crate::Error::invalid("shoe", "no clear antipodal candidate"))?
+            .transformed(&poses[0]);
+        Ok(PlaceWorkload {
+            gripper,
+            shoe,
+            poses,
+            grasp,
+            place: Place::Spot([0.3, 0.0]),
+        })
+    }
+}
+
+/// The [`PlaceWorkload`] in the core's own rapier world.
+pub fn place() -> Result<PlaceBench> {
+    use crate::grasp::pick_place::{PickPlaceConfig, pick_and_place};
+    use crate::grasp::trial::GraspObject;
+
+    let w = PlaceWorkload::new()?;
+    let objects = w.poses.map(|pose| {
         (
             GraspObject {
-                shape: shoe.shape.clone(),
+                shape: w.shoe.shape.clone(),
             },
-            standing(0.0, 0.0)?,
-        ),
-        (
-            GraspObject {
-                shape: shoe.shape.clone(),
-            },
-            standing(0.0, 0.2)?,
-        ),
-    ];
-    let gripper = Gripper::load(project_gripper_path(8))?;
-    let candidates = sample_candidates(
-        &gripper,
-        &shoe.mesh,
-        &Bvh::new(&shoe.mesh),
-        shoe.shape.as_ref(),
-        &CandidateConfig {
-            count: 16,
-            ..CandidateConfig::default()
-        },
-        &mut Rng::new(0),
-    );
-    let grasp = candidates
-        .iter()
-        .min_by(|a, b| a.approach().z.total_cmp(&b.approach().z))
-        .ok_or_else(|| crate::Error::invalid("shoe", "no clear antipodal candidate"))?
-        .transformed(&objects[0].1);
+            pose,
+        )
+    });
     let config = PickPlaceConfig::default();
     let mut times = Vec::new();
     let mut out = None;
     for _ in 0..3 {
         let start = Instant::now();
         out = Some(pick_and_place(
-            &gripper,
-            &objects,
-            0,
-            &grasp,
-            &Place::Spot([0.3, 0.0]),
-            0.0,
-            &config,
+            &w.gripper, &objects, 0, &w.grasp, &w.place, 0.0, &config,
         )?);
         times.push(start.elapsed().as_secs_f64());
     }

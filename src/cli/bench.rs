@@ -14,7 +14,8 @@ pub enum BenchCommand {
     Groundtruth(GroundTruthBenchArgs),
     /// One 50-trial grasp score on a generated shoe.
     Physics(PhysicsBenchArgs),
-    /// A pick and place on the table: simulated seconds per wall second.
+    /// A pick and place on the table: simulated seconds per wall second, in the core's own
+    /// rapier world and (`ecs`) in a headless Bevy app through bevy_rapier3d.
     Place,
     /// The `render` workload's frame through the Bevy plugin's GPU pass (needs an adapter).
     Gpu(GpuBenchArgs),
@@ -127,7 +128,16 @@ pub fn run(command: BenchCommand) -> Result<()> {
             print_line(&bench::fit(&model, label, args.size, args.epochs)?)
         }
         BenchCommand::Physics(args) => print_line(&bench::physics(args.trials)?),
-        BenchCommand::Place => print_line(&bench::place()?),
+        BenchCommand::Place => {
+            let core = bench::place()?;
+            let workload = bench::PlaceWorkload::new()?;
+            let ecs = bevy_nerfgrasp::physics::bench::place(&workload, Default::default())
+                .map_err(|e| Error::invalid("bench place", e))?;
+            let mut line = serde_json::to_value(&core).expect("bench figures serialise");
+            line["ecs"] = serde_json::to_value(&ecs).expect("bench figures serialise");
+            println!("{line}");
+            Ok(())
+        }
         BenchCommand::Gpu(args) => print_line(
             &bevy_nerfgrasp::gpu::bench::gpu(args.size, Default::default())
                 .map_err(|e| Error::invalid("bench gpu", e))?,

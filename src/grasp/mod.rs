@@ -9,6 +9,7 @@ pub mod annotate;
 pub mod candidates;
 pub mod filter;
 pub mod gripper;
+pub mod hand;
 pub mod pick_place;
 pub mod picture;
 pub mod propose;

@@ -10,10 +10,14 @@ use serde::{Deserialize, Serialize};
 
 use super::Grasp;
 use super::gripper::Gripper;
-use super::trial::{GraspObject, Hand, TrialConfig};
+use super::hand::Hand;
+use super::trial::{GraspObject, TrialConfig};
 use crate::error::{Error, Result};
 use crate::physics::{World, to_rapier};
 use crate::pose::Pose;
+
+mod controller;
+pub use controller::{Command, Observation, PickPlaceController};
 
 /// How a pick-and-place run moves.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -99,15 +103,6 @@ impl Bin {
     }
 }
 
-impl Place {
-    fn centre(&self) -> glam::Vec2 {
-        match self {
-            Place::Spot(at) => (*at).into(),
-            Place::Bin(bin) => bin.centre.into(),
-        }
-    }
-}
-
 /// The phases, in order.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -163,7 +158,6 @@ pub fn pick_and_place(
     table: f32,
     config: &PickPlaceConfig,
 ) -> Result<PickPlaceOutcome> {
-    let target = place.centre();
     if picked >= objects.len() {
         return Err(Error::invalid(
             "picked",
@@ -171,28 +165,14 @@ pub fn pick_and_place(
         ));
     }
     let trial = &config.trial;
-    let tcp = grasp.pose()?;
-    let approach = grasp.approach();
-    let palm_at_grasp = gripper.palm_pose(&tcp);
-    let back = Pose::from_translation(-approach * config.approach_distance)?;
-    let palm_start = back.compose(&palm_at_grasp);
-    let open = [gripper.fingers[0].upper, gripper.fingers[1].upper];
-    let start_object = objects[picked].1;
-    let outcome_without_run = |collided_open| PickPlaceOutcome {
-        collided_open,
-        held: false,
-        placed: false,
-        distance: (start_object.translation().truncate() - target).length(),
-        final_object: start_object,
-        final_poses: objects.iter().map(|(_, p)| *p).collect(),
-        trajectory: Vec::new(),
-    };
-    for (object, pose) in objects {
-        for palm in [&palm_at_grasp, &palm_start] {
-            if gripper.intersects(palm, open, object.shape.as_ref(), pose) {
-                return Ok(outcome_without_run(true));
-            }
-        }
+    let mut controller =
+        PickPlaceController::new(gripper, grasp, place, objects[picked].1, config)?;
+    let shapes: Vec<(&dyn Shape, Pose)> = objects
+        .iter()
+        .map(|(object, pose)| (object.shape.as_ref(), *pose))
+        .collect();
+    if controller.blocked(gripper, &shapes) {
+        return Ok(controller.blocked_outcome(objects.iter().map(|(_, p)| *p).collect()));
     }
 
     let mut world = World::new(&crate::physics::PhysicsConfig {
@@ -209,173 +189,42 @@ pub fn pick_and_place(
             );
         }
     }
-    let mut picked_body = None;
-    let mut picked_collider = None;
     let mut bodies = Vec::with_capacity(objects.len());
-    for (k, (object, pose)) in objects.iter().enumerate() {
+    let mut colliders = Vec::with_capacity(objects.len());
+    for (object, pose) in objects {
         let body = world.bodies.insert(
             RigidBodyBuilder::dynamic()
                 .pose(to_rapier(pose))
                 .can_sleep(false),
         );
-        let collider = world.colliders.insert_with_parent(
-            ColliderBuilder::new(object.shape.clone())
-                .density(trial.object_density)
-                .friction(trial.friction),
-            body,
-            &mut world.bodies,
+        colliders.push(
+            world.colliders.insert_with_parent(
+                ColliderBuilder::new(object.shape.clone())
+                    .density(trial.object_density)
+                    .friction(trial.friction),
+                body,
+                &mut world.bodies,
+            ),
         );
         bodies.push(body);
-        if k == picked {
-            picked_body = Some(body);
-            picked_collider = Some(collider);
-        }
     }
-    let (body, collider) = (
-        picked_body.expect("picked < len"),
-        picked_collider.expect("picked < len"),
-    );
-    let hand = Hand::insert(&mut world, gripper, &palm_start, trial);
-    let dt = trial.dt;
-    let every = ((1.0 / config.sample_hz) / dt).round().max(1.0) as usize;
-    let mut trajectory = Vec::new();
-    let mut steps = 0usize;
-    let mut sample = |world: &World, phase: Phase, force: bool| {
-        steps += 1;
-        if force || steps.is_multiple_of(every) {
-            trajectory.push(Sample {
-                time: steps as f32 * dt,
-                phase,
-                tcp: world.pose(hand.palm).compose(&gripper.tcp),
-                fingers: hand.q(world),
-                object: world.pose(body),
-            });
-        }
+    let (body, collider) = (bodies[picked], colliders[picked]);
+    let hand = Hand::insert(&mut world, gripper, &controller.palm_start(), trial);
+    let observe = |world: &World| Observation {
+        palm: world.pose(hand.palm),
+        q: hand.q(world),
+        touching: hand.touching(world, collider),
+        object: world.pose(body),
     };
-
-    // Move the palm in a straight line from where it is to `to` over `time`, driving the
-    // fingers at `speed`.
-    let mut palm_now = palm_start;
-    let mut speed = -trial.close_speed;
-    let move_palm = |world: &mut World,
-                     palm_now: &mut Pose,
-                     to: Pose,
-                     time: f32,
-                     speed: f32,
-                     phase: Phase,
-                     sample: &mut dyn FnMut(&World, Phase, bool)| {
-        let from = *palm_now;
-        let n = (time / dt).round().max(1.0) as usize;
-        for i in 1..=n {
-            let s = i as f32 / n as f32;
-            let pose = Pose::new(
-                from.rotation().slerp(to.rotation(), s),
-                from.translation().lerp(to.translation(), s),
-            )
-            .expect("rigid");
-            world.bodies[hand.palm].set_next_kinematic_position(to_rapier(&pose));
-            hand.drive(world, speed);
-            world.step();
-            sample(world, phase, i == n);
-        }
-        *palm_now = to;
-    };
-
-    move_palm(
-        &mut world,
-        &mut palm_now,
-        palm_at_grasp,
-        config.approach_time,
-        speed,
-        Phase::Approach,
-        &mut sample,
-    );
-    speed = hand.close(&mut world, collider, trial, &mut |w| {
-        sample(w, Phase::Close, false)
-    });
-    let lifted = Pose::from_translation(Vec3::Z * config.lift_height)?.compose(&palm_at_grasp);
-    move_palm(
-        &mut world,
-        &mut palm_now,
-        lifted,
-        config.lift_time,
-        speed,
-        Phase::Lift,
-        &mut sample,
-    );
-    let object_now = world.pose(body).translation();
-    let shift = Vec3::new(target.x - object_now.x, target.y - object_now.y, 0.0);
-    let carried = Pose::from_translation(shift)?.compose(&lifted);
-    let carry_time = (shift.length() / config.carry_speed).max(dt);
-    move_palm(
-        &mut world,
-        &mut palm_now,
-        carried,
-        carry_time,
-        speed,
-        Phase::Carry,
-        &mut sample,
-    );
-    let held = hand.touching(&world, collider) == [true, true];
-    let lowered = Pose::from_translation(-Vec3::Z * (config.lift_height - config.place_clearance))?
-        .compose(&carried);
-    move_palm(
-        &mut world,
-        &mut palm_now,
-        lowered,
-        config.lift_time,
-        speed,
-        Phase::Place,
-        &mut sample,
-    );
-    move_palm(
-        &mut world,
-        &mut palm_now,
-        lowered,
-        config.open_time,
-        -trial.close_speed,
-        Phase::Open,
-        &mut sample,
-    );
-    let retreat = Pose::from_translation(-approach * config.approach_distance)?.compose(&lowered);
-    move_palm(
-        &mut world,
-        &mut palm_now,
-        retreat,
-        config.approach_time,
-        -trial.close_speed,
-        Phase::Retreat,
-        &mut sample,
-    );
-    move_palm(
-        &mut world,
-        &mut palm_now,
-        retreat,
-        config.settle_time,
-        -trial.close_speed,
-        Phase::Settle,
-        &mut sample,
-    );
-
-    let final_object = world.pose(body);
-    let distance = (final_object.translation().truncate() - target).length();
-    let on_target = match place {
-        Place::Spot(_) => distance <= config.tolerance,
-        Place::Bin(bin) => bin.contains(final_object.translation()),
-    };
-    // On the table: no higher than when it was picked (plus a little), and out of the hand
-    // (by geometry: a contact pair can outlive the contact it was made for).
-    let resting = final_object.translation().z < start_object.translation().z + 0.02
-        && hand.gap(&world, collider) > 1e-3;
-    Ok(PickPlaceOutcome {
-        collided_open: false,
-        held,
-        placed: held && resting && on_target,
-        distance,
-        final_object,
-        final_poses: bodies.iter().map(|&b| world.pose(b)).collect(),
-        trajectory,
-    })
+    let mut seen = observe(&world);
+    while let Some(command) = controller.next(&seen) {
+        world.bodies[hand.palm].set_next_kinematic_position(to_rapier(&command.palm));
+        hand.drive(&mut world, command.speed);
+        world.step();
+        seen = observe(&world);
+    }
+    let final_poses = bodies.iter().map(|&b| world.pose(b)).collect();
+    Ok(controller.finish(&seen, hand.gap(&world, collider), final_poses))
 }
 
 #[cfg(test)]

@@ -16,16 +16,14 @@
 //!   not fall before it is grasped. Then the hand lifts 10 cm in 0.5 s and shakes ±15° about two
 //!   axes at 2 Hz for 1 s.
 
-use std::path::Path;
-
 use glam::{Quat, Vec3};
 use rapier3d::prelude::*;
-use rapier3d_urdf::{UrdfLoaderOptions, UrdfRobot};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::Grasp;
 use super::gripper::Gripper;
+use super::hand::Hand;
 use crate::error::Result;
 use crate::physics::{PhysicsConfig, World, to_rapier};
 use crate::pose::Pose;
@@ -77,7 +75,7 @@ impl Default for TrialConfig {
 }
 
 impl TrialConfig {
-    pub(crate) fn physics(&self) -> PhysicsConfig {
+    pub fn physics(&self) -> PhysicsConfig {
         PhysicsConfig {
             dt: self.dt,
             solver_iterations: self.solver_iterations,
@@ -112,41 +110,6 @@ pub struct TrialOutcome {
     /// After closing, and at the end.
     pub closed: Option<TrialState>,
     pub end: Option<TrialState>,
-}
-
-const GRIPPER_GROUP: Group = Group::GROUP_1;
-
-/// Motor velocity gain, high so each motor acts as a velocity constraint limited only by its
-/// force cap.
-const MOTOR_GAIN: f32 = 1.0e4;
-
-/// Target closing speed once in contact, m/s. rapier solves a motor against the finger's own
-/// inertia, so a stalled finger pushes with about m·v per substep: at the approach speed
-/// (0.1 m/s) a 20 N finger squeezed with only 8 N; from 0.5 m/s on it reaches its cap.
-const SQUEEZE_SPEED: f32 = 1.0;
-
-/// How strongly the force caps re-centre an object: a 1 cm offset skews them by 10 %.
-const CENTRING_GAIN: f32 = 10.0;
-const MAX_SKEW: f32 = 0.25;
-
-/// Whether any of `colliders` is in contact with `object`.
-fn touching(world: &World, colliders: &[ColliderHandle], object: ColliderHandle) -> bool {
-    colliders.iter().any(|&c| {
-        world
-            .narrow_phase
-            .contact_pair(c, object)
-            .is_some_and(|pair| pair.has_any_active_contact())
-    })
-}
-
-fn joint_value(world: &World, joint: ImpulseJointHandle) -> f32 {
-    let j = world
-        .impulse_joints
-        .get(joint)
-        .expect("finger joint exists");
-    let f1 = *world.bodies[j.body1()].position() * j.data.local_frame1;
-    let f2 = *world.bodies[j.body2()].position() * j.data.local_frame2;
-    (f1.inverse() * f2).translation.x
 }
 
 /// Run one trial with the tool centre at `tcp` (object frame).
@@ -241,163 +204,6 @@ pub fn run_trial(
     outcome.end = Some(state(&world));
     outcome.held = hand.touching(&world, object_collider) == [true, true];
     outcome
-}
-
-/// The gripper inserted into a world through rapier3d-urdf: its palm kinematic (the arm moves
-/// it), each finger a prismatic joint driven by a force-capped velocity motor.
-pub(crate) struct Hand {
-    pub palm: RigidBodyHandle,
-    fingers: [ImpulseJointHandle; 2],
-    finger_colliders: [Vec<ColliderHandle>; 2],
-    /// Finger force cap, newtons.
-    force: f32,
-}
-
-impl Hand {
-    /// Insert `gripper` with its palm at `palm0` and its fingers open.
-    pub(crate) fn insert(
-        world: &mut World,
-        gripper: &Gripper,
-        palm0: &Pose,
-        config: &TrialConfig,
-    ) -> Hand {
-        let open = [gripper.fingers[0].upper, gripper.fingers[1].upper];
-        let options = UrdfLoaderOptions {
-            squeeze_empty_fixed_links: false,
-            make_roots_fixed: false,
-            enable_joint_collisions: false,
-            rigid_body_blueprint: RigidBodyBuilder::dynamic().can_sleep(false),
-            collider_blueprint: ColliderBuilder::default()
-                .density(0.0)
-                .friction(config.friction)
-                .collision_groups(InteractionGroups::new(
-                    GRIPPER_GROUP,
-                    !GRIPPER_GROUP,
-                    InteractionTestMode::And,
-                )),
-            ..Default::default()
-        };
-        let robot = UrdfRobot::from_robot(
-            &gripper.robot,
-            options,
-            gripper.path.parent().unwrap_or(Path::new("")),
-        );
-        let handles = robot.insert_using_impulse_joints(
-            &mut world.bodies,
-            &mut world.colliders,
-            &mut world.impulse_joints,
-        );
-        let body_of = |name: &str| -> RigidBodyHandle {
-            let i = gripper
-                .robot
-                .links
-                .iter()
-                .position(|l| l.name == name)
-                .expect("link exists");
-            handles.links[i].body
-        };
-        let joint_of = |name: &str| -> ImpulseJointHandle {
-            let i = gripper
-                .robot
-                .joints
-                .iter()
-                .position(|j| j.name == name)
-                .expect("joint exists");
-            handles.joints[i].joint
-        };
-        let palm = body_of(&gripper.spec.palm_link);
-        world.bodies[palm].set_body_type(RigidBodyType::KinematicPositionBased, true);
-        for (name, pose) in gripper.link_poses(palm0, open) {
-            let b = body_of(&name);
-            world.bodies[b].set_position(to_rapier(&pose), true);
-        }
-        let finger_colliders = [0, 1].map(|k| {
-            world.bodies[body_of(&gripper.fingers[k].link)]
-                .colliders()
-                .to_vec()
-        });
-        let force = config.finger_force.min(
-            gripper.fingers[0]
-                .effort
-                .min(gripper.fingers[1].effort)
-                .max(1e-3),
-        );
-        Hand {
-            palm,
-            fingers: [
-                joint_of(&gripper.fingers[0].joint),
-                joint_of(&gripper.fingers[1].joint),
-            ],
-            finger_colliders,
-            force,
-        }
-    }
-
-    /// Each finger's joint value (opening), metres.
-    pub(crate) fn q(&self, world: &World) -> [f32; 2] {
-        self.fingers.map(|j| joint_value(world, j))
-    }
-
-    /// Whether each finger touches `object`.
-    pub(crate) fn touching(&self, world: &World, object: ColliderHandle) -> [bool; 2] {
-        [0, 1].map(|k| touching(world, &self.finger_colliders[k], object))
-    }
-
-    /// The smallest distance between a finger and `object`, metres (0 when they overlap).
-    pub(crate) fn gap(&self, world: &World, object: ColliderHandle) -> f32 {
-        let o = &world.colliders[object];
-        self.finger_colliders
-            .iter()
-            .flatten()
-            .map(|&c| {
-                let f = &world.colliders[c];
-                rapier3d::parry::query::distance(f.position(), f.shape(), o.position(), o.shape())
-                    .unwrap_or(0.0)
-            })
-            .fold(f32::INFINITY, f32::min)
-    }
-
-    /// Drive the fingers closed at `speed` (open when negative). Two equal forces leave a
-    /// squeezed object free to drift sideways (the pair is neutrally stable), so the caps are
-    /// skewed by how far the object sits off centre, as a real hand's linkage keeps its
-    /// fingers symmetric.
-    pub(crate) fn drive(&self, world: &mut World, speed: f32) {
-        let [q0, q1] = self.q(world);
-        let skew = (CENTRING_GAIN * (q0 - q1)).clamp(-MAX_SKEW, MAX_SKEW);
-        for (k, &j) in self.fingers.iter().enumerate() {
-            let cap = self.force * if k == 0 { 1.0 + skew } else { 1.0 - skew };
-            if let Some(joint) = world.impulse_joints.get_mut(j, true)
-                && let Some(prismatic) = joint.data.as_prismatic_mut()
-            {
-                prismatic
-                    .set_motor_model(MotorModel::ForceBased)
-                    .set_motor_velocity(-speed, MOTOR_GAIN)
-                    .set_motor_max_force(cap);
-            }
-        }
-    }
-
-    /// Close at the approach speed for `config.close_time`; once a pad touches, squeeze: a
-    /// velocity target far beyond what contact allows keeps the motors at their force caps.
-    /// `after_step` sees the world after every step. Returns the speed to keep driving at.
-    pub(crate) fn close(
-        &self,
-        world: &mut World,
-        object: ColliderHandle,
-        config: &TrialConfig,
-        after_step: &mut dyn FnMut(&World),
-    ) -> f32 {
-        let mut speed = config.close_speed;
-        for _ in 0..(config.close_time / config.dt).round() as usize {
-            if speed < SQUEEZE_SPEED && self.touching(world, object).contains(&true) {
-                speed = SQUEEZE_SPEED;
-            }
-            self.drive(world, speed);
-            world.step();
-            after_step(world);
-        }
-        speed
-    }
 }
 
 /// `tcp` moved by a random offset within `translation` and a random rotation of at most

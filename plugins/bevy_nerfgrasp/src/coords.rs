@@ -68,21 +68,38 @@ pub fn object_frame_to_core() -> nerfgrasp::Result<Pose> {
     Pose::new(y_up_to_z_up(), Vec3::ZERO)
 }
 
-/// A camera's camera-to-world pose in the core's world.
-pub fn camera_pose(global: &GlobalTransform) -> nerfgrasp::Result<Pose> {
-    let (rotation, translation) = rotation_translation(global);
+/// A rigid frame of Bevy's world (a camera, a gripper link) in the core's world: only its
+/// world side turns, its own axes stay.
+pub fn body_pose(rotation: Quat, translation: Vec3) -> nerfgrasp::Result<Pose> {
     let r = y_up_to_z_up();
     Pose::new((r * rotation).normalize(), r * translation)
 }
 
-/// A core camera-to-world pose as a Bevy camera transform (the inverse of [`camera_pose`]).
-pub fn camera_transform(pose: &Pose) -> Transform {
+/// A core rigid frame as a Bevy transform (the inverse of [`body_pose`]).
+pub fn body_transform(pose: &Pose) -> Transform {
     let r = y_up_to_z_up();
     Transform {
         translation: r.inverse() * pose.translation(),
         rotation: (r.inverse() * pose.rotation()).normalize(),
         scale: Vec3::ONE,
     }
+}
+
+/// The core's Z-up object frame inside an object's Y-up frame: where a shape built in the
+/// core's frame (a collider) sits on the object's entity.
+pub fn core_object_frame() -> Quat {
+    y_up_to_z_up().inverse()
+}
+
+/// A camera's camera-to-world pose in the core's world.
+pub fn camera_pose(global: &GlobalTransform) -> nerfgrasp::Result<Pose> {
+    let (rotation, translation) = rotation_translation(global);
+    body_pose(rotation, translation)
+}
+
+/// A core camera-to-world pose as a Bevy camera transform (the inverse of [`camera_pose`]).
+pub fn camera_transform(pose: &Pose) -> Transform {
+    body_transform(pose)
 }
 
 /// A core (Z-up) object-frame volume in the object's Y-up frame. The axis swap is its own

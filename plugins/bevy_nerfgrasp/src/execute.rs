@@ -1,43 +1,68 @@
-//! Executing grasps: the grasp-physics trials on an object's simulation mesh and, when a
-//! target is given, a pick and place on the table among every object that has one. The objects
-//! then take the poses physics left them in.
+//! Executing grasps: the grasp-physics trials on an object's simulation mesh, on the
+//! `AsyncComputeTaskPool`; when a target is given, then a pick and place in the app's physics
+//! world ([`crate::physics`]) among every object that has a simulation mesh.
 
 use std::sync::Arc;
 
 use bevy::prelude::*;
-use nerfgrasp::grasp::pick_place::{PickPlaceConfig, pick_and_place};
 use nerfgrasp::grasp::trial::{GraspObject, TrialConfig, run_trial, verify};
 use nerfgrasp::physics::collider::{ConvexParts, DEFAULT_RESOLUTION};
 use nerfgrasp::pose::Pose;
+use rapier3d::geometry::SharedShape;
 
-use crate::coords::{
-    from_core_point, from_core_rotation, object_frame_to_core, object_pose, object_transform,
-};
+use crate::coords::{object_frame_to_core, object_pose};
 use crate::model::{Loaded, NerfgraspModel};
+use crate::physics::{ObjectBody, PreparedRun};
 use crate::work::{Done, InFlight, fail};
-use crate::{ExecuteGrasp, GraspExecuted, NeuralObject, Placed, SimulationMesh, TrajectorySample};
+use crate::{ExecuteGrasp, GraspExecuted, NeuralObject, SimulationMesh};
 
 /// An object's simulation mesh (its Y-up frame) as the core's collider (its Z-up frame).
-fn grasp_object(mesh: &nerfgrasp::mesh::TriMesh) -> nerfgrasp::Result<GraspObject> {
+fn grasp_shape(mesh: &nerfgrasp::mesh::TriMesh) -> nerfgrasp::Result<SharedShape> {
     let mut mesh = mesh.clone();
     mesh.transform(&object_frame_to_core()?, Vec3::ONE);
-    let parts = ConvexParts::decompose(&mesh, DEFAULT_RESOLUTION)?;
-    Ok(GraspObject {
-        shape: parts.shape()?,
-    })
+    ConvexParts::decompose(&mesh, DEFAULT_RESOLUTION)?.shape()
+}
+
+/// The grasped object's collider: already in the physics world, or to be made from its mesh.
+enum Collider {
+    Made(SharedShape),
+    FromMesh(Arc<nerfgrasp::mesh::TriMesh>),
+}
+
+impl Collider {
+    fn shape(&self) -> nerfgrasp::Result<SharedShape> {
+        match self {
+            Collider::Made(shape) => Ok(shape.clone()),
+            Collider::FromMesh(mesh) => grasp_shape(mesh),
+        }
+    }
 }
 
 /// Everything an execution needs, taken from the world when it starts.
 struct Execution {
     loaded: Loaded,
-    /// The grasped object first; for a pick and place, then every other object with a
-    /// simulation mesh.
-    table: Vec<(Entity, Arc<nerfgrasp::mesh::TriMesh>, Pose)>,
+    collider: Collider,
+    pose: Pose,
+    /// For a pick and place: the other objects with a simulation mesh and no body yet.
+    new_bodies: Vec<(Entity, Arc<nerfgrasp::mesh::TriMesh>)>,
 }
+
+/// Every neural object, with its simulation mesh and its body where it has them.
+type ExecutableObjects<'w, 's> = Query<
+    'w,
+    's,
+    (
+        Entity,
+        &'static GlobalTransform,
+        Option<&'static SimulationMesh>,
+        Option<&'static ObjectBody>,
+    ),
+    With<NeuralObject>,
+>;
 
 pub(crate) fn start_executions(
     mut requests: MessageReader<ExecuteGrasp>,
-    objects: Query<(Entity, &GlobalTransform, Option<&SimulationMesh>), With<NeuralObject>>,
+    objects: ExecutableObjects,
     model: Res<NerfgraspModel>,
     mut in_flight: ResMut<InFlight>,
 ) {
@@ -45,51 +70,59 @@ pub(crate) fn start_executions(
         let request = request.clone();
         let prepared = (|| {
             let loaded = model.get()?.clone();
-            let (_, global, mesh) = objects
+            let (_, global, mesh, body) = objects
                 .get(request.object)
                 .map_err(|_| format!("{} is not a neural object", request.object))?;
-            let mesh = mesh.ok_or_else(|| {
-                format!(
-                    "{} has no SimulationMesh to execute a grasp on",
-                    request.object
-                )
-            })?;
-            let pose = object_pose(global).map_err(|e| e.to_string())?;
-            let mut table = vec![(request.object, mesh.0.clone(), pose)];
-            if request.place.is_some() {
-                for (entity, global, mesh) in &objects {
-                    if let (Some(mesh), true) = (mesh, entity != request.object) {
-                        let pose = object_pose(global).map_err(|e| e.to_string())?;
-                        table.push((entity, mesh.0.clone(), pose));
-                    }
+            let collider = match (body, mesh) {
+                (Some(body), _) => Collider::Made(body.shape.clone()),
+                (None, Some(mesh)) => Collider::FromMesh(mesh.0.clone()),
+                (None, None) => {
+                    return Err(format!(
+                        "{} has no SimulationMesh to execute a grasp on",
+                        request.object
+                    ));
                 }
-            }
-            Ok::<_, String>(Execution { loaded, table })
+            };
+            let pose = object_pose(global).map_err(|e| e.to_string())?;
+            let new_bodies = match request.place {
+                None => Vec::new(),
+                Some(_) => objects
+                    .iter()
+                    .filter(|(entity, ..)| *entity != request.object)
+                    .filter_map(|(entity, _, mesh, body)| match (mesh, body) {
+                        (Some(mesh), None) => Some((entity, mesh.0.clone())),
+                        _ => None,
+                    })
+                    .collect(),
+            };
+            Ok::<_, String>(Execution {
+                loaded,
+                collider,
+                pose,
+                new_bodies,
+            })
         })();
         in_flight.spawn(move || {
             let execution = match prepared {
                 Ok(p) => p,
                 Err(message) => return fail("execute grasp", message),
             };
-            match execute(&request, &execution) {
-                Ok((done, moved)) => Done::Executed(done, moved),
+            match execute(request, execution) {
+                Ok(done) => done,
                 Err(e) => fail("execute grasp", e.to_string()),
             }
         });
     }
 }
 
-/// The trials (and the pick and place, when asked for); returns the result and where the
-/// objects ended up.
-fn execute(
-    request: &ExecuteGrasp,
-    run: &Execution,
-) -> nerfgrasp::Result<(GraspExecuted, Vec<(Entity, Transform)>)> {
+/// The trials; for a pick and place, then the colliders it needs, to run in the physics world.
+fn execute(request: ExecuteGrasp, run: Execution) -> nerfgrasp::Result<Done> {
     let gripper = run.loaded.gripper.as_ref();
-    let (_, mesh, pose) = &run.table[0];
-    let object = grasp_object(mesh)?;
+    let object = GraspObject {
+        shape: run.collider.shape()?,
+    };
     // The trials hold the object at the origin of its own (core, Z-up) frame.
-    let grasp = request.grasp.transformed(&pose.inverse());
+    let grasp = request.grasp.transformed(&run.pose.inverse());
     let trial = TrialConfig::default();
     let held = run_trial(gripper, &object, &grasp.pose()?, &trial).held;
     let score = if request.trials > 0 {
@@ -97,56 +130,25 @@ fn execute(
     } else {
         None
     };
-    let mut moved = Vec::new();
-    let placed = match request.place {
-        None => None,
-        Some(target) => {
-            // The grasped object's collider is the trials' one; the others are decomposed here.
-            let mut on_table = vec![(object.clone(), *pose)];
-            for (_, mesh, pose) in &run.table[1..] {
-                on_table.push((grasp_object(mesh)?, *pose));
-            }
-            let (place, table) = target.to_core();
-            let out = pick_and_place(
-                gripper,
-                &on_table,
-                0,
-                &request.grasp,
-                &place,
-                table,
-                &PickPlaceConfig::default(),
-            )?;
-            for ((entity, _, _), pose) in run.table.iter().zip(&out.final_poses) {
-                moved.push((*entity, object_transform(pose)));
-            }
-            Some(Placed {
-                held: out.held,
-                placed: out.placed,
-                distance: out.distance,
-                trajectory: out
-                    .trajectory
-                    .iter()
-                    .map(|s| TrajectorySample {
-                        time: s.time,
-                        phase: s.phase,
-                        tcp: Transform {
-                            translation: from_core_point(s.tcp.translation()),
-                            rotation: from_core_rotation(s.tcp.rotation()),
-                            scale: Vec3::ONE,
-                        },
-                        object: object_transform(&s.object),
-                    })
-                    .collect(),
-            })
-        }
-    };
-    Ok((
-        GraspExecuted {
+    if request.place.is_none() {
+        return Ok(Done::Executed(GraspExecuted {
             object: request.object,
             held,
             score,
-            placed,
-        },
-        moved,
-    ))
+            placed: None,
+        }));
+    }
+    let mut new_bodies = Vec::with_capacity(run.new_bodies.len() + 1);
+    if let Collider::FromMesh(_) = run.collider {
+        new_bodies.push((request.object, object.shape));
+    }
+    for (entity, mesh) in &run.new_bodies {
+        new_bodies.push((*entity, grasp_shape(mesh)?));
+    }
+    Ok(Done::Place(Box::new(PreparedRun {
+        request,
+        held,
+        score,
+        new_bodies,
+    })))
 }

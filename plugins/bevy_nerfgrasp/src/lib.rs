@@ -30,6 +30,7 @@ mod execute;
 pub mod gpu;
 mod messages;
 mod model;
+pub mod physics;
 mod render;
 pub mod script;
 mod work;
@@ -67,6 +68,9 @@ pub struct NerfgraspPlugin {
 impl Plugin for NerfgraspPlugin {
     fn build(&self, app: &mut App) {
         let model = NerfgraspModel::load(&self.paths.model, &self.paths.gripper);
+        if !app.is_plugin_added::<physics::NerfgraspPhysicsPlugin>() {
+            app.add_plugins(physics::NerfgraspPhysicsPlugin);
+        }
         app.insert_resource(model)
             .init_resource::<InFlight>()
             .add_message::<FitLatents>()

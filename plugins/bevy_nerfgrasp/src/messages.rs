@@ -64,7 +64,8 @@ pub struct GraspsProposed {
     pub best: Vec<(Entity, crate::ProposedGrasp)>,
 }
 
-/// Execute a grasp (as proposed) on an object's `SimulationMesh` in the grasp-physics trials.
+/// Execute a grasp (as proposed) on an object's `SimulationMesh`: the grasp-physics trials,
+/// and optionally a pick and place.
 #[derive(Message, Clone, Debug)]
 pub struct ExecuteGrasp {
     pub object: Entity,
@@ -72,9 +73,10 @@ pub struct ExecuteGrasp {
     pub grasp: Grasp,
     /// Perturbed trials for the score (0: only the unperturbed one).
     pub trials: usize,
-    /// Also pick the object up and set it down there: the pick-and-place run on the table,
-    /// with every object that has a `SimulationMesh`. The objects' `Transform`s then take
-    /// where physics left them.
+    /// Also pick the object up and set it down there: a pick and place in the app's
+    /// bevy_rapier3d world ([`crate::physics`]), on the table, with every object that has a
+    /// `SimulationMesh` as a dynamic body. The objects' `Transform`s are where physics leaves
+    /// them.
     pub place: Option<PlaceTarget>,
 }
 

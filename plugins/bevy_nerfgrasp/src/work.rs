@@ -2,6 +2,8 @@
 //! messages. Every task works on a snapshot of the entities taken when it started, converted
 //! to the core's frame, and calls the core: nothing here re-implements it.
 
+use std::collections::VecDeque;
+
 use bevy::prelude::*;
 use bevy::tasks::{AsyncComputeTaskPool, Task, futures::check_ready};
 use nerfgrasp::camera::Camera;
@@ -25,8 +27,9 @@ use crate::{
 pub(crate) enum Done {
     Fitted(LatentsFitted, Vec<Vec<f32>>),
     Proposed(Vec<(Entity, ProposedGrasp)>, Vec<Entity>),
-    /// The result, and where physics left the objects (a pick and place moves them).
-    Executed(GraspExecuted, Vec<(Entity, Transform)>),
+    Executed(GraspExecuted),
+    /// Trials done; the pick and place is to run in the physics world.
+    Place(Box<crate::physics::PreparedRun>),
     Rendered(Entity, RenderedImage),
     RenderFailed(Entity, NerfgraspError),
     Failed(NerfgraspError),
@@ -38,11 +41,15 @@ pub struct InFlight {
     tasks: Vec<Task<Done>>,
     /// Cameras with a render in flight.
     pub(crate) rendering: Vec<Entity>,
+    /// Pick and places waiting to run in the physics world, and how many are running.
+    pub(crate) placing: VecDeque<crate::physics::PreparedRun>,
+    pub(crate) running: usize,
 }
 
 impl InFlight {
+    /// No task, and no pick and place waiting or running.
     pub fn is_idle(&self) -> bool {
-        self.tasks.is_empty()
+        self.tasks.is_empty() && self.placing.is_empty() && self.running == 0
     }
 
     pub(crate) fn spawn(&mut self, work: impl FnOnce() -> Done + Send + 'static) {
@@ -357,13 +364,11 @@ pub(crate) fn finish_work(
                 }
                 proposed_out.write(GraspsProposed { best });
             }
-            Done::Executed(message, moved) => {
-                for (entity, transform) in moved {
-                    if let Ok(mut e) = commands.get_entity(entity) {
-                        e.insert(transform);
-                    }
-                }
+            Done::Executed(message) => {
                 executed.write(message);
+            }
+            Done::Place(run) => {
+                in_flight.placing.push_back(*run);
             }
             Done::Rendered(camera, image) => {
                 in_flight.rendering.retain(|&c| c != camera);

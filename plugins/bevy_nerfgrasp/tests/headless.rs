@@ -390,3 +390,144 @@ fn a_missing_model_is_an_error_message_and_the_app_runs_on() {
     }
     assert!(app.world().get::<GraspProposals>(object).is_none());
 }
+
+/// A 5 cm cube on the table at the origin, picked from above and put in a bin 22 cm away;
+/// returns the outcome, the most gripper links and joints seen at once, and the cube's entity.
+fn cube_into_bin(app: &mut App) -> (Placed, usize, usize, Entity) {
+    let mesh = Arc::new(nerfgrasp::mesh::cuboid(Vec3::splat(0.025)));
+    let cube = app
+        .world_mut()
+        .spawn((
+            NeuralObject {
+                name: "cube".into(),
+            },
+            Transform::from_xyz(0.0, 0.025, 0.0),
+            SimulationMesh(mesh),
+        ))
+        .id();
+    app.update();
+    app.world_mut().write_message(ExecuteGrasp {
+        object: cube,
+        grasp: top_down(Vec3::new(0.0, 0.0, 0.03)),
+        trials: 0,
+        place: Some(PlaceTarget {
+            at: Vec3::new(0.2, 0.0, -0.1),
+            bin: Some(BinWalls {
+                inner_half: Vec2::splat(0.06),
+                height: 0.05,
+                thickness: 0.01,
+            }),
+        }),
+    });
+    let (mut links, mut joints) = (0, 0);
+    for _ in 0..20_000 {
+        app.update();
+        let world = app.world_mut();
+        links = links.max(
+            world
+                .query_filtered::<(), With<physics::GripperLink>>()
+                .iter(world)
+                .count(),
+        );
+        joints = joints.max(
+            world
+                .query_filtered::<(), (
+                    With<physics::GripperLink>,
+                    With<bevy_rapier3d::prelude::ImpulseJoint>,
+                )>()
+                .iter(world)
+                .count(),
+        );
+        if !seen::<GraspExecuted>(app).is_empty() {
+            break;
+        }
+    }
+    app.update();
+    let outcome = seen::<GraspExecuted>(app)
+        .pop()
+        .expect("the pick and place finished");
+    (
+        outcome.placed.expect("a pick and place"),
+        links,
+        joints,
+        cube,
+    )
+}
+
+#[test]
+fn a_pick_and_place_runs_in_bevy_rapier_with_the_urdf_gripper_as_entities() {
+    let dir = model_dir("bin");
+    let mut app = app(dir.clone());
+    let (placed, links, joints, cube) = cube_into_bin(&mut app);
+    assert!(
+        seen::<NerfgraspError>(&app).is_empty(),
+        "{:?}",
+        seen::<NerfgraspError>(&app)
+    );
+    assert!(placed.held && placed.placed, "{placed:?}");
+    // Inside the bin's walls, on the table.
+    let at = app.world().get::<Transform>(cube).unwrap().translation;
+    assert!(
+        (at.x - 0.2).abs() < 0.06 && (at.z + 0.1).abs() < 0.06 && at.y < 0.04,
+        "cube at {at}"
+    );
+    // The gripper was spawned from its URDF: a body per link, a joint per URDF joint; it is
+    // gone once the run is over, and the bin's four walls stay.
+    let gripper = nerfgrasp::grasp::gripper::Gripper::load(ModelPaths::default().gripper).unwrap();
+    assert_eq!(links, gripper.robot.links.len());
+    assert_eq!(joints, gripper.robot.joints.len());
+    let world = app.world_mut();
+    assert_eq!(
+        world
+            .query_filtered::<(), With<physics::GripperLink>>()
+            .iter(world)
+            .count(),
+        0
+    );
+    assert_eq!(
+        world
+            .query_filtered::<(), With<physics::BinWall>>()
+            .iter(world)
+            .count(),
+        4
+    );
+    assert!(idle(&mut app));
+    // Deterministic: a second app does exactly the same.
+    let (again, ..) = cube_into_bin(&mut self::app(dir));
+    assert_eq!(placed, again);
+
+    // The core's batch run of the same scene (its own rapier world, Z-up) ends alike.
+    use nerfgrasp::grasp::pick_place::{Bin, PickPlaceConfig, Place, pick_and_place};
+    let mut mesh = nerfgrasp::mesh::cuboid(Vec3::splat(0.025));
+    mesh.transform(&coords::object_frame_to_core().unwrap(), Vec3::ONE);
+    let parts = nerfgrasp::physics::collider::ConvexParts::decompose(
+        &mesh,
+        nerfgrasp::physics::collider::DEFAULT_RESOLUTION,
+    )
+    .unwrap();
+    let object = nerfgrasp::grasp::trial::GraspObject {
+        shape: parts.shape().unwrap(),
+    };
+    let core = pick_and_place(
+        &gripper,
+        &[(
+            object,
+            Pose::from_translation(Vec3::new(0.0, 0.0, 0.025)).unwrap(),
+        )],
+        0,
+        &top_down(Vec3::new(0.0, 0.0, 0.03)),
+        &Place::Bin(Bin {
+            centre: [0.2, 0.1],
+            inner_half: [0.06, 0.06],
+            wall_height: 0.05,
+            wall_thickness: 0.01,
+        }),
+        0.0,
+        &PickPlaceConfig::default(),
+    )
+    .unwrap();
+    assert!(core.placed);
+    let core_at = coords::from_core_point(core.final_object.translation());
+    assert!((core_at - at).length() < 0.01, "core {core_at}, Bevy {at}");
+    assert_eq!(core.trajectory.len(), placed.trajectory.len());
+}

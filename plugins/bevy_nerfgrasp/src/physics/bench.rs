@@ -1,0 +1,119 @@
+//! `bench place`, in the ECS: the core's [`PlaceWorkload`] as entities in a headless app,
+//! stepped by Bevy's schedule through bevy_rapier3d, one physics step per frame.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use bevy::prelude::*;
+use nerfgrasp::bench::PlaceWorkload;
+use nerfgrasp::grasp::pick_place::Place;
+use serde::Serialize;
+
+use super::PickPlaceRun;
+use crate::coords::{from_core_point, object_frame_to_core, object_transform};
+use crate::{
+    ExecuteGrasp, GraspExecuted, ModelPaths, NerfgraspError, NerfgraspPlugin, NeuralObject,
+    PlaceTarget, SimulationMesh,
+};
+
+/// Figures of the ECS half of `bench place`.
+#[derive(Clone, Debug, Serialize)]
+pub struct EcsPlaceBench {
+    /// Frames the run took, each one physics step.
+    pub frames: usize,
+    pub simulated_s: f64,
+    /// Wall seconds of those frames (`App::update`, every system included).
+    pub wall_s: f64,
+    /// Simulated seconds per wall second.
+    pub realtime_factor: f64,
+    pub carried: bool,
+    pub placed: bool,
+}
+
+/// Run the workload's pick and place in a headless app.
+pub fn place(workload: &PlaceWorkload, paths: ModelPaths) -> Result<EcsPlaceBench, String> {
+    let mut app = App::new();
+    app.add_plugins((MinimalPlugins, TransformPlugin, NerfgraspPlugin { paths }));
+    let mut mesh = workload.shoe.mesh.as_ref().clone();
+    mesh.transform(
+        &object_frame_to_core().map_err(|e| e.to_string())?.inverse(),
+        Vec3::ONE,
+    );
+    let mesh = Arc::new(mesh);
+    let shoes: Vec<Entity> = workload
+        .poses
+        .iter()
+        .enumerate()
+        .map(|(k, pose)| {
+            app.world_mut()
+                .spawn((
+                    NeuralObject {
+                        name: format!("shoe_{k}"),
+                    },
+                    object_transform(pose),
+                    SimulationMesh(mesh.clone()),
+                ))
+                .id()
+        })
+        .collect();
+    app.update();
+    let Place::Spot([x, y]) = workload.place else {
+        return Err("the workload places on a spot".into());
+    };
+    app.world_mut().write_message(ExecuteGrasp {
+        object: shoes[0],
+        grasp: workload.grasp,
+        trials: 0,
+        place: Some(PlaceTarget {
+            at: from_core_point(Vec3::new(x, y, 0.0)),
+            bin: None,
+        }),
+    });
+    let mut executed = app
+        .world()
+        .resource::<Messages<GraspExecuted>>()
+        .get_cursor();
+    let mut errors = app
+        .world()
+        .resource::<Messages<NerfgraspError>>()
+        .get_cursor();
+    let (mut frames, mut wall_s) = (0usize, 0.0f64);
+    for _ in 0..100_000 {
+        let world = app.world_mut();
+        let running = world.query::<&PickPlaceRun>().iter(world).next().is_some();
+        let start = Instant::now();
+        app.update();
+        if running {
+            frames += 1;
+            wall_s += start.elapsed().as_secs_f64();
+        }
+        let world = app.world();
+        if let Some(error) = errors
+            .read(world.resource::<Messages<NerfgraspError>>())
+            .next()
+        {
+            return Err(error.message.clone());
+        }
+        if let Some(done) = executed
+            .read(world.resource::<Messages<GraspExecuted>>())
+            .next()
+        {
+            let placed = done.placed.as_ref().ok_or("no pick and place ran")?;
+            let simulated_s =
+                frames as f64 * nerfgrasp::grasp::trial::TrialConfig::default().dt as f64;
+            return Ok(EcsPlaceBench {
+                frames,
+                simulated_s,
+                wall_s,
+                realtime_factor: simulated_s / wall_s.max(1e-9),
+                carried: placed.held,
+                placed: placed.placed,
+            });
+        }
+        if !running && frames == 0 {
+            // The trials run on the task pool first.
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+    }
+    Err("the pick and place never finished".into())
+}

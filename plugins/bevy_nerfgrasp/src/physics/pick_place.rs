@@ -1,0 +1,336 @@
+//! A pick and place as entities: a run waits its turn, brings the objects, the table, the bin's
+//! walls and the gripper into the physics world, then each frame shows the core's controller
+//! what the last step did and applies its next command. When the controller is done the result
+//! is a `GraspExecuted` message and the gripper goes; the objects stay where physics left them.
+
+use bevy::prelude::*;
+use bevy_rapier3d::prelude::{
+    Collider, ColliderMassProperties, Friction, ImpulseJoint, ReadRapierContext, RigidBody,
+    Sleeping,
+};
+use nerfgrasp::grasp::pick_place::{
+    Observation, PickPlaceConfig, PickPlaceController, PickPlaceOutcome, Place,
+};
+use nerfgrasp::pose::Pose;
+use rapier3d::geometry::{Shape, SharedShape};
+
+use super::hand::{GripperLink, SpawnedHand};
+use crate::coords::{
+    body_pose, body_transform, core_object_frame, from_core_point, from_core_rotation, object_pose,
+    object_transform,
+};
+use crate::model::NerfgraspModel;
+use crate::work::InFlight;
+use crate::{ExecuteGrasp, GraspExecuted, NerfgraspError, NeuralObject, Placed, TrajectorySample};
+
+/// The fixed table: a half-space below `Transform.translation.y`.
+#[derive(Component, Clone, Copy, Debug)]
+pub struct PhysicsTable;
+
+/// A wall of the bin on the table (a fixed box of these half extents, in its own frame).
+#[derive(Component, Clone, Copy, Debug)]
+pub struct BinWall {
+    pub half_extents: Vec3,
+}
+
+/// An object in the physics world: a dynamic body whose collider (a child entity) is `shape`.
+#[derive(Component, Clone)]
+pub struct ObjectBody {
+    /// The convex pieces of its simulation mesh, in the core's (Z-up) object frame, as the
+    /// grasp trials hold them.
+    pub shape: SharedShape,
+    pub collider: Entity,
+}
+
+/// The collider entity of an [`ObjectBody`].
+#[derive(Component, Clone, Copy, Debug)]
+pub struct ObjectCollider;
+
+/// A pick and place whose trials are done, waiting to run in the physics world.
+pub(crate) struct PreparedRun {
+    pub request: ExecuteGrasp,
+    /// The unperturbed trial's verdict and the perturbed trials' score.
+    pub held: bool,
+    pub score: Option<f32>,
+    /// Collider shapes (core object frame) for the objects that have no body yet.
+    pub new_bodies: Vec<(Entity, SharedShape)>,
+}
+
+/// A pick and place under way.
+#[derive(Component)]
+pub struct PickPlaceRun {
+    request: ExecuteGrasp,
+    object_collider: Entity,
+    held: bool,
+    score: Option<f32>,
+    controller: PickPlaceController,
+    hand: SpawnedHand,
+    /// Its first frame only brings the bodies into rapier.
+    started: bool,
+}
+
+/// Start the next queued run when none is under way.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn start_runs(
+    mut commands: Commands,
+    mut in_flight: ResMut<InFlight>,
+    model: Res<NerfgraspModel>,
+    running: Query<(), With<PickPlaceRun>>,
+    objects: Query<(Entity, &GlobalTransform, Option<&ObjectBody>), With<NeuralObject>>,
+    tables: Query<(), With<PhysicsTable>>,
+    walls: Query<Entity, With<BinWall>>,
+    mut executed: MessageWriter<GraspExecuted>,
+    mut errors: MessageWriter<NerfgraspError>,
+) {
+    if !running.is_empty() {
+        return;
+    }
+    let Some(run) = in_flight.placing.pop_front() else {
+        return;
+    };
+    let Some(target) = run.request.place else {
+        return;
+    };
+    let started = (|| -> Result<Option<PickPlaceRun>, String> {
+        let loaded = model.get()?;
+        let gripper = loaded.gripper.as_ref();
+        let config = PickPlaceConfig::default();
+        let friction = config.trial.friction;
+        let (place, table) = target.to_core();
+        // Every object in the physics world, with its shape and core pose.
+        let mut bodies: Vec<(Entity, SharedShape, Pose)> = Vec::new();
+        for (entity, global, body) in &objects {
+            let shape = match (body, run.new_bodies.iter().find(|(e, _)| *e == entity)) {
+                (Some(body), _) => body.shape.clone(),
+                (None, Some((_, shape))) => shape.clone(),
+                (None, None) => continue,
+            };
+            bodies.push((
+                entity,
+                shape,
+                object_pose(global).map_err(|e| e.to_string())?,
+            ));
+        }
+        let Some((_, _, object_pose0)) = bodies.iter().find(|(e, ..)| *e == run.request.object)
+        else {
+            return Err(format!("{} has no body to pick", run.request.object));
+        };
+        let controller =
+            PickPlaceController::new(gripper, &run.request.grasp, &place, *object_pose0, &config)
+                .map_err(|e| e.to_string())?;
+        let posed: Vec<(&dyn Shape, Pose)> = bodies
+            .iter()
+            .map(|(_, shape, pose)| (shape.as_ref(), *pose))
+            .collect();
+        if controller.blocked(gripper, &posed) {
+            let outcome = controller.blocked_outcome(Vec::new());
+            executed.write(executed_message(
+                &run.request,
+                run.held,
+                run.score,
+                &outcome,
+            ));
+            return Ok(None);
+        }
+
+        if tables.is_empty() {
+            commands.spawn((
+                PhysicsTable,
+                Name::new("table"),
+                Collider::halfspace(Vec3::Y).expect("non-zero normal"),
+                Transform::from_translation(from_core_point(Vec3::Z * table)),
+                Friction::coefficient(friction),
+            ));
+        }
+        for wall in &walls {
+            commands.entity(wall).despawn();
+        }
+        if let Place::Bin(bin) = place {
+            for (pose, half) in bin.walls(table) {
+                commands.spawn((
+                    BinWall { half_extents: half },
+                    Name::new("bin wall"),
+                    Collider::cuboid(half.x, half.y, half.z),
+                    body_transform(&pose),
+                    Friction::coefficient(friction),
+                ));
+            }
+        }
+        let mut object_collider = None;
+        for (entity, shape) in &run.new_bodies {
+            let collider = commands
+                .spawn((
+                    ObjectCollider,
+                    Collider::from(shape.clone()),
+                    Transform::from_rotation(core_object_frame()),
+                    ColliderMassProperties::Density(config.trial.object_density),
+                    Friction::coefficient(friction),
+                    ChildOf(*entity),
+                ))
+                .id();
+            commands.entity(*entity).insert((
+                RigidBody::Dynamic,
+                Sleeping::disabled(),
+                ObjectBody {
+                    shape: shape.clone(),
+                    collider,
+                },
+            ));
+            if *entity == run.request.object {
+                object_collider = Some(collider);
+            }
+        }
+        let object_collider = match object_collider {
+            Some(c) => c,
+            None => objects
+                .get(run.request.object)
+                .ok()
+                .and_then(|(_, _, body)| body.map(|b| b.collider))
+                .ok_or_else(|| format!("{} has no collider", run.request.object))?,
+        };
+        let hand = SpawnedHand::spawn(
+            &mut commands,
+            gripper,
+            &controller.palm_start(),
+            &config.trial,
+        );
+        Ok(Some(PickPlaceRun {
+            request: run.request.clone(),
+            object_collider,
+            held: run.held,
+            score: run.score,
+            controller,
+            hand,
+            started: false,
+        }))
+    })();
+    match started {
+        Ok(Some(pick_place)) => {
+            in_flight.running += 1;
+            commands.spawn((Name::new("pick and place"), pick_place));
+        }
+        Ok(None) => {}
+        Err(message) => {
+            errors.write(NerfgraspError {
+                request: "execute grasp",
+                message,
+            });
+        }
+    }
+}
+
+/// Observe the last step, and apply the controller's command for the next one; finish a run
+/// the controller is done with.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn drive_runs(
+    mut commands: Commands,
+    mut runs: Query<(Entity, &mut PickPlaceRun)>,
+    mut links: Query<&mut Transform, With<GripperLink>>,
+    objects: Query<&GlobalTransform, With<ObjectBody>>,
+    colliders: Query<(&Collider, &GlobalTransform)>,
+    mut joints: Query<&mut ImpulseJoint>,
+    context: ReadRapierContext,
+    mut executed: MessageWriter<GraspExecuted>,
+    mut errors: MessageWriter<NerfgraspError>,
+    mut in_flight: ResMut<InFlight>,
+) {
+    let Ok(context) = context.single() else {
+        return;
+    };
+    for (entity, mut run) in &mut runs {
+        if !run.started {
+            run.started = true;
+            continue;
+        }
+        let seen = (|| -> Result<(Observation, [f32; 2]), String> {
+            let palm = links
+                .get(run.hand.palm)
+                .map_err(|_| "the gripper's palm is gone".to_string())?;
+            let q = run
+                .hand
+                .q(&links, &joints)
+                .ok_or("the gripper's fingers are gone")?;
+            let object = objects
+                .get(run.request.object)
+                .map_err(|_| format!("{} left the physics world", run.request.object))?;
+            let seen = Observation {
+                palm: body_pose(palm.rotation, palm.translation).map_err(|e| e.to_string())?,
+                q,
+                touching: run.hand.touching(&context, run.object_collider),
+                object: object_pose(object).map_err(|e| e.to_string())?,
+            };
+            Ok((seen, q))
+        })();
+        let (seen, q) = match seen {
+            Ok(s) => s,
+            Err(message) => {
+                errors.write(NerfgraspError {
+                    request: "execute grasp",
+                    message,
+                });
+                run.hand.despawn(&mut commands);
+                commands.entity(entity).despawn();
+                in_flight.running -= 1;
+                continue;
+            }
+        };
+        match run.controller.next(&seen) {
+            Some(command) => {
+                if let Ok(mut palm) = links.get_mut(run.hand.palm) {
+                    *palm = body_transform(&command.palm);
+                }
+                run.hand.drive(q, command.speed, &mut joints);
+            }
+            None => {
+                let gap = run.hand.gap(&colliders, run.object_collider).unwrap_or(0.0);
+                let outcome = run.controller.clone().finish(&seen, gap, Vec::new());
+                executed.write(executed_message(
+                    &run.request,
+                    run.held,
+                    run.score,
+                    &outcome,
+                ));
+                run.hand.despawn(&mut commands);
+                commands.entity(entity).despawn();
+                in_flight.running -= 1;
+            }
+        }
+    }
+}
+
+fn executed_message(
+    request: &ExecuteGrasp,
+    held: bool,
+    score: Option<f32>,
+    outcome: &PickPlaceOutcome,
+) -> GraspExecuted {
+    GraspExecuted {
+        object: request.object,
+        held,
+        score,
+        placed: Some(placed(outcome)),
+    }
+}
+
+/// The core's outcome in Bevy's frame.
+fn placed(outcome: &PickPlaceOutcome) -> Placed {
+    Placed {
+        held: outcome.held,
+        placed: outcome.placed,
+        distance: outcome.distance,
+        trajectory: outcome
+            .trajectory
+            .iter()
+            .map(|s| TrajectorySample {
+                time: s.time,
+                phase: s.phase,
+                tcp: Transform {
+                    translation: from_core_point(s.tcp.translation()),
+                    rotation: from_core_rotation(s.tcp.rotation()),
+                    scale: Vec3::ONE,
+                },
+                object: object_transform(&s.object),
+            })
+            .collect(),
+    }
+}

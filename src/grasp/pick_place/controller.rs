@@ -1,0 +1,303 @@
+//! The pick and place as a controller you step by hand: after each physics step it sees the
+//! hand and the picked object, and says where the palm goes and how the fingers drive for the
+//! next step. The core's own world ([`super::pick_and_place`]) and the Bevy plugin's
+//! bevy_rapier world both run it, so that both move, decide and record alike.
+
+use glam::{Vec2, Vec3};
+use rapier3d::prelude::Shape;
+
+use super::{Phase, PickPlaceConfig, PickPlaceOutcome, Place, Sample};
+use crate::error::Result;
+use crate::grasp::Grasp;
+use crate::grasp::gripper::Gripper;
+use crate::grasp::hand::closing_speed;
+use crate::pose::Pose;
+
+/// What the controller sees after a step (core world frame).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Observation {
+    pub palm: Pose,
+    /// Finger joint values, metres.
+    pub q: [f32; 2],
+    /// Whether each finger touches the picked object.
+    pub touching: [bool; 2],
+    pub object: Pose,
+}
+
+/// What to do for the next step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Command {
+    /// The palm's kinematic target.
+    pub palm: Pose,
+    /// Finger closing speed, m/s (negative opens), under the force caps.
+    pub speed: f32,
+    pub phase: Phase,
+}
+
+/// One phase's straight palm motion, step by step.
+#[derive(Clone, Copy, Debug)]
+struct Segment {
+    phase: Phase,
+    from: Pose,
+    to: Pose,
+    steps: usize,
+    done: usize,
+}
+
+impl Segment {
+    fn new(phase: Phase, from: Pose, to: Pose, time: f32, dt: f32) -> Self {
+        Segment {
+            phase,
+            from,
+            to,
+            steps: (time / dt).round().max(1.0) as usize,
+            done: 0,
+        }
+    }
+
+    /// The palm pose after the next step.
+    fn advance(&mut self) -> Pose {
+        self.done += 1;
+        let s = self.done as f32 / self.steps as f32;
+        Pose::new(
+            self.from.rotation().slerp(self.to.rotation(), s),
+            self.from.translation().lerp(self.to.translation(), s),
+        )
+        .expect("rigid")
+    }
+
+    fn finished(&self) -> bool {
+        self.done >= self.steps
+    }
+}
+
+/// Approach → close → lift → carry → place → open → retreat → settle, as in
+/// [`super::pick_and_place`].
+#[derive(Clone, Debug)]
+pub struct PickPlaceController {
+    config: PickPlaceConfig,
+    /// Tool-centre frame in the palm frame.
+    tcp: Pose,
+    place: Place,
+    approach: Vec3,
+    palm_start: Pose,
+    palm_at_grasp: Pose,
+    start_object: Pose,
+    segment: Segment,
+    speed: f32,
+    held: bool,
+    steps: usize,
+    sample_every: usize,
+    /// The phase of the step last commanded, and whether it ended its phase: the next
+    /// observation is sampled for it.
+    pending: Option<(Phase, bool)>,
+    trajectory: Vec<Sample>,
+    finished: bool,
+}
+
+impl PickPlaceController {
+    /// Pick the object now at `object` (world) with `grasp` (world) and set it down at `place`.
+    pub fn new(
+        gripper: &Gripper,
+        grasp: &Grasp,
+        place: &Place,
+        object: Pose,
+        config: &PickPlaceConfig,
+    ) -> Result<Self> {
+        let tcp = grasp.pose()?;
+        let approach = grasp.approach();
+        let palm_at_grasp = gripper.palm_pose(&tcp);
+        let palm_start =
+            Pose::from_translation(-approach * config.approach_distance)?.compose(&palm_at_grasp);
+        let dt = config.trial.dt;
+        Ok(PickPlaceController {
+            config: *config,
+            tcp: gripper.tcp,
+            place: *place,
+            approach,
+            palm_start,
+            palm_at_grasp,
+            start_object: object,
+            segment: Segment::new(
+                Phase::Approach,
+                palm_start,
+                palm_at_grasp,
+                config.approach_time,
+                dt,
+            ),
+            speed: -config.trial.close_speed,
+            held: false,
+            steps: 0,
+            sample_every: ((1.0 / config.sample_hz) / dt).round().max(1.0) as usize,
+            pending: None,
+            trajectory: Vec::new(),
+            finished: false,
+        })
+    }
+
+    /// Where the palm starts: back from the grasp along its approach.
+    pub fn palm_start(&self) -> Pose {
+        self.palm_start
+    }
+
+    /// Whether the open gripper, at the grasp or where the approach starts, already
+    /// intersects one of `objects` (shape and world pose): then nothing can be run.
+    pub fn blocked(&self, gripper: &Gripper, objects: &[(&dyn Shape, Pose)]) -> bool {
+        let open = [gripper.fingers[0].upper, gripper.fingers[1].upper];
+        objects.iter().any(|(shape, pose)| {
+            [&self.palm_at_grasp, &self.palm_start]
+                .iter()
+                .any(|palm| gripper.intersects(palm, open, *shape, pose))
+        })
+    }
+
+    /// The command for the next step, given the state after the last one; `None` once the
+    /// object has had its time to settle.
+    pub fn next(&mut self, seen: &Observation) -> Option<Command> {
+        if let Some((phase, ended)) = self.pending.take() {
+            self.record(seen, phase, ended);
+        }
+        if self.finished {
+            return None;
+        }
+        if self.segment.finished() {
+            match self.following(seen) {
+                Some(segment) => self.segment = segment,
+                None => {
+                    self.finished = true;
+                    return None;
+                }
+            }
+        }
+        let phase = self.segment.phase;
+        if phase == Phase::Close {
+            self.speed = closing_speed(self.speed, seen.touching);
+        }
+        let palm = self.segment.advance();
+        self.steps += 1;
+        // Closing is sampled at the regular rate only; every motion's last step is kept.
+        self.pending = Some((phase, self.segment.finished() && phase != Phase::Close));
+        Some(Command {
+            palm,
+            speed: self.speed,
+            phase,
+        })
+    }
+
+    fn record(&mut self, seen: &Observation, phase: Phase, ended: bool) {
+        if ended || self.steps.is_multiple_of(self.sample_every) {
+            self.trajectory.push(Sample {
+                time: self.steps as f32 * self.config.trial.dt,
+                phase,
+                tcp: seen.palm.compose(&self.tcp),
+                fingers: seen.q,
+                object: seen.object,
+            });
+        }
+    }
+
+    /// The phase after the current one, set up from what is seen at its start.
+    fn following(&mut self, seen: &Observation) -> Option<Segment> {
+        let c = &self.config;
+        let dt = c.trial.dt;
+        let here = self.segment.to;
+        let up = |height: f32| Pose::from_translation(Vec3::Z * height).expect("finite");
+        let next = match self.segment.phase {
+            Phase::Approach => {
+                self.speed = c.trial.close_speed;
+                Segment {
+                    steps: (c.trial.close_time / dt).round() as usize,
+                    ..Segment::new(Phase::Close, here, here, 0.0, dt)
+                }
+            }
+            Phase::Close => Segment::new(
+                Phase::Lift,
+                here,
+                up(c.lift_height).compose(&here),
+                c.lift_time,
+                dt,
+            ),
+            Phase::Lift => {
+                let target = self.place.centre();
+                let at = seen.object.translation();
+                let shift = Vec3::new(target.x - at.x, target.y - at.y, 0.0);
+                let carried = Pose::from_translation(shift)
+                    .expect("finite")
+                    .compose(&here);
+                let time = (shift.length() / c.carry_speed).max(dt);
+                Segment::new(Phase::Carry, here, carried, time, dt)
+            }
+            Phase::Carry => {
+                self.held = seen.touching == [true, true];
+                let lowered = up(-(c.lift_height - c.place_clearance)).compose(&here);
+                Segment::new(Phase::Place, here, lowered, c.lift_time, dt)
+            }
+            Phase::Place => {
+                self.speed = -c.trial.close_speed;
+                Segment::new(Phase::Open, here, here, c.open_time, dt)
+            }
+            Phase::Open => {
+                let retreat = Pose::from_translation(-self.approach * c.approach_distance)
+                    .expect("finite")
+                    .compose(&here);
+                Segment::new(Phase::Retreat, here, retreat, c.approach_time, dt)
+            }
+            Phase::Retreat => Segment::new(Phase::Settle, here, here, c.settle_time, dt),
+            Phase::Settle => return None,
+        };
+        // A zero-step close (no close time) passes straight on.
+        if next.steps == 0 {
+            self.segment = next;
+            return self.following(seen);
+        }
+        Some(next)
+    }
+
+    /// The outcome once [`next`](Self::next) has returned `None`: `last` is the final state
+    /// and `gap` the smallest finger–object distance then; `final_poses` are every object's.
+    pub fn finish(self, last: &Observation, gap: f32, final_poses: Vec<Pose>) -> PickPlaceOutcome {
+        let target = self.place.centre();
+        let final_object = last.object;
+        let distance = (final_object.translation().truncate() - target).length();
+        let on_target = match self.place {
+            Place::Spot(_) => distance <= self.config.tolerance,
+            Place::Bin(bin) => bin.contains(final_object.translation()),
+        };
+        // On the table: no higher than when it was picked (plus a little), and out of the hand
+        // (by geometry: a contact pair can outlive the contact it was made for).
+        let resting =
+            final_object.translation().z < self.start_object.translation().z + 0.02 && gap > 1e-3;
+        PickPlaceOutcome {
+            collided_open: false,
+            held: self.held,
+            placed: self.held && resting && on_target,
+            distance,
+            final_object,
+            final_poses,
+            trajectory: self.trajectory,
+        }
+    }
+
+    /// The outcome when [`blocked`](Self::blocked): nothing moved.
+    pub fn blocked_outcome(&self, poses: Vec<Pose>) -> PickPlaceOutcome {
+        PickPlaceOutcome {
+            collided_open: true,
+            held: false,
+            placed: false,
+            distance: (self.start_object.translation().truncate() - self.place.centre()).length(),
+            final_object: self.start_object,
+            final_poses: poses,
+            trajectory: Vec::new(),
+        }
+    }
+}
+
+impl Place {
+    /// Where the object should end up (x, y): the spot, or the bin's centre.
+    pub fn centre(&self) -> Vec2 {
+        match self {
+            Place::Spot(at) => (*at).into(),
+            Place::Bin(bin) => bin.centre.into(),
+        }
+    }
+}
