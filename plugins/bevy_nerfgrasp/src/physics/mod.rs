@@ -6,8 +6,9 @@
 //! commands.
 //!
 //! Objects join the physics world when a pick and place first needs them: they become dynamic
-//! bodies with their simulation mesh's convex pieces as colliders, and stay so, resting on the
-//! table, so that later grasps find them where physics left them.
+//! bodies with their simulation mesh's convex pieces as colliders. Between runs they are fixed
+//! where physics left them (resting bodies would rewrite their transforms every frame, and
+//! every neural camera would render again), and the next run wakes them.
 
 pub mod bench;
 mod hand;

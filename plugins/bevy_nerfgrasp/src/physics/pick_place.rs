@@ -156,6 +156,12 @@ pub(crate) fn start_runs(
                 ));
             }
         }
+        // Objects already in the physics world wake up; new ones join it.
+        for (entity, _, body) in &objects {
+            if body.is_some() {
+                commands.entity(entity).insert(RigidBody::Dynamic);
+            }
+        }
         let mut object_collider = None;
         for (entity, shape) in &run.new_bodies {
             let collider = commands
@@ -226,7 +232,7 @@ pub(crate) fn drive_runs(
     mut commands: Commands,
     mut runs: Query<(Entity, &mut PickPlaceRun)>,
     mut links: Query<&mut Transform, With<GripperLink>>,
-    objects: Query<&GlobalTransform, With<ObjectBody>>,
+    objects: Query<(Entity, &GlobalTransform), With<ObjectBody>>,
     colliders: Query<(&Collider, &GlobalTransform)>,
     mut joints: Query<&mut ImpulseJoint>,
     context: ReadRapierContext,
@@ -250,7 +256,7 @@ pub(crate) fn drive_runs(
                 .hand
                 .q(&links, &joints)
                 .ok_or("the gripper's fingers are gone")?;
-            let object = objects
+            let (_, object) = objects
                 .get(run.request.object)
                 .map_err(|_| format!("{} left the physics world", run.request.object))?;
             let seen = Observation {
@@ -268,9 +274,7 @@ pub(crate) fn drive_runs(
                     request: "execute grasp",
                     message,
                 });
-                run.hand.despawn(&mut commands);
-                commands.entity(entity).despawn();
-                in_flight.running -= 1;
+                end_run(&mut commands, entity, &run, &objects, &mut in_flight);
                 continue;
             }
         };
@@ -290,12 +294,28 @@ pub(crate) fn drive_runs(
                     run.score,
                     &outcome,
                 ));
-                run.hand.despawn(&mut commands);
-                commands.entity(entity).despawn();
-                in_flight.running -= 1;
+                end_run(&mut commands, entity, &run, &objects, &mut in_flight);
             }
         }
     }
+}
+
+/// The gripper and the run go. The objects hold still where physics left them until the next
+/// run wakes them: resting bodies would still rewrite their transforms every frame, and every
+/// neural camera would render again and again.
+fn end_run(
+    commands: &mut Commands,
+    entity: Entity,
+    run: &PickPlaceRun,
+    objects: &Query<(Entity, &GlobalTransform), With<ObjectBody>>,
+    in_flight: &mut InFlight,
+) {
+    run.hand.despawn(commands);
+    commands.entity(entity).despawn();
+    for (object, _) in objects {
+        commands.entity(object).insert(RigidBody::Fixed);
+    }
+    in_flight.running -= 1;
 }
 
 fn executed_message(
