@@ -13,6 +13,8 @@ mod progress;
 mod render;
 mod scene;
 mod train;
+#[cfg(feature = "viewer")]
+mod view;
 mod weights;
 
 use std::process::ExitCode;
@@ -60,6 +62,9 @@ enum Command {
     Scene(scene::SceneCommand),
     /// The main job on the embedded default (what `cargo run --release` runs).
     Demo(demo::DemoArgs),
+    /// A fitted scene in a window, through the GPU pass (feature `viewer`).
+    #[cfg(feature = "viewer")]
+    View(view::ViewArgs),
 }
 
 fn run(cli: Cli) -> Result<()> {
@@ -76,6 +81,8 @@ fn run(cli: Cli) -> Result<()> {
         Some(Command::Bench(command)) => bench::run(command),
         Some(Command::Scene(command)) => scene::run(command),
         Some(Command::Demo(args)) => demo::run(args),
+        #[cfg(feature = "viewer")]
+        Some(Command::View(args)) => view::run(args),
         None => demo::run(demo::DemoArgs::default()),
     }
 }

@@ -33,6 +33,8 @@ mod model;
 pub mod physics;
 mod render;
 pub mod script;
+#[cfg(feature = "viewer")]
+pub mod viewer;
 mod work;
 
 use bevy::prelude::*;

@@ -297,32 +297,25 @@ fn executing_a_grasp_on_a_box_holds_it_and_one_beside_it_does_not() {
     assert!(seen::<NerfgraspError>(&app).is_empty());
 }
 
+/// A 5 cm cube with its true shape, centred at `at` (Bevy's world).
+fn spawn_cube(app: &mut App, name: &str, at: Vec3) -> Entity {
+    let mesh = Arc::new(nerfgrasp::mesh::cuboid(Vec3::splat(0.025)));
+    app.world_mut()
+        .spawn((
+            NeuralObject { name: name.into() },
+            Transform::from_translation(at),
+            SimulationMesh(mesh),
+        ))
+        .id()
+}
+
 #[test]
 fn a_box_on_the_table_is_picked_and_placed_and_its_entity_moves_there() {
     let dir = model_dir("place");
     let mut app = app(dir);
-    let mesh = Arc::new(nerfgrasp::mesh::cuboid(Vec3::splat(0.025)));
     // A 5 cm cube resting on the table (Bevy y = 0) at the origin, and a neighbour.
-    let cube = app
-        .world_mut()
-        .spawn((
-            NeuralObject {
-                name: "cube".into(),
-            },
-            Transform::from_xyz(0.0, 0.025, 0.0),
-            SimulationMesh(mesh.clone()),
-        ))
-        .id();
-    let other = app
-        .world_mut()
-        .spawn((
-            NeuralObject {
-                name: "other".into(),
-            },
-            Transform::from_xyz(-0.15, 0.025, 0.0),
-            SimulationMesh(mesh),
-        ))
-        .id();
+    let cube = spawn_cube(&mut app, "cube", Vec3::new(0.0, 0.025, 0.0));
+    let other = spawn_cube(&mut app, "other", Vec3::new(-0.15, 0.025, 0.0));
     app.update();
     // Bevy (0.2, 0, −0.1) on the table is the core's (0.2, 0.1, 0).
     let target = Vec3::new(0.2, 0.0, -0.1);
@@ -394,17 +387,7 @@ fn a_missing_model_is_an_error_message_and_the_app_runs_on() {
 /// A 5 cm cube on the table at the origin, picked from above and put in a bin 22 cm away;
 /// returns the outcome, the most gripper links and joints seen at once, and the cube's entity.
 fn cube_into_bin(app: &mut App) -> (Placed, usize, usize, Entity) {
-    let mesh = Arc::new(nerfgrasp::mesh::cuboid(Vec3::splat(0.025)));
-    let cube = app
-        .world_mut()
-        .spawn((
-            NeuralObject {
-                name: "cube".into(),
-            },
-            Transform::from_xyz(0.0, 0.025, 0.0),
-            SimulationMesh(mesh),
-        ))
-        .id();
+    let cube = spawn_cube(app, "cube", Vec3::new(0.0, 0.025, 0.0));
     app.update();
     app.world_mut().write_message(ExecuteGrasp {
         object: cube,

@@ -22,7 +22,8 @@ use std::collections::HashMap;
 use std::path::PathBuf;
 
 use bevy::prelude::*;
-use bevy_nerfgrasp::coords::{camera_pose, object_pose, object_volume};
+use bevy_nerfgrasp::coords::{body_pose, camera_pose, object_pose, object_volume};
+use bevy_nerfgrasp::physics::{BinWall, GripperLink};
 use bevy_nerfgrasp::{
     FitLatents, GraspExecuted, GraspsProposed, LatentsFitted, NerfgraspError, NerfgraspSystems,
     NeuralCamera, NeuralFrame, NeuralObject, ObjectVolume,
@@ -85,6 +86,8 @@ impl Plugin for RerunRecordingPlugin {
                 record_cameras,
                 record_fit_inputs,
                 record_grasps,
+                record_gripper_links,
+                record_bin,
                 record_events,
             )
                 .chain()
@@ -178,6 +181,48 @@ fn record_objects(
             &rerun::Boxes3D::from_half_sizes([half.to_array()]).with_labels([object.name.clone()]),
         );
         known.insert(entity, path);
+    }
+}
+
+/// The gripper's links while a pick and place runs, every physics step, as it moves.
+fn record_gripper_links(
+    recording: Res<Recording>,
+    links: Query<(&GripperLink, &GlobalTransform), Changed<GlobalTransform>>,
+) {
+    let Some(stream) = &recording.stream else {
+        return;
+    };
+    for (link, global) in &links {
+        let (_, rotation, translation) = global.to_scale_rotation_translation();
+        if let Ok(pose) = body_pose(rotation, translation) {
+            log(
+                stream,
+                &format!("world/gripper/links/{}", paths::part(&link.name)),
+                &transform(&pose),
+            );
+        }
+    }
+}
+
+/// The bin's walls, when a pick and place puts them up.
+fn record_bin(
+    recording: Res<Recording>,
+    walls: Query<(&BinWall, &GlobalTransform), Added<BinWall>>,
+) {
+    let Some(stream) = &recording.stream else {
+        return;
+    };
+    for (k, (wall, global)) in walls.iter().enumerate() {
+        let (_, rotation, translation) = global.to_scale_rotation_translation();
+        if let Ok(pose) = body_pose(rotation, translation) {
+            let path = format!("world/bin/wall_{k}");
+            log(stream, &path, &transform(&pose));
+            log(
+                stream,
+                &format!("{path}/box"),
+                &rerun::Boxes3D::from_half_sizes([wall.half_extents.to_array()]),
+            );
+        }
     }
 }
 

@@ -3,7 +3,8 @@
 
 use bevy::prelude::Entity;
 
-fn part(name: &str) -> String {
+/// A name as one path part.
+pub fn part(name: &str) -> String {
     name.chars()
         .map(|c| {
             if c.is_ascii_alphanumeric() || c == '_' || c == '-' {

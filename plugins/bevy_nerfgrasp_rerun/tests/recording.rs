@@ -116,7 +116,11 @@ fn a_recording_holds_objects_cameras_renders_and_grasps() {
         trials: 0,
         place: Some(PlaceTarget {
             at: Vec3::new(0.2, 0.0, 0.0),
-            bin: None,
+            bin: Some(bevy_nerfgrasp::BinWalls {
+                inner_half: Vec2::splat(0.06),
+                height: 0.05,
+                thickness: 0.01,
+            }),
         }),
     });
     let mut ticks = 0;
@@ -151,6 +155,10 @@ fn a_recording_holds_objects_cameras_renders_and_grasps() {
         "/world/gripper/tool",
         "/world/gripper/path",
         "/world/objects/left_shoe/path",
+        "/world/gripper/links/left_finger",
+        "/world/gripper/links/hand",
+        "/world/bin/wall_0/box",
+        "/world/bin/wall_3",
         "/log/grasp",
     ] {
         assert!(
