@@ -131,10 +131,18 @@ pub fn run(command: BenchCommand) -> Result<()> {
         BenchCommand::Place => {
             let core = bench::place()?;
             let workload = bench::PlaceWorkload::new()?;
-            let ecs = bevy_nerfgrasp::physics::bench::place(&workload, Default::default())
-                .map_err(|e| Error::invalid("bench place", e))?;
+            let ecs = |single_threaded| {
+                bevy_nerfgrasp::physics::bench::place(
+                    &workload,
+                    Default::default(),
+                    single_threaded,
+                )
+                .map_err(|e| Error::invalid("bench place", e))
+            };
             let mut line = serde_json::to_value(&core).expect("bench figures serialise");
-            line["ecs"] = serde_json::to_value(&ecs).expect("bench figures serialise");
+            line["ecs"] = serde_json::to_value(ecs(true)?).expect("bench figures serialise");
+            line["ecs_multi_threaded"] =
+                serde_json::to_value(ecs(false)?).expect("bench figures serialise");
             println!("{line}");
             Ok(())
         }

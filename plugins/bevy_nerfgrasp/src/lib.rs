@@ -106,6 +106,17 @@ impl Plugin for NerfgraspPlugin {
     }
 }
 
+/// Run every schedule the app has so far on the calling thread. For headless simulation on a
+/// few cores: stepping physics frame by frame, the multi-threaded executor's thread wake-ups
+/// cost more than the systems themselves. Fits, proposals and renders still run on the task
+/// pools.
+pub fn single_threaded_schedules(app: &mut App) {
+    let mut schedules = app.world_mut().resource_mut::<Schedules>();
+    for (_, schedule) in schedules.iter_mut() {
+        schedule.set_executor(bevy::ecs::schedule::SingleThreadedExecutor::new());
+    }
+}
+
 /// A model that failed to load is reported once, as a message; the app runs on.
 fn report_load_error(model: Res<NerfgraspModel>, mut errors: MessageWriter<NerfgraspError>) {
     if let Err(message) = &model.0 {

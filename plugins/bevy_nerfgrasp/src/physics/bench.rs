@@ -19,6 +19,8 @@ use crate::{
 /// Figures of the ECS half of `bench place`.
 #[derive(Clone, Debug, Serialize)]
 pub struct EcsPlaceBench {
+    /// `single_threaded` or `multi_threaded` schedules.
+    pub executor: &'static str,
     /// Frames the run took, each one physics step.
     pub frames: usize,
     pub simulated_s: f64,
@@ -30,10 +32,18 @@ pub struct EcsPlaceBench {
     pub placed: bool,
 }
 
-/// Run the workload's pick and place in a headless app.
-pub fn place(workload: &PlaceWorkload, paths: ModelPaths) -> Result<EcsPlaceBench, String> {
+/// Run the workload's pick and place in a headless app, its schedules on one thread or on
+/// Bevy's multi-threaded executor.
+pub fn place(
+    workload: &PlaceWorkload,
+    paths: ModelPaths,
+    single_threaded: bool,
+) -> Result<EcsPlaceBench, String> {
     let mut app = App::new();
     app.add_plugins((MinimalPlugins, TransformPlugin, NerfgraspPlugin { paths }));
+    if single_threaded {
+        crate::single_threaded_schedules(&mut app);
+    }
     let mut mesh = workload.shoe.mesh.as_ref().clone();
     mesh.transform(
         &object_frame_to_core().map_err(|e| e.to_string())?.inverse(),
@@ -102,6 +112,11 @@ pub fn place(workload: &PlaceWorkload, paths: ModelPaths) -> Result<EcsPlaceBenc
             let simulated_s =
                 frames as f64 * nerfgrasp::grasp::trial::TrialConfig::default().dt as f64;
             return Ok(EcsPlaceBench {
+                executor: if single_threaded {
+                    "single_threaded"
+                } else {
+                    "multi_threaded"
+                },
                 frames,
                 simulated_s,
                 wall_s,

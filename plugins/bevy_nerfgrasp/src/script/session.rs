@@ -76,6 +76,8 @@ impl Session {
             TransformPlugin,
             crate::NerfgraspPlugin { paths },
         ));
+        // A pick and place steps physics once a frame: one thread runs a frame fastest.
+        crate::single_threaded_schedules(&mut app);
         watch::<LatentsFitted>(&mut app);
         watch::<GraspsProposed>(&mut app);
         watch::<GraspExecuted>(&mut app);
@@ -118,7 +120,11 @@ impl Session {
             if start.elapsed() > self.timeout {
                 return Err(Error::invalid(request, "timed out"));
             }
-            std::thread::sleep(Duration::from_millis(1));
+            // Waiting on the task pools, let them have the cores; a pick and place, whose
+            // work is the frames themselves, runs flat out.
+            if self.app.world().resource::<InFlight>().running == 0 {
+                std::thread::sleep(Duration::from_millis(1));
+            }
         }
     }
 
