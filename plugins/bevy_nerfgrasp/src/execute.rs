@@ -24,16 +24,16 @@ fn grasp_shape(mesh: &nerfgrasp::mesh::TriMesh) -> nerfgrasp::Result<SharedShape
 }
 
 /// The grasped object's collider: already in the physics world, or to be made from its mesh.
-enum Collider {
+enum PickedShape {
     Made(SharedShape),
     FromMesh(Arc<nerfgrasp::mesh::TriMesh>),
 }
 
-impl Collider {
+impl PickedShape {
     fn shape(&self) -> nerfgrasp::Result<SharedShape> {
         match self {
-            Collider::Made(shape) => Ok(shape.clone()),
-            Collider::FromMesh(mesh) => grasp_shape(mesh),
+            PickedShape::Made(shape) => Ok(shape.clone()),
+            PickedShape::FromMesh(mesh) => grasp_shape(mesh),
         }
     }
 }
@@ -41,7 +41,7 @@ impl Collider {
 /// Everything an execution needs, taken from the world when it starts.
 struct Execution {
     loaded: Loaded,
-    collider: Collider,
+    picked: PickedShape,
     pose: Pose,
     /// For a pick and place: the other objects with a simulation mesh and no body yet.
     new_bodies: Vec<(Entity, Arc<nerfgrasp::mesh::TriMesh>)>,
@@ -73,9 +73,9 @@ pub(crate) fn start_executions(
             let (_, global, mesh, body) = objects
                 .get(request.object)
                 .map_err(|_| format!("{} is not a neural object", request.object))?;
-            let collider = match (body, mesh) {
-                (Some(body), _) => Collider::Made(body.shape.clone()),
-                (None, Some(mesh)) => Collider::FromMesh(mesh.0.clone()),
+            let picked = match (body, mesh) {
+                (Some(body), _) => PickedShape::Made(body.shape.clone()),
+                (None, Some(mesh)) => PickedShape::FromMesh(mesh.0.clone()),
                 (None, None) => {
                     return Err(format!(
                         "{} has no SimulationMesh to execute a grasp on",
@@ -97,7 +97,7 @@ pub(crate) fn start_executions(
             };
             Ok::<_, String>(Execution {
                 loaded,
-                collider,
+                picked,
                 pose,
                 new_bodies,
             })
@@ -119,7 +119,7 @@ pub(crate) fn start_executions(
 fn execute(request: ExecuteGrasp, run: Execution) -> nerfgrasp::Result<Done> {
     let gripper = run.loaded.gripper.as_ref();
     let object = GraspObject {
-        shape: run.collider.shape()?,
+        shape: run.picked.shape()?,
     };
     // The trials hold the object at the origin of its own (core, Z-up) frame.
     let grasp = request.grasp.transformed(&run.pose.inverse());
@@ -139,7 +139,7 @@ fn execute(request: ExecuteGrasp, run: Execution) -> nerfgrasp::Result<Done> {
         }));
     }
     let mut new_bodies = Vec::with_capacity(run.new_bodies.len() + 1);
-    if let Collider::FromMesh(_) = run.collider {
+    if let PickedShape::FromMesh(_) = run.picked {
         new_bodies.push((request.object, object.shape));
     }
     for (entity, mesh) in &run.new_bodies {

@@ -134,66 +134,10 @@ pub(crate) fn start_runs(
         }
 
         if tables.is_empty() {
-            commands.spawn((
-                PhysicsTable,
-                Name::new("table"),
-                Collider::halfspace(Vec3::Y).expect("non-zero normal"),
-                Transform::from_translation(from_core_point(Vec3::Z * table)),
-                Friction::coefficient(friction),
-            ));
+            spawn_table(&mut commands, table, friction);
         }
-        for wall in &walls {
-            commands.entity(wall).despawn();
-        }
-        if let Place::Bin(bin) = place {
-            for (pose, half) in bin.walls(table) {
-                commands.spawn((
-                    BinWall { half_extents: half },
-                    Name::new("bin wall"),
-                    Collider::cuboid(half.x, half.y, half.z),
-                    body_transform(&pose),
-                    Friction::coefficient(friction),
-                ));
-            }
-        }
-        // Objects already in the physics world wake up; new ones join it.
-        for (entity, _, body) in &objects {
-            if body.is_some() {
-                commands.entity(entity).insert(RigidBody::Dynamic);
-            }
-        }
-        let mut object_collider = None;
-        for (entity, shape) in &run.new_bodies {
-            let collider = commands
-                .spawn((
-                    ObjectCollider,
-                    Collider::from(shape.clone()),
-                    Transform::from_rotation(core_object_frame()),
-                    ColliderMassProperties::Density(config.trial.object_density),
-                    Friction::coefficient(friction),
-                    ChildOf(*entity),
-                ))
-                .id();
-            commands.entity(*entity).insert((
-                RigidBody::Dynamic,
-                Sleeping::disabled(),
-                ObjectBody {
-                    shape: shape.clone(),
-                    collider,
-                },
-            ));
-            if *entity == run.request.object {
-                object_collider = Some(collider);
-            }
-        }
-        let object_collider = match object_collider {
-            Some(c) => c,
-            None => objects
-                .get(run.request.object)
-                .ok()
-                .and_then(|(_, _, body)| body.map(|b| b.collider))
-                .ok_or_else(|| format!("{} has no collider", run.request.object))?,
-        };
+        put_up_bin(&mut commands, &walls, &place, table, friction);
+        let object_collider = bring_into_physics(&mut commands, &objects, &run, &config)?;
         let hand = SpawnedHand::spawn(
             &mut commands,
             gripper,
@@ -223,6 +167,84 @@ pub(crate) fn start_runs(
             });
         }
     }
+}
+
+/// The fixed table: a half-space whose top is the core's `z = height`.
+fn spawn_table(commands: &mut Commands, height: f32, friction: f32) {
+    commands.spawn((
+        PhysicsTable,
+        Name::new("table"),
+        Collider::halfspace(Vec3::Y).expect("non-zero normal"),
+        Transform::from_translation(from_core_point(Vec3::Z * height)),
+        Friction::coefficient(friction),
+    ));
+}
+
+/// The bin's walls for this run (none for a spot), replacing any earlier bin's.
+fn put_up_bin(
+    commands: &mut Commands,
+    walls: &Query<Entity, With<BinWall>>,
+    place: &Place,
+    table: f32,
+    friction: f32,
+) {
+    for wall in walls {
+        commands.entity(wall).despawn();
+    }
+    if let Place::Bin(bin) = place {
+        for (pose, half) in bin.walls(table) {
+            commands.spawn((
+                BinWall { half_extents: half },
+                Name::new("bin wall"),
+                Collider::cuboid(half.x, half.y, half.z),
+                body_transform(&pose),
+                Friction::coefficient(friction),
+            ));
+        }
+    }
+}
+
+/// Wake the objects already in the physics world and bring the run's new ones in; returns the
+/// picked object's collider entity.
+fn bring_into_physics(
+    commands: &mut Commands,
+    objects: &Query<(Entity, &GlobalTransform, Option<&ObjectBody>), With<NeuralObject>>,
+    run: &PreparedRun,
+    config: &PickPlaceConfig,
+) -> Result<Entity, String> {
+    let mut picked = None;
+    for (entity, _, body) in objects {
+        if let Some(body) = body {
+            commands.entity(entity).insert(RigidBody::Dynamic);
+            if entity == run.request.object {
+                picked = Some(body.collider);
+            }
+        }
+    }
+    for (entity, shape) in &run.new_bodies {
+        let collider = commands
+            .spawn((
+                ObjectCollider,
+                Collider::from(shape.clone()),
+                Transform::from_rotation(core_object_frame()),
+                ColliderMassProperties::Density(config.trial.object_density),
+                Friction::coefficient(config.trial.friction),
+                ChildOf(*entity),
+            ))
+            .id();
+        commands.entity(*entity).insert((
+            RigidBody::Dynamic,
+            Sleeping::disabled(),
+            ObjectBody {
+                shape: shape.clone(),
+                collider,
+            },
+        ));
+        if *entity == run.request.object {
+            picked = Some(collider);
+        }
+    }
+    picked.ok_or_else(|| format!("{} has no collider", run.request.object))
 }
 
 /// Observe the last step, and apply the controller's command for the next one; finish a run
