@@ -514,3 +514,52 @@ fn a_pick_and_place_runs_in_bevy_rapier_with_the_urdf_gripper_as_entities() {
     assert!((core_at - at).length() < 0.01, "core {core_at}, Bevy {at}");
     assert_eq!(core.trajectory.len(), placed.trajectory.len());
 }
+
+#[test]
+fn a_missing_gripper_urdf_is_an_error_message_and_the_app_runs_on() {
+    let mut app = App::new();
+    app.add_plugins((
+        MinimalPlugins,
+        TransformPlugin,
+        NerfgraspPlugin {
+            paths: ModelPaths {
+                model: model_dir("no-urdf"),
+                gripper: PathBuf::from("/nonexistent/gripper.urdf"),
+            },
+        },
+    ));
+    watch::<GraspExecuted>(&mut app);
+    watch::<NerfgraspError>(&mut app);
+    let cube = spawn_cube(&mut app, "cube", Vec3::new(0.0, 0.025, 0.0));
+    app.update();
+    app.world_mut().write_message(ExecuteGrasp {
+        object: cube,
+        grasp: top_down(Vec3::new(0.0, 0.0, 0.03)),
+        trials: 0,
+        place: Some(PlaceTarget {
+            at: Vec3::new(0.2, 0.0, -0.1),
+            bin: None,
+        }),
+    });
+    pump(&mut app, |app| seen::<NerfgraspError>(app).len() >= 2);
+    let errors = seen::<NerfgraspError>(&app);
+    assert_eq!(errors[0].request, "load model");
+    assert!(
+        errors[0].message.contains("/nonexistent/gripper.urdf"),
+        "{errors:?}"
+    );
+    assert_eq!(errors[1].request, "execute grasp");
+    // Nothing was spawned into physics, and frames keep ticking.
+    for _ in 0..5 {
+        app.update();
+    }
+    let world = app.world_mut();
+    assert_eq!(
+        world
+            .query_filtered::<(), With<physics::GripperLink>>()
+            .iter(world)
+            .count(),
+        0
+    );
+    assert!(seen::<GraspExecuted>(&app).is_empty());
+}
