@@ -233,32 +233,21 @@ fn sigmoid(x: f32) -> f32 {
 }
 
 // The decoder's working arrays, one set per invocation.
-var<private> pe: array<f32, POSITION_FEATURES>;
-var<private> de: array<f32, DIRECTION_FEATURES>;
+// The position encoding from 0, the direction encoding after it.
+var<private> features: array<f32, POSITION_FEATURES + DIRECTION_FEATURES>;
 var<private> h1: array<f32, HIDDEN>;
 var<private> hidden: array<f32, HIDDEN>;
 var<private> c1: array<f32, COLOR_HIDDEN>;
 
-// Raw xyz, then sin and cos of 2^l π x per axis and frequency.
-fn encode_position(p: vec3<f32>) {
-    pe[0] = p.x;
-    pe[1] = p.y;
-    pe[2] = p.z;
-    for (var k = 0u; k < 3u * POSITION_FREQUENCIES; k++) {
-        let sc = sin_cos_pi(p[k / POSITION_FREQUENCIES] * f32(1u << (k % POSITION_FREQUENCIES)));
-        pe[3u + k] = sc.x;
-        pe[3u + 3u * POSITION_FREQUENCIES + k] = sc.y;
-    }
-}
-
-fn encode_direction(d: vec3<f32>) {
-    de[0] = d.x;
-    de[1] = d.y;
-    de[2] = d.z;
-    for (var k = 0u; k < 3u * DIRECTION_FREQUENCIES; k++) {
-        let sc = sin_cos_pi(d[k / DIRECTION_FREQUENCIES] * f32(1u << (k % DIRECTION_FREQUENCIES)));
-        de[3u + k] = sc.x;
-        de[3u + 3u * DIRECTION_FREQUENCIES + k] = sc.y;
+// Raw xyz, then sin and cos of 2^l π x per axis and frequency, into `features` from `at`.
+fn encode(v: vec3<f32>, frequencies: u32, at: u32) {
+    features[at] = v.x;
+    features[at + 1u] = v.y;
+    features[at + 2u] = v.z;
+    for (var k = 0u; k < 3u * frequencies; k++) {
+        let sc = sin_cos_pi(v[k / frequencies] * f32(1u << (k % frequencies)));
+        features[at + 3u + k] = sc.x;
+        features[at + 3u + 3u * frequencies + k] = sc.y;
     }
 }
 
@@ -266,12 +255,12 @@ fn encode_direction(d: vec3<f32>) {
 // share (`layer1`) plus the position rows, then layer 2, ReLU after both. Each product is one
 // flat loop over (input, output) pairs: W[i·n + j] = W[k].
 fn backbone(object: u32, p: vec3<f32>) {
-    encode_position(p);
+    encode(p, POSITION_FREQUENCIES, 0u);
     for (var j = 0u; j < HIDDEN; j++) {
         h1[j] = layer1[object * HIDDEN + j];
     }
     for (var k = 0u; k < POSITION_FEATURES * HIDDEN; k++) {
-        h1[k % HIDDEN] += pe[k / HIDDEN] * weights[W1_POSITION + k];
+        h1[k % HIDDEN] += features[k / HIDDEN] * weights[W1_POSITION + k];
     }
     for (var j = 0u; j < HIDDEN; j++) {
         hidden[j] = weights[B2 + j];
@@ -295,7 +284,7 @@ fn density_head() -> f32 {
 
 // Ψ's colour at the features in `hidden`, seen along object-frame direction `d`.
 fn color_head(d: vec3<f32>) -> vec3<f32> {
-    encode_direction(d);
+    encode(d, DIRECTION_FREQUENCIES, POSITION_FEATURES);
     for (var j = 0u; j < COLOR_HIDDEN; j++) {
         c1[j] = weights[BC1 + j];
     }
@@ -303,7 +292,7 @@ fn color_head(d: vec3<f32>) -> vec3<f32> {
         c1[k % COLOR_HIDDEN] += hidden[k / COLOR_HIDDEN] * weights[WC1_HIDDEN + k];
     }
     for (var k = 0u; k < DIRECTION_FEATURES * COLOR_HIDDEN; k++) {
-        c1[k % COLOR_HIDDEN] += de[k / COLOR_HIDDEN] * weights[WC1_DIRECTION + k];
+        c1[k % COLOR_HIDDEN] += features[POSITION_FEATURES + k / COLOR_HIDDEN] * weights[WC1_DIRECTION + k];
     }
     var logit = vec3<f32>(weights[BC2], weights[BC2 + 1u], weights[BC2 + 2u]);
     for (var i = 0u; i < COLOR_HIDDEN; i++) {
