@@ -77,10 +77,9 @@ pub fn body_pose(rotation: Quat, translation: Vec3) -> nerfgrasp::Result<Pose> {
 
 /// A core rigid frame as a Bevy transform (the inverse of [`body_pose`]).
 pub fn body_transform(pose: &Pose) -> Transform {
-    let r = y_up_to_z_up();
     Transform {
-        translation: r.inverse() * pose.translation(),
-        rotation: (r.inverse() * pose.rotation()).normalize(),
+        translation: from_core_point(pose.translation()),
+        rotation: from_core_rotation(pose.rotation()),
         scale: Vec3::ONE,
     }
 }

@@ -37,17 +37,15 @@ fn collect<M: Message + Clone>(mut reader: MessageReader<M>, mut seen: ResMut<Se
 }
 
 fn app(model: PathBuf) -> App {
+    app_with(ModelPaths {
+        model,
+        ..ModelPaths::default()
+    })
+}
+
+fn app_with(paths: ModelPaths) -> App {
     let mut app = App::new();
-    app.add_plugins((
-        MinimalPlugins,
-        TransformPlugin,
-        NerfgraspPlugin {
-            paths: ModelPaths {
-                model,
-                ..ModelPaths::default()
-            },
-        },
-    ));
+    app.add_plugins((MinimalPlugins, TransformPlugin, NerfgraspPlugin { paths }));
     watch::<LatentsFitted>(&mut app);
     watch::<GraspsProposed>(&mut app);
     watch::<GraspExecuted>(&mut app);
@@ -364,23 +362,26 @@ fn a_box_on_the_table_is_picked_and_placed_and_its_entity_moves_there() {
     assert!(seen::<NerfgraspError>(&app).is_empty());
 }
 
+/// The plugin reported the load error naming `missing`, then refused `request` with an error
+/// of its own; frames keep ticking after.
+fn load_error_then_request_error(app: &mut App, missing: &str, request: &str) {
+    pump(app, |app| seen::<NerfgraspError>(app).len() >= 2);
+    let errors = seen::<NerfgraspError>(app);
+    assert_eq!(errors[0].request, "load model");
+    assert!(errors[0].message.contains(missing), "{errors:?}");
+    assert_eq!(errors[1].request, request);
+    for _ in 0..5 {
+        app.update();
+    }
+}
+
 #[test]
 fn a_missing_model_is_an_error_message_and_the_app_runs_on() {
     let mut app = app(PathBuf::from("/nonexistent/model"));
     let (object, _) = spawn_scene(&mut app, Vec::new());
     app.update();
     app.world_mut().write_message(ProposeGrasps::default());
-    pump(&mut app, |app| seen::<NerfgraspError>(app).len() >= 2);
-    let errors = seen::<NerfgraspError>(&app);
-    assert_eq!(errors[0].request, "load model");
-    assert!(
-        errors[0].message.contains("/nonexistent/model"),
-        "{errors:?}"
-    );
-    assert_eq!(errors[1].request, "propose grasps");
-    for _ in 0..5 {
-        app.update();
-    }
+    load_error_then_request_error(&mut app, "/nonexistent/model", "propose grasps");
     assert!(app.world().get::<GraspProposals>(object).is_none());
 }
 
@@ -517,19 +518,10 @@ fn a_pick_and_place_runs_in_bevy_rapier_with_the_urdf_gripper_as_entities() {
 
 #[test]
 fn a_missing_gripper_urdf_is_an_error_message_and_the_app_runs_on() {
-    let mut app = App::new();
-    app.add_plugins((
-        MinimalPlugins,
-        TransformPlugin,
-        NerfgraspPlugin {
-            paths: ModelPaths {
-                model: model_dir("no-urdf"),
-                gripper: PathBuf::from("/nonexistent/gripper.urdf"),
-            },
-        },
-    ));
-    watch::<GraspExecuted>(&mut app);
-    watch::<NerfgraspError>(&mut app);
+    let mut app = app_with(ModelPaths {
+        model: model_dir("no-urdf"),
+        gripper: PathBuf::from("/nonexistent/gripper.urdf"),
+    });
     let cube = spawn_cube(&mut app, "cube", Vec3::new(0.0, 0.025, 0.0));
     app.update();
     app.world_mut().write_message(ExecuteGrasp {
@@ -541,18 +533,8 @@ fn a_missing_gripper_urdf_is_an_error_message_and_the_app_runs_on() {
             bin: None,
         }),
     });
-    pump(&mut app, |app| seen::<NerfgraspError>(app).len() >= 2);
-    let errors = seen::<NerfgraspError>(&app);
-    assert_eq!(errors[0].request, "load model");
-    assert!(
-        errors[0].message.contains("/nonexistent/gripper.urdf"),
-        "{errors:?}"
-    );
-    assert_eq!(errors[1].request, "execute grasp");
-    // Nothing was spawned into physics, and frames keep ticking.
-    for _ in 0..5 {
-        app.update();
-    }
+    load_error_then_request_error(&mut app, "/nonexistent/gripper.urdf", "execute grasp");
+    // Nothing was spawned into physics.
     let world = app.world_mut();
     assert_eq!(
         world

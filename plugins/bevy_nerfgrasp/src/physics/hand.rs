@@ -11,8 +11,7 @@ use bevy_rapier3d::prelude::{
 };
 use nerfgrasp::grasp::gripper::Gripper;
 use nerfgrasp::grasp::hand::{
-    drive_finger, finger_caps, finger_force, gap, gripper_robot, joint_index, link_index,
-    prismatic_value,
+    drive_finger, finger_caps, finger_force, gap, gripper_robot, link_index, prismatic_value,
 };
 use nerfgrasp::grasp::trial::TrialConfig;
 use nerfgrasp::pose::Pose;
@@ -140,14 +139,6 @@ impl SpawnedHand {
                 ));
         }
         let finger = |k: usize| link_index(gripper, &gripper.fingers[k].link);
-        // The fingers' joints must be the URDF's finger joints (checked when it was loaded).
-        debug_assert!(
-            (0..2).all(|k| {
-                let j = &gripper.robot.joints[joint_index(gripper, &gripper.fingers[k].joint)];
-                j.child.link == gripper.fingers[k].link
-            }),
-            "finger joints lead to the finger links"
-        );
         SpawnedHand {
             palm: links[palm_index],
             fingers: [links[finger(0)], links[finger(1)]],

@@ -16,8 +16,7 @@ use rapier3d::geometry::{Shape, SharedShape};
 
 use super::hand::{GripperLink, SpawnedHand};
 use crate::coords::{
-    body_pose, body_transform, core_object_frame, from_core_point, from_core_rotation, object_pose,
-    object_transform,
+    body_pose, body_transform, core_object_frame, from_core_point, object_pose, object_transform,
 };
 use crate::model::NerfgraspModel;
 use crate::work::InFlight;
@@ -366,11 +365,7 @@ fn placed(outcome: &PickPlaceOutcome) -> Placed {
             .map(|s| TrajectorySample {
                 time: s.time,
                 phase: s.phase,
-                tcp: Transform {
-                    translation: from_core_point(s.tcp.translation()),
-                    rotation: from_core_rotation(s.tcp.rotation()),
-                    scale: Vec3::ONE,
-                },
+                tcp: body_transform(&s.tcp),
                 object: object_transform(&s.object),
             })
             .collect(),
