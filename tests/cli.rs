@@ -9,4 +9,6 @@ mod cli {
     mod outputs;
     mod render;
     mod scenes;
+    #[cfg(feature = "viewer")]
+    mod view;
 }

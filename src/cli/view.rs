@@ -2,13 +2,16 @@
 //! plugins' GPU pass, composited with a table. `--frames N --screenshot FILE` renders N frames,
 //! saves the last one and exits, for checks without a person at the window.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 
 use bevy::prelude::*;
-use bevy::render::view::screenshot::{Screenshot, ScreenshotCaptured, save_to_disk};
+use bevy::render::view::screenshot::{Screenshot, ScreenshotCaptured};
 use bevy_nerfgrasp::coords::{object_transform, volume_from_core};
-use bevy_nerfgrasp::viewer::{NerfgraspViewerPlugin, window_plugins};
-use bevy_nerfgrasp::{Latent, ModelPaths, NerfgraspPlugin, NeuralObject, ObjectVolume};
+use bevy_nerfgrasp::viewer::{NerfgraspViewerPlugin, PipelinesReady, display, window_plugins};
+use bevy_nerfgrasp::{
+    Latent, ModelPaths, NerfgraspModel, NerfgraspPlugin, NeuralObject, ObjectVolume,
+};
 use clap::Args;
 use nerfgrasp::scene::Scene;
 use nerfgrasp::{Error, Result};
@@ -23,8 +26,8 @@ pub struct ViewArgs {
     /// Window width and height, pixels.
     #[arg(long, default_value_t = 512)]
     size: u32,
-    /// Exit after this many frames.
-    #[arg(long)]
+    /// Exit after this many frames, counted once every pipeline they need has compiled.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
     frames: Option<u32>,
     /// Save the last frame (with --frames) to this PNG.
     #[arg(long, requires = "frames")]
@@ -34,6 +37,7 @@ pub struct ViewArgs {
 pub fn run(args: ViewArgs) -> Result<()> {
     let scene = Scene::load(&args.scene)?;
     bevy_nerfgrasp::gpu::adapter().map_err(|e| Error::invalid("view", e))?;
+    display().map_err(|e| Error::invalid("view", e))?;
     let mut app = App::new();
     app.add_plugins((
         window_plugins("nerfgrasp", args.size),
@@ -49,6 +53,10 @@ pub fn run(args: ViewArgs) -> Result<()> {
             distance: 1.2,
         },
     ));
+    // A window with nothing in it would be no way to say that the model is missing.
+    if let Err(e) = &app.world().resource::<NerfgraspModel>().0 {
+        return Err(Error::invalid("view", e.clone()));
+    }
     for object in &scene.objects {
         app.world_mut().spawn((
             NeuralObject {
@@ -59,38 +67,52 @@ pub fn run(args: ViewArgs) -> Result<()> {
             Latent(object.latent.clone()),
         ));
     }
+    let saved = Arc::new(Mutex::new(None));
     if let Some(frames) = args.frames {
-        let screenshot = args.screenshot.clone();
+        let (screenshot, saved) = (args.screenshot.clone(), saved.clone());
         app.add_systems(
             Update,
             move |mut commands: Commands,
+                  ready: Res<PipelinesReady>,
                   mut frame: Local<u32>,
                   mut exit: MessageWriter<AppExit>| {
+                // Frames count once everything they show can be drawn.
+                if !ready.get() {
+                    return;
+                }
                 *frame += 1;
                 if *frame != frames {
                     return;
                 }
-                match &screenshot {
-                    // Exit once the screenshot is on disk.
-                    Some(path) => {
-                        commands
-                            .spawn(Screenshot::primary_window())
-                            .observe(save_to_disk(path.clone()))
-                            .observe(
-                                |_: On<ScreenshotCaptured>, mut exit: MessageWriter<AppExit>| {
-                                    exit.write(AppExit::Success);
-                                },
-                            );
-                    }
-                    None => {
+                let Some(path) = screenshot.clone() else {
+                    exit.write(AppExit::Success);
+                    return;
+                };
+                // Exit once the screenshot is on disk (or failed to get there).
+                let saved = saved.clone();
+                commands.spawn(Screenshot::primary_window()).observe(
+                    move |captured: On<ScreenshotCaptured>, mut exit: MessageWriter<AppExit>| {
+                        *saved.lock().unwrap() = Some(save_screenshot(&path, &captured.image));
                         exit.write(AppExit::Success);
-                    }
-                }
+                    },
+                );
             },
         );
     }
     match app.run() {
-        AppExit::Success => Ok(()),
+        AppExit::Success => saved.lock().unwrap().take().unwrap_or(Ok(())),
         AppExit::Error(code) => Err(Error::invalid("view", format!("exited with {code}"))),
     }
+}
+
+/// The window's pixels as an RGB PNG, written atomically (Bevy's `save_to_disk` only logs a
+/// failure, and writes in place).
+fn save_screenshot(path: &Path, image: &Image) -> Result<()> {
+    let rgb = image
+        .clone()
+        .try_into_dynamic()
+        .map_err(|e| Error::invalid("view", format!("screenshot: {e}")))?
+        .to_rgb8();
+    let (width, height) = rgb.dimensions();
+    nerfgrasp::render::image::save_rgb8(path, width, height, rgb.into_raw())
 }

@@ -5,13 +5,27 @@
 //! The window is square and fixed in size: the neural camera's image is the window's.
 
 use bevy::input::mouse::{AccumulatedMouseMotion, AccumulatedMouseScroll};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use bevy::prelude::*;
+use bevy::render::render_resource::PipelineCache;
+use bevy::render::{Render, RenderApp, RenderSystems};
 use bevy::window::{WindowPlugin, WindowResolution};
 use bevy_rapier3d::prelude::Collider;
 
 use crate::NeuralCamera;
 use crate::gpu::{GpuNeuralCamera, NerfgraspGpuPlugin};
 use crate::physics::{BinWall, GripperCollider};
+
+/// The X11 display the window would open on, or why there is none. Winit panics when built
+/// without one, so ask this first.
+pub fn display() -> Result<String, String> {
+    match std::env::var("DISPLAY") {
+        Ok(display) if !display.is_empty() => Ok(display),
+        _ => Err("no X11 display to open a window on: DISPLAY is not set (try xvfb-run)".into()),
+    }
+}
 
 /// Bevy's default plugins with one square window of `size` pixels titled `title`. Pipelines
 /// compile before the first frame, so that frame N shows the neural objects for every N.
@@ -63,6 +77,24 @@ impl OrbitView {
     }
 }
 
+/// Whether the last frame rendered had every pipeline it asked for. Shaders load as assets,
+/// so the first frames can lack the table or the neural objects: wait for this before taking a
+/// screenshot.
+#[derive(Resource, Clone, Default)]
+pub struct PipelinesReady(Arc<AtomicBool>);
+
+impl PipelinesReady {
+    pub fn get(&self) -> bool {
+        self.0.load(Ordering::Relaxed)
+    }
+}
+
+/// After the frame is drawn: did any pipeline still wait (for its shaders)?
+fn note_pipelines_ready(cache: Res<PipelineCache>, ready: Res<PipelinesReady>) {
+    let waiting = cache.waiting_pipelines().next().is_some();
+    ready.0.store(!waiting, Ordering::Relaxed);
+}
+
 /// Materials the viewer draws with.
 #[derive(Resource)]
 struct Palette {
@@ -93,6 +125,13 @@ impl Plugin for NerfgraspViewerPlugin {
             },
         )
         .add_systems(Update, (orbit, show_bin_walls, show_gripper));
+        let ready = PipelinesReady::default();
+        app.insert_resource(ready.clone());
+        if let Some(render_app) = app.get_sub_app_mut(RenderApp) {
+            render_app
+                .insert_resource(ready)
+                .add_systems(Render, note_pipelines_ready.in_set(RenderSystems::Cleanup));
+        }
     }
 }
 

@@ -192,10 +192,14 @@ pub fn adapter() -> Result<String, String> {
 /// `DefaultPlugins` for a windowless app that renders: no primary window, never exiting on
 /// its own, pipelines compiled at once (so the first frames render), and the render world
 /// stepped in the same thread as `App::update` (so a frame is done when `update` returns).
+/// With the `viewer` feature, winit is left out too: it wants a display and the main thread.
 pub fn headless_render_plugins() -> bevy::app::PluginGroupBuilder {
     use bevy::render::RenderPlugin;
     use bevy::window::{ExitCondition, WindowPlugin};
-    DefaultPlugins
+    let plugins = DefaultPlugins.build();
+    #[cfg(feature = "viewer")]
+    let plugins = plugins.disable::<bevy::winit::WinitPlugin>();
+    plugins
         .set(WindowPlugin {
             primary_window: None,
             exit_condition: ExitCondition::DontExit,
