@@ -71,7 +71,7 @@ pub fn bin_instances(bin: &Bin, table: f32) -> Vec<Instance> {
 }
 
 /// A plastic-crate blue.
-const BIN_COLOR: [f32; 3] = [0.2, 0.35, 0.6];
+pub const BIN_COLOR: [f32; 3] = [0.2, 0.35, 0.6];
 
 /// Ray-trace true objects at their poses, then `scenery` (a bin's walls, say), with an
 /// optional table that receives shadows: what a camera in the simulation sees. Instance `k`

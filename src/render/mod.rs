@@ -5,6 +5,7 @@
 pub mod image;
 pub mod integrate;
 pub mod packed;
+pub mod scenery;
 pub mod shadow;
 pub mod tensor;
 
@@ -20,7 +21,7 @@ pub use image::RenderedImage;
 pub use integrate::{RayColor, integrate};
 
 /// How to render.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct RenderOptions {
     /// Samples per ray that hits anything (the paper's J+1).
     pub samples_per_ray: usize,
@@ -28,6 +29,8 @@ pub struct RenderOptions {
     pub chunk_rays: usize,
     /// Shadows between objects and on a table (none: each object as its field shows it).
     pub shadows: Option<shadow::Shadows>,
+    /// Solid boxes beside the objects (a bin's walls), drawn only with `shadows`, in their light.
+    pub scenery: Vec<scenery::SolidBox>,
 }
 
 impl Default for RenderOptions {
@@ -36,6 +39,7 @@ impl Default for RenderOptions {
             samples_per_ray: 64,
             chunk_rays: 64,
             shadows: None,
+            scenery: Vec::new(),
         }
     }
 }
@@ -153,15 +157,13 @@ pub fn render_rays(
             options.samples_per_ray,
         ));
         if let Some(shadows) = &options.shadows {
-            shadow::shade(
-                slot,
-                &part,
+            let casters = shadow::ShadowCasters {
                 volumes,
                 field,
-                background,
-                shadows,
-                options.samples_per_ray,
-            );
+                scenery: &options.scenery,
+                samples_per_ray: options.samples_per_ray,
+            };
+            shadow::shade(slot, &part, background, shadows, &casters);
         }
         on_chunk(slot.len());
     });

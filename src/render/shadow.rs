@@ -1,7 +1,8 @@
 //! Shadows between neural objects and on a table, as the paper's renderer raytraces the whole
 //! scene: from each pixel's expected surface point one shadow ray goes toward the light, and
 //! the transmittance of every neural volume it crosses dims the direct light there. A table
-//! plane under the objects receives the same shadows.
+//! plane under the objects receives the same shadows, and so do solid boxes standing beside them
+//! (see [`super::scenery`]).
 //!
 //! The decoder's colours already hold each object's own shading (the training images were lit
 //! the same way), so a surface's shadow ray skips the volume it lies in: only other objects
@@ -10,6 +11,7 @@
 use glam::Vec3;
 
 use super::integrate::RayColor;
+use super::scenery::{BoxHit, SolidBox, blocks_light, ray_boxes_intersect};
 use crate::camera::Rays;
 use crate::data::groundtruth::{Ground, Lighting};
 use crate::field::{FieldQuery, RadianceField};
@@ -74,17 +76,76 @@ pub(crate) fn lit(ambient: f32, lambert: f32, transmittance: f32) -> f32 {
     ambient + (1.0 - ambient) * lambert * transmittance
 }
 
-/// Add shadows (and the table) to rendered rays. `colors` were composited over `background`.
+/// What casts shadows: the neural volumes (through their field) and solid boxes.
+pub struct ShadowCasters<'a> {
+    pub volumes: &'a [PlacedVolume],
+    pub field: &'a dyn RadianceField,
+    pub scenery: &'a [SolidBox],
+    pub samples_per_ray: usize,
+}
+
+impl ShadowCasters<'_> {
+    /// The share of the direct light that reaches each point: the transmittance through the
+    /// neural volumes (but those `skip` names), or none where a box is in the way.
+    fn light_reaching(
+        &self,
+        points: &[Vec3],
+        to_light: Vec3,
+        skip: &dyn Fn(usize, usize) -> bool,
+    ) -> Vec<f32> {
+        let through = transmittance_to_light(
+            self.volumes,
+            self.field,
+            points,
+            to_light,
+            skip,
+            self.samples_per_ray,
+        );
+        points
+            .iter()
+            .zip(through)
+            .map(|(&p, t)| {
+                let blocked = blocks_light(self.scenery, p + to_light * SHADOW_BIAS, to_light);
+                if blocked { 0.0 } else { t }
+            })
+            .collect()
+    }
+}
+
+/// Light the rendered rays as the photographs are lit: the objects shadowing one another, the
+/// casters' boxes (a bin's walls) and the table, all shadowed by the casters. `colors` were
+/// composited over `background`; their depth and opacity stay the neural objects'.
 pub fn shade(
     colors: &mut [RayColor],
     rays: &Rays,
-    volumes: &[PlacedVolume],
-    field: &dyn RadianceField,
     background: [f32; 3],
     shadows: &Shadows,
-    samples_per_ray: usize,
+    casters: &ShadowCasters,
 ) {
-    let to_light = shadows.lighting.to_light.normalize();
+    shade_objects(colors, rays, background, shadows.lighting, casters);
+    let boxes = ray_boxes_intersect(rays, casters.scenery);
+    draw_boxes(colors, rays, &boxes, background, shadows.lighting, casters);
+    if let Some(ground) = shadows.ground {
+        draw_table(
+            colors,
+            rays,
+            &boxes,
+            background,
+            ground,
+            shadows.lighting,
+            casters,
+        );
+    }
+}
+
+/// Dim each object surface's share of its pixel by the light reaching it past the others.
+fn shade_objects(
+    colors: &mut [RayColor],
+    rays: &Rays,
+    background: [f32; 3],
+    lighting: Lighting,
+    casters: &ShadowCasters,
+) {
     // Object surfaces: pixels opaque enough to have a depth.
     let surfaces: Vec<usize> = (0..colors.len())
         .filter(|&i| colors[i].opacity >= DEPTH_MIN_OPACITY)
@@ -94,25 +155,72 @@ pub fn shade(
         .map(|&i| rays.origins[i] + rays.directions[i] * colors[i].depth)
         .collect();
     let inside = |point: usize, volume: usize| {
-        let v = &volumes[volume];
+        let v = &casters.volumes[volume];
         v.volume
             .contains(v.world_to_object.transform_point(points[point]))
     };
-    let light = transmittance_to_light(volumes, field, &points, to_light, &inside, samples_per_ray);
+    let light = casters.light_reaching(&points, lighting.to_light.normalize(), &inside);
     for (k, &i) in surfaces.iter().enumerate() {
         let c = &mut colors[i];
-        let s = lit(shadows.lighting.ambient, 1.0, light[k]);
+        let s = lit(lighting.ambient, 1.0, light[k]);
         // Dim the object's share of the pixel, not the background's.
         for (ch, bg) in c.rgb.iter_mut().zip(background) {
             let behind = (1.0 - c.opacity) * bg;
             *ch = (*ch - behind) * s + behind;
         }
     }
-    let Some(ground) = shadows.ground else {
-        return;
-    };
-    // The table where rays reach it, behind whatever the objects let through.
+}
+
+/// Boxes where rays meet them: over the objects where nearer, else behind what the objects
+/// let through.
+fn draw_boxes(
+    colors: &mut [RayColor],
+    rays: &Rays,
+    boxes: &[Option<BoxHit>],
+    background: [f32; 3],
+    lighting: Lighting,
+    casters: &ShadowCasters,
+) {
+    let to_light = lighting.to_light.normalize();
+    let hits: Vec<(usize, BoxHit)> = boxes
+        .iter()
+        .enumerate()
+        .filter_map(|(i, hit)| hit.map(|h| (i, h)))
+        .collect();
+    let points: Vec<Vec3> = hits
+        .iter()
+        .map(|&(i, h)| rays.origins[i] + rays.directions[i] * h.t)
+        .collect();
+    let light = casters.light_reaching(&points, to_light, &|_, _| false);
+    for (k, &(i, hit)) in hits.iter().enumerate() {
+        let s = lit(
+            lighting.ambient,
+            hit.normal.dot(to_light).max(0.0),
+            light[k],
+        );
+        let c = &mut colors[i];
+        let in_front = c.opacity > 0.0 && c.depth < hit.t;
+        let share = if in_front { 1.0 - c.opacity } else { 1.0 };
+        for (ch, (bg, albedo)) in c.rgb.iter_mut().zip(background.iter().zip(hit.color)) {
+            let own = if in_front { *ch - share * bg } else { 0.0 };
+            *ch = own + share * albedo * s;
+        }
+    }
+}
+
+/// The table where rays reach it (before any box), behind what the objects let through.
+fn draw_table(
+    colors: &mut [RayColor],
+    rays: &Rays,
+    boxes: &[Option<BoxHit>],
+    background: [f32; 3],
+    ground: Ground,
+    lighting: Lighting,
+    casters: &ShadowCasters,
+) {
+    let to_light = lighting.to_light.normalize();
     let hits: Vec<(usize, Vec3)> = (0..colors.len())
+        .filter(|&i| boxes[i].is_none())
         .filter_map(|i| {
             let (o, d) = (rays.origins[i], rays.directions[i]);
             let t = (ground.height - o.z) / d.z;
@@ -120,17 +228,10 @@ pub fn shade(
         })
         .collect();
     let points: Vec<Vec3> = hits.iter().map(|&(_, p)| p).collect();
-    let light = transmittance_to_light(
-        volumes,
-        field,
-        &points,
-        to_light,
-        &|_, _| false,
-        samples_per_ray,
-    );
+    let light = casters.light_reaching(&points, to_light, &|_, _| false);
     for (k, &(i, _)) in hits.iter().enumerate() {
         let c = &mut colors[i];
-        let s = lit(shadows.lighting.ambient, to_light.z.max(0.0), light[k]);
+        let s = lit(lighting.ambient, to_light.z.max(0.0), light[k]);
         for (ch, (bg, table)) in c.rgb.iter_mut().zip(background.iter().zip(ground.color)) {
             *ch += (1.0 - c.opacity) * (table * s - bg);
         }

@@ -160,7 +160,7 @@ fn chunked_parallel_rendering_equals_one_batch() {
     let options = RenderOptions {
         samples_per_ray: 16,
         chunk_rays: 7,
-        shadows: None,
+        ..RenderOptions::default()
     };
     let counted = std::sync::atomic::AtomicUsize::new(0);
     let many = render_rays(&placed, &field, &rays, BG, &options, &|n| {
@@ -298,4 +298,73 @@ fn objects_cast_shadows_on_the_table() {
     let light =
         shadow::transmittance_to_light(&volumes, &field, &table_point, Vec3::Z, &|_, _| false, 64);
     assert!(light[0] > 0.999 && light[1] < 1e-3, "{light:?}");
+}
+
+#[test]
+fn solid_boxes_hide_what_is_behind_them_and_share_the_shadows() {
+    use super::scenery::SolidBox;
+    let (volumes, field) = stacked_boxes();
+    let ground = crate::data::groundtruth::Ground {
+        height: 0.0,
+        color: [0.6, 0.6, 0.6],
+    };
+    let solid = |centre: Vec3, half: Vec3| SolidBox {
+        pose: Pose::from_translation(centre).unwrap(),
+        half_extents: half,
+        color: [0.1, 0.9, 0.3],
+    };
+    // A slab between the two neural boxes, and a shelf floating over the open table.
+    let slab = solid(Vec3::new(0.0, 0.0, 0.14), Vec3::new(0.06, 0.06, 0.02));
+    let shelf = solid(Vec3::new(0.5, 0.5, 0.3), Vec3::new(0.05, 0.05, 0.01));
+    let lit = RenderOptions {
+        shadows: Some(shadows(Some(ground))),
+        ..RenderOptions::default()
+    };
+    let with_boxes = RenderOptions {
+        scenery: vec![slab, shelf],
+        ..lit.clone()
+    };
+    let onto = |from: Vec3, to: Vec3| (from, (to - from).normalize());
+    let views = [
+        // 0: down onto the upper box, in front of the slab.
+        onto(Vec3::new(0.0, 0.0, 1.0), Vec3::ZERO),
+        // 1: down onto the slab's top beside the upper box: lit from above, albedo.
+        onto(Vec3::new(0.05, 0.0, 1.0), Vec3::new(0.05, 0.0, 0.0)),
+        // 2: slanting onto the slab's top under the upper box: in its shadow.
+        onto(Vec3::new(0.0, -0.5, 0.5), Vec3::new(0.0, 0.0, 0.16)),
+        // 3: slanting under the shelf onto the table in its shadow.
+        onto(Vec3::new(0.0, 0.5, 0.5), Vec3::new(0.5, 0.5, 0.0)),
+        // 4: the lower box's side, which the slab does not cover.
+        onto(Vec3::new(-1.0, 0.0, 0.05), Vec3::new(0.0, 0.0, 0.05)),
+    ];
+    let rays = Rays {
+        origins: views.iter().map(|v| v.0).collect(),
+        directions: views.iter().map(|v| v.1).collect(),
+    };
+    let without = render_rays(&volumes, &field, &rays, BG, &lit, &|_| {});
+    let with = render_rays(&volumes, &field, &rays, BG, &with_boxes, &|_| {});
+    let close = |a: [f32; 3], b: [f32; 3], tol: f32| (0..3).all(|k| (a[k] - b[k]).abs() < tol);
+    let albedo = slab.color;
+    // Objects in front of a box are unchanged, and keep their depth and opacity.
+    assert!(close(with[0].rgb, without[0].rgb, 1e-6), "{:?}", with[0]);
+    assert_eq!(
+        (with[0].depth, with[0].opacity),
+        (without[0].depth, without[0].opacity)
+    );
+    assert!(close(with[4].rgb, without[4].rgb, 1e-6), "{:?}", with[4]);
+    // A lit box face shows its albedo: no table or background through it.
+    assert!(close(with[1].rgb, albedo, 1e-4), "{:?}", with[1].rgb);
+    // The upper box shadows the slab: ambient only (a quarter).
+    assert!(
+        close(with[2].rgb, albedo.map(|c| c * 0.25), 0.01),
+        "{:?}",
+        with[2].rgb
+    );
+    // The shelf shadows the table: a quarter of its 0.6, where it was fully lit.
+    assert!(
+        close(without[3].rgb, [0.6; 3], 1e-4),
+        "{:?}",
+        without[3].rgb
+    );
+    assert!(close(with[3].rgb, [0.15; 3], 1e-4), "{:?}", with[3].rgb);
 }

@@ -1,11 +1,17 @@
 //! Neural renders for cameras: an entity with `NeuralCamera` gets a `NeuralFrame` (colour,
 //! depth and opacity of every neural object, over white), rendered again whenever the camera
 //! or any object moves or changes. This is the CPU path: the core renderer, run on the
-//! `AsyncComputeTaskPool`. With `shadows` the objects shadow each other and a table.
+//! `AsyncComputeTaskPool`. With `shadows` the objects shadow each other, a table and the bin's
+//! walls, which are drawn too.
 
+use bevy::ecs::system::SystemParam;
 use bevy::prelude::*;
 use nerfgrasp::camera::Intrinsics;
 use nerfgrasp::render::RenderedImage;
+use nerfgrasp::render::scenery::SolidBox;
+
+use crate::coords::body_pose;
+use crate::physics::BinWall;
 
 /// A camera whose view of the neural objects is rendered. Its pose is its `Transform`
 /// (looking down its −Z, as Bevy's cameras do).
@@ -70,3 +76,34 @@ impl NeuralCamera {
 /// The latest render of a `NeuralCamera`.
 #[derive(Component, Clone, Debug)]
 pub struct NeuralFrame(pub RenderedImage);
+
+/// The solid scenery that CPU renders with shadows draw beside the neural objects: the bin's
+/// walls. (The GPU path composites them as Bevy meshes.)
+#[derive(SystemParam)]
+pub(crate) struct Scenery<'w, 's> {
+    walls: Query<'w, 's, (Ref<'static, GlobalTransform>, &'static BinWall)>,
+    removed: RemovedComponents<'w, 's, BinWall>,
+}
+
+impl Scenery<'_, '_> {
+    /// Whether a wall went up, moved or came down since the last call.
+    pub(crate) fn changed(&mut self) -> bool {
+        let removed = self.removed.read().count() > 0;
+        removed || self.walls.iter().any(|(global, _)| global.is_changed())
+    }
+
+    /// The walls as the core's boxes, in its frame.
+    pub(crate) fn boxes(&self) -> Result<Vec<SolidBox>, String> {
+        self.walls
+            .iter()
+            .map(|(global, wall)| {
+                let (_, rotation, translation) = global.to_scale_rotation_translation();
+                Ok(SolidBox {
+                    pose: body_pose(rotation, translation).map_err(|e| e.to_string())?,
+                    half_extents: wall.half_extents,
+                    color: nerfgrasp::data::truth::BIN_COLOR,
+                })
+            })
+            .collect()
+    }
+}

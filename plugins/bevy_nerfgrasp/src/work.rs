@@ -17,7 +17,7 @@ use nerfgrasp::train::fit::{FitConfig, FitMode, FitView, fit};
 
 use crate::coords::{camera_pose, from_core_point, from_core_rotation, object_pose, object_volume};
 use crate::model::{Loaded, NerfgraspModel};
-use crate::render::{CameraShadows, NeuralCamera, NeuralFrame};
+use crate::render::{CameraShadows, NeuralCamera, NeuralFrame, Scenery};
 use crate::{
     FitLatents, GraspExecuted, GraspProposals, GraspsProposed, Latent, LatentsFitted,
     NerfgraspError, NeuralObject, ObjectVolume, ProposeGrasps, ProposedGrasp,
@@ -246,8 +246,6 @@ type ChangedObject = (
     )>,
 );
 
-/// Renders every `NeuralCamera` on the CPU path when it or any object changed (or it has no
-/// frame yet), one render per camera in flight.
 /// Cameras the CPU renders: those the GPU path does not.
 #[cfg(feature = "gpu")]
 type CpuRendered = Without<crate::gpu::GpuNeuralCamera>;
@@ -262,18 +260,22 @@ type CpuCamera<'a> = (
     Option<&'a NeuralFrame>,
 );
 
+/// Renders every `NeuralCamera` on the CPU path when it, any object or the scenery changed (or
+/// it has no frame yet), one render per camera in flight.
 pub(crate) fn start_renders(
     cameras: Query<CpuCamera, CpuRendered>,
     objects: ObjectQuery,
     changed: Query<(), ChangedObject>,
+    mut scenery: Scenery,
     model: Res<NerfgraspModel>,
     mut stale: Local<Vec<Entity>>,
     mut in_flight: ResMut<InFlight>,
 ) {
+    let scenery_changed = scenery.changed();
     let Ok(loaded) = model.get() else {
         return;
     };
-    let scene_changed = !changed.is_empty();
+    let scene_changed = !changed.is_empty() || scenery_changed;
     for (entity, camera, global, frame) in &cameras {
         if (scene_changed || global.is_changed() || frame.is_none()) && !stale.contains(&entity) {
             stale.push(entity);
@@ -282,8 +284,8 @@ pub(crate) fn start_renders(
             continue;
         }
         stale.retain(|&e| e != entity);
-        let prepared =
-            core_camera(camera, &global).and_then(|c| Ok((c, snapshot(&objects, loaded)?.1)));
+        let prepared = core_camera(camera, &global)
+            .and_then(|c| Ok((c, snapshot(&objects, loaded)?.1, scenery.boxes()?)));
         let (params, samples, shadows) = (
             loaded.model.clone(),
             camera.samples_per_ray,
@@ -300,7 +302,7 @@ pub(crate) fn start_renders(
                     },
                 )
             };
-            let (core, scene) = match prepared {
+            let (core, scene, scenery) = match prepared {
                 Ok(p) => p,
                 Err(message) => return failed(message),
             };
@@ -312,6 +314,7 @@ pub(crate) fn start_renders(
             let options = RenderOptions {
                 samples_per_ray: samples,
                 shadows,
+                scenery,
                 ..RenderOptions::default()
             };
             Done::Rendered(

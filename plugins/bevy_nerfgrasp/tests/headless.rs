@@ -476,6 +476,7 @@ fn a_pick_and_place_runs_in_bevy_rapier_with_the_urdf_gripper_as_entities() {
         4
     );
     assert!(idle(&mut app));
+    assert_cameras_with_shadows_draw_the_walls(&mut app);
     // Deterministic: a second app does exactly the same.
     let (again, ..) = cube_into_bin(&mut self::app(dir));
     assert_eq!(placed, again);
@@ -514,6 +515,30 @@ fn a_pick_and_place_runs_in_bevy_rapier_with_the_urdf_gripper_as_entities() {
     let core_at = coords::from_core_point(core.final_object.translation());
     assert!((core_at - at).length() < 0.01, "core {core_at}, Bevy {at}");
     assert_eq!(core.trajectory.len(), placed.trajectory.len());
+}
+
+/// Two cameras above the bin: the one with shadows draws its walls (the bin's blue, in
+/// whatever light), the one without does not.
+fn assert_cameras_with_shadows_draw_the_walls(app: &mut App) {
+    let view = Transform::from_xyz(0.2, 0.5, 0.2).looking_at(Vec3::new(0.2, 0.0, -0.1), Vec3::Y);
+    let mut lit = NeuralCamera::square(SIZE).unwrap();
+    lit.shadows = Some(CameraShadows::default());
+    let plain = NeuralCamera::square(SIZE).unwrap();
+    let cameras = [lit, plain].map(|camera| app.world_mut().spawn((camera, view)).id());
+    pump(app, |app| cameras.iter().all(|&c| frame(app, c).is_some()));
+    let blue = Vec3::from(nerfgrasp::data::truth::BIN_COLOR).normalize();
+    let mut wall_pixels = |camera| {
+        let rgb = frame(app, camera).unwrap();
+        rgb.iter()
+            .filter(|p| Vec3::from(**p).normalize().dot(blue) > 0.999)
+            .count()
+    };
+    let with = wall_pixels(cameras[0]);
+    let without = wall_pixels(cameras[1]);
+    assert!(
+        with > 20 && without == 0,
+        "{with} wall pixels with shadows, {without} without"
+    );
 }
 
 #[test]
