@@ -4,10 +4,10 @@
 //!
 //! The window is square and fixed in size: the neural camera's image is the window's.
 
-use bevy::input::mouse::{AccumulatedMouseMotion, AccumulatedMouseScroll};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
+use bevy::input::mouse::{AccumulatedMouseMotion, AccumulatedMouseScroll};
 use bevy::prelude::*;
 use bevy::render::render_resource::PipelineCache;
 use bevy::render::{Render, RenderApp, RenderSystems};
@@ -28,7 +28,8 @@ pub fn display() -> Result<String, String> {
 }
 
 /// Bevy's default plugins with one square window of `size` pixels titled `title`. Pipelines
-/// compile before the first frame, so that frame N shows the neural objects for every N.
+/// compile in the frame that asks for them, once their shaders have loaded (see
+/// [`PipelinesReady`]).
 pub fn window_plugins(title: &str, size: u32) -> bevy::app::PluginGroupBuilder {
     DefaultPlugins
         .set(WindowPlugin {
