@@ -41,15 +41,21 @@ pub struct InFlight {
     tasks: Vec<Task<Done>>,
     /// Cameras with a render in flight.
     pub(crate) rendering: Vec<Entity>,
+    /// Cameras whose view changed since their render in flight began: rendered again next.
+    pub(crate) stale: Vec<Entity>,
     /// Pick and places waiting to run in the physics world, and how many are running.
     pub(crate) placing: VecDeque<crate::physics::PreparedRun>,
     pub(crate) running: usize,
 }
 
 impl InFlight {
-    /// No task, and no pick and place waiting or running.
+    /// No task, no camera waiting to be rendered again, and no pick and place waiting or
+    /// running.
     pub fn is_idle(&self) -> bool {
-        self.tasks.is_empty() && self.placing.is_empty() && self.running == 0
+        self.tasks.is_empty()
+            && self.stale.is_empty()
+            && self.placing.is_empty()
+            && self.running == 0
     }
 
     pub(crate) fn spawn(&mut self, work: impl FnOnce() -> Done + Send + 'static) {
@@ -268,7 +274,6 @@ pub(crate) fn start_renders(
     changed: Query<(), ChangedObject>,
     mut scenery: Scenery,
     model: Res<NerfgraspModel>,
-    mut stale: Local<Vec<Entity>>,
     mut in_flight: ResMut<InFlight>,
 ) {
     let scenery_changed = scenery.changed();
@@ -276,14 +281,18 @@ pub(crate) fn start_renders(
         return;
     };
     let scene_changed = !changed.is_empty() || scenery_changed;
+    // Cameras that are gone need no render.
+    in_flight.stale.retain(|&e| cameras.contains(e));
     for (entity, camera, global, frame) in &cameras {
-        if (scene_changed || global.is_changed() || frame.is_none()) && !stale.contains(&entity) {
-            stale.push(entity);
+        let rendering = in_flight.rendering.contains(&entity);
+        let first = frame.is_none() && !rendering;
+        if (scene_changed || global.is_changed() || first) && !in_flight.stale.contains(&entity) {
+            in_flight.stale.push(entity);
         }
-        if !stale.contains(&entity) || in_flight.rendering.contains(&entity) {
+        if rendering || !in_flight.stale.contains(&entity) {
             continue;
         }
-        stale.retain(|&e| e != entity);
+        in_flight.stale.retain(|&e| e != entity);
         let prepared = core_camera(camera, &global)
             .and_then(|c| Ok((c, snapshot(&objects, loaded)?.1, scenery.boxes()?)));
         let (params, samples, shadows) = (

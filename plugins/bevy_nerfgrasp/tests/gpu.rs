@@ -1,15 +1,18 @@
 //! The GPU path on a real adapter (Mesa lavapipe in CI): the render-graph pass against the CPU
-//! path, a moved object on the next frame, and the composite into Bevy's 3D scene by depth.
+//! path, a moved object on the next frame, a still scene not marched again, and the composite
+//! into Bevy's 3D scene by depth.
 //! Where no adapter exists each test says so and returns.
 
 use bevy::asset::RenderAssetUsages;
 use bevy::camera::RenderTarget;
 use bevy::core_pipeline::tonemapping::{DebandDither, Tonemapping};
 use bevy::prelude::*;
+use bevy::render::RenderApp;
 use bevy::render::render_resource::{Extent3d, TextureDimension, TextureFormat, TextureUsages};
 use bevy::render::view::Msaa;
 use bevy_nerfgrasp::gpu::{
-    GpuNeuralCamera, NerfgraspGpuPlugin, adapter, headless_render_plugins, read_frame, read_image,
+    GpuNeuralCamera, MarchedFrames, NerfgraspGpuPlugin, adapter, headless_render_plugins,
+    read_frame, read_image,
 };
 use bevy_nerfgrasp::*;
 use nerfgrasp::render::RenderedImage;
@@ -177,6 +180,59 @@ fn the_gpu_render_follows_a_moved_object_on_the_next_frame() {
         worst <= 2.0,
         "the next frame is not the moved scene: {worst}/255"
     );
+}
+
+/// Camera frames the pass has marched so far.
+fn marched(app: &App) -> u64 {
+    app.get_sub_app(RenderApp)
+        .expect("a render app")
+        .world()
+        .resource::<MarchedFrames>()
+        .0
+}
+
+#[test]
+fn a_still_scene_is_not_marched_again_but_a_moved_object_or_camera_is() {
+    let Some(mut app) = gpu_app("still scene") else {
+        return;
+    };
+    let shoes = spawn_shoes(&mut app);
+    let camera = NeuralCamera::square(32).unwrap();
+    let gpu = app
+        .world_mut()
+        .spawn((camera, GpuNeuralCamera, camera_transform()))
+        .id();
+    // The first frames compile the pass's pipelines.
+    for _ in 0..3 {
+        app.update();
+    }
+    let first = read_frame(&app, gpu).unwrap();
+    let count = marched(&app);
+    assert!(count >= 1 && first.opacity.iter().any(|&a| a > 0.5));
+    for _ in 0..3 {
+        app.update();
+    }
+    assert_eq!(marched(&app), count, "a still scene was marched again");
+    assert_eq!(
+        read_frame(&app, gpu).unwrap().rgb,
+        first.rgb,
+        "its image stays"
+    );
+    app.world_mut()
+        .get_mut::<Transform>(shoes[0])
+        .unwrap()
+        .translation
+        .x += 0.05;
+    app.update();
+    assert_eq!(marched(&app), count + 1, "a moved object is marched");
+    app.world_mut()
+        .get_mut::<Transform>(gpu)
+        .unwrap()
+        .translation
+        .y += 0.05;
+    app.update();
+    assert_eq!(marched(&app), count + 2, "so is a moved camera");
+    assert_ne!(read_frame(&app, gpu).unwrap().rgb, first.rgb);
 }
 
 /// A `Camera3d` rendering to an image, Bevy's scene drawn in it, and the neural objects

@@ -12,7 +12,7 @@ use nerfgrasp::rng::Rng;
 use nerfgrasp::scene::Volume;
 use serde::Serialize;
 
-use super::{GpuNeuralCamera, NerfgraspGpuPlugin, adapter, headless_render_plugins};
+use super::{GpuNeuralCamera, MarchedFrames, NerfgraspGpuPlugin, adapter, headless_render_plugins};
 use crate::coords::{camera_transform, object_transform, volume_from_core};
 use crate::{Latent, ModelPaths, NerfgraspPlugin, NeuralCamera, NeuralObject, ObjectVolume};
 
@@ -23,8 +23,11 @@ pub struct GpuBench {
     pub adapter: String,
     pub image: u32,
     pub samples_per_ray: usize,
-    /// Median of 5 frames after a warm-up: `App::update` until the GPU is idle.
+    /// Median of 5 frames after a warm-up, the camera moving: `App::update` until the GPU is
+    /// idle.
     pub frame_s: f64,
+    /// The same with nothing moving: the pass marches nothing again.
+    pub still_frame_s: f64,
     /// The same frame with the camera untagged (Bevy's own work and the wait).
     pub idle_frame_s: f64,
     /// What the raymarching pass adds: `frame_s − idle_frame_s`.
@@ -68,7 +71,16 @@ pub fn gpu(size: u32, paths: ModelPaths) -> Result<GpuBench, String> {
         .world_mut()
         .spawn((camera, GpuNeuralCamera, camera_transform(&eye)))
         .id();
-    let frame = |app: &mut App| -> Result<f64, String> {
+    // The camera moves by a millimetre and back between frames, so that every timed frame is
+    // marched (a still scene is not marched again).
+    let poses = {
+        let at = camera_transform(&eye);
+        [at, at.with_translation(at.translation + Vec3::X * 1e-3)]
+    };
+    let frame = |app: &mut App, k: usize, moving: bool| -> Result<f64, String> {
+        if moving && let Some(mut at) = app.world_mut().get_mut::<Transform>(entity) {
+            *at = poses[k % 2];
+        }
         let start = Instant::now();
         app.update();
         app.world()
@@ -77,30 +89,42 @@ pub fn gpu(size: u32, paths: ModelPaths) -> Result<GpuBench, String> {
             .map_err(|e| e.to_string())?;
         Ok(start.elapsed().as_secs_f64())
     };
-    let time = |app: &mut App| -> Result<f64, String> {
-        for _ in 0..2 {
-            frame(app)?;
+    let time = |app: &mut App, moving: bool| -> Result<f64, String> {
+        for k in 0..2 {
+            frame(app, k, moving)?;
         }
         Ok(median(
-            (0..5).map(|_| frame(app)).collect::<Result<_, _>>()?,
+            (2..7)
+                .map(|k| frame(app, k, moving))
+                .collect::<Result<_, _>>()?,
         ))
     };
-    let frame_s = time(&mut app)?;
-    // Check that it rendered something, then time the frame without the pass.
+    let marched = |app: &App| {
+        app.get_sub_app(bevy::render::RenderApp)
+            .map_or(0, |render| render.world().resource::<MarchedFrames>().0)
+    };
+    let before = marched(&app);
+    let frame_s = time(&mut app, true)?;
+    if marched(&app) < before + 5 {
+        return Err("the GPU pass did not march every moving frame".into());
+    }
+    // Check that it rendered something; then time a still frame, and one without the pass.
     let image = super::read_frame(&app, entity)?;
     if !image.opacity.iter().any(|&a| a > 0.5) {
         return Err("the GPU pass rendered nothing".into());
     }
+    let still_frame_s = time(&mut app, false)?;
     app.world_mut()
         .entity_mut(entity)
         .remove::<GpuNeuralCamera>();
-    let idle_frame_s = time(&mut app)?;
+    let idle_frame_s = time(&mut app, false)?;
     Ok(GpuBench {
         workload: "render",
         adapter,
         image: size,
         samples_per_ray: camera.samples_per_ray,
         frame_s,
+        still_frame_s,
         idle_frame_s,
         pass_s: frame_s - idle_frame_s,
     })

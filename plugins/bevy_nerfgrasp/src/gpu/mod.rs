@@ -33,6 +33,7 @@ use bevy::shader::Shader;
 
 use crate::NeuralCamera;
 use nerfgrasp::render::packed::MAX_OBJECTS;
+pub use raymarch::MarchedFrames;
 pub use readback::{read_frame, read_image};
 
 const FIELD_SHADER: Handle<Shader> = uuid_handle!("6f0a4a7e-2d4b-4a51-9a34-0c1f3f0e5b11");
@@ -108,6 +109,7 @@ impl Plugin for NerfgraspGpuPlugin {
         };
         render_app
             .init_resource::<extract::ExtractedNeural>()
+            .init_resource::<MarchedFrames>()
             .add_systems(
                 RenderStartup,
                 (raymarch::init_pipeline, composite::init_pipeline),

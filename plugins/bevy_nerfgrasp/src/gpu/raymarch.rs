@@ -5,6 +5,7 @@
 use std::sync::Arc;
 
 use bevy::core_pipeline::schedule::camera_driver;
+use bevy::platform::collections::HashMap;
 use bevy::prelude::*;
 use bevy::render::render_asset::RenderAssets;
 use bevy::render::render_resource::binding_types::{
@@ -127,9 +128,25 @@ pub(crate) struct RaymarchBuffers {
     /// rays' samples after the primary ones), and the pixels between the stages.
     scratch: Vec<[Option<Buffer>; 3]>,
     /// One bind group, image size (pixels, samples per ray) and whether shadows are cast, per
-    /// camera, this frame.
+    /// camera marched this frame.
     passes: Vec<(BindGroup, UVec3, bool)>,
+    /// What each camera's targets were last marched from.
+    marched: HashMap<Entity, Marched>,
 }
+
+/// What a camera's targets hold a render of. A frame that would march the same again is not
+/// marched: the targets still hold its image (a still scene costs no GPU time).
+#[derive(Clone, PartialEq)]
+struct Marched {
+    view: PackedView,
+    objects: Vec<PackedObject>,
+    layer1: Vec<f32>,
+    targets: [TextureViewId; 2],
+}
+
+/// How many camera frames the pass has raymarched (render world): still scenes add none.
+#[derive(Resource, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct MarchedFrames(pub u64);
 
 /// A scratch buffer of `bytes`, or the one already there when it is that size.
 fn scratch_buffer(device: &RenderDevice, slot: &mut Option<Buffer>, bytes: u64) -> Buffer {
@@ -154,6 +171,7 @@ pub(crate) fn prepare(
     mut pipeline: ResMut<RaymarchPipeline>,
     pipeline_cache: Res<PipelineCache>,
     buffers: Option<ResMut<RaymarchBuffers>>,
+    mut marched_frames: ResMut<MarchedFrames>,
     images: Res<RenderAssets<GpuImage>>,
     device: Res<RenderDevice>,
     queue: Res<RenderQueue>,
@@ -194,10 +212,19 @@ pub(crate) fn prepare(
         buffers.weights.set(decoder.weights.clone());
         buffers.weights.write_buffer(&device, &queue);
         buffers.decoder = Some(decoder);
+        buffers.marched.clear();
     }
+    buffers
+        .marched
+        .retain(|main, _| neural.cameras.iter().any(|c| c.main == *main));
     if neural.cameras.is_empty() {
         return;
     }
+    // Until every stage has compiled, the pass draws nothing: mark nothing as drawn.
+    let stages_ready = pipeline.pipelines.is_some_and(|(_, ids)| {
+        ids.iter()
+            .all(|&id| pipeline_cache.get_compute_pipeline(id).is_some())
+    });
     // Storage bindings may not be empty: pad with one unused entry.
     let mut objects: Vec<GpuObject> = neural.objects.iter().map(GpuObject::from).collect();
     objects.push(GpuObject::default());
@@ -218,6 +245,19 @@ pub(crate) fn prepare(
         ) else {
             continue;
         };
+        let marched = Marched {
+            view: camera.view,
+            objects: neural.objects.clone(),
+            layer1: neural.layer1.clone(),
+            targets: [color.texture_view.id(), depth.texture_view.id()],
+        };
+        if buffers.marched.get(&camera.main) == Some(&marched) {
+            continue;
+        }
+        if stages_ready {
+            buffers.marched.insert(camera.main, marched);
+            marched_frames.0 += 1;
+        }
         let mut view = UniformBuffer::from(GpuView::from(&camera.view));
         view.write_buffer(&device, &queue);
         let [w, h, _, spr] = camera.view.size;
