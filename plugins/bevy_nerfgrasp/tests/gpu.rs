@@ -69,6 +69,13 @@ fn spawn_shoes(app: &mut App) -> Vec<Entity> {
         .collect()
 }
 
+/// `camera` on the GPU path, where [`camera_transform`] puts it.
+fn spawn_gpu_camera(app: &mut App, camera: NeuralCamera) -> Entity {
+    app.world_mut()
+        .spawn((camera, GpuNeuralCamera, camera_transform()))
+        .id()
+}
+
 fn camera_transform() -> Transform {
     Transform::from_xyz(0.45, 0.45, 0.75).looking_at(Vec3::new(0.0, 0.05, 0.05), Vec3::Y)
 }
@@ -107,10 +114,7 @@ fn parity(shadows: Option<CameraShadows>, test: &str) {
     spawn_shoes(&mut app);
     let mut camera = NeuralCamera::square(64).unwrap();
     camera.shadows = shadows;
-    let gpu = app
-        .world_mut()
-        .spawn((camera, GpuNeuralCamera, camera_transform()))
-        .id();
+    let gpu = spawn_gpu_camera(&mut app, camera);
     let cpu = app.world_mut().spawn((camera, camera_transform())).id();
     let cpu_image = cpu_frame(&mut app, cpu);
     app.update();
@@ -156,10 +160,7 @@ fn the_gpu_render_follows_a_moved_object_on_the_next_frame() {
     };
     let shoes = spawn_shoes(&mut app);
     let camera = NeuralCamera::square(48).unwrap();
-    let gpu = app
-        .world_mut()
-        .spawn((camera, GpuNeuralCamera, camera_transform()))
-        .id();
+    let gpu = spawn_gpu_camera(&mut app, camera);
     let cpu = app.world_mut().spawn((camera, camera_transform())).id();
     cpu_frame(&mut app, cpu);
     app.update();
@@ -198,10 +199,7 @@ fn a_still_scene_is_not_marched_again_but_a_moved_object_or_camera_is() {
     };
     let shoes = spawn_shoes(&mut app);
     let camera = NeuralCamera::square(32).unwrap();
-    let gpu = app
-        .world_mut()
-        .spawn((camera, GpuNeuralCamera, camera_transform()))
-        .id();
+    let gpu = spawn_gpu_camera(&mut app, camera);
     // The first frames compile the pass's pipelines.
     for _ in 0..3 {
         app.update();
