@@ -331,11 +331,10 @@ impl PlaceWorkload {
 }
 
 /// The [`PlaceWorkload`] in the core's own rapier world.
-pub fn place() -> Result<PlaceBench> {
+pub fn place(w: &PlaceWorkload) -> Result<PlaceBench> {
     use crate::grasp::pick_place::{PickPlaceConfig, pick_and_place};
     use crate::grasp::trial::GraspObject;
 
-    let w = PlaceWorkload::new()?;
     let objects = w.poses.map(|pose| {
         (
             GraspObject {

@@ -129,8 +129,8 @@ pub fn run(command: BenchCommand) -> Result<()> {
         }
         BenchCommand::Physics(args) => print_line(&bench::physics(args.trials)?),
         BenchCommand::Place => {
-            let core = bench::place()?;
             let workload = bench::PlaceWorkload::new()?;
+            let core = bench::place(&workload)?;
             let ecs = |single_threaded| {
                 bevy_nerfgrasp::physics::bench::place(
                     &workload,
