@@ -283,18 +283,30 @@ pub(crate) fn start_renders(
     let scene_changed = !changed.is_empty() || scenery_changed;
     // Cameras that are gone need no render.
     in_flight.stale.retain(|&e| cameras.contains(e));
+    // What every camera rendered this frame sees: taken once, when the first needs it.
+    let mut now = None;
     for (entity, camera, global, frame) in &cameras {
         let rendering = in_flight.rendering.contains(&entity);
-        let first = frame.is_none() && !rendering;
-        if (scene_changed || global.is_changed() || first) && !in_flight.stale.contains(&entity) {
-            in_flight.stale.push(entity);
+        let changed = scene_changed || global.is_changed() || (frame.is_none() && !rendering);
+        let was_stale = in_flight.stale.contains(&entity);
+        if rendering {
+            // Rendered again once the render in flight is in.
+            if changed && !was_stale {
+                in_flight.stale.push(entity);
+            }
+            continue;
         }
-        if rendering || !in_flight.stale.contains(&entity) {
+        if !(changed || was_stale) {
             continue;
         }
         in_flight.stale.retain(|&e| e != entity);
-        let prepared = core_camera(camera, &global)
-            .and_then(|c| Ok((c, snapshot(&objects, loaded)?.1, scenery.boxes()?)));
+        let seen = now
+            .get_or_insert_with(|| {
+                Ok::<_, String>((snapshot(&objects, loaded)?.1, scenery.boxes()?))
+            })
+            .clone();
+        let prepared =
+            core_camera(camera, &global).and_then(|c| seen.map(|(scene, boxes)| (c, scene, boxes)));
         let (params, samples, shadows) = (
             loaded.model.clone(),
             camera.samples_per_ray,
