@@ -307,6 +307,26 @@ fn spawn_cube(app: &mut App, name: &str, at: Vec3) -> Entity {
         .id()
 }
 
+/// Where the pick-and-place tests put the cube down: Bevy (0.2, 0, −0.1) on the table, the
+/// core's (0.2, 0.1, 0).
+const PLACE_AT: Vec3 = Vec3::new(0.2, 0.0, -0.1);
+
+/// Ask for `cube` to be picked from above at `at` and put down at [`PLACE_AT`], in `bin`.
+fn pick_and_place_cube(app: &mut App, cube: Entity, at: Vec3, bin: Option<BinWalls>) {
+    app.world_mut().write_message(ExecuteGrasp {
+        object: cube,
+        grasp: top_down(at),
+        trials: 0,
+        place: Some(PlaceTarget { at: PLACE_AT, bin }),
+    });
+}
+
+/// How many entities pass the filter `F`.
+fn count<F: bevy::ecs::query::QueryFilter>(app: &mut App) -> usize {
+    let world = app.world_mut();
+    world.query_filtered::<(), F>().iter(world).count()
+}
+
 #[test]
 fn a_box_on_the_table_is_picked_and_placed_and_its_entity_moves_there() {
     let dir = model_dir("place");
@@ -315,8 +335,6 @@ fn a_box_on_the_table_is_picked_and_placed_and_its_entity_moves_there() {
     let cube = spawn_cube(&mut app, "cube", Vec3::new(0.0, 0.025, 0.0));
     let other = spawn_cube(&mut app, "other", Vec3::new(-0.15, 0.025, 0.0));
     app.update();
-    // Bevy (0.2, 0, −0.1) on the table is the core's (0.2, 0.1, 0).
-    let target = Vec3::new(0.2, 0.0, -0.1);
     for (k, (at, places)) in [
         (Vec3::new(0.0, 0.0, 0.03), true),
         (Vec3::new(0.0, 0.1, 0.03), false),
@@ -324,15 +342,7 @@ fn a_box_on_the_table_is_picked_and_placed_and_its_entity_moves_there() {
     .into_iter()
     .enumerate()
     {
-        app.world_mut().write_message(ExecuteGrasp {
-            object: cube,
-            grasp: top_down(at),
-            trials: 0,
-            place: Some(PlaceTarget {
-                at: target,
-                bin: None,
-            }),
-        });
+        pick_and_place_cube(&mut app, cube, at, None);
         pump(&mut app, |app| seen::<GraspExecuted>(app).len() == k + 1);
         app.update();
         let outcome = seen::<GraspExecuted>(&app)[k].clone();
@@ -390,38 +400,20 @@ fn a_missing_model_is_an_error_message_and_the_app_runs_on() {
 fn cube_into_bin(app: &mut App) -> (Placed, usize, usize, Entity) {
     let cube = spawn_cube(app, "cube", Vec3::new(0.0, 0.025, 0.0));
     app.update();
-    app.world_mut().write_message(ExecuteGrasp {
-        object: cube,
-        grasp: top_down(Vec3::new(0.0, 0.0, 0.03)),
-        trials: 0,
-        place: Some(PlaceTarget {
-            at: Vec3::new(0.2, 0.0, -0.1),
-            bin: Some(BinWalls {
-                inner_half: Vec2::splat(0.06),
-                height: 0.05,
-                thickness: 0.01,
-            }),
-        }),
-    });
+    let bin = BinWalls {
+        inner_half: Vec2::splat(0.06),
+        height: 0.05,
+        thickness: 0.01,
+    };
+    pick_and_place_cube(app, cube, Vec3::new(0.0, 0.0, 0.03), Some(bin));
     let (mut links, mut joints) = (0, 0);
     for _ in 0..20_000 {
         app.update();
-        let world = app.world_mut();
-        links = links.max(
-            world
-                .query_filtered::<(), With<physics::GripperLink>>()
-                .iter(world)
-                .count(),
-        );
-        joints = joints.max(
-            world
-                .query_filtered::<(), (
-                    With<physics::GripperLink>,
-                    With<bevy_rapier3d::prelude::ImpulseJoint>,
-                )>()
-                .iter(world)
-                .count(),
-        );
+        links = links.max(count::<With<physics::GripperLink>>(app));
+        joints = joints.max(count::<(
+            With<physics::GripperLink>,
+            With<bevy_rapier3d::prelude::ImpulseJoint>,
+        )>(app));
         if !seen::<GraspExecuted>(app).is_empty() {
             break;
         }
@@ -460,21 +452,8 @@ fn a_pick_and_place_runs_in_bevy_rapier_with_the_urdf_gripper_as_entities() {
     let gripper = nerfgrasp::grasp::gripper::Gripper::load(ModelPaths::default().gripper).unwrap();
     assert_eq!(links, gripper.robot.links.len());
     assert_eq!(joints, gripper.robot.joints.len());
-    let world = app.world_mut();
-    assert_eq!(
-        world
-            .query_filtered::<(), With<physics::GripperLink>>()
-            .iter(world)
-            .count(),
-        0
-    );
-    assert_eq!(
-        world
-            .query_filtered::<(), With<physics::BinWall>>()
-            .iter(world)
-            .count(),
-        4
-    );
+    assert_eq!(count::<With<physics::GripperLink>>(&mut app), 0);
+    assert_eq!(count::<With<physics::BinWall>>(&mut app), 4);
     assert!(idle(&mut app));
     assert_cameras_with_shadows_draw_the_walls(&mut app);
     // Deterministic: a second app does exactly the same.
@@ -520,7 +499,7 @@ fn a_pick_and_place_runs_in_bevy_rapier_with_the_urdf_gripper_as_entities() {
 /// Two cameras above the bin: the one with shadows draws its walls (the bin's blue, in
 /// whatever light), the one without does not.
 fn assert_cameras_with_shadows_draw_the_walls(app: &mut App) {
-    let view = Transform::from_xyz(0.2, 0.5, 0.2).looking_at(Vec3::new(0.2, 0.0, -0.1), Vec3::Y);
+    let view = Transform::from_xyz(0.2, 0.5, 0.2).looking_at(PLACE_AT, Vec3::Y);
     let mut lit = NeuralCamera::square(SIZE).unwrap();
     lit.shadows = Some(CameraShadows::default());
     let plain = NeuralCamera::square(SIZE).unwrap();
@@ -549,24 +528,9 @@ fn a_missing_gripper_urdf_is_an_error_message_and_the_app_runs_on() {
     });
     let cube = spawn_cube(&mut app, "cube", Vec3::new(0.0, 0.025, 0.0));
     app.update();
-    app.world_mut().write_message(ExecuteGrasp {
-        object: cube,
-        grasp: top_down(Vec3::new(0.0, 0.0, 0.03)),
-        trials: 0,
-        place: Some(PlaceTarget {
-            at: Vec3::new(0.2, 0.0, -0.1),
-            bin: None,
-        }),
-    });
+    pick_and_place_cube(&mut app, cube, Vec3::new(0.0, 0.0, 0.03), None);
     load_error_then_request_error(&mut app, "/nonexistent/gripper.urdf", "execute grasp");
     // Nothing was spawned into physics.
-    let world = app.world_mut();
-    assert_eq!(
-        world
-            .query_filtered::<(), With<physics::GripperLink>>()
-            .iter(world)
-            .count(),
-        0
-    );
+    assert_eq!(count::<With<physics::GripperLink>>(&mut app), 0);
     assert!(seen::<GraspExecuted>(&app).is_empty());
 }
