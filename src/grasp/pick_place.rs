@@ -103,6 +103,16 @@ impl Bin {
     }
 }
 
+impl Place {
+    /// Where the object should end up (x, y): the spot, or the bin's centre.
+    pub fn centre(&self) -> glam::Vec2 {
+        match self {
+            Place::Spot(at) => (*at).into(),
+            Place::Bin(bin) => bin.centre.into(),
+        }
+    }
+}
+
 /// The phases, in order.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

@@ -172,11 +172,14 @@ fn setup(
     commands.spawn((
         Name::new("table"),
         Mesh3d(meshes.add(Cuboid::new(2.0, 0.02, 2.0))),
-        MeshMaterial3d(materials.add(Color::srgb(0.55, 0.5, 0.45))),
+        // The photographs' table and bin colours.
+        MeshMaterial3d(materials.add(Color::srgb_from_array(
+            nerfgrasp::data::falling::GROUND_COLOR,
+        ))),
         Transform::from_xyz(0.0, -0.01, 0.0),
     ));
     commands.insert_resource(Palette {
-        bin: materials.add(Color::srgb(0.2, 0.35, 0.8)),
+        bin: materials.add(Color::srgb_from_array(nerfgrasp::data::truth::BIN_COLOR)),
         gripper: materials.add(Color::srgb(0.25, 0.25, 0.28)),
     });
 }

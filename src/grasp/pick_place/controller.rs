@@ -3,7 +3,7 @@
 //! next step. The core's own world ([`super::pick_and_place`]) and the Bevy plugin's
 //! bevy_rapier world both run it, so that both move, decide and record alike.
 
-use glam::{Vec2, Vec3};
+use glam::Vec3;
 use rapier3d::prelude::Shape;
 
 use super::{Phase, PickPlaceConfig, PickPlaceOutcome, Place, Sample};
@@ -288,16 +288,6 @@ impl PickPlaceController {
             final_object: self.start_object,
             final_poses: poses,
             trajectory: Vec::new(),
-        }
-    }
-}
-
-impl Place {
-    /// Where the object should end up (x, y): the spot, or the bin's centre.
-    pub fn centre(&self) -> Vec2 {
-        match self {
-            Place::Spot(at) => (*at).into(),
-            Place::Bin(bin) => bin.centre.into(),
         }
     }
 }
