@@ -38,6 +38,7 @@ pub mod metrics;
 pub mod occupancy;
 pub mod physics;
 pub mod pose;
+pub mod prerequisite;
 pub mod raymarch;
 pub mod raytrace;
 pub mod render;

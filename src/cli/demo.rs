@@ -33,6 +33,7 @@ impl Default for DemoArgs {
 }
 
 pub fn run(args: DemoArgs) -> Result<()> {
+    super::lpips_weights::ensure();
     let label = Path::new("scenes/pick_and_place.ron (built in)");
     run_session(label, PICK_AND_PLACE, &args.out, &args.session)?;
     Ok(())

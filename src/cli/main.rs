@@ -9,6 +9,7 @@ mod export;
 mod fit;
 mod grasp;
 mod grasps;
+mod lpips_weights;
 mod progress;
 mod render;
 mod scene;

@@ -267,10 +267,11 @@ mod tests {
     #[test]
     fn lpips_is_zero_for_equal_images_grows_with_blur_and_matches_pytorch() {
         let Some(lpips) = Lpips::find() else {
-            println!(
-                "skipping: LPIPS weights absent at {} (run assets/lpips/fetch.py)",
+            let why = format!(
+                "LPIPS weights absent at {} (run assets/lpips/fetch.py)",
                 Lpips::default_path().display()
             );
+            crate::prerequisite::missing("lpips", &why);
             return;
         };
         let lpips = lpips.unwrap();

@@ -150,6 +150,13 @@ fn pretrain_fit_render_and_evaluate() {
         serde_json::from_str(&std::fs::read_to_string(dir.path("ev/views.json")).unwrap()).unwrap();
     assert_eq!(report["objects"].as_array().unwrap().len(), 1);
     assert!(report["table"]["latent"]["psnr"].as_f64().unwrap() > 5.0);
+    // LPIPS is a number wherever its weights are (and CI must have them).
+    let lpips = report["table"]["latent"]["lpips"].as_f64();
+    if nerfgrasp::metrics::lpips::Lpips::find().is_some() {
+        assert!(lpips.is_some_and(|l| l.is_finite() && l >= 0.0), "{report}");
+    } else {
+        nerfgrasp::prerequisite::missing("eval views' LPIPS", "no LPIPS weights");
+    }
     let cached = dir.path(&format!("ev/objects/{}.json", test_object(&dir)));
     assert!(cached.exists());
     assert_eq!(ok(nerfgrasp(&dir.0, &eval)), first);

@@ -50,7 +50,7 @@ fn view(dir: &Path, scene: &Path, png: &str) -> image::RgbImage {
 #[test]
 fn the_viewer_window_shows_the_neural_objects() {
     if let Some(why) = cannot_open_a_window() {
-        println!("skipped: {why}");
+        nerfgrasp::prerequisite::missing("viewer window", &why);
         return;
     }
     let dir = Scratch::new("view");
@@ -112,7 +112,7 @@ fn no_display_or_no_model_is_a_clear_error_not_a_panic() {
     );
 
     if let Some(why) = cannot_open_a_window() {
-        println!("skipped the missing model: {why}");
+        nerfgrasp::prerequisite::missing("viewer with a missing model", &why);
         return;
     }
     let scene = scene.to_str().unwrap();

@@ -1,7 +1,8 @@
 //! The GPU path on a real adapter (Mesa lavapipe in CI): the render-graph pass against the CPU
 //! path, a moved object on the next frame, a still scene not marched again, and the composite
 //! into Bevy's 3D scene by depth.
-//! Where no adapter exists each test says so and returns.
+//! Where no adapter exists each test says so and returns, except under CI (`NERFGRASP_CI`), where
+//! that is a failure.
 
 use bevy::asset::RenderAssetUsages;
 use bevy::camera::RenderTarget;
@@ -22,7 +23,7 @@ fn gpu_app(test: &str) -> Option<App> {
     match adapter() {
         Ok(name) => eprintln!("{test}: rendering on {name}"),
         Err(reason) => {
-            eprintln!("{test}: skipped, {reason}");
+            nerfgrasp::prerequisite::missing(test, &reason);
             return None;
         }
     }
