@@ -208,6 +208,16 @@ pub struct PhysicsBench {
     pub trial_ms: f64,
     pub score: f32,
     pub threads: usize,
+    /// The annotation's mix: 16 antipodal candidates (holding and failing) scored with
+    /// `trials` trials each, with trials that stop once failed and with every trial run to its
+    /// end, in the same run; and their ratio.
+    pub candidates: usize,
+    pub candidates_s: f64,
+    pub candidates_full_s: f64,
+    pub early_stop_ratio: f64,
+    /// Mean physics steps per trial, stopped early and in full.
+    pub steps_per_trial: f64,
+    pub steps_per_trial_full: f64,
 }
 
 /// One 50-trial score of a candidate grasp on a generated shoe (dataset shoe 0, seed 0).
@@ -216,9 +226,10 @@ pub fn physics(trials: usize) -> Result<PhysicsBench> {
     use crate::data::shoes::{SHOE_CELL, Shoe};
     use crate::grasp::candidates::{CandidateConfig, sample_candidates};
     use crate::grasp::gripper::{Gripper, project_gripper_path};
-    use crate::grasp::trial::{GraspObject, TrialConfig, score};
+    use crate::grasp::trial::{GraspObject, TrialConfig, perturb, run_trial, score};
     use crate::mesh::bvh::Bvh;
     use crate::physics::collider::{ConvexParts, DEFAULT_RESOLUTION};
+    use rayon::prelude::*;
 
     let mut mesh = Shoe::new(shoe_params(0, 0)).mesh(SHOE_CELL);
     centre_and_box(&mut mesh)?;
@@ -227,20 +238,22 @@ pub fn physics(trials: usize) -> Result<PhysicsBench> {
         shape: parts.shape()?,
     };
     let gripper = Gripper::load(project_gripper_path(8))?;
+    const CANDIDATES: usize = 16;
     let config = CandidateConfig {
-        count: 1,
+        count: CANDIDATES,
         ..CandidateConfig::default()
     };
-    let candidate = *sample_candidates(
+    let candidates = sample_candidates(
         &gripper,
         &mesh,
         &Bvh::new(&mesh),
         object.shape.as_ref(),
         &config,
         &mut Rng::new(0),
-    )
-    .first()
-    .ok_or_else(|| crate::Error::invalid("shoe", "no clear antipodal candidate"))?;
+    );
+    let candidate = *candidates
+        .first()
+        .ok_or_else(|| crate::Error::invalid("shoe", "no clear antipodal candidate"))?;
     let trial = TrialConfig::default();
     let mut times = Vec::new();
     let mut s = 0.0;
@@ -250,6 +263,32 @@ pub fn physics(trials: usize) -> Result<PhysicsBench> {
         times.push(start.elapsed().as_secs_f64());
     }
     let score_s = median(times);
+    // Every candidate's perturbed trials, stopped early or run in full, as annotation runs them.
+    let mix = |config: &TrialConfig| -> Result<(f64, f64)> {
+        let start = Instant::now();
+        let steps: Vec<usize> = candidates
+            .par_iter()
+            .enumerate()
+            .flat_map_iter(|(k, g)| (0..trials).map(move |t| (k, g, t)))
+            .map(|(k, g, t)| {
+                let mut rng = Rng::stream(k as u64, t as u64);
+                let tcp = perturb(
+                    &g.pose()?,
+                    config.perturb_translation,
+                    config.perturb_rotation,
+                    &mut rng,
+                );
+                Ok(run_trial(&gripper, &object, &tcp, config).steps)
+            })
+            .collect::<Result<_>>()?;
+        let mean = steps.iter().sum::<usize>() as f64 / steps.len().max(1) as f64;
+        Ok((start.elapsed().as_secs_f64(), mean))
+    };
+    let (candidates_full_s, steps_full) = mix(&TrialConfig {
+        early_stop: false,
+        ..trial
+    })?;
+    let (candidates_s, steps_early) = mix(&trial)?;
     Ok(PhysicsBench {
         workload: "physics",
         triangles: mesh.triangles.len(),
@@ -259,6 +298,12 @@ pub fn physics(trials: usize) -> Result<PhysicsBench> {
         trial_ms: 1e3 * score_s * rayon::current_num_threads() as f64 / trials as f64,
         score: s,
         threads: rayon::current_num_threads(),
+        candidates: candidates.len(),
+        candidates_s,
+        candidates_full_s,
+        early_stop_ratio: candidates_s / candidates_full_s.max(1e-9),
+        steps_per_trial: steps_early,
+        steps_per_trial_full: steps_full,
     })
 }
 

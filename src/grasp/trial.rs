@@ -14,7 +14,13 @@
 //!   (0.15 kg) include the drive's reflected inertia.
 //! - Gravity is off while the fingers close, as in ACRONYM-style labelling, so a free object does
 //!   not fall before it is grasped. Then the hand lifts 10 cm in 0.5 s and shakes ±15° about two
-//!   axes at 2 Hz for 1 s.
+//!   axes at 2 Hz for 1 s. The lift eases in and out (a cosine profile, peak acceleration
+//!   h·π²/(2T²) ≈ 2 m/s²), as an arm's trajectory does: a lift that jumps to full speed in one
+//!   step jerks a just-held object by 0.2 m/s, so the verdict would depend on the jerk rather than
+//!   on whether the grip can carry the object's weight.
+//! - A trial that has failed stops simulating ([`TrialConfig::early_stop`]): a hand that closed
+//!   on nothing, or that no longer touches the object with either pad, cannot end up holding
+//!   it.
 
 use glam::{Quat, Vec3};
 use rapier3d::prelude::*;
@@ -50,6 +56,14 @@ pub struct TrialConfig {
     /// Perturbation bounds of the grasp pose per trial: metres and radians.
     pub perturb_translation: f32,
     pub perturb_rotation: f32,
+    /// Stop a trial as soon as it has failed (the verdict is the same; the full run exists to
+    /// test that).
+    #[serde(default = "early_stop_default")]
+    pub early_stop: bool,
+}
+
+fn early_stop_default() -> bool {
+    true
 }
 
 impl Default for TrialConfig {
@@ -70,6 +84,7 @@ impl Default for TrialConfig {
             shake_time: 1.0,
             perturb_translation: 0.005,
             perturb_rotation: 5f32.to_radians(),
+            early_stop: true,
         }
     }
 }
@@ -82,6 +97,13 @@ impl TrialConfig {
             contact: Some((self.contact_hz, 1.0)),
             gravity: 0.0,
         }
+    }
+
+    /// How far the hand has risen after `step` of the lift's `steps`: a cosine ease from rest to
+    /// rest, so its acceleration is bounded by `lift_height·π²/(2·lift_time²)`.
+    pub fn lift_offset(&self, step: usize, steps: usize) -> f32 {
+        let s = (step as f32 / steps.max(1) as f32).clamp(0.0, 1.0);
+        self.lift_height * 0.5 * (1.0 - (std::f32::consts::PI * s).cos())
     }
 }
 
@@ -110,6 +132,8 @@ pub struct TrialOutcome {
     /// After closing, and at the end.
     pub closed: Option<TrialState>,
     pub end: Option<TrialState>,
+    /// Physics steps simulated (fewer when the trial stopped early).
+    pub steps: usize,
 }
 
 /// Run one trial with the tool centre at `tcp` (object frame).
@@ -127,6 +151,7 @@ pub fn run_trial(
         finger_travel: [(open[0], open[0]), (open[1], open[1])],
         closed: None,
         end: None,
+        steps: 0,
     };
     if gripper.intersects(&palm0, open, object.shape.as_ref(), &Pose::IDENTITY) {
         outcome.collided_open = true;
@@ -160,7 +185,13 @@ pub fn run_trial(
     let speed = hand.close(&mut world, object_collider, config, &mut |world| {
         record(world, &mut outcome)
     });
+    outcome.steps = (config.close_time / dt).round() as usize;
     outcome.closed = Some(state(&world));
+    if config.early_stop && hand.touching(&world, object_collider) == [false, false] {
+        // Closed on nothing: without gravity the object stays where it was, out of reach.
+        outcome.end = outcome.closed;
+        return outcome;
+    }
     world.gravity = Vec3::new(0.0, 0.0, -9.81);
 
     // Lift, then shake about the tool centre around two horizontal axes.
@@ -172,8 +203,7 @@ pub fn run_trial(
     let pivot = lifted.compose(&gripper.tcp).translation();
     for step in 1..=lift_steps + shake_steps {
         let target = if step <= lift_steps {
-            let s = step as f32 / lift_steps as f32;
-            Pose::from_translation(Vec3::Z * config.lift_height * s)
+            Pose::from_translation(Vec3::Z * config.lift_offset(step, lift_steps))
                 .expect("finite")
                 .compose(&palm0)
         } else {
@@ -195,9 +225,13 @@ pub fn run_trial(
         world.bodies[palm].set_next_kinematic_position(to_rapier(&target));
         hand.drive(&mut world, speed);
         world.step();
+        outcome.steps += 1;
         record(&world, &mut outcome);
         // Once neither pad touches the object it can only fall: the trial has failed.
-        if step % 24 == 0 && hand.touching(&world, object_collider) == [false, false] {
+        if config.early_stop
+            && step % 12 == 0
+            && hand.touching(&world, object_collider) == [false, false]
+        {
             break;
         }
     }

@@ -105,3 +105,135 @@ fn bad_grasps_score_low() {
         "the same bar held at its centre scored {s_centre}"
     );
 }
+
+/// The squeeze force at which the trial's verdict on a centred box flips, found by bisection
+/// between `lo` and `hi` newtons.
+fn flip_force(object: &GraspObject, config: &TrialConfig, mut lo: f32, mut hi: f32) -> f32 {
+    let g = gripper();
+    let tcp = top_grasp(Vec3::ZERO).pose().unwrap();
+    let holds = |force: f32| {
+        let config = TrialConfig {
+            finger_force: force,
+            ..*config
+        };
+        run_trial(&g, object, &tcp, &config).held
+    };
+    assert!(!holds(lo), "already holds at {lo} N");
+    assert!(holds(hi), "does not hold at {hi} N");
+    for _ in 0..7 {
+        let mid = 0.5 * (lo + hi);
+        if holds(mid) {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// Two pads of friction μ squeezing at F each carry a box of mass m when 2μF ≥ m·g. With the
+/// load static (a slow lift, no shake) the trial's verdict must flip there, within 10 %, for two
+/// frictions and three weights. The default trial adds inertial loads: the lift's acceleration
+/// (up to 2 m/s², which a grip just above m·g/(2μ) survives by slipping a few centimetres down
+/// its 3 cm pads) and the shake's; they only ever raise the force needed, by at most 20 %.
+#[test]
+fn the_verdict_flips_at_the_squeeze_force_that_carries_the_weight() {
+    let half = 0.025;
+    let object = cuboid(Vec3::splat(half));
+    let volume = (2.0 * half).powi(3);
+    let mut off = Vec::new();
+    for (friction, derived) in [(0.5, 4.0), (1.0, 8.0), (0.5, 10.0)] {
+        // The density that makes `derived` newtons the force that just carries the box.
+        let mass = 2.0 * friction * derived / 9.81;
+        let base = TrialConfig {
+            friction,
+            object_density: mass / volume,
+            ..TrialConfig::default()
+        };
+        let static_load = TrialConfig {
+            lift_time: 5.0,
+            shake_angle: 0.0,
+            ..base
+        };
+        for (name, config, bounds) in [
+            ("static", static_load, (0.9, 1.1)),
+            ("default trial", base, (1.0, 1.2)),
+        ] {
+            let flip = flip_force(&object, &config, 0.5 * derived, 2.0 * derived);
+            let ratio = flip / derived;
+            println!(
+                "μ {friction}, m {mass:.3} kg, {name}: derived {derived} N, flips at {flip:.2} N ({:+.1} %)",
+                100.0 * (ratio - 1.0)
+            );
+            if !(bounds.0..=bounds.1).contains(&ratio) {
+                off.push(format!(
+                    "μ {friction}, m {mass:.3} kg, {name}: flips at {flip:.2} N, derived {derived} N"
+                ));
+            }
+        }
+    }
+    assert!(off.is_empty(), "{off:#?}");
+}
+
+/// Stopping a trial once it has failed saves steps and never changes a verdict: random grasps
+/// (some holding, some slipping, some missing) on boxes of random sizes and weights.
+#[test]
+fn early_stopped_trials_give_the_full_trials_verdicts() {
+    let g = gripper();
+    let mut rng = Rng::new(11);
+    let (mut held, mut failed, mut saved) = (0, 0, 0);
+    for _ in 0..48 {
+        let half = Vec3::new(
+            rng.uniform(0.01, 0.035),
+            rng.uniform(0.01, 0.06),
+            rng.uniform(0.01, 0.06),
+        );
+        let object = cuboid(half);
+        let at = Vec3::new(
+            rng.uniform(-0.03, 0.03),
+            rng.uniform(-0.05, 0.05),
+            rng.uniform(-0.04, 0.04),
+        );
+        let tcp = perturb(&top_grasp(at).pose().unwrap(), 0.0, 0.6, &mut rng);
+        let full = TrialConfig {
+            object_density: rng.uniform(100.0, 3000.0),
+            early_stop: false,
+            ..TrialConfig::default()
+        };
+        let early = TrialConfig {
+            early_stop: true,
+            ..full
+        };
+        let a = run_trial(&g, &object, &tcp, &full);
+        let b = run_trial(&g, &object, &tcp, &early);
+        assert_eq!(a.held, b.held, "half {half}, at {at}: {a:?} vs {b:?}");
+        assert!(b.steps <= a.steps);
+        saved += a.steps - b.steps;
+        if a.held {
+            held += 1;
+        } else if !a.collided_open {
+            failed += 1;
+        }
+    }
+    println!("{held} held, {failed} failed after closing, {saved} steps saved");
+    // Both verdicts occur, and the early stop actually stopped some trials.
+    assert!(
+        held >= 5 && failed >= 5 && saved > 0,
+        "{held} held, {failed} failed, {saved} saved"
+    );
+}
+
+#[test]
+fn the_lift_eases_from_rest_to_rest_within_its_acceleration_bound() {
+    let c = TrialConfig::default();
+    let steps = (c.lift_time / c.dt).round() as usize;
+    assert_eq!(c.lift_offset(0, steps), 0.0);
+    assert!((c.lift_offset(steps, steps) - c.lift_height).abs() < 1e-6);
+    let bound = c.lift_height * std::f32::consts::PI.powi(2) / (2.0 * c.lift_time.powi(2));
+    for k in 1..steps {
+        let a = (c.lift_offset(k + 1, steps) - 2.0 * c.lift_offset(k, steps)
+            + c.lift_offset(k - 1, steps))
+            / (c.dt * c.dt);
+        assert!(a.abs() <= bound * 1.01, "step {k}: {a} m/s² over {bound}");
+    }
+}
