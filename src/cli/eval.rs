@@ -4,13 +4,14 @@ use std::path::{Path, PathBuf};
 
 use clap::{Args, Subcommand};
 use nerfgrasp::Result;
-use nerfgrasp::eval::grasps::{GraspEvalConfig, evaluate_grasps};
+use nerfgrasp::eval::grasps::{EVAL_MIN_SEPARATION, GraspEvalConfig, evaluate_grasps};
 use nerfgrasp::eval::views::{ViewEvalConfig, evaluate_views};
 use nerfgrasp::grasp::filter::FilterConfig;
 use nerfgrasp::grasp::gripper::Gripper;
 use nerfgrasp::train::fit::FitConfig;
 use nerfgrasp::train::model::Model;
 
+use super::bounds;
 use super::grasps::GripperArgs;
 
 #[derive(Subcommand, Debug)]
@@ -34,11 +35,20 @@ pub struct GraspsArgs {
     input_view: usize,
     #[arg(long, default_value_t = FitConfig::default().epochs)]
     epochs: usize,
-    #[arg(long, default_value_t = 32)]
+    /// Cells of the proposal grid along the object's longest side.
+    #[arg(long, default_value_t = 32, value_parser = bounds::count(1, nerfgrasp::grasp::MAX_PROPOSAL_GRID))]
     resolution: usize,
     /// Perturbed physics trials per executed grasp.
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, default_value_t = 50, value_parser = bounds::count(1, nerfgrasp::grasp::MAX_TRIALS))]
     trials: usize,
+    /// Skip proposals closer than this (metres, tool centres) to a better one, so that the top
+    /// five are five different grasps.
+    #[arg(long, default_value_t = EVAL_MIN_SEPARATION)]
+    min_separation: f32,
+    /// Also the diagnostic rows: label ceiling, training objects with their pre-trained latents
+    /// and fitted from one view, test objects fitted from 4 views.
+    #[arg(long)]
+    diagnose: bool,
     /// Evaluate only the first N test objects.
     #[arg(long)]
     max_objects: Option<usize>,
@@ -100,6 +110,8 @@ fn grasps(args: GraspsArgs) -> Result<()> {
     config.fit.epochs = args.epochs;
     config.fit.seed = args.seed;
     config.proposal.resolution = args.resolution;
+    config.proposal.min_separation = args.min_separation;
+    config.diagnose = args.diagnose;
     config.trials = args.trials;
     config.seed = args.seed;
     config.max_objects = args.max_objects;
@@ -114,7 +126,8 @@ fn grasps(args: GraspsArgs) -> Result<()> {
     write_report(&args.out, "grasps", &report.markdown(), &report)
 }
 
-/// `<out>/<name>.md` and `<out>/<name>.json`, and the table on stdout.
+/// `<out>/<name>.md` and `<out>/<name>.json`, both or neither (so the two never describe
+/// different runs), and the table on stdout.
 fn write_report(
     out: &Path,
     name: &str,
@@ -122,8 +135,10 @@ fn write_report(
     report: &impl serde::Serialize,
 ) -> Result<()> {
     let md = out.join(format!("{name}.md"));
-    nerfgrasp::io::write_bytes_atomic(&md, markdown.as_bytes())?;
-    nerfgrasp::io::save_json(out.join(format!("{name}.json")), report)?;
+    let mut outputs = nerfgrasp::io::OutputSet::new();
+    outputs.write_bytes(&md, markdown.as_bytes())?;
+    outputs.write_json(out.join(format!("{name}.json")), report)?;
+    outputs.commit()?;
     println!("{markdown}");
     println!("wrote {}", md.display());
     Ok(())

@@ -4,6 +4,12 @@
 //! trials on the ground-truth object. Top-1 success is whether the best grasp holds; top-5 is
 //! the fraction of the five that hold (a missing proposal counts as a failure). The unfiltered
 //! ranking is the ablation. Also here: choosing the filter's thresholds on training objects.
+//!
+//! With `diagnose`, rows that say where the percent goes: the label ceiling (does an object
+//! have a labelled grasp that holds?), the grasp head's ceiling (training objects with their
+//! pre-trained latents, no fitting), the fitting cost (the same objects fitted from one view),
+//! and test objects fitted from several views. Every row counts the executed grasps whose open
+//! gripper starts inside the true object, and inside the fitted shape (the filter's view).
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -19,6 +25,7 @@ use crate::grasp::gripper::Gripper;
 use crate::grasp::propose::{
     Proposal, ProposalConfig, ProposalObject, grid_proposals, top_proposals,
 };
+use crate::grasp::refine::{RefineConfig, refine};
 use crate::grasp::trial::{TrialConfig, verify};
 use crate::grasp::{Grasp, filter::FilterVerdict};
 use crate::pose::Pose;
@@ -41,13 +48,27 @@ pub struct GraspEvalConfig {
     pub success_score: f32,
     pub seed: u64,
     pub max_objects: Option<usize>,
+    /// Also compute the diagnostic rows ([`DiagnosticRow`]).
+    #[serde(default)]
+    pub diagnose: bool,
 }
+
+/// The top five must be five different grasps: tool centres at least this far apart (metres)
+/// on one object. With 0 they are often five copies of one grasp a grid cell apart.
+pub const EVAL_MIN_SEPARATION: f32 = 0.03;
+
+/// Input views of the many-view diagnostic row.
+pub const DIAGNOSTIC_VIEWS: usize = 4;
+
+/// Training objects in the diagnostic rows (as many as the paper's test split).
+pub const DIAGNOSTIC_TRAIN_OBJECTS: usize = 16;
 
 impl GraspEvalConfig {
     /// What a cached object was computed with (the object limit changes none of them).
     fn cache_key(&self) -> Self {
         GraspEvalConfig {
             max_objects: None,
+            diagnose: false,
             ..self.clone()
         }
     }
@@ -56,12 +77,16 @@ impl GraspEvalConfig {
         GraspEvalConfig {
             input_view: 0,
             fit: FitConfig::default(),
-            proposal: ProposalConfig::default(),
+            proposal: ProposalConfig {
+                min_separation: EVAL_MIN_SEPARATION,
+                ..ProposalConfig::default()
+            },
             filter,
             trials: 50,
             success_score: 0.5,
             seed: 0,
             max_objects: None,
+            diagnose: false,
         }
     }
 }
@@ -73,6 +98,12 @@ pub struct Executed {
     pub grasps: Vec<Grasp>,
     pub physics_scores: Vec<f32>,
     pub filter: Vec<Option<FilterVerdict>>,
+    /// Whether the open gripper at the grasp pose already intersects the true object's collider.
+    #[serde(default)]
+    pub starts_in_object: Vec<bool>,
+    /// Whether the fitted shape says so: the open gripper's density sum exceeds `T_open`.
+    #[serde(default)]
+    pub starts_in_fitted: Vec<bool>,
 }
 
 impl Executed {
@@ -97,9 +128,14 @@ impl Executed {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ObjectGrasps {
     pub object: String,
-    pub fit_psnr: f64,
+    /// The fit's PSNR on its input views; `None` for pre-trained latents, which are not fitted.
+    pub fit_psnr: Option<f64>,
     pub filtered: Executed,
     pub unfiltered: Executed,
+    /// The ablation beyond the paper: the ranking refined with the field's geometry
+    /// ([`crate::grasp::refine`]), then filtered.
+    #[serde(default)]
+    pub refined: Option<Executed>,
 }
 
 /// Success rates of one ranking.
@@ -109,6 +145,37 @@ pub struct SuccessRates {
     pub top5: f64,
     /// Mean physics score of the top-1 grasp (the fraction of perturbed trials it held).
     pub top1_score: f64,
+    /// Executed grasps, and how many of them start with the open gripper inside the true
+    /// object and inside the fitted shape.
+    #[serde(default)]
+    pub executed: usize,
+    #[serde(default)]
+    pub start_in_object: usize,
+    #[serde(default)]
+    pub start_in_fitted: usize,
+}
+
+/// Where an evaluated object's latent comes from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum LatentSource {
+    /// Fitted through the frozen decoders from these views (decoders frozen, latent only).
+    Fit { views: Vec<usize> },
+    /// The latent pre-training learnt for a training object: the grasp head's ceiling.
+    Trained,
+}
+
+/// One diagnostic row: a set of objects, where their latents come from, and what it measured.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DiagnosticRow {
+    pub name: String,
+    pub split: String,
+    pub latents: LatentSource,
+    pub objects: Vec<ObjectGrasps>,
+    /// Fraction of the objects with a labelled grasp scoring at least the success score (the
+    /// labels' ceiling); `None` where the objects have no labels.
+    pub label_ceiling: Option<f64>,
+    pub filtered: SuccessRates,
+    pub unfiltered: SuccessRates,
 }
 
 /// Everything `eval grasps` measured.
@@ -118,11 +185,27 @@ pub struct GraspEvalReport {
     pub objects: Vec<ObjectGrasps>,
     pub filtered: SuccessRates,
     pub unfiltered: SuccessRates,
+    #[serde(default)]
+    pub refined: SuccessRates,
+    /// The label ceiling of the test objects.
+    #[serde(default)]
+    pub label_ceiling: Option<f64>,
+    /// With `diagnose`: the rows that say where the percent goes.
+    #[serde(default)]
+    pub diagnostics: Vec<DiagnosticRow>,
 }
 
 fn rates(rows: &[&Executed], k: usize, success: f32) -> SuccessRates {
     let n = rows.len().max(1) as f64;
+    let count = |flags: fn(&Executed) -> &Vec<bool>| {
+        rows.iter()
+            .map(|e| flags(e).iter().filter(|&&f| f).count())
+            .sum()
+    };
     SuccessRates {
+        executed: rows.iter().map(|e| e.grasps.len()).sum(),
+        start_in_object: count(|e| &e.starts_in_object),
+        start_in_fitted: count(|e| &e.starts_in_fitted),
         top1: rows.iter().map(|e| e.top1(success)).sum::<f64>() / n,
         top5: rows.iter().map(|e| e.top_k(k, success)).sum::<f64>() / n,
         top1_score: rows
@@ -144,24 +227,133 @@ pub fn evaluate_grasps(
     progress: &dyn Fn(&str),
 ) -> Result<GraspEvalReport> {
     config.filter.validate()?;
+    let _lock = out
+        .map(|o| crate::job::JobLock::acquire(o, "eval grasps"))
+        .transpose()?;
     let test = super::test_objects(dataset, config.max_objects)?;
     let clouds = GripperClouds::sample(gripper, config.filter.points, config.filter.seed)?;
-    let mut objects = Vec::new();
-    for (n, id) in test.iter().enumerate() {
-        progress(&format!("object {}/{} {id}", n + 1, test.len()));
-        objects.push(cached(out, "objects", id, &config.cache_key(), || {
-            evaluate_object(model, dataset, id, gripper, &clouds, config)
-        })?);
-    }
+    let eval = |kind: &str, ids: &[String], latents: &LatentSource| -> Result<Vec<ObjectGrasps>> {
+        let mut objects = Vec::new();
+        for (n, id) in ids.iter().enumerate() {
+            progress(&format!("{kind}: object {}/{} {id}", n + 1, ids.len()));
+            objects.push(cached(
+                out,
+                kind,
+                id,
+                &(config.cache_key(), latents.clone()),
+                || evaluate_object(model, dataset, id, gripper, &clouds, config, latents),
+            )?);
+        }
+        Ok(objects)
+    };
+    let one_view = LatentSource::Fit {
+        views: vec![config.input_view],
+    };
+    let objects = eval("objects", &test, &one_view)?;
     let k = config.proposal.top_k;
-    let filtered: Vec<&Executed> = objects.iter().map(|o| &o.filtered).collect();
-    let unfiltered: Vec<&Executed> = objects.iter().map(|o| &o.unfiltered).collect();
+    let (filtered, unfiltered) = both_rates(&objects, k, config.success_score);
+    let refined: Vec<&Executed> = objects.iter().filter_map(|o| o.refined.as_ref()).collect();
+    let refined = rates(&refined, k, config.success_score);
+    let mut diagnostics = Vec::new();
+    if config.diagnose {
+        let train = training_objects(model, dataset, DIAGNOSTIC_TRAIN_OBJECTS)?;
+        let views = diagnostic_views(dataset, &test[0], config.input_view)?;
+        let rows = [
+            ("test, 1 view", "test", &test, one_view.clone()),
+            ("test, 4 views", "test", &test, LatentSource::Fit { views }),
+            (
+                "train, pre-trained latents (head ceiling)",
+                "train",
+                &train,
+                LatentSource::Trained,
+            ),
+            (
+                "train, 1 view (fit cost)",
+                "train",
+                &train,
+                one_view.clone(),
+            ),
+        ];
+        for (n, (name, split, ids, latents)) in rows.into_iter().enumerate() {
+            let objects = if n == 0 {
+                objects.clone()
+            } else {
+                eval(&format!("diagnose/{n}"), ids, &latents)?
+            };
+            let (filtered, unfiltered) = both_rates(&objects, k, config.success_score);
+            diagnostics.push(DiagnosticRow {
+                name: name.to_string(),
+                split: split.to_string(),
+                latents,
+                label_ceiling: label_ceiling(dataset, ids, config.success_score)?,
+                objects,
+                filtered,
+                unfiltered,
+            });
+        }
+    }
     Ok(GraspEvalReport {
         config: config.clone(),
-        filtered: rates(&filtered, k, config.success_score),
-        unfiltered: rates(&unfiltered, k, config.success_score),
+        filtered,
+        unfiltered,
+        refined,
+        label_ceiling: label_ceiling(dataset, &test, config.success_score)?,
         objects,
+        diagnostics,
     })
+}
+
+fn both_rates(objects: &[ObjectGrasps], k: usize, success: f32) -> (SuccessRates, SuccessRates) {
+    let filtered: Vec<&Executed> = objects.iter().map(|o| &o.filtered).collect();
+    let unfiltered: Vec<&Executed> = objects.iter().map(|o| &o.unfiltered).collect();
+    (rates(&filtered, k, success), rates(&unfiltered, k, success))
+}
+
+/// The first `n` training objects that have a pre-trained latent.
+fn training_objects(model: &Model, dataset: &Path, n: usize) -> Result<Vec<String>> {
+    let split = crate::data::dataset::DatasetManifest::load(dataset)?.split;
+    let ids: Vec<String> = split
+        .train
+        .into_iter()
+        .filter(|id| model.latents.get(id).is_some())
+        .take(n)
+        .collect();
+    if ids.is_empty() {
+        return Err(Error::invalid(
+            "split.train",
+            format!(
+                "no training object of {} has a latent in the model",
+                dataset.display()
+            ),
+        ));
+    }
+    Ok(ids)
+}
+
+/// The many-view row's input views: the 1-view row's view and others spread evenly over the
+/// object's views (as many as it has, up to [`DIAGNOSTIC_VIEWS`]).
+fn diagnostic_views(dataset: &Path, id: &str, input_view: usize) -> Result<Vec<usize>> {
+    let frames = TrainObject::load(dataset, id, false)?.frames.len();
+    let n = DIAGNOSTIC_VIEWS.min(frames).max(1);
+    Ok((0..n)
+        .map(|k| (input_view + k * frames / n) % frames)
+        .collect())
+}
+
+/// Fraction of `ids` with a labelled grasp scoring at least `success`; `None` if none has labels.
+fn label_ceiling(dataset: &Path, ids: &[String], success: f32) -> Result<Option<f64>> {
+    let mut labelled = 0usize;
+    let mut holding = 0usize;
+    for id in ids {
+        let path = crate::data::dataset::object_dir(dataset, id).join("grasps.json");
+        if !path.exists() {
+            continue;
+        }
+        let grasps = crate::grasp::annotate::GraspFile::load(&path)?.grasps;
+        labelled += 1;
+        holding += usize::from(grasps.iter().any(|g| g.score >= success));
+    }
+    Ok((labelled > 0).then(|| holding as f64 / labelled as f64))
 }
 
 fn evaluate_object(
@@ -171,30 +363,49 @@ fn evaluate_object(
     gripper: &Gripper,
     clouds: &GripperClouds,
     config: &GraspEvalConfig,
+    source: &LatentSource,
 ) -> Result<ObjectGrasps> {
     let o = TrainObject::load(dataset, id, false)?;
-    let frame = o.frames.get(config.input_view).ok_or_else(|| {
-        Error::invalid("input_view", format!("{id} has {} views", o.frames.len()))
-    })?;
     let volumes = [o.placed()];
-    let start = initial_latents(model, 1, FitMode::Latent, config.fit.seed);
-    let fitted = fit(
-        model,
-        &volumes,
-        &start,
-        &[FitView::from_frame(&o.dir, frame, false)?],
-        &FitConfig {
-            mode: FitMode::Latent,
-            ..config.fit
-        },
-        &|_, _| true,
-    )?;
+    let (latent, fit_psnr) = match source {
+        LatentSource::Trained => {
+            let latent = model.latents.get(id).ok_or_else(|| {
+                Error::invalid("latents", format!("the model has no latent for {id}"))
+            })?;
+            (latent.to_vec(), None)
+        }
+        LatentSource::Fit { views } => {
+            let views = views
+                .iter()
+                .map(|&v| {
+                    let frame = o.frames.get(v).ok_or_else(|| {
+                        Error::invalid("input_view", format!("{id} has {} views", o.frames.len()))
+                    })?;
+                    FitView::from_frame(&o.dir, frame, false)
+                })
+                .collect::<Result<Vec<_>>>()?;
+            let start = initial_latents(model, 1, FitMode::Latent, config.fit.seed);
+            let mut fitted = fit(
+                model,
+                &volumes,
+                &start,
+                &views,
+                &FitConfig {
+                    mode: FitMode::Latent,
+                    ..config.fit
+                },
+                &|_, _| true,
+            )?;
+            let psnr = fitted.psnr.last().copied();
+            (fitted.latents.swap_remove(0), psnr)
+        }
+    };
     let decoder = CpuDecoder::new(&model.params);
-    let field = decoder.bind(&[fitted.latents[0].as_slice()]);
+    let field = decoder.bind(&[latent.as_slice()]);
     let objects = [ProposalObject {
         pose: Pose::IDENTITY,
         volume: o.record.volume,
-        latent: &fitted.latents[0],
+        latent: &latent,
     }];
     let density = config.filter.density_source(&volumes, &field)?;
     let filter = GraspFilter {
@@ -211,8 +422,21 @@ fn evaluate_object(
     )?;
     let k = config.proposal.top_k;
     let (_, object) = dataset_grasp_object(dataset, id)?;
+    let open = [gripper.fingers[0].upper, gripper.fingers[1].upper];
     let execute = |proposals: Vec<Proposal>| -> Result<Executed> {
         let grasps: Vec<Grasp> = proposals.iter().map(|p| p.grasp).collect();
+        let starts_in_object = grasps
+            .iter()
+            .map(|g| {
+                let palm = gripper.palm_pose(&g.pose()?);
+                Ok(gripper.intersects(&palm, open, object.shape.as_ref(), &Pose::IDENTITY))
+            })
+            .collect::<Result<Vec<bool>>>()?;
+        let starts_in_fitted = filter
+            .judge(&grasps)?
+            .iter()
+            .map(|v| v.open_density.is_some_and(|d| d >= config.filter.t_open))
+            .collect();
         let physics_scores = verify(
             gripper,
             &object,
@@ -225,15 +449,56 @@ fn evaluate_object(
             grasps,
             physics_scores,
             filter: proposals.iter().map(|p| p.filter).collect(),
+            starts_in_object,
+            starts_in_fitted,
         })
     };
+    let separation = config.proposal.min_separation;
+    let refined = refine_ranking(&ranked, density.as_ref(), gripper);
     Ok(ObjectGrasps {
         object: id.to_string(),
-        fit_psnr: fitted.psnr.last().copied().unwrap_or(f64::NAN),
-        filtered: execute(top_proposals(&ranked, k, 0.0, Some(&filter))?)?,
-        unfiltered: execute(top_proposals(&ranked, k, 0.0, None)?)?,
+        fit_psnr,
+        filtered: execute(top_proposals(&ranked, k, separation, Some(&filter))?)?,
+        unfiltered: execute(top_proposals(&ranked, k, separation, None)?)?,
+        refined: Some(execute(top_proposals(
+            &refined,
+            k,
+            separation,
+            Some(&filter),
+        )?)?),
     })
 }
+
+/// How many of the best-ranked proposals are refined (each costs about a thousand density
+/// queries, so not the whole grid).
+const REFINED_PROPOSALS: usize = 256;
+
+/// The head of the ranking, each proposal moved to the middle of the matter between its pads
+/// and squared up ([`refine`]); proposals with no matter between free pads are dropped.
+fn refine_ranking(
+    ranked: &[Proposal],
+    density: &dyn crate::occupancy::DensitySource,
+    gripper: &Gripper,
+) -> Vec<Proposal> {
+    let config = RefineConfig::for_opening(gripper.max_opening(), FINGER_THICKNESS);
+    ranked
+        .iter()
+        .take(REFINED_PROPOSALS)
+        .filter_map(|p| {
+            refine(&p.grasp, density, &config).map(|r| Proposal {
+                grasp: Grasp {
+                    width: p.grasp.width,
+                    ..r.grasp
+                },
+                ..*p
+            })
+        })
+        .collect()
+}
+
+/// The shipped grippers' pad thickness, metres: how far past the opening a finger's back
+/// reaches.
+const FINGER_THICKNESS: f32 = 0.012;
 
 impl GraspEvalReport {
     pub fn markdown(&self) -> String {
@@ -241,30 +506,56 @@ impl GraspEvalReport {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "Grasps on {} test objects, each fitted from view {} (latent only, {} epochs); top {} of a {}³ grid; each grasp executed in {} perturbed trials, a success when at least {:.0} % hold.\n",
+            "Grasps on {} test objects, each fitted from view {} (latent only, {} epochs); top {} of a {}³ grid, at least {} cm apart; each grasp executed in {} perturbed trials, a success when at least {:.0} % hold.\n",
             self.objects.len(),
             c.input_view,
             c.fit.epochs,
             c.proposal.top_k,
             c.proposal.resolution,
+            100.0 * c.proposal.min_separation,
             c.trials,
             100.0 * c.success_score
         );
         let _ = writeln!(
             s,
-            "| proposals | top-1 success | top-5 success | top-1 physics score |\n|---|---|---|---|"
+            "| proposals | top-1 success | top-5 success | top-1 physics score | open gripper starts in the object / in the fitted shape |\n|---|---|---|---|---|"
         );
         for (name, r) in [
             ("collision-filtered", &self.filtered),
             ("unfiltered (ablation)", &self.unfiltered),
+            (
+                "refined with the field's geometry, then filtered",
+                &self.refined,
+            ),
         ] {
+            let _ = writeln!(s, "| {name} | {} |", rate_cells(r));
+        }
+        if let Some(ceiling) = self.label_ceiling {
             let _ = writeln!(
                 s,
-                "| {name} | {:.1} % | {:.1} % | {:.3} |",
-                100.0 * r.top1,
-                100.0 * r.top5,
-                r.top1_score
+                "\nLabel ceiling: {:.1} % of the test objects have a labelled grasp scoring at least {:.2}.",
+                100.0 * ceiling,
+                c.success_score
             );
+        }
+        if !self.diagnostics.is_empty() {
+            let _ = writeln!(
+                s,
+                "\nDiagnostics (collision-filtered top {}):\n\n| row | objects | label ceiling | top-1 success | top-5 success | top-1 physics score | open gripper starts in the object / in the fitted shape |\n|---|---|---|---|---|---|---|",
+                c.proposal.top_k
+            );
+            for row in &self.diagnostics {
+                let ceiling = row
+                    .label_ceiling
+                    .map_or("n/a".to_string(), |l| format!("{:.1} %", 100.0 * l));
+                let _ = writeln!(
+                    s,
+                    "| {} | {} | {ceiling} | {} |",
+                    row.name,
+                    row.objects.len(),
+                    rate_cells(&row.filtered)
+                );
+            }
         }
         let _ = writeln!(
             s,
@@ -273,6 +564,19 @@ impl GraspEvalReport {
         );
         s
     }
+}
+
+/// A ranking's table cells: success rates, mean top-1 score and the start-in-collision counts.
+fn rate_cells(r: &SuccessRates) -> String {
+    format!(
+        "{:.1} % | {:.1} % | {:.3} | {} / {} of {}",
+        100.0 * r.top1,
+        100.0 * r.top5,
+        r.top1_score,
+        r.start_in_object,
+        r.start_in_fitted,
+        r.executed
+    )
 }
 
 /// Labels at least this good calibrate the filter.

@@ -142,9 +142,12 @@ where
 {
     let path = out.map(|o| o.join(kind).join(format!("{id}.json")));
     if let Some(p) = path.as_ref().filter(|p| p.exists()) {
-        let c: Cached<C, T> = crate::io::load_json(p)?;
-        if c.config == *config {
-            return Ok(c.result);
+        // A file in another shape was written by another version: recomputed, as one made with
+        // other settings is. Only a file that cannot be read at all is an error.
+        match crate::io::load_json::<Cached<C, T>>(p) {
+            Ok(c) if c.config == *config => return Ok(c.result),
+            Ok(_) | Err(crate::error::Error::Parse { .. }) => {}
+            Err(e) => return Err(e),
         }
     }
     let result = compute()?;

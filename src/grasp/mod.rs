@@ -13,6 +13,8 @@ pub mod hand;
 pub mod pick_place;
 pub mod picture;
 pub mod propose;
+pub mod refine;
+pub mod sensitivity;
 pub mod trial;
 
 use glam::{Mat3, Vec3};
@@ -20,6 +22,17 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::pose::Pose;
+
+/// Most perturbed trials per grasp score (the paper's N is 50): each is a physics simulation,
+/// so this bounds the time one score may take (flags, scripts).
+pub const MAX_TRIALS: usize = 1000;
+
+/// Most antipodal candidates drawn per object when annotating (the default is 200).
+pub const MAX_CANDIDATES: usize = 10_000;
+
+/// Most cells per side of a grasp-proposal grid, the limit `propose` enforces: proposals are
+/// decoded at every cell of every object's grid (flags, scripts).
+pub const MAX_PROPOSAL_GRID: usize = 256;
 
 /// One grasp on an object (object frame), with its physics score.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

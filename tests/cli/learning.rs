@@ -160,6 +160,103 @@ fn pretrain_fit_render_and_evaluate() {
     let cached = dir.path(&format!("ev/objects/{}.json", test_object(&dir)));
     assert!(cached.exists());
     assert_eq!(ok(nerfgrasp(&dir.0, &eval)), first);
+
+    eval_grasps_with_diagnostics(&dir);
+}
+
+/// `eval grasps --diagnose` on the tiny model: five distinct grasps, every diagnostic row
+/// computed, and rows that differ where their inputs do.
+fn eval_grasps_with_diagnostics(dir: &Scratch) {
+    ok(nerfgrasp(
+        &dir.0,
+        &[
+            "grasps",
+            "annotate",
+            "--dataset",
+            "ds",
+            "--candidates",
+            "4",
+            "--trials",
+            "2",
+        ],
+    ));
+    let args = [
+        "eval",
+        "grasps",
+        "--model",
+        "m",
+        "--dataset",
+        "ds",
+        "--out",
+        "eg",
+        "--trials",
+        "2",
+        "--epochs",
+        "2",
+        "--resolution",
+        "8",
+        "--diagnose",
+    ];
+    let out = ok(nerfgrasp(&dir.0, &args));
+    for row in [
+        "Label ceiling",
+        "| test, 1 view |",
+        "| test, 4 views |",
+        "| train, pre-trained latents (head ceiling) |",
+        "| train, 1 view (fit cost) |",
+        "| refined with the field's geometry, then filtered |",
+        "at least 3 cm apart",
+    ] {
+        assert!(out.contains(row), "{row} missing from {out}");
+    }
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("eg/grasps.json")).unwrap())
+            .unwrap();
+    let position = |g: &serde_json::Value| -> Vec<f64> {
+        g["position"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect()
+    };
+    for ranking in ["filtered", "unfiltered", "refined"] {
+        let executed = &report["objects"][0][ranking];
+        let grasps = executed["grasps"].as_array().unwrap();
+        assert!(!grasps.is_empty() || ranking != "unfiltered", "{report}");
+        for (i, a) in grasps.iter().enumerate() {
+            for b in &grasps[i + 1..] {
+                let d: f64 = position(a)
+                    .iter()
+                    .zip(position(b))
+                    .map(|(x, y)| (x - y).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                assert!(d >= 0.03 - 1e-6, "{ranking}: two grasps {d} m apart");
+            }
+        }
+        let n = grasps.len();
+        assert_eq!(executed["starts_in_object"].as_array().unwrap().len(), n);
+        assert_eq!(executed["starts_in_fitted"].as_array().unwrap().len(), n);
+    }
+    let ceiling = report["label_ceiling"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&ceiling));
+    let rows = report["diagnostics"].as_array().unwrap();
+    assert_eq!(rows.len(), 4);
+    let psnr = |row: usize| rows[row]["objects"][0]["fit_psnr"].as_f64();
+    // One view and four give different fits; the pre-trained latents are not fitted at all.
+    assert!(
+        psnr(0).is_some() && psnr(1).is_some() && psnr(0) != psnr(1),
+        "{report}"
+    );
+    assert_eq!(psnr(2), None, "{report}");
+    assert!(psnr(3).is_some());
+    assert_eq!(
+        rows[2]["objects"].as_array().unwrap().len(),
+        3,
+        "the training objects"
+    );
+    assert_eq!(rows[0]["objects"], report["objects"]);
 }
 
 #[test]
