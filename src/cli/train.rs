@@ -6,7 +6,7 @@ use clap::Args;
 use nerfgrasp::Result;
 use nerfgrasp::train::pretrain::{PretrainConfig, PretrainJob};
 
-use super::progress;
+use super::{bounds, progress};
 
 #[derive(Args, Debug)]
 pub struct PretrainArgs {
@@ -27,7 +27,11 @@ pub struct PretrainArgs {
     #[arg(long, default_value_t = PretrainConfig::default().grasps_per_step)]
     grasps: usize,
     /// Samples per ray (J+1).
-    #[arg(long, default_value_t = PretrainConfig::default().samples_per_ray)]
+    #[arg(
+        long,
+        default_value_t = PretrainConfig::default().samples_per_ray,
+        value_parser = bounds::count(1, nerfgrasp::render::MAX_SAMPLES_PER_RAY)
+    )]
     samples: usize,
     #[arg(long, default_value_t = PretrainConfig::default().lr_decoder)]
     lr_decoder: f32,
@@ -40,6 +44,13 @@ pub struct PretrainArgs {
     /// Train without grasp labels (radiance decoder only).
     #[arg(long)]
     no_grasps: bool,
+    /// Views of each training object held out of training and scored for the validation PSNR
+    /// (the last ones; 0: train on every view, no validation).
+    #[arg(long, default_value_t = PretrainConfig::default().validation_views)]
+    validation_views: usize,
+    /// Steps between validation PSNRs (logged beside the training loss).
+    #[arg(long, default_value_t = PretrainConfig::default().validate_every)]
+    validate_every: usize,
     /// Continue the run in `--out` from its last checkpoint.
     #[arg(long)]
     resume: bool,
@@ -57,6 +68,8 @@ pub fn pretrain(args: PretrainArgs) -> Result<()> {
         checkpoint_every: args.checkpoint_every,
         seed: args.seed,
         grasps: !args.no_grasps,
+        validation_views: args.validation_views,
+        validate_every: args.validate_every,
         ..PretrainConfig::default()
     };
     let command = std::env::args()
@@ -70,9 +83,16 @@ pub fn pretrain(args: PretrainArgs) -> Result<()> {
         command,
     };
     let bar = progress::bar("pretrain", args.steps as u64, "steps");
+    let validation = std::cell::Cell::new(None);
     let model = job.run(args.resume, &|r| {
+        if r.val_psnr.is_some() {
+            validation.set(r.val_psnr);
+        }
         bar.set_position(r.step as u64);
-        bar.set_message(format!("loss {:.4} psnr {:.2} dB", r.loss, r.psnr));
+        let val = validation
+            .get()
+            .map_or(String::new(), |v| format!(", validation {v:.2} dB"));
+        bar.set_message(format!("loss {:.4} psnr {:.2} dB{val}", r.loss, r.psnr));
         true
     })?;
     bar.finish_and_clear();

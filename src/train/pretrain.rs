@@ -43,6 +43,20 @@ pub struct PretrainConfig {
     /// Train the grasp head on `grasps.json` labels.
     pub grasps: bool,
     pub field: FieldConfig,
+    /// The last this-many views of every training object are never trained on: they are the
+    /// validation views, whose PSNR says whether a longer run still helps. 0 (what runs made
+    /// before validation existed read as) trains on every view.
+    #[serde(default)]
+    pub validation_views: usize,
+    /// Training objects whose held-out views are scored, spread over the split.
+    #[serde(default)]
+    pub validation_objects: usize,
+    /// Rays drawn from each validation view (the same rays every time).
+    #[serde(default)]
+    pub validation_rays: usize,
+    /// Steps between validations (and at the last step).
+    #[serde(default)]
+    pub validate_every: usize,
 }
 
 impl Default for PretrainConfig {
@@ -64,6 +78,10 @@ impl Default for PretrainConfig {
             seed: 0,
             grasps: true,
             field: FieldConfig::default(),
+            validation_views: 4,
+            validation_objects: 16,
+            validation_rays: 512,
+            validate_every: 500,
         }
     }
 }
@@ -102,6 +120,9 @@ pub struct StepReport {
     /// Of the step's training rays.
     pub psnr: f64,
     pub seconds: f64,
+    /// PSNR on the held-out views of training objects, on validation steps.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub val_psnr: Option<f64>,
 }
 
 /// PSNR of a mean squared error of values in [0, 1].
@@ -234,6 +255,7 @@ impl PretrainJob {
         let c = &self.config;
         c.validate()?;
         let manifest = DatasetManifest::load(&self.dataset)?;
+        let _lock = crate::job::JobLock::acquire(&self.out, "pretrain")?;
         let ids = manifest.split.train.clone();
         if ids.is_empty() {
             return Err(Error::invalid(
@@ -283,17 +305,40 @@ impl PretrainJob {
                 ),
             ));
         }
+        if resume && state.step == c.steps && self.out.join("model.json").exists() {
+            // Already finished: the model on disk is this run's; rewriting it would lose its
+            // final figures, which only the last step knew.
+            return Err(Error::invalid(
+                "--resume",
+                format!(
+                    "{} already finished all {} steps; pass a larger --steps to train on",
+                    self.out.display(),
+                    c.steps
+                ),
+            ));
+        }
+        let validation = ValidationSet::new(&objects, c);
         let mut cache = ViewCache::new(4096);
         let mut last = None;
         while state.step < c.steps {
             let started = Instant::now();
             let report = self.step(&objects, &mut state, &mut cache)?;
             state.elapsed += started.elapsed().as_secs_f64();
+            let validate = !validation.is_empty()
+                && (state.step.is_multiple_of(c.validate_every.max(1)) || state.step == c.steps);
             let report = StepReport {
                 seconds: state.elapsed,
+                val_psnr: if validate {
+                    Some(validation.psnr(&objects, &state, c.samples_per_ray, &mut cache)?)
+                } else {
+                    None
+                },
                 ..report
             };
-            if state.step.is_multiple_of(c.log_every) || state.step == c.steps {
+            if state.step.is_multiple_of(c.log_every)
+                || state.step == c.steps
+                || report.val_psnr.is_some()
+            {
                 append_log(&self.log_path(), &report)?;
             }
             let keep_going = on_step(&report);
@@ -322,6 +367,7 @@ impl PretrainJob {
             grasp_rotation: 0.0,
             psnr: 0.0,
             seconds: state.elapsed,
+            val_psnr: None,
         });
         let record = ModelRecord {
             dataset: self.dataset.display().to_string(),
@@ -353,7 +399,7 @@ impl PretrainJob {
         let mut present = Vec::new();
         for _ in 0..c.images_per_step {
             let object = rng.below(objects.len());
-            let view = rng.below(objects[object].frames.len());
+            let view = rng.below(training_views(&objects[object], c));
             let cached = cache.get(objects, object, view)?;
             if cached.pixels.is_empty() {
                 continue;
@@ -410,7 +456,81 @@ impl PretrainJob {
             grasp_rotation,
             psnr,
             seconds: 0.0,
+            val_psnr: None,
         })
+    }
+}
+
+/// How many of an object's views are trained on: all but the validation views (an object
+/// keeps at least one).
+fn training_views(object: &TrainObject, c: &PretrainConfig) -> usize {
+    let views = object.frames.len();
+    views - c.validation_views.min(views.saturating_sub(1))
+}
+
+/// The validation rays: for each validation object, fixed rays of its held-out views.
+struct ValidationSet {
+    /// (object, view, pixel seed)
+    views: Vec<(usize, usize, u64)>,
+    rays: usize,
+}
+
+impl ValidationSet {
+    fn new(objects: &[TrainObject], c: &PretrainConfig) -> Self {
+        let n = c.validation_objects.min(objects.len());
+        let mut views = Vec::new();
+        for k in 0..n {
+            let object = k * objects.len() / n;
+            for view in training_views(&objects[object], c)..objects[object].frames.len() {
+                views.push((object, view, (object * 7919 + view) as u64));
+            }
+        }
+        ValidationSet {
+            views,
+            rays: c.validation_rays,
+        }
+    }
+
+    fn is_empty(&self) -> bool {
+        self.views.is_empty() || self.rays == 0
+    }
+
+    /// PSNR over all validation rays with the current decoder and latents.
+    fn psnr(
+        &self,
+        objects: &[TrainObject],
+        state: &TrainState,
+        samples_per_ray: usize,
+        cache: &mut ViewCache,
+    ) -> Result<f64> {
+        let kernel = CpuDecoder::new(&state.params);
+        let dim = state.latents.len() / objects.len().max(1);
+        let (mut error, mut values) = (0.0f64, 0usize);
+        for &(object, view, seed) in &self.views {
+            let cached = cache.get(objects, object, view)?;
+            if cached.pixels.is_empty() {
+                continue;
+            }
+            let camera = objects[object].frames[view].camera;
+            let mut rng = Rng::new(seed);
+            let (rays, targets) = sample_pixels(&camera, &cached, self.rays, [1.0; 3], &mut rng);
+            let latent = &state.latents[object * dim..(object + 1) * dim];
+            let field = kernel.bind(&[latent]);
+            let colors = crate::render::render_rays_serial(
+                &[objects[object].placed()],
+                &field,
+                &rays,
+                [1.0; 3],
+                samples_per_ray,
+            );
+            for (c, t) in colors.iter().zip(&targets) {
+                for k in 0..3 {
+                    error += f64::from(c.rgb[k] - t[k]).powi(2);
+                }
+                values += 3;
+            }
+        }
+        Ok(psnr_of_mse(error / values.max(1) as f64))
     }
 }
 
@@ -487,9 +607,10 @@ fn append_log(path: &Path, report: &StepReport) -> Result<()> {
 
 /// Drop log lines past `step` (written after the checkpoint a killed run resumes from).
 fn truncate_log(path: &Path, step: usize) -> Result<()> {
-    let Ok(text) = std::fs::read_to_string(path) else {
+    if !path.exists() {
         return Ok(());
-    };
+    }
+    let text = String::from_utf8_lossy(&crate::io::read(path)?).into_owned();
     let kept: String = text
         .lines()
         .filter(|l| serde_json::from_str::<StepReport>(l).is_ok_and(|r| r.step <= step))

@@ -69,8 +69,62 @@ fn config(steps: usize) -> PretrainConfig {
         lr_latent: 2e-3,
         checkpoint_every: 10,
         log_every: 1,
+        validation_views: 2,
+        validation_objects: 2,
+        validation_rays: 64,
+        validate_every: 20,
         ..PretrainConfig::default()
     }
+}
+
+#[test]
+fn validation_views_are_held_out_and_scored_and_a_finished_run_is_not_rewritten() {
+    let dir = temp("validate");
+    tiny_dataset(&dir);
+    let job = PretrainJob {
+        dataset: dir.clone(),
+        out: dir.join("model"),
+        config: config(40),
+        command: "test".into(),
+    };
+    job.run(false, &|_| true).unwrap().expect("finished");
+    let log = read_log(dir.join("model/train_log.jsonl")).unwrap();
+    let validated: Vec<usize> = log
+        .iter()
+        .filter(|r| r.val_psnr.is_some())
+        .map(|r| r.step)
+        .collect();
+    assert_eq!(validated, [20, 40]);
+    let val = |step: usize| log[step - 1].val_psnr.unwrap();
+    assert!(
+        val(20).is_finite() && val(40) > 5.0,
+        "{} {}",
+        val(20),
+        val(40)
+    );
+
+    // The validation views are the last two of each object's six, and training never draws them.
+    let ids = DatasetManifest::load(&dir).unwrap().split.train;
+    let objects: Vec<TrainObject> = ids
+        .iter()
+        .map(|id| TrainObject::load(&dir, id, true).unwrap())
+        .collect();
+    let c = config(40);
+    assert_eq!(training_views(&objects[0], &c), 4);
+    let set = ValidationSet::new(&objects, &c);
+    assert_eq!(set.views.len(), 2 * 2);
+    assert!(
+        set.views
+            .iter()
+            .all(|&(o, v, _)| v >= training_views(&objects[o], &c))
+    );
+
+    // Resuming a finished run is refused and leaves its model.json as it was.
+    let record = std::fs::read(dir.join("model/model.json")).unwrap();
+    let err = job.run(true, &|_| true).unwrap_err().to_string();
+    assert!(err.contains("already finished"), "{err}");
+    assert_eq!(std::fs::read(dir.join("model/model.json")).unwrap(), record);
+    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
