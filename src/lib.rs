@@ -33,6 +33,7 @@ pub mod export;
 pub mod field;
 pub mod grasp;
 pub mod io;
+pub mod job;
 pub mod mesh;
 pub mod metrics;
 pub mod occupancy;
@@ -46,5 +47,6 @@ pub mod rng;
 pub mod scene;
 pub mod tensorfile;
 pub mod train;
+pub mod urdf;
 
 pub use error::{Error, Result};

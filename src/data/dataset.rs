@@ -287,6 +287,7 @@ impl ShoesJob {
         on_view: &(dyn Fn(usize, usize) -> bool + Sync),
     ) -> Result<bool> {
         self.validate()?;
+        let _lock = crate::job::JobLock::acquire(dataset, "dataset shoes")?;
         write_or_check_manifest(dataset, &self.manifest())?;
         for i in 0..self.objects {
             let id = shoe_id(i);

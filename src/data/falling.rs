@@ -268,6 +268,7 @@ impl FallingJob {
     ) -> Result<bool> {
         self.validate()?;
         let manifest = DatasetManifest::load(dataset)?;
+        let _lock = crate::job::JobLock::acquire(dataset, "dataset falling")?;
         let test = &manifest.split.test;
         if test.is_empty() {
             return Err(Error::invalid(

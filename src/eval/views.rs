@@ -170,6 +170,9 @@ pub fn evaluate_views(
     out: Option<&Path>,
     progress: &dyn Fn(&str),
 ) -> Result<ViewEvalReport> {
+    let _lock = out
+        .map(|o| crate::job::JobLock::acquire(o, "eval views"))
+        .transpose()?;
     let scorer = Scorer::new()?;
     let test = test_objects(dataset, config.max_objects)?;
     let mut objects = Vec::new();

@@ -91,6 +91,22 @@ impl std::str::FromStr for Shard {
     }
 }
 
+impl Shard {
+    /// The job lock of this shard on `dataset`: the whole folder's for an unsharded run; a
+    /// shard's own for one of several, so that shards run side by side but never twice.
+    pub fn lock(&self, dataset: &Path) -> Result<crate::job::JobLock> {
+        if self.count == 1 {
+            return crate::job::JobLock::acquire(dataset, "grasps annotate");
+        }
+        crate::job::JobLock::acquire_named(
+            dataset,
+            &format!(".nerfgrasp-annotate-{}of{}.lock", self.index, self.count),
+            &format!("grasps annotate --shard {}/{}", self.index, self.count),
+            false,
+        )
+    }
+}
+
 /// The `grasps annotate` job.
 #[derive(Clone, Debug)]
 pub struct AnnotateJob {
@@ -156,6 +172,7 @@ impl AnnotateJob {
         let gripper = Gripper::load(&self.gripper)?;
         let settings = self.settings(&gripper);
         let manifest = DatasetManifest::load(dataset)?;
+        let _lock = self.shard.lock(dataset)?;
         for (i, id) in manifest.objects().iter().enumerate() {
             if i % self.shard.count != self.shard.index {
                 continue;

@@ -39,6 +39,8 @@ fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
             let p = entry.unwrap().path();
             if p.is_dir() {
                 stack.push(p);
+            } else if p.file_name().is_some_and(|n| n == crate::job::LOCK_FILE) {
+                // Whoever last held the folder, not the dataset.
             } else {
                 out.insert(
                     p.strip_prefix(dir).unwrap().to_path_buf(),
@@ -135,4 +137,18 @@ fn an_interrupted_job_resumes_to_the_same_files() {
     assert!(err.contains("other settings"), "{err}");
     std::fs::remove_dir_all(&whole).unwrap();
     std::fs::remove_dir_all(&resumed).unwrap();
+}
+
+/// Two jobs on one folder used to interleave: objects whose mesh, images and depth came from
+/// different shoes. The second is now refused while the first holds the folder.
+#[test]
+fn a_second_job_on_the_same_dataset_folder_is_refused() {
+    let dir = temp("two-jobs");
+    let first = crate::job::JobLock::acquire(&dir, "dataset shoes --seed 1").unwrap();
+    let err = small_job().run(&dir, &|_, _| true).unwrap_err().to_string();
+    assert!(err.contains("in use by dataset shoes --seed 1"), "{err}");
+    assert!(!dir.join("dataset.json").exists(), "nothing written");
+    drop(first);
+    assert!(small_job().run(&dir, &|_, _| true).unwrap());
+    std::fs::remove_dir_all(&dir).unwrap();
 }
