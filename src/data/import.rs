@@ -1,9 +1,10 @@
 //! Importing real meshes as a category: OBJ files (with MTL colours and textures) and URDF
 //! models (their visual geometry at the zero joint configuration: meshes in OBJ or STL, boxes,
 //! spheres, cylinders, with the URDF's colours). Every model is centred and boxed like the
-//! procedural shoes, in the orientation it was given.
+//! procedural shoes, in the orientation it was given. URDFs are read through [`urdf::read`],
+//! which bounds them and checks every number and the joint graph first.
 
-use std::collections::{BTreeSet, HashMap};
+use std::collections::{BTreeSet, HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
 use glam::{EulerRot, Quat, Vec3};
@@ -14,12 +15,17 @@ use super::dataset::{
 };
 use super::views::{ViewConfig, transforms_path};
 use crate::error::{Error, Result};
+use crate::mesh::obj::{MAX_COORDINATE, MAX_TRIANGLES, MAX_VERTICES};
 use crate::mesh::primitives::{cylinder, uv_sphere};
 use crate::mesh::{Material, TriMesh, cuboid, obj, stl};
 use crate::pose::Pose;
 use crate::rng::Rng;
+use crate::urdf;
 
-/// Model files under `input` (recursively): `.obj` and `.urdf`, sorted.
+/// Model files under `input` (recursively): `.obj` and `.urdf`, sorted. Symbolic links are
+/// followed, but each folder is walked once (a link back up is no loop), folders reached
+/// without a link first, so a model keeps its real path. Only regular files are taken:
+/// opening a FIFO named `*.obj` would block the job.
 pub fn find_models(input: &Path) -> Result<Vec<PathBuf>> {
     if !input.is_dir() {
         return Err(Error::io(
@@ -28,14 +34,31 @@ pub fn find_models(input: &Path) -> Result<Vec<PathBuf>> {
         ));
     }
     let mut found = Vec::new();
+    let mut walked: HashSet<PathBuf> = HashSet::new();
     let mut stack = vec![input.to_path_buf()];
-    while let Some(dir) = stack.pop() {
-        let entries = std::fs::read_dir(&dir).map_err(|e| Error::io(&dir, e))?;
+    let mut linked = Vec::new();
+    while let Some(dir) = stack.pop().or_else(|| linked.pop()) {
+        let canonical = std::fs::canonicalize(&dir).map_err(|e| Error::io(&dir, e))?;
+        if !walked.insert(canonical) {
+            continue;
+        }
+        let mut entries = std::fs::read_dir(&dir)
+            .map_err(|e| Error::io(&dir, e))?
+            .collect::<std::io::Result<Vec<_>>>()
+            .map_err(|e| Error::io(&dir, e))?;
+        entries.sort_by_key(|e| e.file_name());
         for entry in entries {
-            let path = entry.map_err(|e| Error::io(&dir, e))?.path();
-            if path.is_dir() {
-                stack.push(path);
-            } else if matches!(extension(&path).as_str(), "obj" | "urdf") {
+            let path = entry.path();
+            let Some((kind, through_link)) = entry_kind(&entry, &path)? else {
+                continue;
+            };
+            if kind.is_dir() {
+                if through_link {
+                    linked.push(path);
+                } else {
+                    stack.push(path);
+                }
+            } else if kind.is_file() && matches!(extension(&path).as_str(), "obj" | "urdf") {
                 found.push(path);
             }
         }
@@ -58,6 +81,17 @@ pub fn find_models(input: &Path) -> Result<Vec<PathBuf>> {
     Ok(found)
 }
 
+/// What a folder entry is, following a symbolic link, and whether it was one; `None` for a
+/// link that leads nowhere (dangling, or a loop of links), which is skipped rather than
+/// failing the walk.
+fn entry_kind(entry: &std::fs::DirEntry, path: &Path) -> Result<Option<(std::fs::FileType, bool)>> {
+    let own = entry.file_type().map_err(|e| Error::io(path, e))?;
+    if !own.is_symlink() {
+        return Ok(Some((own, false)));
+    }
+    Ok(std::fs::metadata(path).ok().map(|m| (m.file_type(), true)))
+}
+
 fn extension(path: &Path) -> String {
     path.extension()
         .and_then(|e| e.to_str())
@@ -68,9 +102,8 @@ fn extension(path: &Path) -> String {
 /// Load one model as a single mesh.
 pub fn load_model(path: &Path) -> Result<TriMesh> {
     match extension(path).as_str() {
-        "obj" => obj::load(path),
-        "stl" => stl::load(path),
         "urdf" => load_urdf(path),
+        "obj" | "stl" => load_mesh(path),
         other => Err(Error::invalid(
             "--input",
             format!(
@@ -81,13 +114,19 @@ pub fn load_model(path: &Path) -> Result<TriMesh> {
     }
 }
 
-fn urdf_error(path: &Path, e: impl std::fmt::Display) -> Error {
-    Error::Parse {
-        path: path.to_path_buf(),
-        line: 0,
-        column: 0,
-        field: String::new(),
-        message: format!("not a readable URDF: {e}"),
+/// Load a mesh file that a URDF references: OBJ or STL only, so that a URDF naming itself (or
+/// another URDF naming it back) cannot recurse. Callers attach the URDF's file and field.
+pub fn load_mesh(path: &Path) -> Result<TriMesh> {
+    match extension(path).as_str() {
+        "obj" => obj::load(path),
+        "stl" => stl::load(path),
+        other => Err(Error::invalid(
+            "",
+            format!(
+                "{}: unsupported mesh format {other:?} (OBJ or STL)",
+                path.display()
+            ),
+        )),
     }
 }
 
@@ -101,7 +140,8 @@ fn urdf_pose(origin: &urdf_rs::Pose) -> Result<Pose> {
     )
 }
 
-/// Resolve a URDF mesh reference (`package://pkg/path`, `file://path`, or relative).
+/// Resolve a URDF mesh reference (`package://pkg/path`, `file://path`, or relative) to a
+/// regular file.
 fn resolve_mesh(urdf: &Path, filename: &str) -> Option<PathBuf> {
     let dir = urdf.parent().unwrap_or(Path::new(""));
     let mut candidates = Vec::new();
@@ -120,7 +160,7 @@ fn resolve_mesh(urdf: &Path, filename: &str) -> Option<PathBuf> {
 }
 
 fn urdf_mesh_files(path: &Path) -> Result<Vec<PathBuf>> {
-    let robot = urdf_rs::read_file(path).map_err(|e| urdf_error(path, e))?;
+    let robot = urdf::read(path)?;
     Ok(robot
         .links
         .iter()
@@ -132,88 +172,83 @@ fn urdf_mesh_files(path: &Path) -> Result<Vec<PathBuf>> {
         .collect())
 }
 
-/// World pose of every link at the zero joint configuration.
+/// World pose of every link at the zero joint configuration, parents before children (the
+/// joint graph is checked to be one tree first, so nothing here can loop).
 fn link_poses(robot: &urdf_rs::Robot) -> Result<HashMap<String, Pose>> {
-    let parent_of: HashMap<&str, &urdf_rs::Joint> = robot
-        .joints
+    let mut poses: HashMap<String, Pose> = robot
+        .links
         .iter()
-        .map(|j| (j.child.link.as_str(), j))
+        .map(|l| (l.name.clone(), Pose::IDENTITY))
         .collect();
-    let mut poses = HashMap::new();
-    for link in &robot.links {
-        let mut chain = Vec::new();
-        let mut name = link.name.as_str();
-        while let Some(joint) = parent_of.get(name) {
-            chain.push(*joint);
-            name = joint.parent.link.as_str();
-            if chain.len() > robot.joints.len() {
-                return Err(Error::invalid(
-                    "joint",
-                    format!("the joints above link {:?} form a cycle", link.name),
-                ));
-            }
-        }
-        let mut pose = Pose::IDENTITY;
-        for joint in chain.iter().rev() {
-            pose = pose.compose(
-                &urdf_pose(&joint.origin)
-                    .map_err(|e| e.within(&format!("joint {:?}.origin", joint.name)))?,
-            );
-        }
-        poses.insert(link.name.clone(), pose);
+    for joint in urdf::joint_order(robot)? {
+        let parent = poses
+            .get(&joint.parent.link)
+            .copied()
+            .unwrap_or(Pose::IDENTITY);
+        let local = urdf_pose(&joint.origin)
+            .map_err(|e| e.within(&format!("joint[{}].origin", joint.name)))?;
+        poses.insert(joint.child.link.clone(), parent.compose(&local));
     }
     Ok(poses)
 }
 
-/// All visual geometry of a URDF in the base frame, as one mesh.
-pub fn load_urdf(path: &Path) -> Result<TriMesh> {
-    let robot = urdf_rs::read_file(path).map_err(|e| urdf_error(path, e))?;
-    let named: HashMap<&str, [f32; 3]> = robot
+/// URDF colours by material name.
+fn named_colors(robot: &urdf_rs::Robot) -> HashMap<&str, [f32; 3]> {
+    robot
         .materials
         .iter()
-        .filter_map(|m| {
-            m.color.as_ref().map(|c| {
-                (
-                    m.name.as_str(),
-                    [c.rgba.0[0] as f32, c.rgba.0[1] as f32, c.rgba.0[2] as f32],
+        .filter_map(|m| m.color.as_ref().map(|c| (m.name.as_str(), rgb(c))))
+        .collect()
+}
+
+fn rgb(color: &urdf_rs::Color) -> [f32; 3] {
+    let [r, g, b, _] = color.rgba.0;
+    [r as f32, g as f32, b as f32]
+}
+
+/// One visual's geometry as a mesh in its own frame; its sizes were checked by [`urdf::read`].
+fn visual_mesh(path: &Path, field: &str, geometry: &urdf_rs::Geometry) -> Result<TriMesh> {
+    Ok(match geometry {
+        urdf_rs::Geometry::Box { size } => cuboid(Vec3::from_array(size.0.map(|v| v as f32)) / 2.0),
+        urdf_rs::Geometry::Sphere { radius } => uv_sphere(*radius as f32, 16),
+        urdf_rs::Geometry::Cylinder { radius, length }
+        | urdf_rs::Geometry::Capsule { radius, length } => {
+            cylinder(*radius as f32, *length as f32, 32)
+        }
+        urdf_rs::Geometry::Mesh { filename, scale } => {
+            let field = format!("{field}.geometry.mesh.filename");
+            let file = resolve_mesh(path, filename).ok_or_else(|| {
+                Error::invalid(
+                    field.clone(),
+                    format!("mesh {filename:?} not found next to the URDF"),
                 )
-            })
-        })
-        .collect();
+                .in_file(path)
+            })?;
+            let mut mesh = load_mesh(&file).map_err(|e| e.within(&field).in_file(path))?;
+            let s = scale
+                .as_ref()
+                .map_or(Vec3::ONE, |s| Vec3::from_array(s.0.map(|v| v as f32)));
+            mesh.transform(&Pose::IDENTITY, s);
+            mesh
+        }
+    })
+}
+
+/// All visual geometry of a URDF in the base frame, as one mesh, within the caps of one mesh
+/// file.
+pub fn load_urdf(path: &Path) -> Result<TriMesh> {
+    let robot = urdf::read(path)?;
+    let named = named_colors(&robot);
     let poses = link_poses(&robot).map_err(|e| e.in_file(path))?;
     let mut out = TriMesh::default();
     for link in &robot.links {
         for (i, visual) in link.visual.iter().enumerate() {
-            let field = format!("link {:?} visual {i}", link.name);
-            let mut part = match &visual.geometry {
-                urdf_rs::Geometry::Box { size } => {
-                    cuboid(Vec3::from_array(size.0.map(|v| v as f32)) / 2.0)
-                }
-                urdf_rs::Geometry::Sphere { radius } => uv_sphere(*radius as f32, 16),
-                urdf_rs::Geometry::Cylinder { radius, length }
-                | urdf_rs::Geometry::Capsule { radius, length } => {
-                    cylinder(*radius as f32, *length as f32, 32)
-                }
-                urdf_rs::Geometry::Mesh { filename, scale } => {
-                    let file = resolve_mesh(path, filename).ok_or_else(|| {
-                        Error::invalid(
-                            field.clone(),
-                            format!("mesh {filename:?} not found next to the URDF"),
-                        )
-                        .in_file(path)
-                    })?;
-                    let mut mesh = load_model(&file)?;
-                    let s = scale
-                        .as_ref()
-                        .map_or(Vec3::ONE, |s| Vec3::from_array(s.0.map(|v| v as f32)));
-                    mesh.transform(&Pose::IDENTITY, s);
-                    mesh
-                }
-            };
+            let field = format!("link[{}].visual[{i}]", link.name);
+            let mut part = visual_mesh(path, &field, &visual.geometry)?;
             let color = visual.material.as_ref().and_then(|m| {
                 m.color
                     .as_ref()
-                    .map(|c| [c.rgba.0[0] as f32, c.rgba.0[1] as f32, c.rgba.0[2] as f32])
+                    .map(rgb)
                     .or_else(|| named.get(m.name.as_str()).copied())
             });
             if let Some(color) = color
@@ -228,7 +263,9 @@ pub fn load_urdf(path: &Path) -> Result<TriMesh> {
             }
             let origin = urdf_pose(&visual.origin)
                 .map_err(|e| e.within(&format!("{field}.origin")).in_file(path))?;
-            part.transform(&poses[&link.name].compose(&origin), Vec3::ONE);
+            let link_pose = poses.get(&link.name).copied().unwrap_or(Pose::IDENTITY);
+            part.transform(&link_pose.compose(&origin), Vec3::ONE);
+            check_placed(&out, &part).map_err(|e| e.within(&field).in_file(path))?;
             out.append(&part);
         }
     }
@@ -241,6 +278,30 @@ pub fn load_urdf(path: &Path) -> Result<TriMesh> {
     Ok(out)
 }
 
+/// A placed part must stay within the coordinate cap (scales and chains of joints multiply),
+/// and the whole model within the vertex and triangle caps of one mesh file.
+fn check_placed(out: &TriMesh, part: &TriMesh) -> Result<()> {
+    if let Some(p) = part
+        .positions
+        .iter()
+        .find(|p| !p.is_finite() || p.abs().max_element() > MAX_COORDINATE)
+    {
+        return Err(Error::invalid(
+            "",
+            format!("placed geometry reaches {p}, beyond ±{MAX_COORDINATE}"),
+        ));
+    }
+    if out.positions.len() + part.positions.len() > MAX_VERTICES
+        || out.triangles.len() + part.triangles.len() > MAX_TRIANGLES
+    {
+        return Err(Error::invalid(
+            "",
+            format!("the model would exceed {MAX_VERTICES} vertices or {MAX_TRIANGLES} triangles"),
+        ));
+    }
+    Ok(())
+}
+
 /// Settings of `dataset meshes`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MeshesJob {
@@ -250,9 +311,11 @@ pub struct MeshesJob {
     pub views: ViewConfig,
 }
 
-/// Object ids from file stems, made unique.
+/// Object ids from file stems, made unique: a clash after sanitising (`a b` and `a_b`), or with
+/// a suffix another file already has (`a_2`), gets the next free suffix.
 fn model_ids(files: &[PathBuf]) -> Vec<String> {
-    let mut seen: HashMap<String, usize> = HashMap::new();
+    let mut taken: HashSet<String> = HashSet::new();
+    let mut next_suffix: HashMap<String, usize> = HashMap::new();
     files
         .iter()
         .map(|f| {
@@ -269,9 +332,13 @@ fn model_ids(files: &[PathBuf]) -> Vec<String> {
                     }
                 })
                 .collect();
-            let n = seen.entry(stem.clone()).or_default();
-            *n += 1;
-            if *n == 1 { stem } else { format!("{stem}_{n}") }
+            let n = next_suffix.entry(stem.clone()).or_insert(1);
+            let mut id = stem.clone();
+            while !taken.insert(id.clone()) {
+                *n += 1;
+                id = format!("{stem}_{n}");
+            }
+            id
         })
         .collect()
 }
@@ -284,6 +351,7 @@ impl MeshesJob {
         on_view: &(dyn Fn(usize, usize) -> bool + Sync),
     ) -> Result<bool> {
         self.views.validate()?;
+        let _lock = crate::job::JobLock::acquire(dataset, "dataset meshes")?;
         let files = find_models(&self.input)?;
         let ids = model_ids(&files);
         let relative: Vec<String> = files

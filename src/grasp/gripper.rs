@@ -2,6 +2,9 @@
 //! sliding in opposite directions works, configured by link and joint names; the tool centre
 //! comes from a (usually empty) frame link. The same parsed URDF feeds rapier3d-urdf for the
 //! physics, the forward kinematics used for collision checks, and the meshes for rendering.
+//! The URDF is read through [`crate::urdf::read`]: bounded, every number checked and the joint
+//! graph a tree before anything here walks it or hands it to rapier (parry asserts on negative
+//! sizes).
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -12,6 +15,7 @@ use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::mesh::obj::MAX_VERTICES;
 use crate::mesh::primitives::{cylinder, uv_sphere};
 use crate::mesh::{Material, TriMesh, cuboid};
 use crate::pose::Pose;
@@ -56,10 +60,12 @@ pub struct Finger {
 }
 
 impl Finger {
-    /// Pose of the finger link in the palm frame at joint value `q`.
+    /// Pose of the finger link in the palm frame at joint value `q`. The joint's numbers are
+    /// checked finite at load; a non-finite `q` (a diverged simulation) leaves the finger at
+    /// its joint origin rather than panicking.
     pub fn link_pose(&self, q: f32) -> Pose {
         let shifted = self.origin.translation() + self.axis * q;
-        Pose::new(self.origin.rotation(), shifted).expect("rigid")
+        Pose::new(self.origin.rotation(), shifted).unwrap_or(self.origin)
     }
 }
 
@@ -95,8 +101,10 @@ fn urdf_pose(origin: &urdf_rs::Pose) -> Result<Pose> {
     )
 }
 
-/// Geometry of a URDF visual or collision element as a mesh (link frame, origin applied).
-fn geometry_mesh(urdf: &Path, geometry: &urdf_rs::Geometry) -> Result<TriMesh> {
+/// Geometry of a URDF visual or collision element as a mesh in its own frame (the caller
+/// applies the element's origin). Sizes were checked by [`crate::urdf::read`]; a mesh file
+/// must be OBJ or STL, so a URDF naming a URDF cannot recurse.
+fn geometry_mesh(urdf: &Path, field: &str, geometry: &urdf_rs::Geometry) -> Result<TriMesh> {
     Ok(match geometry {
         urdf_rs::Geometry::Box { size } => cuboid(Vec3::from_array(size.0.map(|v| v as f32)) / 2.0),
         urdf_rs::Geometry::Sphere { radius } => uv_sphere(*radius as f32, 12),
@@ -109,7 +117,8 @@ fn geometry_mesh(urdf: &Path, geometry: &urdf_rs::Geometry) -> Result<TriMesh> {
                 .parent()
                 .unwrap_or(Path::new(""))
                 .join(filename.trim_start_matches("file://"));
-            let mut mesh = crate::data::import::load_model(&file)?;
+            let mut mesh = crate::data::import::load_mesh(&file)
+                .map_err(|e| e.within(&format!("{field}.geometry.mesh.filename")))?;
             let s = scale
                 .as_ref()
                 .map_or(Vec3::ONE, |s| Vec3::from_array(s.0.map(|v| v as f32)));
@@ -139,34 +148,20 @@ impl Gripper {
     /// Load a gripper URDF; every way it can be unusable is a clear error naming the file.
     pub fn load_with(path: impl AsRef<Path>, spec: GripperSpec) -> Result<Self> {
         let path = path.as_ref();
-        if !path.is_file() {
+        if !path.exists() {
             return Err(Error::io(
                 path,
                 std::io::Error::new(std::io::ErrorKind::NotFound, "gripper URDF not found"),
             ));
         }
-        let robot = urdf_rs::read_file(path).map_err(|e| Error::Parse {
-            path: path.to_path_buf(),
-            line: 0,
-            column: 0,
-            field: String::new(),
-            message: format!("not a readable URDF: {e}"),
-        })?;
+        let robot = crate::urdf::read(path)?;
         Self::from_robot(path, robot, spec).map_err(|e| e.in_file(path))
     }
 
+    /// The gripper from a URDF that [`crate::urdf::read`] has checked (its joints form one
+    /// tree and every number is finite and in range).
     fn from_robot(path: &Path, robot: urdf_rs::Robot, spec: GripperSpec) -> Result<Self> {
         let links: Vec<&str> = robot.links.iter().map(|l| l.name.as_str()).collect();
-        for j in &robot.joints {
-            for end in [&j.parent.link, &j.child.link] {
-                if !links.contains(&end.as_str()) {
-                    return Err(Error::invalid(
-                        format!("joint {:?}", j.name),
-                        format!("refers to link {end:?}, which the URDF does not define"),
-                    ));
-                }
-            }
-        }
         if !links.contains(&spec.palm_link.as_str()) {
             return Err(Error::invalid(
                 "palm_link",
@@ -201,13 +196,13 @@ impl Gripper {
                 })?;
             if !matches!(j.joint_type, urdf_rs::JointType::Prismatic) {
                 return Err(Error::invalid(
-                    format!("joint {name:?}"),
+                    format!("joint[{name}]"),
                     "must be prismatic",
                 ));
             }
             if j.parent.link != spec.palm_link {
                 return Err(Error::invalid(
-                    format!("joint {name:?}"),
+                    format!("joint[{name}].parent.link"),
                     format!(
                         "must hang from the palm {:?}, not {:?}",
                         spec.palm_link, j.parent.link
@@ -217,15 +212,16 @@ impl Gripper {
             let (lower, upper) = (j.limit.lower as f32, j.limit.upper as f32);
             if upper.partial_cmp(&lower) != Some(std::cmp::Ordering::Greater) {
                 return Err(Error::invalid(
-                    format!("joint {name:?}.limit"),
+                    format!("joint[{name}].limit"),
                     format!("needs lower < upper, got {lower}..{upper}"),
                 ));
             }
-            let origin = urdf_pose(&j.origin)?;
+            let origin =
+                urdf_pose(&j.origin).map_err(|e| e.within(&format!("joint[{name}].origin")))?;
             let axis = Vec3::from_array(j.axis.xyz.0.map(|v| v as f32)).normalize_or_zero();
             if axis == Vec3::ZERO {
                 return Err(Error::invalid(
-                    format!("joint {name:?}.axis"),
+                    format!("joint[{name}].axis.xyz"),
                     "must be non-zero",
                 ));
             }
@@ -262,7 +258,19 @@ impl Gripper {
                     ),
                 )
             })?;
-        let tcp_origin = urdf_pose(&tcp_joint.origin)?;
+        if tcp_joint.parent.link != spec.palm_link
+            || !matches!(tcp_joint.joint_type, urdf_rs::JointType::Fixed)
+        {
+            return Err(Error::invalid(
+                format!("joint[{}]", tcp_joint.name),
+                format!(
+                    "the tool-centre link {:?} must hang from the palm {:?} by a fixed joint",
+                    spec.tcp_link, spec.palm_link
+                ),
+            ));
+        }
+        let tcp_origin = urdf_pose(&tcp_joint.origin)
+            .map_err(|e| e.within(&format!("joint[{}].origin", tcp_joint.name)))?;
         let approach = tcp_origin.translation().normalize_or_zero();
         let closing = fingers[0].axis;
         if approach == Vec3::ZERO || approach.dot(closing).abs() > 1e-3 {
@@ -277,18 +285,18 @@ impl Gripper {
             tcp_origin.translation(),
         )?;
         let mut shapes = Vec::new();
+        let mut vertices = 0;
         for link in &robot.links {
-            for c in &link.collision {
-                let mesh = geometry_mesh(path, &c.geometry)?;
-                let shape = SharedShape::convex_hull(&mesh.positions).ok_or_else(|| {
-                    Error::invalid(
-                        format!("link {:?} collision", link.name),
-                        "degenerate geometry",
-                    )
-                })?;
+            for (k, c) in link.collision.iter().enumerate() {
+                let field = format!("link[{}].collision[{k}]", link.name);
+                let mesh = geometry_mesh(path, &field, &c.geometry)?;
+                vertices = within_vertex_cap(&field, vertices, &mesh)?;
+                let shape = SharedShape::convex_hull(&mesh.positions)
+                    .ok_or_else(|| Error::invalid(field.clone(), "degenerate geometry"))?;
                 shapes.push(LinkShape {
                     link: link.name.clone(),
-                    origin: urdf_pose(&c.origin)?,
+                    origin: urdf_pose(&c.origin)
+                        .map_err(|e| e.within(&format!("{field}.origin")))?,
                     shape,
                     mesh: Arc::new(mesh),
                 });
@@ -319,17 +327,21 @@ impl Gripper {
     pub fn link_poses(&self, palm: &Pose, q: [f32; 2]) -> HashMap<String, Pose> {
         let mut poses = HashMap::new();
         poses.insert(self.spec.palm_link.clone(), *palm);
-        // Links below the palm through fixed joints, or the fingers at their values.
-        let mut frontier = vec![self.spec.palm_link.clone()];
-        while let Some(parent) = frontier.pop() {
+        // Links below the palm through fixed joints, or the fingers at their values. The graph
+        // was checked to be a tree at load; a link already placed is not walked again anyway.
+        let mut frontier = vec![(self.spec.palm_link.clone(), *palm)];
+        while let Some((parent, parent_pose)) = frontier.pop() {
             for j in self.robot.joints.iter().filter(|j| j.parent.link == parent) {
+                if poses.contains_key(&j.child.link) {
+                    continue;
+                }
                 let local = match self.fingers.iter().position(|f| f.joint == j.name) {
                     Some(i) => self.fingers[i].link_pose(q[i]),
                     None => urdf_pose(&j.origin).unwrap_or(Pose::IDENTITY),
                 };
-                let pose = poses[&parent].compose(&local);
+                let pose = parent_pose.compose(&local);
                 poses.insert(j.child.link.clone(), pose);
-                frontier.push(j.child.link.clone());
+                frontier.push((j.child.link.clone(), pose));
             }
         }
         poses
@@ -398,10 +410,15 @@ impl Gripper {
             })
             .collect();
         let mut out = Vec::new();
+        let mut vertices = 0;
         for link in &self.robot.links {
             let mut mesh = TriMesh::default();
-            for v in &link.visual {
-                let mut part = geometry_mesh(&self.path, &v.geometry)?;
+            for (k, v) in link.visual.iter().enumerate() {
+                let field = format!("link[{}].visual[{k}]", link.name);
+                let mut part = geometry_mesh(&self.path, &field, &v.geometry)
+                    .map_err(|e| e.in_file(&self.path))?;
+                vertices = within_vertex_cap(&field, vertices, &part)
+                    .map_err(|e| e.in_file(&self.path))?;
                 let color = v.material.as_ref().and_then(|m| {
                     m.color
                         .as_ref()
@@ -414,7 +431,9 @@ impl Gripper {
                     texture: None,
                 }];
                 part.material = vec![0; part.triangles.len()];
-                part.transform(&urdf_pose(&v.origin)?, Vec3::ONE);
+                let origin = urdf_pose(&v.origin)
+                    .map_err(|e| e.within(&format!("{field}.origin")).in_file(&self.path))?;
+                part.transform(&origin, Vec3::ONE);
                 mesh.append(&part);
             }
             if !mesh.is_empty() {
@@ -423,6 +442,19 @@ impl Gripper {
         }
         Ok(out)
     }
+}
+
+/// The running vertex count with `mesh` added, refused past [`MAX_VERTICES`]: every element
+/// may name the same large mesh file.
+fn within_vertex_cap(field: &str, so_far: usize, mesh: &TriMesh) -> Result<usize> {
+    let total = so_far + mesh.positions.len();
+    if total > MAX_VERTICES {
+        return Err(Error::invalid(
+            field,
+            format!("the gripper's geometry would exceed {MAX_VERTICES} vertices"),
+        ));
+    }
+    Ok(total)
 }
 
 /// The project's grippers, by opening.
@@ -508,5 +540,144 @@ mod tests {
             "{err}"
         );
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// The 8 cm gripper with `from` replaced by `to` (every occurrence), written to `dir/name`.
+    fn variant(dir: &Path, name: &str, from: &str, to: &str) -> PathBuf {
+        let text = std::fs::read_to_string(project_gripper_path(8)).unwrap();
+        assert!(text.contains(from), "{from:?} is not in the gripper");
+        let path = dir.join(name);
+        std::fs::write(&path, text.replace(from, to)).unwrap();
+        path
+    }
+
+    fn load_error(path: &Path) -> String {
+        Gripper::load(path).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn bad_numbers_are_errors_naming_file_and_field_not_panics() {
+        let dir = temp("numbers");
+        for (name, from, to, expected) in [
+            (
+                "inf.urdf",
+                "upper=\"0.04\"",
+                "upper=\"inf\"",
+                "inf.urdf: joint[left_finger_joint].limit.upper: must be a finite number",
+            ),
+            (
+                "nan_lower.urdf",
+                "lower=\"0.0\"",
+                "lower=\"NaN\"",
+                "nan_lower.urdf: joint[left_finger_joint].limit.lower: must be a finite number",
+            ),
+            (
+                "effort.urdf",
+                "effort=\"20\"",
+                "effort=\"-20\"",
+                "effort.urdf: joint[left_finger_joint].limit.effort: must not be negative",
+            ),
+            (
+                "mass.urdf",
+                "<mass value=\"0.73\"/>",
+                "<mass value=\"NaN\"/>",
+                "mass.urdf: link[hand].inertial.mass: must be a finite number",
+            ),
+            (
+                "inertia.urdf",
+                "ixx=\"0.0025\"",
+                "ixx=\"-0.0025\"",
+                "inertia.urdf: link[hand].inertial.inertia.ixx: must not be negative",
+            ),
+            (
+                // A negative cylinder used to reach an assertion inside parry.
+                "cylinder.urdf",
+                "<box size=\"0.012 0.02 0.052\"/>",
+                "<cylinder radius=\"0.01\" length=\"-0.05\"/>",
+                "cylinder.urdf: link[left_finger].visual[0].geometry.cylinder.length: must be positive",
+            ),
+            (
+                "box.urdf",
+                "<box size=\"0.2 0.06 0.06\"/>",
+                "<box size=\"0.2 NaN 0.06\"/>",
+                "box.urdf: link[hand].visual[0].geometry.box.size: must be a finite number",
+            ),
+            (
+                "tcp.urdf",
+                "<origin xyz=\"0 0 0.105\" rpy=\"0 0 0\"/>",
+                "<origin xyz=\"0 0 1e39\" rpy=\"0 0 0\"/>",
+                "tcp.urdf: joint[tcp_joint].origin.xyz: must be a finite number",
+            ),
+        ] {
+            let err = load_error(&variant(&dir, name, from, to));
+            assert!(err.contains(expected), "{err} (expected {expected})");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn joint_graphs_are_checked_before_any_traversal() {
+        let dir = temp("graphs");
+        let cycle = variant(
+            &dir,
+            "cycle.urdf",
+            "</robot>",
+            "<joint name=\"loop\" type=\"fixed\"><parent link=\"tcp\"/><child link=\"hand\"/></joint></robot>",
+        );
+        let err = load_error(&cycle);
+        assert!(
+            err.contains("cycle.urdf: joint[") && err.contains("form a cycle"),
+            "{err}"
+        );
+        let two_parents = variant(
+            &dir,
+            "two.urdf",
+            "</robot>",
+            "<joint name=\"again\" type=\"fixed\"><parent link=\"left_finger\"/><child link=\"tcp\"/></joint></robot>",
+        );
+        let err = load_error(&two_parents);
+        assert!(
+            err.contains("joint[again]") && err.contains("already hangs from joint \"tcp_joint\""),
+            "{err}"
+        );
+        let own = variant(
+            &dir,
+            "own.urdf",
+            "<child link=\"tcp\"/>",
+            "<child link=\"hand\"/>",
+        );
+        let err = load_error(&own);
+        assert!(
+            err.contains("joint[tcp_joint]") && err.contains("itself"),
+            "{err}"
+        );
+        let loose = variant(
+            &dir,
+            "loose.urdf",
+            "<link name=\"tcp\"/>",
+            "<link name=\"tcp\"/><link name=\"spare\"/>",
+        );
+        let err = load_error(&loose);
+        assert!(
+            err.contains("link[spare]") && err.contains("not connected"),
+            "{err}"
+        );
+        let off_palm = variant(
+            &dir,
+            "off_palm.urdf",
+            "<parent link=\"hand\"/>\n    <child link=\"tcp\"/>",
+            "<parent link=\"left_finger\"/>\n    <child link=\"tcp\"/>",
+        );
+        let err = load_error(&off_palm);
+        assert!(err.contains("must hang from the palm"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_diverged_finger_value_does_not_panic() {
+        let g = Gripper::load(project_gripper_path(8)).unwrap();
+        assert_eq!(g.fingers[0].link_pose(f32::NAN), g.fingers[0].origin);
+        let poses = g.link_poses(&Pose::IDENTITY, [f32::NAN, f32::INFINITY]);
+        assert_eq!(poses.len(), g.robot.links.len());
     }
 }

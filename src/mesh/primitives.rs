@@ -4,7 +4,9 @@ use glam::Vec3;
 
 use super::TriMesh;
 
-/// A latitude–longitude sphere, outward-wound, with shared poles so it is watertight.
+/// A latitude–longitude sphere, outward-wound, with shared poles so it is watertight. The
+/// radius must be finite and positive: callers check sizes where they enter (URDF readers
+/// through [`crate::urdf::check_numbers`]).
 pub fn uv_sphere(radius: f32, segments: usize) -> TriMesh {
     let (rings, sectors) = (segments.max(3), 2 * segments.max(3));
     let mut positions = vec![Vec3::new(0.0, 0.0, radius)];
@@ -40,7 +42,8 @@ pub fn uv_sphere(radius: f32, segments: usize) -> TriMesh {
     TriMesh::new(positions, triangles)
 }
 
-/// A closed cylinder along z, centred at the origin.
+/// A closed cylinder along z, centred at the origin. Radius and length must be finite and
+/// positive (a negative length turns it inside out), as the URDF readers check.
 pub fn cylinder(radius: f32, length: f32, segments: usize) -> TriMesh {
     let n = segments.max(3);
     let h = length / 2.0;

@@ -1,5 +1,7 @@
 //! STL meshes, binary or ASCII; corners with identical coordinates are merged so that closed
-//! STL models come out watertight.
+//! STL models come out watertight. Coordinates must be finite and within
+//! [`MAX_COORDINATE`]; a binary header's triangle count is checked against the file's size and
+//! [`MAX_TRIANGLES`] before anything is allocated.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -7,14 +9,20 @@ use std::path::Path;
 use glam::Vec3;
 
 use super::TriMesh;
+use super::obj::{MAX_COORDINATE, MAX_MESH_FILE_BYTES, MAX_TRIANGLES, column};
 use crate::error::{Error, Result};
 
-fn bad(path: &Path, message: impl Into<String>) -> Error {
+/// Bytes before a binary STL's first triangle: an 80-byte header and a 32-bit count.
+const BINARY_HEADER: usize = 84;
+/// Bytes per binary triangle: normal, three corners, attribute count.
+const BINARY_TRIANGLE: usize = 50;
+
+fn bad(path: &Path, line: usize, column: usize, field: &str, message: impl Into<String>) -> Error {
     Error::Parse {
         path: path.to_path_buf(),
-        line: 0,
-        column: 0,
-        field: String::new(),
+        line,
+        column,
+        field: field.to_string(),
         message: message.into(),
     }
 }
@@ -22,14 +30,26 @@ fn bad(path: &Path, message: impl Into<String>) -> Error {
 /// Load an STL file.
 pub fn load(path: impl AsRef<Path>) -> Result<TriMesh> {
     let path = path.as_ref();
-    let bytes = crate::io::read(path)?;
-    let corners = if is_binary(&bytes) {
-        binary(path, &bytes)?
-    } else {
-        ascii(path, &bytes)?
+    let bytes = crate::io::read_limited(path, MAX_MESH_FILE_BYTES)?;
+    let corners = match binary_count(&bytes) {
+        Some(count) if fits_exactly(&bytes, count) => binary(path, &bytes, count)?,
+        _ if is_ascii(&bytes) => ascii(path, &bytes)?,
+        Some(count) => return Err(wrong_size(path, &bytes, count)),
+        None => {
+            return Err(bad(
+                path,
+                0,
+                0,
+                "",
+                format!(
+                    "neither ASCII STL (no leading \"solid\") nor binary STL ({} bytes is shorter than its {BINARY_HEADER}-byte header)",
+                    bytes.len()
+                ),
+            ));
+        }
     };
     if corners.is_empty() {
-        return Err(bad(path, "no triangles"));
+        return Err(bad(path, 0, 0, "", "no triangles"));
     }
     let mut index: HashMap<[u32; 3], u32> = HashMap::new();
     let mut positions = Vec::new();
@@ -50,67 +70,243 @@ pub fn load(path: impl AsRef<Path>) -> Result<TriMesh> {
     Ok(TriMesh::new(positions, triangles))
 }
 
-fn is_binary(bytes: &[u8]) -> bool {
-    if bytes.len() < 84 {
-        return false;
-    }
-    let count = u32::from_le_bytes(bytes[80..84].try_into().expect("4 bytes")) as usize;
-    bytes.len() == 84 + count * 50
+/// The triangle count a binary header declares; `None` when the file is shorter than one.
+fn binary_count(bytes: &[u8]) -> Option<u64> {
+    let word: [u8; 4] = bytes.get(80..BINARY_HEADER)?.try_into().ok()?;
+    Some(u64::from(u32::from_le_bytes(word)))
 }
 
-fn binary(path: &Path, bytes: &[u8]) -> Result<Vec<Vec3>> {
-    let count = u32::from_le_bytes(bytes[80..84].try_into().expect("4 bytes")) as usize;
-    let f = |o: usize| f32::from_le_bytes(bytes[o..o + 4].try_into().expect("4 bytes"));
-    let mut out = Vec::with_capacity(3 * count);
-    for t in 0..count {
-        let base = 84 + 50 * t + 12;
+fn binary_size(count: u64) -> u64 {
+    BINARY_HEADER as u64 + BINARY_TRIANGLE as u64 * count
+}
+
+fn fits_exactly(bytes: &[u8], count: u64) -> bool {
+    bytes.len() as u64 == binary_size(count)
+}
+
+fn is_ascii(bytes: &[u8]) -> bool {
+    std::str::from_utf8(bytes).is_ok_and(|t| t.trim_start().starts_with("solid"))
+}
+
+/// A binary header whose count does not match the file: refused, not allocated for.
+fn wrong_size(path: &Path, bytes: &[u8], count: u64) -> Error {
+    let holds = bytes.len().saturating_sub(BINARY_HEADER) / BINARY_TRIANGLE;
+    bad(
+        path,
+        0,
+        0,
+        "triangle count",
+        format!(
+            "the binary header claims {count} triangles ({} bytes), but the file has {} bytes ({holds} triangles); nor is it ASCII STL (no leading \"solid\")",
+            binary_size(count),
+            bytes.len()
+        ),
+    )
+}
+
+fn binary(path: &Path, bytes: &[u8], count: u64) -> Result<Vec<Vec3>> {
+    if count > MAX_TRIANGLES as u64 {
+        return Err(bad(
+            path,
+            0,
+            0,
+            "triangle count",
+            format!("{count} triangles; a mesh file may hold at most {MAX_TRIANGLES}"),
+        ));
+    }
+    let body = bytes.get(BINARY_HEADER..).unwrap_or(&[]);
+    let mut out = Vec::with_capacity(3 * body.len() / BINARY_TRIANGLE);
+    for (t, triangle) in body.chunks_exact(BINARY_TRIANGLE).enumerate() {
         for k in 0..3 {
-            let o = base + 12 * k;
+            // Corners follow the 12-byte normal, 12 bytes each: all within the 50-byte chunk.
+            let o = 12 + 12 * k;
+            let f = |at: usize| {
+                f32::from_le_bytes([
+                    triangle[at],
+                    triangle[at + 1],
+                    triangle[at + 2],
+                    triangle[at + 3],
+                ])
+            };
             let p = Vec3::new(f(o), f(o + 4), f(o + 8));
-            if !p.is_finite() {
-                return Err(bad(path, format!("triangle {t} has a non-finite vertex")));
-            }
+            check_corner(p).map_err(|message| {
+                bad(path, 0, 0, &format!("triangle[{t}].vertex[{k}]"), message)
+            })?;
             out.push(p);
         }
     }
     Ok(out)
 }
 
-fn ascii(path: &Path, bytes: &[u8]) -> Result<Vec<Vec3>> {
-    let text = std::str::from_utf8(bytes).map_err(|_| {
-        bad(
-            path,
-            "neither binary STL (size does not match its triangle count) nor ASCII STL",
-        )
-    })?;
-    if !text.trim_start().starts_with("solid") {
-        return Err(bad(
-            path,
-            "neither binary STL (size does not match its triangle count) nor ASCII STL",
-        ));
+fn check_corner(p: Vec3) -> std::result::Result<(), String> {
+    if !p.is_finite() {
+        Err(format!("coordinates must be finite, got {p}"))
+    } else if p.abs().max_element() > MAX_COORDINATE {
+        Err(format!(
+            "coordinates must lie within ±{MAX_COORDINATE}, got {p}"
+        ))
+    } else {
+        Ok(())
     }
+}
+
+fn ascii(path: &Path, bytes: &[u8]) -> Result<Vec<Vec3>> {
+    let text = std::str::from_utf8(bytes)
+        .map_err(|e| bad(path, 0, 0, "", format!("not UTF-8 text: {e}")))?;
     let mut out = Vec::new();
     for (n, line) in text.lines().enumerate() {
         let mut tokens = line.split_whitespace();
-        if tokens.next() == Some("vertex") {
-            let v: Vec<f32> = tokens.filter_map(|t| t.parse().ok()).collect();
-            if v.len() != 3 || v.iter().any(|c| !c.is_finite()) {
-                return Err(Error::Parse {
-                    path: path.to_path_buf(),
-                    line: n + 1,
-                    column: 0,
-                    field: String::new(),
-                    message: "vertex needs 3 finite numbers".into(),
-                });
-            }
-            out.push(Vec3::new(v[0], v[1], v[2]));
+        if tokens.next() != Some("vertex") {
+            continue;
         }
+        if out.len() >= 3 * MAX_TRIANGLES {
+            return Err(bad(
+                path,
+                n + 1,
+                1,
+                "",
+                format!(
+                    "more than {MAX_TRIANGLES} triangles; a mesh file may hold at most {MAX_TRIANGLES}"
+                ),
+            ));
+        }
+        let rest: Vec<&str> = tokens.collect();
+        let mut v = [0.0f32; 3];
+        if rest.len() != 3 {
+            return Err(bad(
+                path,
+                n + 1,
+                1,
+                "vertex",
+                format!("needs 3 numbers, got {}", rest.len()),
+            ));
+        }
+        for (k, token) in rest.iter().enumerate() {
+            let column = column(line, token);
+            let field = format!("vertex.{}", ["x", "y", "z"][k]);
+            v[k] = token
+                .parse::<f32>()
+                .ok()
+                .filter(|c| c.is_finite())
+                .ok_or_else(|| {
+                    bad(
+                        path,
+                        n + 1,
+                        column,
+                        &field,
+                        format!("{token:?} is not a finite number"),
+                    )
+                })?;
+            if v[k].abs() > MAX_COORDINATE {
+                return Err(bad(
+                    path,
+                    n + 1,
+                    column,
+                    &field,
+                    format!("{token} is outside ±{MAX_COORDINATE}"),
+                ));
+            }
+        }
+        out.push(Vec3::from_array(v));
     }
     if out.len() % 3 != 0 {
         return Err(bad(
             path,
+            0,
+            0,
+            "",
             format!("{} vertices do not make whole triangles", out.len()),
         ));
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn temp(tag: &str) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("nerfgrasp-stl-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    fn binary_stl(count: u32, triangles: &[[Vec3; 3]]) -> Vec<u8> {
+        let mut bytes = vec![0u8; 80];
+        bytes.extend(count.to_le_bytes());
+        for tri in triangles {
+            bytes.extend([0u8; 12]);
+            for p in tri {
+                for c in p.to_array() {
+                    bytes.extend(c.to_le_bytes());
+                }
+            }
+            bytes.extend([0u8; 2]);
+        }
+        bytes
+    }
+
+    const TRIANGLE: [Vec3; 3] = [Vec3::ZERO, Vec3::X, Vec3::Y];
+
+    #[test]
+    fn binary_and_ascii_load() {
+        let dir = temp("ok");
+        std::fs::write(dir.join("b.stl"), binary_stl(1, &[TRIANGLE])).unwrap();
+        let mesh = load(dir.join("b.stl")).unwrap();
+        assert_eq!((mesh.positions.len(), mesh.triangles.len()), (3, 1));
+        let ascii = "solid t\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\n\
+                     vertex 0 1 0\nendloop\nendfacet\nendsolid t\n";
+        std::fs::write(dir.join("a.stl"), ascii).unwrap();
+        assert_eq!(load(dir.join("a.stl")).unwrap().positions, TRIANGLE);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_count_claiming_more_than_the_file_holds_is_refused_unallocated() {
+        let dir = temp("claims");
+        std::fs::write(dir.join("c.stl"), binary_stl(u32::MAX, &[TRIANGLE])).unwrap();
+        let err = load(dir.join("c.stl")).unwrap_err().to_string();
+        assert!(
+            err.contains("c.stl") && err.contains("claims 4294967295 triangles"),
+            "{err}"
+        );
+        std::fs::write(dir.join("short.stl"), [1u8; 20]).unwrap();
+        let err = load(dir.join("short.stl")).unwrap_err().to_string();
+        assert!(err.contains("shorter than"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn bad_coordinates_name_the_triangle_or_line_and_column() {
+        let dir = temp("nan");
+        let nan = [Vec3::ZERO, Vec3::new(0.0, f32::NAN, 0.0), Vec3::Y];
+        std::fs::write(dir.join("n.stl"), binary_stl(2, &[TRIANGLE, nan])).unwrap();
+        let err = load(dir.join("n.stl")).unwrap_err().to_string();
+        assert!(
+            err.contains("triangle[1].vertex[1]: coordinates must be finite"),
+            "{err}"
+        );
+        let far = [Vec3::ZERO, Vec3::X, Vec3::splat(1e9)];
+        std::fs::write(dir.join("f.stl"), binary_stl(1, &[far])).unwrap();
+        let err = load(dir.join("f.stl")).unwrap_err().to_string();
+        assert!(err.contains("triangle[0].vertex[2]"), "{err}");
+        for (text, expected) in [
+            ("solid s\n  vertex 0 nan 0\n", "a.stl:2:12: vertex.y:"),
+            ("solid s\n  vertex 0 0 x\n", "a.stl:2:14: vertex.z:"),
+            (
+                "solid s\n  vertex 0 0\n",
+                "a.stl:2:1: vertex: needs 3 numbers",
+            ),
+            (
+                "solid s\n  vertex 0 0 0 0\n",
+                "a.stl:2:1: vertex: needs 3 numbers",
+            ),
+        ] {
+            std::fs::write(dir.join("a.stl"), text).unwrap();
+            let err = load(dir.join("a.stl")).unwrap_err().to_string();
+            assert!(err.contains(expected), "{err} (expected {expected})");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
