@@ -43,7 +43,8 @@ pub fn npy_u8(shape: [usize; 3], data: &[u8]) -> Vec<u8> {
     out
 }
 
-/// Voxel occupancy of `grid` at `threshold` to `path` (`.npy`) and `path` with `.json`.
+/// Voxel occupancy of `grid` at `threshold` to `path` (`.npy`) and `path` with `.json`, both
+/// or neither: an array without its placement cannot be read.
 pub fn save_voxels(
     path: impl AsRef<Path>,
     grid: &DensityGrid,
@@ -56,8 +57,10 @@ pub fn save_voxels(
         shape: grid.grid.dims,
         threshold,
     };
-    crate::io::write_bytes_atomic(path, &npy_u8(grid.grid.dims, &grid.occupancy(threshold)))?;
-    crate::io::save_json(path.with_extension("json"), &info)?;
+    let mut outputs = crate::io::OutputSet::new();
+    outputs.write_bytes(path, &npy_u8(grid.grid.dims, &grid.occupancy(threshold)))?;
+    outputs.write_json(path.with_extension("json"), &info)?;
+    outputs.commit()?;
     Ok(info)
 }
 

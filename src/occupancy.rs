@@ -112,6 +112,10 @@ pub fn world_bounds(placed: &PlacedVolume) -> (Vec3, Vec3) {
 /// 39 % opaque, so the level set sits where a rendered surface becomes visible.
 pub const SURFACE_DENSITY: f32 = 50.0;
 
+/// Most cells along a density grid's longest side (exports, scripts, the collision filter):
+/// a 512³ grid is 135 M field queries and about 2 GB of points and densities.
+pub const MAX_GRID_RESOLUTION: usize = 512;
+
 /// Scene density sampled on a world-aligned grid over all volumes.
 #[derive(Clone, Debug)]
 pub struct DensityGrid {
@@ -131,10 +135,10 @@ impl DensityGrid {
         if volumes.is_empty() {
             return Err(Error::invalid("objects", "the scene has no objects"));
         }
-        if !(2..=1024).contains(&resolution) {
+        if !(2..=MAX_GRID_RESOLUTION).contains(&resolution) {
             return Err(Error::invalid(
                 "resolution",
-                format!("{resolution} is not in 2..=1024"),
+                format!("{resolution} is not in 2..={MAX_GRID_RESOLUTION}"),
             ));
         }
         let (mut lo, mut hi) = world_bounds(&volumes[0]);
@@ -325,6 +329,19 @@ mod tests {
                 sigma[i] = 40.0 + 300.0 * p.x - 200.0 * p.y + 100.0 * p.z;
                 rgb[i] = [0.5; 3];
             }
+        }
+    }
+
+    /// A resolution past the cap is refused before a point is allocated.
+    #[test]
+    fn grids_past_the_cap_are_refused() {
+        let volumes = [PlacedVolume::new(
+            Pose::IDENTITY,
+            Volume::cuboid(Vec3::new(0.1, 0.05, 0.05)).unwrap(),
+        )];
+        for resolution in [0, 1, MAX_GRID_RESOLUTION + 1, usize::MAX] {
+            let e = DensityGrid::sample(&volumes, &Ramp, resolution).unwrap_err();
+            assert!(e.to_string().contains("resolution"), "{e}");
         }
     }
 

@@ -13,6 +13,33 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::pose::{Pose, matrix_from_rows, matrix_to_rows};
 
+/// Largest image side, in pixels, anywhere an image size enters (camera JSON,
+/// `transforms.json`, PNG headers, flags, scripts): rays, renders and images are sized from it.
+pub const MAX_IMAGE_SIDE: u32 = 8192;
+
+/// Most pixels in one image (16 Mi, 4096²): one ray per pixel is then about 400 MB, and every
+/// buffer sized from an image stays within a few GB.
+pub const MAX_IMAGE_PIXELS: u64 = 1 << 24;
+
+/// Refuse a `width`×`height` image that is empty or past [`MAX_IMAGE_SIDE`] or
+/// [`MAX_IMAGE_PIXELS`]; the caller names the field.
+pub fn check_image_size(width: u32, height: u32) -> std::result::Result<(), String> {
+    if width == 0 || height == 0 {
+        return Err(format!("image size must be non-zero, got {width}×{height}"));
+    }
+    if width > MAX_IMAGE_SIDE || height > MAX_IMAGE_SIDE {
+        return Err(format!(
+            "image size {width}×{height} is past the limit of {MAX_IMAGE_SIDE} pixels a side"
+        ));
+    }
+    if u64::from(width) * u64::from(height) > MAX_IMAGE_PIXELS {
+        return Err(format!(
+            "image size {width}×{height} is past the limit of {MAX_IMAGE_PIXELS} pixels"
+        ));
+    }
+    Ok(())
+}
+
 /// Pinhole intrinsics in pixels.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Intrinsics {
@@ -25,14 +52,10 @@ pub struct Intrinsics {
 }
 
 impl Intrinsics {
-    /// Intrinsics with every value checked: sizes non-zero, focal lengths positive, all finite.
+    /// Intrinsics with every value checked: sizes non-zero and within the caps, focal lengths
+    /// positive, all finite.
     pub fn new(width: u32, height: u32, fx: f32, fy: f32, cx: f32, cy: f32) -> Result<Self> {
-        if width == 0 || height == 0 {
-            return Err(Error::invalid(
-                "w/h",
-                format!("image size must be non-zero, got {width}×{height}"),
-            ));
-        }
+        check_image_size(width, height).map_err(|m| Error::invalid("w/h", m))?;
         for (name, v) in [("fl_x", fx), ("fl_y", fy)] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(Error::invalid(
@@ -283,5 +306,40 @@ mod tests {
         assert!((o1 - o2).length() < 1e-6 && (d1 - d2).length() < 1e-6);
         assert!(Intrinsics::new(0, 10, 1.0, 1.0, 0.0, 0.0).is_err());
         assert!(Intrinsics::new(10, 10, -1.0, 1.0, 0.0, 0.0).is_err());
+    }
+
+    /// A camera file claiming 4294967295² pixels once panicked allocating its rays; sizes past
+    /// the caps, non-finite focal lengths, fields of view outside (0, π) and non-finite matrices
+    /// are refused where they are read, naming the file and the field.
+    #[test]
+    fn camera_json_sizes_and_numbers_are_bounded() {
+        let parse = |w: u64, h: u64, intrinsics: &str, corner: &str| {
+            let text = format!(
+                r#"{{"w": {w}, "h": {h}, {intrinsics}, "transform_matrix": [[1,0,0,{corner}],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}}"#
+            );
+            crate::io::parse_json::<Camera>("cam.json", &text).map_err(|e| e.to_string())
+        };
+        let e = parse(4294967295, 4294967295, r#""fl_x": 100"#, "0").unwrap_err();
+        assert!(
+            e.starts_with("cam.json:") && e.contains("w/h") && e.contains("8192 pixels a side"),
+            "{e}"
+        );
+        let e = parse(8192, 8192, r#""fl_x": 100"#, "0").unwrap_err();
+        assert!(e.contains("w/h") && e.contains("16777216 pixels"), "{e}");
+        assert!(parse(4096, 4096, r#""fl_x": 100"#, "0").is_ok());
+        assert!(parse(8192, 2048, r#""fl_x": 100"#, "0").is_ok());
+        let e = parse(64, 64, r#""camera_angle_x": 3.5"#, "0").unwrap_err();
+        assert!(e.contains("camera_angle_x"), "{e}");
+        // 1e39 does not fit an f32: it reads as infinity.
+        let e = parse(64, 64, r#""fl_x": 1e39"#, "0").unwrap_err();
+        assert!(e.contains("fl_x"), "{e}");
+        let e = parse(64, 64, r#""fl_x": 50, "cy": -1e39"#, "0").unwrap_err();
+        assert!(e.contains("cy") && e.contains("finite"), "{e}");
+        let e = parse(64, 64, r#""fl_x": 50"#, "1e39").unwrap_err();
+        assert!(e.contains("transform_matrix"), "{e}");
+        assert!(Intrinsics::new(u32::MAX, u32::MAX, 1.0, 1.0, 0.0, 0.0).is_err());
+        assert!(Intrinsics::from_fov_x(100_000, 100_000, 0.7).is_err());
+        let k = Intrinsics::new(64, 64, 50.0, 50.0, 32.0, 32.0).unwrap();
+        assert!(k.resized(100_000, 100_000).is_err());
     }
 }

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
 
-use super::{Camera, Intrinsics, focal_from_fov};
+use super::{Camera, Intrinsics, MAX_IMAGE_SIDE, focal_from_fov};
 use crate::error::{Error, Result};
 use crate::pose::{Pose, matrix_from_rows, matrix_to_rows};
 
@@ -118,7 +118,7 @@ impl RawIntrinsics {
         };
         let fx = match (self.fl_x, self.camera_angle_x) {
             (Some(f), _) => f as f32,
-            (None, Some(a)) => focal_from_fov(w, a as f32),
+            (None, Some(a)) => focal_from_fov(w, field_of_view("camera_angle_x", a)?),
             (None, None) => {
                 return Err(Error::invalid(
                     "fl_x",
@@ -128,7 +128,7 @@ impl RawIntrinsics {
         };
         let fy = match (self.fl_y, self.camera_angle_y) {
             (Some(f), _) => f as f32,
-            (None, Some(a)) => focal_from_fov(h, a as f32),
+            (None, Some(a)) => focal_from_fov(h, field_of_view("camera_angle_y", a)?),
             (None, None) => fx,
         };
         Intrinsics::new(
@@ -155,13 +155,26 @@ impl RawIntrinsics {
     }
 }
 
+/// An image side from the file: a whole number of pixels, 1 to [`MAX_IMAGE_SIDE`].
 fn pixel_count(name: &str, v: f64) -> Result<u32> {
-    if v.fract() == 0.0 && v >= 1.0 && v <= u32::MAX as f64 {
+    if v.fract() == 0.0 && v >= 1.0 && v <= f64::from(MAX_IMAGE_SIDE) {
         Ok(v as u32)
     } else {
         Err(Error::invalid(
             name,
-            format!("must be a positive whole number of pixels, got {v}"),
+            format!("must be a whole number of pixels from 1 to {MAX_IMAGE_SIDE}, got {v}"),
+        ))
+    }
+}
+
+/// A field of view from the file, in (0, π) radians: outside it the tangent gives no lens.
+fn field_of_view(name: &str, v: f64) -> Result<f32> {
+    if v.is_finite() && v > 0.0 && v < std::f64::consts::PI {
+        Ok(v as f32)
+    } else {
+        Err(Error::invalid(
+            name,
+            format!("must lie in (0, π) radians, got {v}"),
         ))
     }
 }
@@ -270,15 +283,14 @@ impl Transforms {
     }
 }
 
+/// The size in an image's header, read without decoding it (and refused past the caps).
 fn image_size(folder: &Path, file_path: &str) -> Result<(u32, u32)> {
     let image = Transforms::image_path(folder, file_path);
-    image::image_dimensions(&image).map_err(|e| {
+    // The error names the image's path.
+    crate::io::image_dimensions(&image).map_err(|e| {
         Error::invalid(
             "w/h",
-            format!(
-                "absent, and the image size could not be read from {}: {e}",
-                image.display()
-            ),
+            format!("absent, and the image size could not be read: {e}"),
         )
     })
 }
@@ -384,6 +396,59 @@ mod tests {
         );
         let e = write(r#"{"fl_x": 10, "w": 8, "h": 8, "frames": [{"file_path": "a"}]}"#);
         assert!(e.contains("t.json:1:"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// Sizes past the caps, fields of view outside (0, π) and non-finite numbers are refused
+    /// where the file is read, naming the file and the field, before any ray is allocated.
+    #[test]
+    fn sizes_angles_and_numbers_are_bounded() {
+        let dir = temp_dir("bounds");
+        let load = |top: &str| {
+            let text = format!(
+                r#"{{{top}, "frames": [{{"file_path": "a", "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}}]}}"#
+            );
+            std::fs::write(dir.join("t.json"), text).unwrap();
+            Transforms::load(dir.join("t.json")).map_err(|e| e.to_string())
+        };
+        let e = load(r#""fl_x": 10, "w": 4294967295, "h": 4294967295"#).unwrap_err();
+        assert!(
+            e.contains("t.json") && e.contains("frames[0].w") && e.contains("8192"),
+            "{e}"
+        );
+        let e = load(r#""fl_x": 10, "w": 8192, "h": 8192"#).unwrap_err();
+        assert!(e.contains("frames[0].w/h") && e.contains("pixels"), "{e}");
+        assert!(load(r#""fl_x": 10, "w": 64, "h": 64"#).is_ok());
+        // 2π + 0.5 has a positive tangent, and was once taken for a 0.5 rad lens.
+        let e = load(r#""camera_angle_x": 6.7831, "w": 64, "h": 64"#).unwrap_err();
+        assert!(e.contains("frames[0].camera_angle_x"), "{e}");
+        let e =
+            load(r#""camera_angle_x": 0.7, "camera_angle_y": 0, "w": 64, "h": 64"#).unwrap_err();
+        assert!(e.contains("frames[0].camera_angle_y"), "{e}");
+        let e = load(r#""fl_x": 1e300, "w": 64, "h": 64"#).unwrap_err();
+        assert!(e.contains("frames[0].fl_x"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A 59-byte PNG whose header claims 100000² pixels: without `w`/`h` the size is read from
+    /// the header, which is refused before anything is decoded or allocated.
+    #[test]
+    fn a_huge_image_header_is_refused() {
+        let dir = temp_dir("huge");
+        std::fs::write(
+            dir.join("a.png"),
+            crate::io::tests::png_claiming(100_000, 100_000),
+        )
+        .unwrap();
+        let text = r#"{"camera_angle_x": 0.7, "frames": [{"file_path": "a", "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}]}"#;
+        std::fs::write(dir.join("t.json"), text).unwrap();
+        let e = Transforms::load(dir.join("t.json"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("frames[0].w/h") && e.contains("a.png") && e.contains("8192"),
+            "{e}"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

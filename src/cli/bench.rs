@@ -6,6 +6,8 @@ use std::process::Command;
 use clap::{Args, Subcommand};
 use nerfgrasp::{Error, Result, bench};
 
+use super::bounds;
+
 #[derive(Subcommand, Debug)]
 pub enum BenchCommand {
     /// Render and latent-fit step of the reference workload (DESIGN.md), optionally beside a peer.
@@ -32,7 +34,7 @@ pub struct GraspBenchArgs {
     /// Model folder (default: the shipped model, with its calibrated filter).
     #[arg(long, default_value = nerfgrasp::train::model::SHIPPED_MODEL)]
     model: PathBuf,
-    #[arg(long, default_value_t = 32)]
+    #[arg(long, default_value_t = 32, value_parser = bounds::count(1, nerfgrasp::grasp::MAX_PROPOSAL_GRID))]
     resolution: usize,
     /// Runs of each workload; the best is reported.
     #[arg(long, default_value_t = 3)]
@@ -46,7 +48,7 @@ pub struct FitBenchArgs {
     model: PathBuf,
     #[arg(long)]
     fresh: bool,
-    #[arg(long, default_value_t = 128)]
+    #[arg(long, default_value_t = 128, value_parser = bounds::image_side)]
     size: u32,
     #[arg(long, default_value_t = nerfgrasp::train::fit::FitConfig::default().epochs)]
     epochs: usize,
@@ -54,19 +56,19 @@ pub struct FitBenchArgs {
 
 #[derive(Args, Debug)]
 pub struct GpuBenchArgs {
-    #[arg(long, default_value_t = 128)]
+    #[arg(long, default_value_t = 128, value_parser = bounds::image_side)]
     size: u32,
 }
 
 #[derive(Args, Debug)]
 pub struct PhysicsBenchArgs {
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, default_value_t = 50, value_parser = bounds::count(1, nerfgrasp::grasp::MAX_TRIALS))]
     trials: usize,
 }
 
 #[derive(Args, Debug)]
 pub struct GroundTruthBenchArgs {
-    #[arg(long, default_value_t = 128)]
+    #[arg(long, default_value_t = 128, value_parser = bounds::image_side)]
     size: u32,
     #[arg(long, default_value_t = 4)]
     spp: u32,
@@ -75,7 +77,7 @@ pub struct GroundTruthBenchArgs {
 #[derive(Args, Debug)]
 pub struct RenderBenchArgs {
     /// Image width and height.
-    #[arg(long, default_value_t = 128)]
+    #[arg(long, default_value_t = 128, value_parser = bounds::image_side)]
     size: u32,
     /// Also run this peer script (e.g. ../shared/bench/reference_torch.py) in the same run and
     /// report its figures and the speed-ups beside ours.

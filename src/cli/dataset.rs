@@ -10,7 +10,7 @@ use nerfgrasp::data::import::{MeshesJob, find_models};
 use nerfgrasp::data::shoes::SHOE_CELL;
 use nerfgrasp::data::views::ViewConfig;
 
-use super::progress;
+use super::{bounds, progress};
 
 #[derive(Subcommand, Debug)]
 pub enum DatasetCommand {
@@ -31,7 +31,7 @@ pub struct ViewArgs {
     #[arg(long, default_value_t = 400)]
     views: usize,
     /// Image width and height.
-    #[arg(long, default_value_t = 128)]
+    #[arg(long, default_value_t = 128, value_parser = bounds::image_side)]
     size: u32,
     /// Antialiasing samples per pixel.
     #[arg(long, default_value_t = 4)]
@@ -221,12 +221,7 @@ fn sheet(args: SheetArgs) -> Result<()> {
         .iter()
         .map(|id| {
             let path = object_dir(&args.dataset, id).join(format!("images/{:04}.png", args.view));
-            let image = image::open(&path)
-                .map_err(|e| nerfgrasp::Error::Image {
-                    path: path.clone(),
-                    message: e.to_string(),
-                })?
-                .to_rgba8();
+            let image = nerfgrasp::io::open_image(&path)?.to_rgba8();
             Ok((id.clone(), image))
         })
         .collect::<Result<_>>()?;

@@ -63,5 +63,16 @@ mod tests {
         let path = Path::new("pick_and_place.ron");
         let script = bevy_nerfgrasp::script::Script::parse(path, PICK_AND_PLACE).unwrap();
         bevy_nerfgrasp::script::check(path, PICK_AND_PLACE, &script).unwrap();
+        // Its outputs stay clear of the default recording.
+        let out = Path::new("out");
+        let rrd = out.join("recording.rrd");
+        bevy_nerfgrasp::script::check_outputs(
+            path,
+            PICK_AND_PLACE,
+            &script,
+            out,
+            Some(rrd.as_path()),
+        )
+        .unwrap();
     }
 }

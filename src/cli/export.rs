@@ -16,8 +16,8 @@ use nerfgrasp::scene::Scene;
 use nerfgrasp::train::model::Model;
 use nerfgrasp::{Error, Result};
 
-use super::progress;
 use super::render::CameraArgs;
+use super::{bounds, progress};
 
 #[derive(Subcommand, Debug)]
 pub enum ExportCommand {
@@ -49,7 +49,11 @@ pub struct ViewExportArgs {
     scene: SceneArgs,
     #[command(flatten)]
     camera: CameraArgs,
-    #[arg(long, default_value_t = RenderOptions::default().samples_per_ray)]
+    #[arg(
+        long,
+        default_value_t = RenderOptions::default().samples_per_ray,
+        value_parser = bounds::count(1, nerfgrasp::render::MAX_SAMPLES_PER_RAY)
+    )]
     samples: usize,
 }
 
@@ -58,7 +62,11 @@ pub struct GridExportArgs {
     #[command(flatten)]
     scene: SceneArgs,
     /// Grid cells along the longest side of the objects' joint bounds.
-    #[arg(long, default_value_t = 64)]
+    #[arg(
+        long,
+        default_value_t = 64,
+        value_parser = bounds::count(2, nerfgrasp::occupancy::MAX_GRID_RESOLUTION)
+    )]
     resolution: usize,
     /// Density (1/m) that counts as matter: voxels above it are occupied; the mesh is its level set.
     #[arg(long, default_value_t = SURFACE_DENSITY)]

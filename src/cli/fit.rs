@@ -6,6 +6,7 @@ use clap::Args;
 use nerfgrasp::camera::{Camera, Transforms};
 use nerfgrasp::data::dataset::ObjectRecord;
 use nerfgrasp::data::falling::FallingScene;
+use nerfgrasp::io::OutputSet;
 use nerfgrasp::pose::Pose;
 use nerfgrasp::raytrace::PlacedVolume;
 use nerfgrasp::scene::{NeuralObject, Scene, Volume};
@@ -15,7 +16,7 @@ use nerfgrasp::train::model::Model;
 use nerfgrasp::{Error, Result};
 use serde::Deserialize;
 
-use super::progress;
+use super::{bounds, progress};
 
 #[derive(Args, Debug)]
 pub struct FitArgs {
@@ -51,7 +52,11 @@ pub struct FitArgs {
     mode: FitMode,
     #[arg(long, default_value_t = FitConfig::default().epochs)]
     epochs: usize,
-    #[arg(long, default_value_t = FitConfig::default().samples_per_ray)]
+    #[arg(
+        long,
+        default_value_t = FitConfig::default().samples_per_ray,
+        value_parser = bounds::count(1, nerfgrasp::render::MAX_SAMPLES_PER_RAY)
+    )]
     samples: usize,
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -213,10 +218,14 @@ pub fn run(args: FitArgs) -> Result<()> {
             })
             .collect::<Result<_>>()?,
     )?;
-    fitted.save(&args.out)?;
+    // The scene and the decoders it was fitted with, or neither: latents without their tuned
+    // decoders would render as something else.
+    let mut outputs = OutputSet::new();
+    outputs.write_json(&args.out, &fitted)?;
     if let Some(path) = &args.out_decoder {
-        nerfgrasp::field::weights::save(path, &outcome.params)?;
+        outputs.write_bytes(path, &nerfgrasp::field::weights::to_bytes(&outcome.params))?;
     }
+    outputs.commit()?;
     println!(
         "wrote {} ({} objects, {} view(s), mode {:?}): PSNR on the input pixels {:.2} → {:.2} dB",
         args.out.display(),

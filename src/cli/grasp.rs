@@ -12,6 +12,7 @@ use nerfgrasp::grasp::filter::{FilterConfig, FilterVerdict, GripperClouds};
 use nerfgrasp::grasp::gripper::Gripper;
 use nerfgrasp::grasp::picture::{grasp_camera, open_at, render_state, strip};
 use nerfgrasp::grasp::propose::{ProposalConfig, propose_in_scene};
+use nerfgrasp::io::OutputSet;
 use nerfgrasp::mesh::TriMesh;
 use nerfgrasp::occupancy::{DensityGrid, SURFACE_DENSITY};
 use nerfgrasp::pose::Pose;
@@ -21,6 +22,7 @@ use nerfgrasp::train::model::Model;
 use nerfgrasp::{Error, Result};
 use serde::Serialize;
 
+use super::bounds;
 use super::grasps::GripperArgs;
 
 #[derive(Args, Debug)]
@@ -34,7 +36,11 @@ pub struct GraspArgs {
     #[arg(long, default_value_t = ProposalConfig::default().top_k)]
     top_k: usize,
     /// Grid points per axis over each object's volume.
-    #[arg(long, default_value_t = ProposalConfig::default().resolution)]
+    #[arg(
+        long,
+        default_value_t = ProposalConfig::default().resolution,
+        value_parser = bounds::count(1, nerfgrasp::grasp::MAX_PROPOSAL_GRID)
+    )]
     resolution: usize,
     /// Skip grasps closer than this (metres) to a better one on the same object.
     #[arg(long, default_value_t = ProposalConfig::default().min_separation)]
@@ -135,7 +141,13 @@ pub fn run(args: GraspArgs) -> Result<()> {
         objects: proposals.iter().map(|p| p.object).collect(),
         filter_verdicts: proposals.iter().map(|p| p.filter).collect(),
     };
-    nerfgrasp::io::save_json(&args.out, &output)?;
+    // The proposals and their picture, or neither (a picture with nothing to draw, say).
+    let mut outputs = OutputSet::new();
+    outputs.write_json(&args.out, &output)?;
+    if let Some(path) = &args.picture {
+        outputs.write_bytes(path, &draw(&decoder, &scene, &gripper, &output, path)?)?;
+    }
+    outputs.commit()?;
     println!(
         "wrote {} ({} grasps on {} objects{}, {seconds:.2} s)",
         args.out.display(),
@@ -148,7 +160,6 @@ pub fn run(args: GraspArgs) -> Result<()> {
         },
     );
     if let Some(path) = &args.picture {
-        draw(&decoder, &scene, &gripper, &output, path)?;
         println!("wrote {}", path.display());
     }
     for (g, o) in output.grasps.iter().zip(&output.objects) {
@@ -162,14 +173,15 @@ pub fn run(args: GraspArgs) -> Result<()> {
     Ok(())
 }
 
-/// One tile per proposal: its object's reconstructed mesh and the open gripper at the grasp.
+/// One tile per proposal: its object's reconstructed mesh and the open gripper at the grasp;
+/// the bytes of the PNG for `path`.
 fn draw(
     decoder: &CpuDecoder,
     scene: &Scene,
     gripper: &Gripper,
     output: &GraspOutput,
     path: &Path,
-) -> Result<()> {
+) -> Result<Vec<u8>> {
     const SIZE: u32 = 256;
     let mut meshes: Vec<Option<Arc<TriMesh>>> = vec![None; scene.objects.len()];
     let mut tiles = Vec::new();
@@ -197,5 +209,5 @@ fn draw(
         ));
     }
     let (width, height, pixels) = strip(&tiles);
-    nerfgrasp::render::image::save_rgb8(path, width, height, pixels)
+    nerfgrasp::render::image::encode_rgb8(path, width, height, pixels)
 }

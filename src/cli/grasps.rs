@@ -12,7 +12,7 @@ use nerfgrasp::grasp::picture::{grasp_camera, render_state, strip};
 use nerfgrasp::grasp::trial::{TrialConfig, run_trial, verify};
 use nerfgrasp::{Error, Result};
 
-use super::progress;
+use super::{bounds, progress};
 
 #[derive(Subcommand, Debug)]
 pub enum GraspsCommand {
@@ -64,10 +64,14 @@ pub struct AnnotateArgs {
     #[arg(long, default_value = "datasets/shoes")]
     dataset: PathBuf,
     /// Perturbed trials per grasp (the paper's N).
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, default_value_t = 50, value_parser = bounds::count(1, nerfgrasp::grasp::MAX_TRIALS))]
     trials: usize,
     /// Candidates per object.
-    #[arg(long, default_value_t = 200)]
+    #[arg(
+        long,
+        default_value_t = 200,
+        value_parser = bounds::count(1, nerfgrasp::grasp::MAX_CANDIDATES)
+    )]
     candidates: usize,
     /// Label only objects i, i+n, i+2n, … (split a dataset over machines).
     #[arg(long, default_value = "0/1")]
@@ -86,7 +90,7 @@ pub struct VerifyArgs {
     /// Grasps in the object's frame: a `grasps.json` or a JSON array of grasps.
     #[arg(long)]
     grasps: PathBuf,
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, default_value_t = 50, value_parser = bounds::count(1, nerfgrasp::grasp::MAX_TRIALS))]
     trials: usize,
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -108,7 +112,7 @@ pub struct ShowArgs {
     index: Option<usize>,
     #[arg(long)]
     out: PathBuf,
-    #[arg(long, default_value_t = 256)]
+    #[arg(long, default_value_t = 256, value_parser = bounds::image_side)]
     size: u32,
     #[command(flatten)]
     gripper: GripperArgs,

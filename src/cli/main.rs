@@ -2,6 +2,7 @@
 //! Each subcommand lives in its own module; this one parses and dispatches.
 
 mod bench;
+mod bounds;
 mod dataset;
 mod demo;
 mod eval;

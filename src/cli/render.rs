@@ -8,11 +8,12 @@ use nerfgrasp::camera::{Camera, Transforms};
 use nerfgrasp::field::cpu::CpuDecoder;
 use nerfgrasp::field::solid::{DEFAULT_LIGHT, SolidField};
 use nerfgrasp::field::{RadianceField, weights};
+use nerfgrasp::io::OutputSet;
 use nerfgrasp::render::{RenderOptions, render_image};
 use nerfgrasp::scene::Scene;
 use nerfgrasp::{Error, Result};
 
-use super::progress;
+use super::{bounds, progress};
 
 #[derive(Args, Debug)]
 pub struct RenderArgs {
@@ -34,7 +35,11 @@ pub struct RenderArgs {
     #[arg(long, value_enum, default_value_t = FieldKind::Neural)]
     field: FieldKind,
     /// Samples per ray (J+1).
-    #[arg(long, default_value_t = 64)]
+    #[arg(
+        long,
+        default_value_t = 64,
+        value_parser = bounds::count(1, nerfgrasp::render::MAX_SAMPLES_PER_RAY)
+    )]
     samples: usize,
 }
 
@@ -132,7 +137,13 @@ pub fn render_to_files(
     let start = Instant::now();
     let image = render_image(scene, field, camera, options, &|n| bar.inc(n as u64));
     bar.finish_and_clear();
-    image.save_rgb(out)?;
+    // Both PNGs or neither: a depth that cannot be written leaves no colour image.
+    let mut outputs = OutputSet::new();
+    outputs.write_bytes(out, &image.rgb_png(out)?)?;
+    if let Some(path) = depth {
+        outputs.write_bytes(path, &image.depth_png(path)?)?;
+    }
+    outputs.commit()?;
     println!(
         "wrote {} ({}×{}, {} objects, {:.3} s)",
         out.display(),
@@ -142,7 +153,6 @@ pub fn render_to_files(
         start.elapsed().as_secs_f64()
     );
     if let Some(path) = depth {
-        image.save_depth(path)?;
         println!("wrote {}", path.display());
     }
     Ok(())

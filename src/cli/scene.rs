@@ -8,7 +8,7 @@ use bevy_nerfgrasp_rerun::RerunRecordingPlugin;
 use clap::{Args, Subcommand};
 use nerfgrasp::Result;
 
-use super::progress;
+use super::{bounds, progress};
 
 #[derive(Subcommand, Debug)]
 pub enum SceneCommand {
@@ -34,16 +34,16 @@ pub struct SessionArgs {
     #[arg(long)]
     model: Option<PathBuf>,
     /// Shrink the script for a quick run: every camera's image size...
-    #[arg(long)]
+    #[arg(long, value_parser = bounds::image_side)]
     image_size: Option<u32>,
     /// ...the fitting epochs...
     #[arg(long)]
     epochs: Option<usize>,
     /// ...the perturbed trials of executed grasps...
-    #[arg(long)]
+    #[arg(long, value_parser = bounds::count(0, nerfgrasp::grasp::MAX_TRIALS))]
     trials: Option<usize>,
     /// ...and the grid resolution of grasp proposals and exports.
-    #[arg(long)]
+    #[arg(long, value_parser = bounds::count(2, nerfgrasp::grasp::MAX_PROPOSAL_GRID))]
     grid: Option<usize>,
     /// Where the rerun recording goes (default: recording.rrd in the output folder).
     #[arg(long)]
@@ -82,6 +82,7 @@ pub fn run_session(script: &Path, text: &str, out: &Path, args: &SessionArgs) ->
         text,
         &overrides,
         out,
+        Some(rrd.as_path()),
         |app| {
             app.add_plugins(recorder);
         },

@@ -24,7 +24,7 @@ pub struct ViewArgs {
     #[arg(long, default_value = nerfgrasp::train::model::SHIPPED_MODEL)]
     model: PathBuf,
     /// Window width and height, pixels.
-    #[arg(long, default_value_t = 512)]
+    #[arg(long, default_value_t = 512, value_parser = super::bounds::image_side)]
     size: u32,
     /// Exit after this many frames, counted once every pipeline they need has compiled.
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]

@@ -41,6 +41,17 @@ impl Default for FieldConfig {
 /// The CPU kernel computes eight outputs at a time.
 const WIDTH_MULTIPLE: usize = 8;
 
+/// Longest latent code accepted (the shipped model's is 64). The config in a weights file is
+/// not covered by its checksum, and decoders are allocated from it.
+pub const MAX_LATENT_DIM: usize = 4096;
+
+/// Widest hidden layer accepted (`hidden`, `color_hidden`, `grasp_hidden`; the shipped model's
+/// are at most 128): a 4096-wide layer is 64 MiB of weights.
+pub const MAX_LAYER_WIDTH: usize = 4096;
+
+/// Most encoding frequencies (position and direction; the shipped model uses 6 and 4).
+pub const MAX_FREQUENCIES: usize = 16;
+
 impl FieldConfig {
     /// Encoded position size: raw xyz plus a sine and a cosine per axis and frequency.
     pub fn position_features(&self) -> usize {
@@ -52,20 +63,27 @@ impl FieldConfig {
         3 + 6 * self.direction_frequencies
     }
 
-    /// Refuse sizes the decoders cannot be built with.
+    /// Refuse sizes the decoders cannot be built with, and sizes past the caps, before
+    /// anything is allocated from them.
     pub fn validate(&self) -> Result<()> {
-        if self.latent_dim == 0 {
-            return Err(Error::invalid("latent_dim", "must be at least 1"));
+        if !(1..=MAX_LATENT_DIM).contains(&self.latent_dim) {
+            return Err(Error::invalid(
+                "latent_dim",
+                format!("must be 1 to {MAX_LATENT_DIM}, got {}", self.latent_dim),
+            ));
         }
         for (name, v) in [
             ("hidden", self.hidden),
             ("color_hidden", self.color_hidden),
             ("grasp_hidden", self.grasp_hidden),
         ] {
-            if v == 0 || v % WIDTH_MULTIPLE != 0 {
+            if v == 0 || v % WIDTH_MULTIPLE != 0 || v > MAX_LAYER_WIDTH {
                 return Err(Error::invalid(
                     name,
-                    format!("must be a positive multiple of {WIDTH_MULTIPLE}, got {v}"),
+                    format!(
+                        "must be a positive multiple of {WIDTH_MULTIPLE} up to \
+                         {MAX_LAYER_WIDTH}, got {v}"
+                    ),
                 ));
             }
         }
@@ -73,10 +91,10 @@ impl FieldConfig {
             ("position_frequencies", self.position_frequencies),
             ("direction_frequencies", self.direction_frequencies),
         ] {
-            if v > 16 {
+            if v > MAX_FREQUENCIES {
                 return Err(Error::invalid(
                     name,
-                    format!("at most 16 supported, got {v}"),
+                    format!("at most {MAX_FREQUENCIES} supported, got {v}"),
                 ));
             }
         }
@@ -271,5 +289,37 @@ mod tests {
             ..FieldConfig::default()
         };
         assert!(bad.validate().is_err());
+    }
+
+    /// A weights header claiming a huge width or latent would allocate from it: refused first.
+    #[test]
+    fn rejects_sizes_past_the_caps() {
+        for bad in [
+            FieldConfig {
+                hidden: 1 << 40,
+                ..FieldConfig::default()
+            },
+            FieldConfig {
+                grasp_hidden: MAX_LAYER_WIDTH + WIDTH_MULTIPLE,
+                ..FieldConfig::default()
+            },
+            FieldConfig {
+                latent_dim: MAX_LATENT_DIM + 1,
+                ..FieldConfig::default()
+            },
+            FieldConfig {
+                direction_frequencies: MAX_FREQUENCIES + 1,
+                ..FieldConfig::default()
+            },
+        ] {
+            assert!(bad.validate().is_err(), "{bad:?}");
+            assert!(DecoderParams::init(bad, 0).is_err());
+        }
+        let widest = FieldConfig {
+            hidden: MAX_LAYER_WIDTH,
+            latent_dim: MAX_LATENT_DIM,
+            ..FieldConfig::default()
+        };
+        assert!(widest.validate().is_ok());
     }
 }

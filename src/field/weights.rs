@@ -87,13 +87,17 @@ pub fn from_tensor_file(
         .zip(params.layers_mut())
         .zip(DecoderParams::expected_shapes(&config))
     {
+        let weight = file.tensor(&format!("{name}.weight"), &[inputs, outputs])?;
+        let bias = file.tensor(&format!("{name}.bias"), &[outputs])?;
+        // A NaN or infinite parameter makes every render through it NaN.
+        if let Some(v) = weight.iter().chain(bias).find(|v| !v.is_finite()) {
+            return Err(format!("tensor {name}: parameter {v} is not finite"));
+        }
         *layer = DenseParams {
             inputs,
             outputs,
-            weight: file
-                .tensor(&format!("{name}.weight"), &[inputs, outputs])?
-                .to_vec(),
-            bias: file.tensor(&format!("{name}.bias"), &[outputs])?.to_vec(),
+            weight: weight.to_vec(),
+            bias: bias.to_vec(),
         };
     }
     Ok(params)
@@ -135,6 +139,32 @@ mod tests {
         let err = from_bytes(&bytes, Some(&other)).unwrap_err();
         assert!(err.contains("another decoder config"), "{err}");
         assert!(from_bytes(b"\x10\0\0\0\0\0\0\0{\"a\": 1}        ", None).is_err());
+    }
+
+    /// The checksum covers the data, not the config: a config claiming a huge `hidden` or
+    /// `latent_dim` is refused by the caps before decoders are allocated from it.
+    #[test]
+    fn a_config_claiming_huge_sizes_is_refused_before_allocating() {
+        let p = params();
+        for (field, value) in [("hidden", 1u64 << 40), ("latent_dim", 1 << 40)] {
+            let mut file = to_tensor_file(&p);
+            let mut config = serde_json::to_value(p.config).unwrap();
+            config[field] = value.into();
+            file.metadata.insert("config".into(), config.to_string());
+            let err = from_bytes(&file.to_bytes(), None).unwrap_err();
+            assert!(
+                err.contains("__metadata__.config") && err.contains(field),
+                "{err}"
+            );
+        }
+    }
+
+    #[test]
+    fn non_finite_parameters_are_refused() {
+        let mut p = params();
+        p.grasp[1].bias[3] = f32::NAN;
+        let err = from_bytes(&to_bytes(&p), None).unwrap_err();
+        assert!(err.contains("grasp.1") && err.contains("NaN"), "{err}");
     }
 
     #[test]

@@ -19,6 +19,14 @@ use crate::pose::Pose;
 use crate::raytrace::PlacedVolume;
 use crate::rng::Rng;
 
+/// Most points per gripper cloud (the paper uses 1000): each grasp judged costs this many
+/// field queries per cloud, and every judged grasp's points are held at once.
+pub const MAX_FILTER_POINTS: usize = 10_000;
+
+/// Most cells along the longest side of the filter's density grid (the shipped model's is
+/// 128): a 256³ grid is 17 M field queries, seconds on the CPU kernel, not hours.
+pub const MAX_FILTER_GRID: usize = 256;
+
 /// Settings of the filter. The thresholds are sums of density (1/m) over the cloud's points.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FilterConfig {
@@ -55,11 +63,16 @@ impl Default for FilterConfig {
 }
 
 impl FilterConfig {
-    /// The thresholds calibrated for a model (`<model>/filter.json`), or the defaults.
+    /// The thresholds calibrated for a model (`<model>/filter.json`), or the defaults. The
+    /// file's settings are validated here, so that errors name it.
     pub fn for_model(dir: &Path) -> Result<FilterConfig> {
         let path = crate::train::model::locate(dir).join("filter.json");
         if path.exists() {
-            Ok(crate::io::load_json::<FilterCalibration>(&path)?.config)
+            let config = crate::io::load_json::<FilterCalibration>(&path)?.config;
+            config
+                .validate()
+                .map_err(|e| e.within("config").in_file(&path))?;
+            Ok(config)
         } else {
             Ok(FilterConfig::default())
         }
@@ -77,11 +90,47 @@ impl FilterConfig {
         })
     }
 
+    /// Refuse settings the filter cannot run with, or that would hang it or exhaust memory:
+    /// points and grid within their caps, thresholds and the ground finite, `t_open` not
+    /// negative.
     pub fn validate(&self) -> Result<()> {
-        if self.points == 0 || !(self.t_open.is_finite() && self.t_closed.is_finite()) {
+        if !(1..=MAX_FILTER_POINTS).contains(&self.points) {
             return Err(Error::invalid(
-                "filter",
-                "needs at least one point and finite thresholds",
+                "points",
+                format!("must be 1 to {MAX_FILTER_POINTS}, got {}", self.points),
+            ));
+        }
+        // Sums of density are never negative: a t_open below 0 keeps no grasp. A negative
+        // t_closed is meaningful (no closed-finger requirement), an infinite one is not.
+        if !(self.t_open.is_finite() && self.t_open >= 0.0) {
+            return Err(Error::invalid(
+                "t_open",
+                format!(
+                    "must be a finite density sum of 0 or more, got {}",
+                    self.t_open
+                ),
+            ));
+        }
+        if !self.t_closed.is_finite() {
+            return Err(Error::invalid(
+                "t_closed",
+                format!("must be a finite density sum, got {}", self.t_closed),
+            ));
+        }
+        if let Some(z) = self.ground
+            && !z.is_finite()
+        {
+            return Err(Error::invalid(
+                "ground",
+                format!("must be a finite height, got {z}"),
+            ));
+        }
+        if let Some(grid) = self.grid
+            && !(2..=MAX_FILTER_GRID).contains(&grid)
+        {
+            return Err(Error::invalid(
+                "grid",
+                format!("must be 2 to {MAX_FILTER_GRID} cells, got {grid}"),
             ));
         }
         Ok(())
@@ -213,5 +262,57 @@ impl GraspFilter<'_> {
             .chunks_exact(cloud.len())
             .map(|d| d.iter().sum())
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A model folder whose `filter.json` holds `config` (JSON text).
+    fn model_with_filter(tag: &str, config: &str) -> std::path::PathBuf {
+        let dir =
+            std::env::temp_dir().join(format!("nerfgrasp-filter-{tag}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let text = format!(
+            r#"{{"config": {config}, "method": "test", "objects": 1, "grasps": 1, "open_quantiles": [], "closed_quantiles": []}}"#
+        );
+        std::fs::write(dir.join("filter.json"), text).unwrap();
+        dir
+    }
+
+    /// A huge `grid` once hung the filter and huge `points` exhausted memory; thresholds past
+    /// f32 read as infinite. Each is refused when `filter.json` is read, naming the file and
+    /// the field.
+    #[test]
+    fn filter_json_settings_are_bounded_and_checked() {
+        let good = r#"{"points": 1000, "t_open": 14.0, "t_closed": 2800.0, "ground": null, "seed": 0, "grid": 128}"#;
+        let dir = model_with_filter("good", good);
+        assert_eq!(FilterConfig::for_model(&dir).unwrap().grid, Some(128));
+        std::fs::remove_dir_all(&dir).unwrap();
+        for (tag, bad, field) in [
+            ("grid", good.replace("128", "1000000000"), "config.grid"),
+            (
+                "points",
+                good.replace("1000", "1000000000"),
+                "config.points",
+            ),
+            ("no-points", good.replace("1000", "0"), "config.points"),
+            ("open", good.replace("14.0", "1e39"), "config.t_open"),
+            ("open-negative", good.replace("14.0", "-3"), "config.t_open"),
+            ("closed", good.replace("2800.0", "-1e39"), "config.t_closed"),
+            ("ground", good.replace("null", "-1e39"), "config.ground"),
+        ] {
+            let dir = model_with_filter(tag, &bad);
+            let e = FilterConfig::for_model(&dir).unwrap_err().to_string();
+            assert!(e.contains("filter.json") && e.contains(field), "{tag}: {e}");
+            std::fs::remove_dir_all(&dir).unwrap();
+        }
+        assert!(FilterConfig::default().validate().is_ok());
+        let unsampled = FilterConfig {
+            grid: None,
+            ..FilterConfig::default()
+        };
+        assert!(unsampled.validate().is_ok());
     }
 }

@@ -82,10 +82,11 @@ pub fn grid_proposals(
     resolution: usize,
     width: f32,
 ) -> Result<Vec<Proposal>> {
-    if !(1..=256).contains(&resolution) {
+    let max = super::MAX_PROPOSAL_GRID;
+    if !(1..=max).contains(&resolution) {
         return Err(Error::invalid(
             "resolution",
-            format!("{resolution} is not in 1..=256"),
+            format!("{resolution} is not in 1..={max}"),
         ));
     }
     let dim = decoder.config().latent_dim;

@@ -61,14 +61,26 @@ impl RenderedImage {
             .collect()
     }
 
+    /// The colour image as the bytes of an 8-bit RGB PNG (`path` names it in errors).
+    pub fn rgb_png(&self, path: &Path) -> Result<Vec<u8>> {
+        encode_rgb8(path, self.width, self.height, self.rgb8())
+    }
+
+    /// Depth as the bytes of a 16-bit greyscale PNG in millimetres (see [`DEPTH_PNG_SCALE`]).
+    pub fn depth_png(&self, path: &Path) -> Result<Vec<u8>> {
+        encode_gray16(path, self.width, self.height, self.depth16())
+    }
+
     /// Write the colour image as an 8-bit RGB PNG, atomically.
     pub fn save_rgb(&self, path: impl AsRef<Path>) -> Result<()> {
-        save_rgb8(path.as_ref(), self.width, self.height, self.rgb8())
+        let path = path.as_ref();
+        crate::io::write_bytes_atomic(path, &self.rgb_png(path)?)
     }
 
     /// Write depth as a 16-bit greyscale PNG in millimetres (see [`DEPTH_PNG_SCALE`]), atomically.
     pub fn save_depth(&self, path: impl AsRef<Path>) -> Result<()> {
-        save_gray16(path.as_ref(), self.width, self.height, self.depth16())
+        let path = path.as_ref();
+        crate::io::write_bytes_atomic(path, &self.depth_png(path)?)
     }
 }
 
@@ -88,12 +100,13 @@ pub fn depth_from_mm(mm: u16) -> f32 {
     mm as f32 / DEPTH_PNG_SCALE
 }
 
-fn save_buffer<P: image::Pixel + image::PixelWithColorType>(
+/// PNG bytes of `data` as `P` pixels; `path`, the file they are for, names them in errors.
+fn encode<P: image::Pixel + image::PixelWithColorType>(
     path: &Path,
     width: u32,
     height: u32,
     data: Vec<P::Subpixel>,
-) -> Result<()>
+) -> Result<Vec<u8>>
 where
     [P::Subpixel]: image::EncodableLayout,
 {
@@ -109,7 +122,29 @@ where
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;
-    crate::io::write_bytes_atomic(path, bytes.get_ref())
+    Ok(bytes.into_inner())
+}
+
+fn save_buffer<P: image::Pixel + image::PixelWithColorType>(
+    path: &Path,
+    width: u32,
+    height: u32,
+    data: Vec<P::Subpixel>,
+) -> Result<()>
+where
+    [P::Subpixel]: image::EncodableLayout,
+{
+    crate::io::write_bytes_atomic(path, &encode::<P>(path, width, height, data)?)
+}
+
+/// An 8-bit RGB PNG's bytes, for a file staged in a [`crate::io::OutputSet`].
+pub fn encode_rgb8(path: &Path, width: u32, height: u32, data: Vec<u8>) -> Result<Vec<u8>> {
+    encode::<Rgb<u8>>(path, width, height, data)
+}
+
+/// A 16-bit greyscale PNG's bytes, for a file staged in a [`crate::io::OutputSet`].
+pub fn encode_gray16(path: &Path, width: u32, height: u32, data: Vec<u16>) -> Result<Vec<u8>> {
+    encode::<Luma<u16>>(path, width, height, data)
 }
 
 /// Write an 8-bit RGB PNG atomically.

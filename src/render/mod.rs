@@ -20,6 +20,10 @@ use crate::scene::Scene;
 pub use image::RenderedImage;
 pub use integrate::{RayColor, integrate};
 
+/// Most samples per ray (the paper's J+1; 64 by default): fitting and training hold every
+/// sample of a batch of rays at once, with its gradients.
+pub const MAX_SAMPLES_PER_RAY: usize = 1024;
+
 /// How to render.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RenderOptions {

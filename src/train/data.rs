@@ -28,12 +28,7 @@ pub struct TargetImage {
 
 /// An instance mask PNG (0 = no object, k = object k), checked against its camera.
 pub fn load_mask(path: &Path, camera: &Camera) -> Result<Vec<u8>> {
-    let image = image::open(path)
-        .map_err(|e| Error::Image {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?
-        .to_luma8();
+    let image = crate::io::open_image(path)?.to_luma8();
     let k = camera.intrinsics;
     if image.dimensions() != (k.width, k.height) {
         return Err(Error::Image {
@@ -54,12 +49,8 @@ impl TargetImage {
     /// Load a PNG (RGB images count as fully opaque).
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
-        let image = image::open(path)
-            .map_err(|e| Error::Image {
-                path: path.to_path_buf(),
-                message: e.to_string(),
-            })?
-            .to_rgba8();
+        // The header's size is checked against the image caps before decoding.
+        let image = crate::io::open_image(path)?.to_rgba8();
         Ok(TargetImage {
             width: image.width(),
             height: image.height(),

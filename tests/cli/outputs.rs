@@ -1,5 +1,6 @@
 //! `grasp`, `export`, `grasps calibrate-filter` and `eval grasps` from the command line, on a
-//! tiny generated, annotated dataset and a briefly trained model.
+//! tiny generated, annotated dataset and a briefly trained model; and commands with several
+//! outputs writing all of them or none.
 
 use super::common::*;
 
@@ -244,4 +245,68 @@ fn grasps_exports_calibration_and_evaluation() {
         assert!(needles.iter().all(|n| err.contains(n)), "{args:?}: {err}");
     }
     assert!(!dir.path("g.json").exists(), "no output on failure");
+}
+
+/// The files in `dir`, sorted (a leftover `*.tmp-<pid>` would show here).
+fn listing(dir: &Scratch) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(&dir.0)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    names
+}
+
+/// `render --out --depth` writes both PNGs or neither: a depth that cannot be written leaves
+/// no colour image, an older colour image stays as it was, and no temporary is left.
+#[test]
+fn render_writes_its_colour_and_depth_or_neither() {
+    let dir = Scratch::new("all-or-nothing");
+    let scene = repo().join("scenes/three_boxes.json").display().to_string();
+    // The shipped camera at 16×16, so that each render is quick.
+    dir.write(
+        "cam.json",
+        r#"{"w": 16, "h": 16, "camera_angle_x": 0.6911, "transform_matrix": [
+            [0.7071068, -0.2832154, 0.6479113, 0.55],
+            [0.7071068, 0.2832154, -0.6479113, -0.55],
+            [-0.0, 0.916285, 0.400527, 0.4],
+            [0.0, 0.0, 0.0, 1.0]]}"#,
+    );
+    dir.write("blocker", "a regular file where a folder would be");
+    std::fs::create_dir(dir.path("folder")).unwrap();
+    let render = |out: &str, depth: &str| {
+        nerfgrasp(
+            &dir.0,
+            &[
+                "render", "--scene", &scene, "--camera", "cam.json", "--field", "volumes", "--out",
+                out, "--depth", depth,
+            ],
+        )
+    };
+    let before = listing(&dir);
+    for (depth, needle) in [
+        ("blocker/depth.png", "blocker"),
+        ("folder", "a folder"),
+        ("rgb.png", "named twice"),
+    ] {
+        let err = fails(render("rgb.png", depth));
+        assert!(err.contains(needle), "--depth {depth}: {err}");
+        assert_eq!(listing(&dir), before, "--depth {depth} left files behind");
+    }
+
+    // An older colour image is neither replaced nor removed.
+    std::fs::write(dir.path("rgb.png"), b"older").unwrap();
+    fails(render("rgb.png", "blocker/depth.png"));
+    assert_eq!(std::fs::read(dir.path("rgb.png")).unwrap(), b"older");
+
+    // Both land when both can be written.
+    ok(render("rgb.png", "depth.png"));
+    assert_eq!(read_rgb(&dir.path("rgb.png")).dimensions(), (16, 16));
+    let depth = image::open(dir.path("depth.png")).unwrap().to_luma16();
+    assert_eq!(depth.dimensions(), (16, 16));
+    assert!(
+        listing(&dir).iter().all(|name| !name.contains(".tmp-")),
+        "{:?}",
+        listing(&dir)
+    );
 }

@@ -1,12 +1,16 @@
 //! Checks a script before any work starts: every command names objects and cameras that exist
 //! at that point of the session (objects come and go with `Duplicate` and `Remove`), commands
-//! that need true shapes get objects that have them, and `Fit` has a photograph to fit.
-//! Errors point at the offending name in the file.
+//! that need true shapes get objects that have them, `Fit` has a photograph to fit, cameras can
+//! be placed, and every file name stays inside the output folder and is written once, over
+//! neither the script nor the recording. Errors point at the offending name in the file.
 
 use std::collections::HashSet;
-use std::path::Path;
+use std::path::{Component, Path, PathBuf};
 
 use super::format::{Command, ExportKind, PlaceSpec, Script, Source};
+
+/// Files every run writes into the output folder besides the commands' own.
+pub const SUMMARY_FILES: [&str; 2] = ["summary.json", "summary.md"];
 
 /// A name a command refers to, and what it must be.
 enum Ref<'a> {
@@ -45,6 +49,138 @@ fn refs(command: &Command) -> Vec<Ref<'_>> {
         | Command::ExecuteGrasp { .. }
         | Command::Save { .. } => vec![],
     }
+}
+
+fn ref_name<'a>(r: &Ref<'a>) -> &'a str {
+    match *r {
+        Ref::Object(n) | Ref::TrueObject(n, _) | Ref::Camera(n) => n,
+    }
+}
+
+/// The file names a command writes, relative to the output folder, in the order of its fields.
+fn output_names(command: &Command) -> Vec<&str> {
+    match command {
+        Command::Photograph { file, .. }
+        | Command::Export { file, .. }
+        | Command::Save { file } => {
+            vec![file.as_str()]
+        }
+        Command::Render { rgb, depth, .. } => std::iter::once(rgb.as_str())
+            .chain(depth.as_deref())
+            .collect(),
+        Command::Score { truth, .. } => truth.as_deref().into_iter().collect(),
+        Command::ProposeGrasps { file, .. } => file.as_deref().into_iter().collect(),
+        _ => vec![],
+    }
+}
+
+/// A file name as a script gives it, as a path inside the output folder: absolute paths and
+/// `..` would write outside it.
+fn relative_output(name: &str) -> Result<PathBuf, String> {
+    let mut file = PathBuf::new();
+    for component in Path::new(name).components() {
+        match component {
+            Component::Normal(part) => file.push(part),
+            Component::CurDir => {}
+            Component::ParentDir => {
+                return Err(format!(
+                    "\"{name}\": `..` would leave the output folder (file names are relative to --out)"
+                ));
+            }
+            Component::RootDir | Component::Prefix(_) => {
+                return Err(format!(
+                    "\"{name}\" is an absolute path: file names are relative to --out"
+                ));
+            }
+        }
+    }
+    if file.as_os_str().is_empty() {
+        return Err(format!("\"{name}\" names no file"));
+    }
+    Ok(file)
+}
+
+/// One file name a command writes, with where it is written in the script.
+struct Output<'a> {
+    index: usize,
+    command: &'a Command,
+    name: &'a str,
+    /// Which quoted occurrence of `name` in the commands it is, for [`locate`].
+    n: usize,
+    /// The files it stands for, inside the output folder (voxels have a `.json` beside them).
+    files: Result<Vec<PathBuf>, String>,
+}
+
+fn outputs(script: &Script) -> Vec<Output<'_>> {
+    let mut seen: Vec<&str> = Vec::new();
+    let mut list = Vec::new();
+    for (index, command) in script.commands.iter().enumerate() {
+        seen.extend(refs(command).iter().map(ref_name));
+        for name in output_names(command) {
+            let n = seen.iter().filter(|s| **s == name).count();
+            seen.push(name);
+            let files = relative_output(name).map(|file| match command {
+                Command::Export {
+                    kind: ExportKind::Voxels { .. },
+                    ..
+                } => {
+                    let info = file.with_extension("json");
+                    vec![file, info]
+                }
+                _ => vec![file],
+            });
+            list.push(Output {
+                index,
+                command,
+                name,
+                n,
+                files,
+            });
+        }
+        if let Command::Duplicate { name, .. } = command {
+            seen.push(name);
+        }
+    }
+    list
+}
+
+/// `path` made absolute, component by component: symlinks resolved where it exists, `.` and
+/// `..` applied as `create_dir_all` and the write would where it does not yet. Two spellings of
+/// one file then compare equal.
+fn resolve(path: &Path) -> PathBuf {
+    let absolute = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
+    let mut resolved = PathBuf::new();
+    for component in absolute.components() {
+        match component {
+            Component::CurDir => {}
+            Component::ParentDir => {
+                resolved.pop();
+            }
+            other => {
+                resolved.push(other);
+                if let Ok(real) = resolved.canonicalize() {
+                    resolved = real;
+                }
+            }
+        }
+    }
+    resolved
+}
+
+/// Whether `a` and `b` are one file: the same resolved path, or (where both exist) the same
+/// inode, as hard links are.
+fn same_file(a: &Path, b: &Path) -> bool {
+    if resolve(a) == resolve(b) {
+        return true;
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        if let (Ok(x), Ok(y)) = (std::fs::metadata(a), std::fs::metadata(b)) {
+            return x.dev() == y.dev() && x.ino() == y.ino();
+        }
+    }
+    false
 }
 
 /// Where the `n`-th (0-based) quoted occurrence of `name` after the `commands` list starts,
@@ -95,6 +231,8 @@ pub fn check(path: &Path, text: &str, script: &Script) -> nerfgrasp::Result<()> 
             )
             .in_file(path));
         }
+        // A camera looking straight down its up axis, or at its own eye, cannot be placed.
+        super::session::camera_spec_pose(camera).map_err(|e| e.in_file(path))?;
     }
     let mut photographed = HashSet::new();
     let mut proposed = false;
@@ -220,6 +358,96 @@ pub fn check(path: &Path, text: &str, script: &Script) -> nerfgrasp::Result<()> 
             _ => {}
         }
     }
+    // Every file stays inside the output folder and is written once.
+    let mut written: Vec<(PathBuf, String)> = SUMMARY_FILES
+        .iter()
+        .map(|f| (PathBuf::from(f), "the run itself (its summary)".to_string()))
+        .collect();
+    for output in outputs(script) {
+        let fail =
+            |message: String| error(output.name, output.n, output.index, output.command, message);
+        for file in output.files.clone().map_err(fail)? {
+            if let Some((_, by)) = written.iter().find(|(f, _)| *f == file) {
+                return Err(fail(format!(
+                    "{} is also written by {by}: a run writes each file once",
+                    file.display()
+                )));
+            }
+            written.push((
+                file,
+                format!("commands[{}] ({})", output.index, output.command.name()),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Check, against the file system, that no file a run of `script` writes into `out` (the
+/// commands' outputs and the summary) would overwrite the script itself or the `recording`
+/// the caller's plugins write, and that the recording is not the script. Different spellings
+/// of one file (relative, through `..` or symlinks, hard links) count as the same file.
+pub fn check_outputs(
+    path: &Path,
+    text: &str,
+    script: &Script,
+    out: &Path,
+    recording: Option<&Path>,
+) -> nerfgrasp::Result<()> {
+    if let Some(rrd) = recording
+        && same_file(rrd, path)
+    {
+        return Err(nerfgrasp::Error::invalid(
+            "--rrd",
+            format!(
+                "the recording {} is the script itself: it would be overwritten",
+                rrd.display()
+            ),
+        )
+        .in_file(path));
+    }
+    let clash = |target: &Path| {
+        if same_file(target, path) {
+            Some("the script itself".to_string())
+        } else {
+            recording
+                .filter(|rrd| same_file(target, rrd))
+                .map(|rrd| format!("the recording ({})", rrd.display()))
+        }
+    };
+    for name in SUMMARY_FILES {
+        let target = out.join(name);
+        if let Some(what) = clash(&target) {
+            return Err(nerfgrasp::Error::invalid(
+                "--out",
+                format!(
+                    "the run writes its summary to {}, which would overwrite {what}",
+                    target.display()
+                ),
+            )
+            .in_file(path));
+        }
+    }
+    for output in outputs(script) {
+        // check() refuses names outside the output folder.
+        let Ok(files) = &output.files else { continue };
+        for file in files {
+            let target = out.join(file);
+            if let Some(what) = clash(&target) {
+                let (line, column) = locate(text, output.name, output.n);
+                return Err(nerfgrasp::Error::Parse {
+                    path: path.to_path_buf(),
+                    line,
+                    column,
+                    field: format!("commands[{}]", output.index),
+                    message: format!(
+                        "{}: writes {}, which would overwrite {what}",
+                        output.command.name(),
+                        target.display()
+                    ),
+                });
+            }
+        }
+    }
     Ok(())
 }
 
@@ -270,5 +498,91 @@ mod tests {
             message.contains("add a ProposeGrasps before it"),
             "{message}"
         );
+    }
+
+    /// File names are relative to --out: absolute paths, `..`, and a second write of one file
+    /// (the summary's included) are refused at check time, at the name.
+    #[test]
+    fn file_names_stay_in_the_output_folder_and_are_written_once() {
+        let with = |commands: &str| check_text(&format!("{HEAD}{commands}    ],\n)"));
+        with("        Photograph(camera: \"cam\", file: \"in/p.png\"),\n").unwrap();
+        // Line 5, column 41: the opening quote of the file name.
+        let e = with("        Photograph(camera: \"cam\", file: \"/etc/p.png\"),\n").unwrap_err();
+        assert!(e.starts_with("t.ron:5:41: commands[0]: Photograph:"), "{e}");
+        assert!(e.contains("absolute"), "{e}");
+        let e = with("        Save(file: \"a/../../s.json\"),\n").unwrap_err();
+        assert!(e.starts_with("t.ron:5:") && e.contains("`..`"), "{e}");
+        let e = with("        Save(file: \"\"),\n").unwrap_err();
+        assert!(e.contains("names no file"), "{e}");
+        let e = with(
+            "        Photograph(camera: \"cam\", file: \"p.png\"),\n        Render(camera: \"cam\", rgb: \"r.png\", depth: Some(\"./p.png\")),\n",
+        )
+        .unwrap_err();
+        assert!(
+            e.starts_with("t.ron:6:")
+                && e.contains("commands[1]")
+                && e.contains("commands[0] (Photograph)"),
+            "{e}"
+        );
+        let e = with("        Save(file: \"summary.json\"),\n").unwrap_err();
+        assert!(e.contains("its summary"), "{e}");
+        // Voxels write a .json beside their .npy: "v.json" would be written twice.
+        let e =
+            with("        Export(kind: Voxels(resolution: 8), file: \"v.json\"),\n").unwrap_err();
+        assert!(e.contains("v.json is also written by commands[0]"), "{e}");
+    }
+
+    /// A script could once overwrite itself or its own recording; both are refused before
+    /// anything runs, however the paths are spelled.
+    #[test]
+    fn outputs_may_not_overwrite_the_script_or_the_recording() {
+        let dir = std::env::temp_dir().join(format!("nerfgrasp-check-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let script_path = dir.join("s.ron");
+        let script_text = |file: &str| {
+            format!("{HEAD}        Photograph(camera: \"cam\", file: \"{file}\"),\n    ],\n)")
+        };
+        let run = |file: &str, out: &Path, rrd: Option<&Path>| {
+            let text = script_text(file);
+            std::fs::write(&script_path, &text).unwrap();
+            let script = Script::parse(&script_path, &text).unwrap();
+            check(&script_path, &text, &script).unwrap();
+            check_outputs(&script_path, &text, &script, out, rrd).map_err(|e| e.to_string())
+        };
+        let rrd = dir.join("recording.rrd");
+        run("p.png", &dir, Some(rrd.as_path())).unwrap();
+        let e = run("s.ron", &dir, Some(rrd.as_path())).unwrap_err();
+        assert!(e.contains(":5:") && e.contains("the script itself"), "{e}");
+        // Through `sub/..`, an output folder that does not exist yet.
+        let e = run("s.ron", &dir.join("sub/.."), None).unwrap_err();
+        assert!(e.contains("the script itself"), "{e}");
+        let e = run("recording.rrd", &dir, Some(rrd.as_path())).unwrap_err();
+        assert!(e.contains(":5:") && e.contains("the recording"), "{e}");
+        let e = run("p.png", &dir, Some(script_path.as_path())).unwrap_err();
+        assert!(
+            e.contains("--rrd") && e.contains("the script itself"),
+            "{e}"
+        );
+        let e = run("p.png", &dir, Some(dir.join("summary.md").as_path())).unwrap_err();
+        assert!(e.contains("--out") && e.contains("summary"), "{e}");
+        #[cfg(unix)]
+        {
+            let link = dir.join("link");
+            let _ = std::fs::remove_file(&link);
+            std::os::unix::fs::symlink(&dir, &link).unwrap();
+            let e = run("s.ron", &link, None).unwrap_err();
+            assert!(e.contains("the script itself"), "{e}");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// Camera placements are checked with the names: one looking straight down its up axis
+    /// cannot be placed.
+    #[test]
+    fn a_camera_that_cannot_be_placed_is_refused() {
+        let text = HEAD.replace("eye: (0.5, 0.0, 0.4)", "eye: (0.0, 0.0, 0.4)")
+            + "        Photograph(camera: \"cam\", file: \"p.png\"),\n    ],\n)";
+        let e = check_text(&text).unwrap_err();
+        assert!(e.contains("t.ron") && e.contains("cameras.cam"), "{e}");
     }
 }

@@ -1,9 +1,15 @@
 //! The scene-script format: RON, read through serde. Positions are metres in the core's Z-up
 //! world (the table is the plane z = 0), angles are degrees. Input paths are relative to the
 //! script's folder, output files to the run's output folder.
+//!
+//! Every number is checked as it is parsed, so that the error has its line and column: RON
+//! reads `inf` and `NaN`, which are refused; sizes and distances must be positive; counts that
+//! size work (image size, grids, trials, proposals) have caps.
 
 use std::path::{Path, PathBuf};
 
+use nerfgrasp::grasp::{MAX_PROPOSAL_GRID, MAX_TRIALS};
+use nerfgrasp::occupancy::MAX_GRID_RESOLUTION;
 use serde::Deserialize;
 
 /// A whole script: what is in the scene, where the cameras stand, and what to do.
@@ -14,7 +20,10 @@ pub struct Script {
     #[serde(default)]
     pub model: Option<PathBuf>,
     /// Width and height of every camera's images.
-    #[serde(default = "default_image_size")]
+    #[serde(
+        default = "default_image_size",
+        deserialize_with = "checked::image_side"
+    )]
     pub image_size: u32,
     pub objects: Vec<ObjectSpec>,
     /// An open box standing on the table: in photographs, and a place to put objects.
@@ -60,11 +69,19 @@ pub enum Source {
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct BinSpec {
+    #[serde(deserialize_with = "checked::finite_pair")]
     pub centre: [f32; 2],
+    #[serde(deserialize_with = "checked::positive_pair")]
     pub inner_size: [f32; 2],
-    #[serde(default = "default_wall_height")]
+    #[serde(
+        default = "default_wall_height",
+        deserialize_with = "checked::positive"
+    )]
     pub wall_height: f32,
-    #[serde(default = "default_wall_thickness")]
+    #[serde(
+        default = "default_wall_thickness",
+        deserialize_with = "checked::positive"
+    )]
     pub wall_thickness: f32,
 }
 
@@ -91,7 +108,7 @@ impl BinSpec {
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
 pub enum PlaceSpec {
     /// A spot (x, y) on the table.
-    Spot([f32; 2]),
+    Spot(#[serde(deserialize_with = "checked::finite_pair")] [f32; 2]),
     /// Inside the script's bin.
     Bin,
 }
@@ -100,8 +117,9 @@ pub enum PlaceSpec {
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Placement {
+    #[serde(deserialize_with = "checked::finite_triple")]
     pub position: [f32; 3],
-    #[serde(default)]
+    #[serde(default, deserialize_with = "checked::finite")]
     pub yaw: f32,
 }
 
@@ -111,16 +129,21 @@ pub enum CameraSpec {
     /// On a sphere around `target`: azimuth from +X towards +Y, elevation above the table.
     Orbit {
         name: String,
+        #[serde(deserialize_with = "checked::finite")]
         azimuth: f32,
+        #[serde(deserialize_with = "checked::finite")]
         elevation: f32,
+        #[serde(deserialize_with = "checked::positive")]
         distance: f32,
-        #[serde(default)]
+        #[serde(default, deserialize_with = "checked::finite_triple")]
         target: [f32; 3],
     },
     /// At `eye`, looking at `target`, Z up.
     LookAt {
         name: String,
+        #[serde(deserialize_with = "checked::finite_triple")]
         eye: [f32; 3],
+        #[serde(deserialize_with = "checked::finite_triple")]
         target: [f32; 3],
     },
 }
@@ -137,9 +160,15 @@ impl CameraSpec {
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 pub enum ExportKind {
     /// Marching cubes on a density grid of `resolution`³ per scene box (`.obj` or `.ply`).
-    Mesh { resolution: usize },
+    Mesh {
+        #[serde(deserialize_with = "checked::grid_resolution")]
+        resolution: usize,
+    },
     /// Occupancy `.npy` (plus its `.json`) on a `resolution`³ grid.
-    Voxels { resolution: usize },
+    Voxels {
+        #[serde(deserialize_with = "checked::grid_resolution")]
+        resolution: usize,
+    },
     /// The expected-depth points of a camera's render, as a `.ply`.
     Points { camera: String },
 }
@@ -172,25 +201,28 @@ pub enum Command {
     /// Put an object at a position, keeping its orientation.
     Move {
         object: String,
+        #[serde(deserialize_with = "checked::finite_triple")]
         to: [f32; 3],
     },
     /// Turn an object about the vertical through its centre.
     Rotate {
         object: String,
+        #[serde(deserialize_with = "checked::finite")]
         yaw: f32,
     },
     /// Stand an object upright with its box on the table at (x, y), turned by `yaw`.
     PlaceOnTable {
         object: String,
+        #[serde(deserialize_with = "checked::finite_pair")]
         at: [f32; 2],
-        #[serde(default)]
+        #[serde(default, deserialize_with = "checked::finite")]
         yaw: f32,
     },
     /// A copy of an object (latent, volume, true shape) under a new name, moved by `offset`.
     Duplicate {
         object: String,
         name: String,
-        #[serde(default)]
+        #[serde(default, deserialize_with = "checked::finite_triple")]
         offset: [f32; 3],
     },
     Remove {
@@ -226,9 +258,9 @@ pub enum Command {
     /// Grasp proposals over every object, collision-filtered against all of them and the table;
     /// each at least `min_separation` metres from the better ones on its object.
     ProposeGrasps {
-        #[serde(default = "default_top_k")]
+        #[serde(default = "default_top_k", deserialize_with = "checked::top_k")]
         top_k: usize,
-        #[serde(default)]
+        #[serde(default, deserialize_with = "checked::non_negative")]
         min_separation: f32,
         #[serde(default)]
         file: Option<String>,
@@ -237,15 +269,15 @@ pub enum Command {
     /// shape, and score it over `trials` perturbed trials; with `place`, also pick the object
     /// up and set it down on a spot of the table or in the bin, among all the objects there.
     ExecuteGrasp {
-        #[serde(default)]
+        #[serde(default, deserialize_with = "checked::rank")]
         rank: usize,
-        #[serde(default = "default_trials")]
+        #[serde(default = "default_trials", deserialize_with = "checked::trials")]
         trials: usize,
         #[serde(default)]
         place: Option<PlaceSpec>,
         /// Try up to this many proposals, from `rank` down the list, until one holds (with
         /// `place`: until one is carried), as a robot tries its next grasp after a miss.
-        #[serde(default = "one")]
+        #[serde(default = "one", deserialize_with = "checked::attempts")]
         attempts: usize,
     },
     /// Write the scene (objects with poses, volumes, latents) as a scene file that `Saved`
@@ -302,18 +334,167 @@ pub struct Overrides {
     pub grasp_grid: Option<usize>,
 }
 
+impl Overrides {
+    /// Refuse overrides past the caps the script's own values have (they come from flags or
+    /// callers, not through the parser).
+    pub fn validate(&self) -> nerfgrasp::Result<()> {
+        if let Some(size) = self.image_size {
+            nerfgrasp::camera::check_image_size(size, size)
+                .map_err(|m| nerfgrasp::Error::invalid("image_size", m))?;
+        }
+        if let Some(trials) = self.trials
+            && trials > MAX_TRIALS
+        {
+            return Err(nerfgrasp::Error::invalid(
+                "trials",
+                format!("must be 0 to {MAX_TRIALS}, got {trials}"),
+            ));
+        }
+        if let Some(grid) = self.grasp_grid
+            && !(2..=MAX_PROPOSAL_GRID).contains(&grid)
+        {
+            return Err(nerfgrasp::Error::invalid(
+                "grid",
+                format!("must be 2 to {MAX_PROPOSAL_GRID}, got {grid}"),
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl Script {
-    /// Parse a script; errors name the file, line and column and what was expected there.
+    /// Parse a script; errors name the file, line and column, the field (as
+    /// `cameras[0].Orbit.distance`) and what was expected there.
     pub fn parse(path: &Path, text: &str) -> nerfgrasp::Result<Script> {
-        ron::Options::default()
-            .from_str::<Script>(text)
-            .map_err(|e| nerfgrasp::Error::Parse {
-                path: path.to_path_buf(),
-                line: e.span.start.line,
-                column: e.span.start.col,
-                field: String::new(),
-                message: e.code.to_string(),
-            })
+        let located = |e: ron::error::SpannedError, field: String| nerfgrasp::Error::Parse {
+            path: path.to_path_buf(),
+            line: e.span.start.line,
+            column: e.span.start.col,
+            field,
+            message: e.code.to_string(),
+        };
+        let mut de = ron::Deserializer::from_str_with_options(text, &ron::Options::default())
+            .map_err(|e| located(e, String::new()))?;
+        let mut track = serde_path_to_error::Track::new();
+        let parsed =
+            Script::deserialize(serde_path_to_error::Deserializer::new(&mut de, &mut track));
+        let script = match parsed {
+            Ok(script) => script,
+            Err(e) => {
+                let field = track.path().to_string();
+                let field = if field == "." { String::new() } else { field };
+                return Err(located(de.span_error(e), field));
+            }
+        };
+        de.end()
+            .map_err(|e| located(de.span_error(e), String::new()))?;
+        Ok(script)
+    }
+}
+
+/// Most proposals a script may ask for, rank or try (`top_k`, `rank`, `attempts`).
+pub const MAX_PROPOSALS: usize = 1000;
+
+/// Numbers checked as they are parsed, so that the error carries the value's line and column.
+mod checked {
+    use serde::de::{Deserialize, Deserializer, Error};
+
+    use super::{MAX_GRID_RESOLUTION, MAX_PROPOSALS, MAX_TRIALS};
+
+    /// A finite number (RON also reads `inf` and `NaN`).
+    struct Finite(f32);
+
+    impl<'de> Deserialize<'de> for Finite {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+            let v = f32::deserialize(d)?;
+            if v.is_finite() {
+                Ok(Finite(v))
+            } else {
+                Err(D::Error::custom(format!(
+                    "must be a finite number, got {v}"
+                )))
+            }
+        }
+    }
+
+    /// A finite number above zero: a size or a distance.
+    struct Positive(f32);
+
+    impl<'de> Deserialize<'de> for Positive {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+            let Finite(v) = Finite::deserialize(d)?;
+            if v > 0.0 {
+                Ok(Positive(v))
+            } else {
+                Err(D::Error::custom(format!("must be positive, got {v}")))
+            }
+        }
+    }
+
+    pub fn finite<'de, D: Deserializer<'de>>(d: D) -> Result<f32, D::Error> {
+        Finite::deserialize(d).map(|v| v.0)
+    }
+
+    pub fn positive<'de, D: Deserializer<'de>>(d: D) -> Result<f32, D::Error> {
+        Positive::deserialize(d).map(|v| v.0)
+    }
+
+    pub fn non_negative<'de, D: Deserializer<'de>>(d: D) -> Result<f32, D::Error> {
+        let Finite(v) = Finite::deserialize(d)?;
+        if v >= 0.0 {
+            Ok(v)
+        } else {
+            Err(D::Error::custom(format!("must be 0 or more, got {v}")))
+        }
+    }
+
+    pub fn finite_pair<'de, D: Deserializer<'de>>(d: D) -> Result<[f32; 2], D::Error> {
+        <[Finite; 2]>::deserialize(d).map(|a| a.map(|v| v.0))
+    }
+
+    pub fn finite_triple<'de, D: Deserializer<'de>>(d: D) -> Result<[f32; 3], D::Error> {
+        <[Finite; 3]>::deserialize(d).map(|a| a.map(|v| v.0))
+    }
+
+    pub fn positive_pair<'de, D: Deserializer<'de>>(d: D) -> Result<[f32; 2], D::Error> {
+        <[Positive; 2]>::deserialize(d).map(|a| a.map(|v| v.0))
+    }
+
+    /// A square image's side, within the camera caps.
+    pub fn image_side<'de, D: Deserializer<'de>>(d: D) -> Result<u32, D::Error> {
+        let side = u32::deserialize(d)?;
+        nerfgrasp::camera::check_image_size(side, side).map_err(D::Error::custom)?;
+        Ok(side)
+    }
+
+    fn count<'de, D: Deserializer<'de>>(d: D, min: usize, max: usize) -> Result<usize, D::Error> {
+        let v = usize::deserialize(d)?;
+        if (min..=max).contains(&v) {
+            Ok(v)
+        } else {
+            Err(D::Error::custom(format!("must be {min} to {max}, got {v}")))
+        }
+    }
+
+    pub fn grid_resolution<'de, D: Deserializer<'de>>(d: D) -> Result<usize, D::Error> {
+        count(d, 2, MAX_GRID_RESOLUTION)
+    }
+
+    pub fn top_k<'de, D: Deserializer<'de>>(d: D) -> Result<usize, D::Error> {
+        count(d, 1, MAX_PROPOSALS)
+    }
+
+    pub fn rank<'de, D: Deserializer<'de>>(d: D) -> Result<usize, D::Error> {
+        count(d, 0, MAX_PROPOSALS - 1)
+    }
+
+    pub fn attempts<'de, D: Deserializer<'de>>(d: D) -> Result<usize, D::Error> {
+        count(d, 1, MAX_PROPOSALS)
+    }
+
+    /// Perturbed trials (0: only the unperturbed one).
+    pub fn trials<'de, D: Deserializer<'de>>(d: D) -> Result<usize, D::Error> {
+        count(d, 0, MAX_TRIALS)
     }
 }
 
@@ -374,5 +555,111 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(message.starts_with("s.ron:5:"), "{message}");
+    }
+
+    const NUMBERS: &str = r#"(
+    bin: Some((centre: (0.0, -0.6), inner_size: (0.4, 0.26))),
+    objects: [(name: "a", from: Shoe(seed: 1000, index: 0))],
+    cameras: [Orbit(name: "front", azimuth: 30.0, elevation: 35.0, distance: 0.8)],
+    commands: [
+        ProposeGrasps(top_k: 5, min_separation: 0.03),
+        ExecuteGrasp(trials: 50, place: Some(Spot((0.1, 0.2))), attempts: 2),
+        Export(kind: Mesh(resolution: 64), file: "m.obj"),
+        Move(object: "a", to: (0.0, 0.0, 0.1)),
+    ],
+)"#;
+
+    /// RON reads `inf` and `NaN`; a bin centre of NaN once panicked in the pick and place.
+    /// Every number is checked as it is parsed: the error names the line and column of the
+    /// value and its field.
+    #[test]
+    fn numbers_are_checked_where_they_are_written() {
+        let parse = |text: &str| {
+            Script::parse(Path::new("s.ron"), text)
+                .map(|_| ())
+                .map_err(|e| e.to_string())
+        };
+        parse(NUMBERS).unwrap();
+        let e = parse(&NUMBERS.replace("(0.0, -0.6)", "(NaN, -0.6)")).unwrap_err();
+        assert!(
+            e.starts_with("s.ron:2:25: bin.centre[0]: must be a finite number, got NaN"),
+            "{e}"
+        );
+        let e = parse(&NUMBERS.replace("distance: 0.8", "distance: inf")).unwrap_err();
+        assert!(
+            e.starts_with("s.ron:4:78: cameras[0]") && e.contains("distance: must be a finite"),
+            "{e}"
+        );
+        for (from, to, field, message) in [
+            (
+                "(0.4, 0.26)",
+                "(0.4, -0.26)",
+                "bin.inner_size[1]",
+                "must be positive",
+            ),
+            (
+                "distance: 0.8",
+                "distance: 0",
+                "distance",
+                "must be positive",
+            ),
+            ("azimuth: 30.0", "azimuth: -inf", "azimuth", "finite"),
+            // 1e39 is past f32: it reads as infinity.
+            ("(0.0, 0.0, 0.1)", "(0.0, 1e39, 0.1)", "to[1]", "finite"),
+            ("(0.1, 0.2)", "(0.1, NaN)", "[1]", "finite"),
+            (
+                "min_separation: 0.03",
+                "min_separation: -1",
+                "min_separation",
+                "0 or more",
+            ),
+            ("trials: 50", "trials: 100000000", "trials", "0 to 1000"),
+            ("top_k: 5", "top_k: 0", "top_k", "1 to"),
+            (
+                "attempts: 2",
+                "attempts: 18446744073709551615",
+                "attempts",
+                "1 to",
+            ),
+            ("trials: 50", "rank: 18446744073709551615", "rank", "0 to"),
+            (
+                "resolution: 64",
+                "resolution: 100000",
+                "resolution",
+                "2 to 512",
+            ),
+        ] {
+            let e = parse(&NUMBERS.replace(from, to)).unwrap_err();
+            assert!(e.starts_with("s.ron:") && e.contains(field), "{to}: {e}");
+            assert!(e.contains(message), "{to}: {e}");
+        }
+        let sized =
+            |size: &str| NUMBERS.replacen("(\n", &format!("(\n    image_size: {size},\n"), 1);
+        parse(&sized("256")).unwrap();
+        for size in ["0", "100000", "8192"] {
+            let e = parse(&sized(size)).unwrap_err();
+            assert!(e.starts_with("s.ron:2:") && e.contains("image_size"), "{e}");
+        }
+    }
+
+    #[test]
+    fn overrides_are_bounded_like_the_script() {
+        assert!(Overrides::default().validate().is_ok());
+        for bad in [
+            Overrides {
+                image_size: Some(100_000),
+                ..Overrides::default()
+            },
+            Overrides {
+                trials: Some(MAX_TRIALS + 1),
+                ..Overrides::default()
+            },
+            Overrides {
+                grasp_grid: Some(MAX_PROPOSAL_GRID + 1),
+                ..Overrides::default()
+            },
+        ] {
+            assert!(bad.validate().is_err(), "{bad:?}");
+        }
     }
 }

@@ -211,8 +211,11 @@ pub fn run(
         steps,
         seconds: clock.elapsed().as_secs_f64(),
     };
-    nerfgrasp::io::save_json(out.join("summary.json"), &summary)?;
-    nerfgrasp::io::write_bytes_atomic(out.join("summary.md"), summary.markdown().as_bytes())?;
+    // Both summaries or neither, so that the two never describe different runs.
+    let mut outputs = nerfgrasp::io::OutputSet::new();
+    outputs.write_json(out.join("summary.json"), &summary)?;
+    outputs.write_bytes(out.join("summary.md"), summary.markdown().as_bytes())?;
+    outputs.commit()?;
     Ok(summary)
 }
 

@@ -125,12 +125,17 @@ impl Runner {
     ) -> Result<Step> {
         let shadows = shadows.then(crate::CameraShadows::default);
         let image = self.session.render(self.names.camera(camera)?, shadows)?;
-        image.save_rgb(self.out.join(rgb))?;
+        // The colour and depth of one view, or neither.
+        let mut outputs = nerfgrasp::io::OutputSet::new();
+        let path = self.out.join(rgb);
+        outputs.write_bytes(&path, &image.rgb_png(&path)?)?;
         let mut files = vec![rgb.to_string()];
         if let Some(depth) = depth {
-            image.save_depth(self.out.join(depth))?;
+            let path = self.out.join(depth);
+            outputs.write_bytes(&path, &image.depth_png(&path)?)?;
             files.push(depth.to_string());
         }
+        outputs.commit()?;
         Ok(step(
             format!("{camera}: {}×{}", image.width, image.height),
             files,
