@@ -580,6 +580,76 @@ fn non_negative(field: &str, value: f64) -> Result<f32> {
     }
 }
 
+/// A URDF `origin` as a pose: translation and fixed-axis roll, pitch, yaw.
+pub fn pose(origin: &urdf_rs::Pose) -> Result<crate::pose::Pose> {
+    let [x, y, z] = origin.xyz.0.map(|v| v as f32);
+    let [r, p, yaw] = origin.rpy.0.map(|v| v as f32);
+    crate::pose::Pose::new(
+        glam::Quat::from_euler(glam::EulerRot::ZYX, yaw, p, r),
+        glam::Vec3::new(x, y, z),
+    )
+}
+
+/// Resolve a URDF mesh reference (`package://pkg/path`, `file://path`, or relative to the
+/// URDF) to a regular file. A `package://` path is looked for beside the URDF and up to three
+/// folders above it, with and without its package name, as ROS workspaces lay them out.
+pub fn resolve_mesh(urdf: &Path, filename: &str) -> Option<std::path::PathBuf> {
+    let dir = urdf.parent().unwrap_or(Path::new(""));
+    let mut candidates = Vec::new();
+    if let Some(rest) = filename.strip_prefix("package://") {
+        let after_package = rest.split_once('/').map_or(rest, |(_, r)| r);
+        for base in dir.ancestors().take(4) {
+            candidates.push(base.join(after_package));
+            candidates.push(base.join(rest));
+        }
+    } else if let Some(rest) = filename.strip_prefix("file://") {
+        candidates.push(std::path::PathBuf::from(rest));
+    } else {
+        candidates.push(dir.join(filename));
+    }
+    candidates.into_iter().find(|c| c.is_file())
+}
+
+/// A visual or collision element's geometry as a mesh in its own frame (the caller applies the
+/// element's origin), with `segments` around round shapes' axes. Sizes were checked by [`read`];
+/// a mesh file must be OBJ or STL ([`crate::mesh::load_file`]), so a URDF naming a URDF cannot
+/// recurse. The gripper and the dataset importer both build their meshes here.
+pub fn geometry_mesh(
+    urdf: &Path,
+    field: &str,
+    geometry: &Geometry,
+    segments: usize,
+) -> Result<crate::mesh::TriMesh> {
+    use crate::mesh::primitives::{cylinder, uv_sphere};
+    use glam::Vec3;
+    Ok(match geometry {
+        Geometry::Box { size } => {
+            crate::mesh::cuboid(Vec3::from_array(size.0.map(|v| v as f32)) / 2.0)
+        }
+        Geometry::Sphere { radius } => uv_sphere(*radius as f32, segments / 2),
+        Geometry::Cylinder { radius, length } | Geometry::Capsule { radius, length } => {
+            cylinder(*radius as f32, *length as f32, segments)
+        }
+        Geometry::Mesh { filename, scale } => {
+            let field = format!("{field}.geometry.mesh.filename");
+            let file = resolve_mesh(urdf, filename).ok_or_else(|| {
+                Error::invalid(
+                    field.clone(),
+                    format!("mesh {filename:?} not found next to the URDF"),
+                )
+                .in_file(urdf)
+            })?;
+            let mut mesh =
+                crate::mesh::load_file(&file).map_err(|e| e.within(&field).in_file(urdf))?;
+            let s = scale
+                .as_ref()
+                .map_or(Vec3::ONE, |s| Vec3::from_array(s.0.map(|v| v as f32)));
+            mesh.transform(&crate::pose::Pose::IDENTITY, s);
+            mesh
+        }
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -7,7 +7,7 @@
 use std::collections::{BTreeSet, HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
-use glam::{EulerRot, Quat, Vec3};
+use glam::Vec3;
 
 use super::dataset::{
     DatasetManifest, DatasetSource, GENERATOR_VERSION, MeshSource, object_dir, split, write_object,
@@ -16,8 +16,7 @@ use super::dataset::{
 use super::views::{ViewConfig, transforms_path};
 use crate::error::{Error, Result};
 use crate::mesh::obj::{MAX_COORDINATE, MAX_TRIANGLES, MAX_VERTICES};
-use crate::mesh::primitives::{cylinder, uv_sphere};
-use crate::mesh::{Material, TriMesh, cuboid, obj, stl};
+use crate::mesh::{Material, TriMesh};
 use crate::pose::Pose;
 use crate::rng::Rng;
 use crate::urdf;
@@ -103,7 +102,7 @@ fn extension(path: &Path) -> String {
 pub fn load_model(path: &Path) -> Result<TriMesh> {
     match extension(path).as_str() {
         "urdf" => load_urdf(path),
-        "obj" | "stl" => load_mesh(path),
+        "obj" | "stl" => crate::mesh::load_file(path),
         other => Err(Error::invalid(
             "--input",
             format!(
@@ -114,51 +113,6 @@ pub fn load_model(path: &Path) -> Result<TriMesh> {
     }
 }
 
-/// Load a mesh file that a URDF references: OBJ or STL only, so that a URDF naming itself (or
-/// another URDF naming it back) cannot recurse. Callers attach the URDF's file and field.
-pub fn load_mesh(path: &Path) -> Result<TriMesh> {
-    match extension(path).as_str() {
-        "obj" => obj::load(path),
-        "stl" => stl::load(path),
-        other => Err(Error::invalid(
-            "",
-            format!(
-                "{}: unsupported mesh format {other:?} (OBJ or STL)",
-                path.display()
-            ),
-        )),
-    }
-}
-
-/// URDF `origin`: translation and fixed-axis roll, pitch, yaw.
-fn urdf_pose(origin: &urdf_rs::Pose) -> Result<Pose> {
-    let [x, y, z] = origin.xyz.0.map(|v| v as f32);
-    let [r, p, yaw] = origin.rpy.0.map(|v| v as f32);
-    Pose::new(
-        Quat::from_euler(EulerRot::ZYX, yaw, p, r),
-        Vec3::new(x, y, z),
-    )
-}
-
-/// Resolve a URDF mesh reference (`package://pkg/path`, `file://path`, or relative) to a
-/// regular file.
-fn resolve_mesh(urdf: &Path, filename: &str) -> Option<PathBuf> {
-    let dir = urdf.parent().unwrap_or(Path::new(""));
-    let mut candidates = Vec::new();
-    if let Some(rest) = filename.strip_prefix("package://") {
-        let after_package = rest.split_once('/').map_or(rest, |(_, r)| r);
-        for base in dir.ancestors().take(4) {
-            candidates.push(base.join(after_package));
-            candidates.push(base.join(rest));
-        }
-    } else if let Some(rest) = filename.strip_prefix("file://") {
-        candidates.push(PathBuf::from(rest));
-    } else {
-        candidates.push(dir.join(filename));
-    }
-    candidates.into_iter().find(|c| c.is_file())
-}
-
 fn urdf_mesh_files(path: &Path) -> Result<Vec<PathBuf>> {
     let robot = urdf::read(path)?;
     Ok(robot
@@ -166,7 +120,7 @@ fn urdf_mesh_files(path: &Path) -> Result<Vec<PathBuf>> {
         .iter()
         .flat_map(|l| &l.visual)
         .filter_map(|v| match &v.geometry {
-            urdf_rs::Geometry::Mesh { filename, .. } => resolve_mesh(path, filename),
+            urdf_rs::Geometry::Mesh { filename, .. } => urdf::resolve_mesh(path, filename),
             _ => None,
         })
         .collect())
@@ -185,7 +139,7 @@ fn link_poses(robot: &urdf_rs::Robot) -> Result<HashMap<String, Pose>> {
             .get(&joint.parent.link)
             .copied()
             .unwrap_or(Pose::IDENTITY);
-        let local = urdf_pose(&joint.origin)
+        let local = urdf::pose(&joint.origin)
             .map_err(|e| e.within(&format!("joint[{}].origin", joint.name)))?;
         poses.insert(joint.child.link.clone(), parent.compose(&local));
     }
@@ -206,33 +160,8 @@ fn rgb(color: &urdf_rs::Color) -> [f32; 3] {
     [r as f32, g as f32, b as f32]
 }
 
-/// One visual's geometry as a mesh in its own frame; its sizes were checked by [`urdf::read`].
-fn visual_mesh(path: &Path, field: &str, geometry: &urdf_rs::Geometry) -> Result<TriMesh> {
-    Ok(match geometry {
-        urdf_rs::Geometry::Box { size } => cuboid(Vec3::from_array(size.0.map(|v| v as f32)) / 2.0),
-        urdf_rs::Geometry::Sphere { radius } => uv_sphere(*radius as f32, 16),
-        urdf_rs::Geometry::Cylinder { radius, length }
-        | urdf_rs::Geometry::Capsule { radius, length } => {
-            cylinder(*radius as f32, *length as f32, 32)
-        }
-        urdf_rs::Geometry::Mesh { filename, scale } => {
-            let field = format!("{field}.geometry.mesh.filename");
-            let file = resolve_mesh(path, filename).ok_or_else(|| {
-                Error::invalid(
-                    field.clone(),
-                    format!("mesh {filename:?} not found next to the URDF"),
-                )
-                .in_file(path)
-            })?;
-            let mut mesh = load_mesh(&file).map_err(|e| e.within(&field).in_file(path))?;
-            let s = scale
-                .as_ref()
-                .map_or(Vec3::ONE, |s| Vec3::from_array(s.0.map(|v| v as f32)));
-            mesh.transform(&Pose::IDENTITY, s);
-            mesh
-        }
-    })
-}
+/// Segments around a sphere's or cylinder's axis in imported visuals (they are rendered).
+const VISUAL_SEGMENTS: usize = 32;
 
 /// All visual geometry of a URDF in the base frame, as one mesh, within the caps of one mesh
 /// file.
@@ -244,7 +173,7 @@ pub fn load_urdf(path: &Path) -> Result<TriMesh> {
     for link in &robot.links {
         for (i, visual) in link.visual.iter().enumerate() {
             let field = format!("link[{}].visual[{i}]", link.name);
-            let mut part = visual_mesh(path, &field, &visual.geometry)?;
+            let mut part = urdf::geometry_mesh(path, &field, &visual.geometry, VISUAL_SEGMENTS)?;
             let color = visual.material.as_ref().and_then(|m| {
                 m.color
                     .as_ref()
@@ -261,7 +190,7 @@ pub fn load_urdf(path: &Path) -> Result<TriMesh> {
                 }];
                 part.material = vec![0; part.triangles.len()];
             }
-            let origin = urdf_pose(&visual.origin)
+            let origin = urdf::pose(&visual.origin)
                 .map_err(|e| e.within(&format!("{field}.origin")).in_file(path))?;
             let link_pose = poses.get(&link.name).copied().unwrap_or(Pose::IDENTITY);
             part.transform(&link_pose.compose(&origin), Vec3::ONE);

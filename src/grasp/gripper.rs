@@ -10,14 +10,13 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use glam::{EulerRot, Mat3, Quat, Vec3};
+use glam::{Mat3, Quat, Vec3};
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::mesh::obj::MAX_VERTICES;
-use crate::mesh::primitives::{cylinder, uv_sphere};
-use crate::mesh::{Material, TriMesh, cuboid};
+use crate::mesh::{Material, TriMesh};
 use crate::pose::Pose;
 
 /// Names that say which parts of a URDF make the gripper.
@@ -92,41 +91,9 @@ pub struct Gripper {
     pub shapes: Vec<LinkShape>,
 }
 
-fn urdf_pose(origin: &urdf_rs::Pose) -> Result<Pose> {
-    let [x, y, z] = origin.xyz.0.map(|v| v as f32);
-    let [r, p, yaw] = origin.rpy.0.map(|v| v as f32);
-    Pose::new(
-        Quat::from_euler(EulerRot::ZYX, yaw, p, r),
-        Vec3::new(x, y, z),
-    )
-}
-
-/// Geometry of a URDF visual or collision element as a mesh in its own frame (the caller
-/// applies the element's origin). Sizes were checked by [`crate::urdf::read`]; a mesh file
-/// must be OBJ or STL, so a URDF naming a URDF cannot recurse.
-fn geometry_mesh(urdf: &Path, field: &str, geometry: &urdf_rs::Geometry) -> Result<TriMesh> {
-    Ok(match geometry {
-        urdf_rs::Geometry::Box { size } => cuboid(Vec3::from_array(size.0.map(|v| v as f32)) / 2.0),
-        urdf_rs::Geometry::Sphere { radius } => uv_sphere(*radius as f32, 12),
-        urdf_rs::Geometry::Cylinder { radius, length }
-        | urdf_rs::Geometry::Capsule { radius, length } => {
-            cylinder(*radius as f32, *length as f32, 24)
-        }
-        urdf_rs::Geometry::Mesh { filename, scale } => {
-            let file = urdf
-                .parent()
-                .unwrap_or(Path::new(""))
-                .join(filename.trim_start_matches("file://"));
-            let mut mesh = crate::data::import::load_mesh(&file)
-                .map_err(|e| e.within(&format!("{field}.geometry.mesh.filename")))?;
-            let s = scale
-                .as_ref()
-                .map_or(Vec3::ONE, |s| Vec3::from_array(s.0.map(|v| v as f32)));
-            mesh.transform(&Pose::IDENTITY, s);
-            mesh
-        }
-    })
-}
+/// Segments around a sphere's or cylinder's axis in the gripper's shapes (collision queries and
+/// pictures, which need less detail than rendered visuals).
+const SHAPE_SEGMENTS: usize = 24;
 
 impl std::fmt::Debug for Gripper {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -216,8 +183,8 @@ impl Gripper {
                     format!("needs lower < upper, got {lower}..{upper}"),
                 ));
             }
-            let origin =
-                urdf_pose(&j.origin).map_err(|e| e.within(&format!("joint[{name}].origin")))?;
+            let origin = crate::urdf::pose(&j.origin)
+                .map_err(|e| e.within(&format!("joint[{name}].origin")))?;
             let axis = Vec3::from_array(j.axis.xyz.0.map(|v| v as f32)).normalize_or_zero();
             if axis == Vec3::ZERO {
                 return Err(Error::invalid(
@@ -269,7 +236,7 @@ impl Gripper {
                 ),
             ));
         }
-        let tcp_origin = urdf_pose(&tcp_joint.origin)
+        let tcp_origin = crate::urdf::pose(&tcp_joint.origin)
             .map_err(|e| e.within(&format!("joint[{}].origin", tcp_joint.name)))?;
         let approach = tcp_origin.translation().normalize_or_zero();
         let closing = fingers[0].axis;
@@ -289,13 +256,13 @@ impl Gripper {
         for link in &robot.links {
             for (k, c) in link.collision.iter().enumerate() {
                 let field = format!("link[{}].collision[{k}]", link.name);
-                let mesh = geometry_mesh(path, &field, &c.geometry)?;
+                let mesh = crate::urdf::geometry_mesh(path, &field, &c.geometry, SHAPE_SEGMENTS)?;
                 vertices = within_vertex_cap(&field, vertices, &mesh)?;
                 let shape = SharedShape::convex_hull(&mesh.positions)
                     .ok_or_else(|| Error::invalid(field.clone(), "degenerate geometry"))?;
                 shapes.push(LinkShape {
                     link: link.name.clone(),
-                    origin: urdf_pose(&c.origin)
+                    origin: crate::urdf::pose(&c.origin)
                         .map_err(|e| e.within(&format!("{field}.origin")))?,
                     shape,
                     mesh: Arc::new(mesh),
@@ -337,7 +304,7 @@ impl Gripper {
                 }
                 let local = match self.fingers.iter().position(|f| f.joint == j.name) {
                     Some(i) => self.fingers[i].link_pose(q[i]),
-                    None => urdf_pose(&j.origin).unwrap_or(Pose::IDENTITY),
+                    None => crate::urdf::pose(&j.origin).unwrap_or(Pose::IDENTITY),
                 };
                 let pose = parent_pose.compose(&local);
                 poses.insert(j.child.link.clone(), pose);
@@ -415,8 +382,9 @@ impl Gripper {
             let mut mesh = TriMesh::default();
             for (k, v) in link.visual.iter().enumerate() {
                 let field = format!("link[{}].visual[{k}]", link.name);
-                let mut part = geometry_mesh(&self.path, &field, &v.geometry)
-                    .map_err(|e| e.in_file(&self.path))?;
+                let mut part =
+                    crate::urdf::geometry_mesh(&self.path, &field, &v.geometry, SHAPE_SEGMENTS)
+                        .map_err(|e| e.in_file(&self.path))?;
                 vertices = within_vertex_cap(&field, vertices, &part)
                     .map_err(|e| e.in_file(&self.path))?;
                 let color = v.material.as_ref().and_then(|m| {
@@ -431,7 +399,7 @@ impl Gripper {
                     texture: None,
                 }];
                 part.material = vec![0; part.triangles.len()];
-                let origin = urdf_pose(&v.origin)
+                let origin = crate::urdf::pose(&v.origin)
                     .map_err(|e| e.within(&format!("{field}.origin")).in_file(&self.path))?;
                 part.transform(&origin, Vec3::ONE);
                 mesh.append(&part);
@@ -679,5 +647,40 @@ mod tests {
         assert_eq!(g.fingers[0].link_pose(f32::NAN), g.fingers[0].origin);
         let poses = g.link_poses(&Pose::IDENTITY, [f32::NAN, f32::INFINITY]);
         assert_eq!(poses.len(), g.robot.links.len());
+    }
+
+    /// A gripper whose palm is a mesh named by a ROS `package://` path loads, as the dataset
+    /// importer's URDFs do: both resolve meshes through `urdf::resolve_mesh`.
+    #[test]
+    fn a_package_mesh_in_a_gripper_urdf_loads() {
+        let dir = temp("package");
+        std::fs::create_dir_all(dir.join("hand/urdf")).unwrap();
+        std::fs::create_dir_all(dir.join("hand/meshes")).unwrap();
+        let mesh = crate::mesh::cuboid(glam::Vec3::new(0.1, 0.03, 0.03));
+        let mut stl = String::from("solid palm\n");
+        for t in &mesh.triangles {
+            stl.push_str("facet normal 0 0 0\nouter loop\n");
+            for &i in t {
+                let p = mesh.positions[i as usize];
+                stl.push_str(&format!("vertex {} {} {}\n", p.x, p.y, p.z));
+            }
+            stl.push_str("endloop\nendfacet\n");
+        }
+        stl.push_str("endsolid palm\n");
+        std::fs::write(dir.join("hand/meshes/palm.stl"), stl).unwrap();
+        let text = std::fs::read_to_string(project_gripper_path(8)).unwrap();
+        let from = r#"<collision>
+      <origin xyz="0 0 0.03"/>
+      <geometry><box size="0.2 0.06 0.06"/></geometry>"#;
+        assert!(text.contains(from));
+        let to = r#"<collision>
+      <origin xyz="0 0 0.03"/>
+      <geometry><mesh filename="package://hand/meshes/palm.stl"/></geometry>"#;
+        let path = dir.join("hand/urdf/gripper.urdf");
+        std::fs::write(&path, text.replacen(from, to, 1)).unwrap();
+        let g = Gripper::load(&path).unwrap();
+        let boxed = Gripper::load(project_gripper_path(8)).unwrap();
+        assert_eq!(g.shapes.len(), boxed.shapes.len());
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

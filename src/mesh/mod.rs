@@ -349,6 +349,28 @@ pub fn cuboid(half_extents: Vec3) -> TriMesh {
     TriMesh::new(positions, triangles)
 }
 
+/// Load a mesh file by its extension: OBJ or STL only, so that a file that other files name
+/// (a URDF's meshes) can never be a URDF again and recurse. Callers attach the naming file and
+/// field to the error.
+pub fn load_file(path: &std::path::Path) -> crate::error::Result<TriMesh> {
+    let extension = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
+    match extension.as_str() {
+        "obj" => obj::load(path),
+        "stl" => stl::load(path),
+        other => Err(crate::error::Error::invalid(
+            "",
+            format!(
+                "{}: unsupported mesh format {other:?} (OBJ or STL)",
+                path.display()
+            ),
+        )),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
