@@ -524,8 +524,8 @@ impl ValidationSet {
                 samples_per_ray,
             );
             for (c, t) in colors.iter().zip(&targets) {
-                for k in 0..3 {
-                    error += f64::from(c.rgb[k] - t[k]).powi(2);
+                for (a, b) in c.rgb.iter().zip(t) {
+                    error += f64::from(a - b).powi(2);
                 }
                 values += 3;
             }
