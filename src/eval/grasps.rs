@@ -136,6 +136,9 @@ pub struct ObjectGrasps {
     /// ([`crate::grasp::refine`]), then filtered.
     #[serde(default)]
     pub refined: Option<Executed>,
+    /// How far the physics collider the grasps were executed on stands proud of the mesh.
+    #[serde(default)]
+    pub collider: Option<crate::physics::collider::ProudDistance>,
 }
 
 /// Success rates of one ranking.
@@ -421,7 +424,13 @@ fn evaluate_object(
         gripper.max_opening(),
     )?;
     let k = config.proposal.top_k;
-    let (_, object) = dataset_grasp_object(dataset, id)?;
+    let (mesh, object) = dataset_grasp_object(dataset, id)?;
+    let collider = crate::physics::collider::ConvexParts::cached(
+        &crate::data::dataset::object_dir(dataset, id),
+        &mesh,
+        crate::physics::collider::DEFAULT_RESOLUTION,
+    )?
+    .proud_distance(&mesh)?;
     let open = [gripper.fingers[0].upper, gripper.fingers[1].upper];
     let execute = |proposals: Vec<Proposal>| -> Result<Executed> {
         let grasps: Vec<Grasp> = proposals.iter().map(|p| p.grasp).collect();
@@ -466,6 +475,7 @@ fn evaluate_object(
             separation,
             Some(&filter),
         )?)?),
+        collider: Some(collider),
     })
 }
 
@@ -529,6 +539,17 @@ impl GraspEvalReport {
             ),
         ] {
             let _ = writeln!(s, "| {name} | {} |", rate_cells(r));
+        }
+        let proud: Vec<_> = self.objects.iter().filter_map(|o| o.collider).collect();
+        if !proud.is_empty() {
+            let worst = proud.iter().map(|d| d.max).fold(0.0, f32::max);
+            let mean = proud.iter().map(|d| d.mean).sum::<f32>() / proud.len() as f32;
+            let _ = writeln!(
+                s,
+                "\nCollider: its hulls stand up to {:.1} mm proud of the mesh (mean {:.1} mm over the points outside it), per object in `grasps.json`.",
+                1e3 * worst,
+                1e3 * mean
+            );
         }
         if let Some(ceiling) = self.label_ceiling {
             let _ = writeln!(

@@ -10,6 +10,7 @@
 use std::path::Path;
 
 use glam::Vec3;
+use rapier3d::parry::shape::TriMeshFlags;
 use rapier3d::parry::transformation::vhacd::{VHACD, VHACDParameters};
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -101,6 +102,90 @@ impl ConvexParts {
     }
 }
 
+/// How far a collider stands proud of the mesh it was made from.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ProudDistance {
+    /// Largest and mean distance to the mesh, metres, of the sampled hull-surface points that
+    /// lie outside it (the hulls' rounding included).
+    pub max: f32,
+    pub mean: f32,
+    /// Points sampled, and how many of them lie outside the mesh.
+    pub samples: usize,
+    pub outside: usize,
+}
+
+impl ConvexParts {
+    /// Sample every hull's surface (vertices, edge midpoints, face centres) and measure how far
+    /// the points outside the closed `mesh` are from it: what a gripper meets before the true
+    /// surface. Points inside the mesh (or inside another hull's share of it) do not stand proud.
+    pub fn proud_distance(&self, mesh: &TriMesh) -> Result<ProudDistance> {
+        let surface = SharedShape::trimesh_with_flags(
+            mesh.positions.clone(),
+            mesh.triangles.clone(),
+            TriMeshFlags::MERGE_DUPLICATE_VERTICES,
+        )
+        .map_err(|e| Error::invalid("mesh", format!("not a usable triangle mesh: {e}")))?;
+        let pose = rapier3d::math::Pose::IDENTITY;
+        let bvh = crate::mesh::bvh::Bvh::new(mesh);
+        let mut samples = 0usize;
+        let mut distances = Vec::new();
+        for hull in &self.hulls {
+            let points: Vec<Vec3> = hull.iter().map(|&p| Vec3::from_array(p)).collect();
+            let (vertices, faces) = rapier3d::parry::transformation::convex_hull(&points);
+            let mut sampled: Vec<Vec3> = vertices.clone();
+            for f in &faces {
+                let [a, b, c] = f.map(|i| vertices[i as usize]);
+                sampled.extend([
+                    (a + b) / 2.0,
+                    (b + c) / 2.0,
+                    (c + a) / 2.0,
+                    (a + b + c) / 3.0,
+                ]);
+            }
+            samples += sampled.len();
+            distances.extend(
+                sampled
+                    .iter()
+                    .filter(|&&p| !inside(&bvh, p))
+                    .map(|&p| surface.distance_to_point(&pose, p, false) + ROUNDING),
+            );
+        }
+        let outside = distances.len();
+        Ok(ProudDistance {
+            max: distances.iter().copied().fold(0.0, f32::max),
+            mean: distances.iter().sum::<f32>() / outside.max(1) as f32,
+            samples,
+            outside,
+        })
+    }
+}
+
+/// Whether `p` is inside the closed mesh: rays in three skew directions, each counting its
+/// crossings, vote (a ray grazing an edge can miscount once).
+fn inside(bvh: &crate::mesh::bvh::Bvh, p: Vec3) -> bool {
+    const DIRECTIONS: [Vec3; 3] = [
+        Vec3::new(0.5773, 0.5774, 0.5776),
+        Vec3::new(-0.6401, 0.3127, 0.7017),
+        Vec3::new(0.2113, -0.8846, 0.4158),
+    ];
+    let odd = DIRECTIONS
+        .iter()
+        .filter(|&&dir| {
+            let (mut origin, mut crossings) = (p, 0usize);
+            // A closed mesh is crossed a bounded number of times; the cap only guards a bad one.
+            while crossings < 4096 {
+                let Some(hit) = bvh.intersect(origin, dir, f32::INFINITY) else {
+                    break;
+                };
+                crossings += 1;
+                origin += dir * (hit.t + 1e-5);
+            }
+            crossings % 2 == 1
+        })
+        .count();
+    odd >= 2
+}
+
 /// V-HACD's hulls can miss thin parts of a mesh; give every vertex that lies outside all of
 /// them to the nearest hull, so the compound encloses the whole mesh.
 fn enclose_all_vertices(
@@ -149,6 +234,37 @@ mod tests {
     use super::*;
     use crate::data::shoes::{Shoe, ShoeParams};
     use crate::rng::Rng;
+
+    /// A hull that is a 10 cm cube around an 8 cm cube mesh stands 1 cm proud (plus the
+    /// rounding) at its faces and √3 cm at its corners.
+    #[test]
+    fn the_proud_distance_measures_how_far_hulls_stand_off_the_mesh() {
+        let mesh = crate::mesh::cuboid(Vec3::splat(0.04));
+        let hull: Vec<[f32; 3]> = crate::mesh::cuboid(Vec3::splat(0.05))
+            .positions
+            .iter()
+            .map(|p| p.to_array())
+            .collect();
+        let parts = ConvexParts {
+            mesh_hash: String::new(),
+            resolution: 0,
+            hulls: vec![hull],
+        };
+        let d = parts.proud_distance(&mesh).unwrap();
+        assert!(
+            (d.max - (0.01 * 3f32.sqrt() + ROUNDING)).abs() < 1e-4,
+            "{d:?}"
+        );
+        assert_eq!(
+            d.outside, d.samples,
+            "every sample is outside the smaller cube"
+        );
+        // The same hull around a larger mesh stands proud nowhere.
+        let inside = parts
+            .proud_distance(&crate::mesh::cuboid(Vec3::splat(0.06)))
+            .unwrap();
+        assert_eq!((inside.outside, inside.max), (0, 0.0));
+    }
 
     #[test]
     fn shoe_hulls_enclose_the_mesh_with_sane_volume() {

@@ -206,6 +206,7 @@ fn eval_grasps_with_diagnostics(dir: &Scratch) {
         "| train, 1 view (fit cost) |",
         "| refined with the field's geometry, then filtered |",
         "at least 3 cm apart",
+        "Collider: its hulls stand up to",
     ] {
         assert!(out.contains(row), "{row} missing from {out}");
     }
