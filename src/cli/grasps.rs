@@ -25,6 +25,36 @@ pub enum GraspsCommand {
     /// Choose the collision filter's thresholds for a model on its training objects
     /// (writes `<model>/filter.json`, which `grasp` and `eval grasps` then use).
     CalibrateFilter(CalibrateArgs),
+    /// How a fixed set of labelled grasps scores as each trial setting (force, friction, shake,
+    /// perturbation) is halved and doubled.
+    Sensitivity(SensitivityArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct SensitivityArgs {
+    /// A labelled dataset (`grasps annotate` has run).
+    #[arg(long, default_value = "datasets/shoes")]
+    dataset: PathBuf,
+    /// Objects whose labels are scored (the first ones of the dataset).
+    #[arg(long, default_value_t = 4, value_parser = bounds::count(1, 1000))]
+    objects: usize,
+    /// Labelled grasps per object (the first ones of its `grasps.json`).
+    #[arg(long, default_value_t = 16, value_parser = bounds::count(1, nerfgrasp::grasp::MAX_CANDIDATES))]
+    grasps: usize,
+    /// Perturbed trials per grasp and setting.
+    #[arg(long, default_value_t = 20, value_parser = bounds::count(1, nerfgrasp::grasp::MAX_TRIALS))]
+    trials: usize,
+    /// Fraction of trials that must hold for a grasp to count as a success.
+    #[arg(long, default_value_t = 0.5)]
+    success: f32,
+    /// Seed of the perturbations.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Markdown table to write (also printed).
+    #[arg(long, default_value = "sensitivity.md")]
+    out: PathBuf,
+    #[command(flatten)]
+    gripper: GripperArgs,
 }
 
 #[derive(Args, Debug)]
@@ -124,7 +154,43 @@ pub fn run(command: GraspsCommand) -> Result<()> {
         GraspsCommand::Verify(args) => verify_command(args),
         GraspsCommand::Show(args) => show(args),
         GraspsCommand::CalibrateFilter(args) => calibrate(args),
+        GraspsCommand::Sensitivity(args) => sensitivity(args),
     }
+}
+
+fn sensitivity(args: SensitivityArgs) -> Result<()> {
+    if !(args.success > 0.0 && args.success <= 1.0) {
+        return Err(Error::invalid(
+            "--success",
+            format!("{} is not a fraction in (0, 1]", args.success),
+        ));
+    }
+    let gripper = Gripper::load(args.gripper.path())?;
+    let manifest = DatasetManifest::load(&args.dataset)?;
+    let mut objects = Vec::new();
+    for id in manifest.objects().iter().take(args.objects) {
+        let dir = args.dataset.join("objects").join(id);
+        let (_, object) = object_dir_grasp_object(&dir)?;
+        let mut grasps = GraspFile::load(dir.join("grasps.json"))?.grasps;
+        grasps.truncate(args.grasps);
+        objects.push((object, grasps));
+    }
+    let total = (nerfgrasp::grasp::sensitivity::variations(&TrialConfig::default()).len()) as u64;
+    let bar = progress::bar("sensitivity", total, "settings");
+    let rows = nerfgrasp::grasp::sensitivity::sensitivity(
+        &gripper,
+        &objects,
+        args.trials,
+        args.seed,
+        args.success,
+        &TrialConfig::default(),
+        &|_| bar.inc(1),
+    )?;
+    bar.finish_and_clear();
+    let table = nerfgrasp::grasp::sensitivity::markdown(&rows);
+    nerfgrasp::io::write_bytes_atomic(&args.out, table.as_bytes())?;
+    print!("{table}");
+    Ok(())
 }
 
 fn calibrate(args: CalibrateArgs) -> Result<()> {

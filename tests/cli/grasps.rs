@@ -40,6 +40,34 @@ fn annotate_verify_and_show_on_a_tiny_dataset() {
         ],
     ));
     assert!(out.contains("score histogram"), "{out}");
+    let table = ok(nerfgrasp(
+        &dir.0,
+        &[
+            "grasps",
+            "sensitivity",
+            "--dataset",
+            "ds",
+            "--objects",
+            "1",
+            "--grasps",
+            "2",
+            "--trials",
+            "1",
+            "--out",
+            "sensitivity.md",
+        ],
+    ));
+    for row in [
+        "| defaults |",
+        "| finger force (N) | 10.0000 |",
+        "| friction | 2.0000 |",
+    ] {
+        assert!(table.contains(row), "{row} missing from {table}");
+    }
+    assert_eq!(
+        std::fs::read_to_string(dir.path("sensitivity.md")).unwrap(),
+        table
+    );
     let object = "ds/objects/shoe_0000";
     let grasps = format!("{object}/grasps.json");
     assert!(dir.path(&grasps).exists());
