@@ -6,8 +6,9 @@
 //! `NERFGRASP_FUZZ_CASES` (default 150) structure-aware mutations of valid seed inputs. Every
 //! case must end in `Ok` or `Err` (a panic fails it), within [`TIME_BOUND`], and without a single
 //! allocation request over [`alloc_probe::LIMIT`] (1 GiB). Each test prints
-//! `fuzz <kind>: N cases, ok K, err E, panics P, slowest X ms, largest allocation Y MiB` (N counts
-//! the corpus and the built-in cases too) and fails listing every failing case: its kind, its
+//! `fuzz <kind>: N cases, ok K, err E (F naming the file), panics P, slowest X ms, largest
+//! allocation Y MiB` (N counts the corpus and the built-in cases too; F counts the refusals whose
+//! every message names the input's file) and fails listing every failing case: its kind, its
 //! index, what went wrong and the first 200 bytes of its input.
 //!
 //! Mutations know the format: text (JSON, RON, XML, OBJ, MTL, ASCII STL) is cut into numbers,
@@ -151,7 +152,8 @@ fn fnv(bytes: &[u8]) -> u64 {
 
 enum Outcome {
     Accepted,
-    Refused,
+    /// The loader's error message.
+    Refused(String),
     Panic(String),
 }
 
@@ -203,6 +205,8 @@ struct Stats {
     cases: usize,
     ok: usize,
     err: usize,
+    /// Refusals whose message names the input's file (the rest name another file or none).
+    named: usize,
     panics: usize,
     slowest: Duration,
     largest: usize,
@@ -247,7 +251,7 @@ impl Runner<'_> {
                     outcomes.push(
                         match catch_unwind(AssertUnwindSafe(|| probe(path.as_path()))) {
                             Ok(Ok(())) => Outcome::Accepted,
-                            Ok(Err(_)) => Outcome::Refused,
+                            Ok(Err(message)) => Outcome::Refused(message),
                             Err(payload) => Outcome::Panic(format!(
                                 "{name} panicked: {}",
                                 panic_message(&*payload)
@@ -293,6 +297,15 @@ impl Runner<'_> {
             stats.ok += 1;
         } else {
             stats.err += 1;
+            let file = std::path::Path::new(target)
+                .file_name()
+                .map(|f| f.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let named = report.outcomes.iter().all(|o| match o {
+                Outcome::Refused(message) => message.contains(&file),
+                _ => true,
+            });
+            stats.named += usize::from(named);
         }
         if report.elapsed > TIME_BOUND {
             problems.push(format!(
@@ -389,10 +402,11 @@ fn run_kind(name: &'static str) {
 
     let s = &runner.stats;
     let line = format!(
-        "fuzz {name}: {} cases, ok {}, err {}, panics {}, slowest {} ms, largest allocation {:.1} MiB\n",
+        "fuzz {name}: {} cases, ok {}, err {} ({} naming the file), panics {}, slowest {} ms, largest allocation {:.1} MiB\n",
         s.cases,
         s.ok,
         s.err,
+        s.named,
         s.panics,
         s.slowest.as_millis(),
         s.largest as f64 / f64::from(1u32 << 20)
