@@ -58,6 +58,17 @@ fn temporary_sibling(path: &Path) -> PathBuf {
     path.with_file_name(name)
 }
 
+/// Whether `path` is named as one of [`write_atomic`]'s temporaries (`<name>.tmp-<pid>`), which
+/// a killed job can leave behind.
+pub fn is_temporary(path: &Path) -> bool {
+    let Some(name) = path.file_name().and_then(|n| n.to_str()) else {
+        return false;
+    };
+    name.rsplit_once(".tmp-").is_some_and(|(stem, pid)| {
+        !stem.is_empty() && !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit())
+    })
+}
+
 /// Largest file read whole into memory (JSON, scripts, weights, images): 256 MiB. The shipped
 /// model's largest file is under 1 MiB, the LPIPS weights 10 MiB.
 pub const MAX_FILE_BYTES: u64 = 256 * 1024 * 1024;

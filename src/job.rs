@@ -95,20 +95,10 @@ fn sweep_leftovers(folder: &Path, depth: usize) {
         let path = entry.path();
         if kind.is_dir() && depth > 0 {
             sweep_leftovers(&path, depth - 1);
-        } else if kind.is_file() && is_temporary(&path) {
+        } else if kind.is_file() && crate::io::is_temporary(&path) {
             let _ = fs::remove_file(&path);
         }
     }
-}
-
-/// Whether a file name is one of [`crate::io::write_atomic`]'s temporaries: `<name>.tmp-<pid>`.
-fn is_temporary(path: &Path) -> bool {
-    let Some(name) = path.file_name().and_then(|n| n.to_str()) else {
-        return false;
-    };
-    name.rsplit_once(".tmp-").is_some_and(|(stem, pid)| {
-        !stem.is_empty() && !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit())
-    })
 }
 
 #[cfg(test)]

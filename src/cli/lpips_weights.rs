@@ -1,7 +1,7 @@
-//! LPIPS weights on demand: the commands that report LPIPS (the main job, `eval views`) fetch
-//! the weights themselves the first time, through the project's own `assets/lpips/fetch.py`
-//! (standard-library Python and pip, no numpy), and say plainly what they will not report when
-//! that is impossible.
+//! LPIPS weights on demand: the main job fetches them itself the first time, through the
+//! project's own `assets/lpips/fetch.py` (standard-library Python and pip, no numpy), and says
+//! plainly what it will not report when that is impossible. (`eval views` and the tests do not
+//! download; they report LPIPS as unavailable, or under CI fail.)
 
 use std::process::Command;
 

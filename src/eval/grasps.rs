@@ -19,14 +19,14 @@ use serde::{Deserialize, Serialize};
 use super::cached;
 use crate::error::{Error, Result};
 use crate::field::cpu::CpuDecoder;
-use crate::grasp::annotate::dataset_grasp_object;
+use crate::grasp::annotate::object_dir_parts;
 use crate::grasp::filter::{FilterCalibration, FilterConfig, GraspFilter, GripperClouds};
 use crate::grasp::gripper::Gripper;
 use crate::grasp::propose::{
     Proposal, ProposalConfig, ProposalObject, grid_proposals, top_proposals,
 };
 use crate::grasp::refine::{RefineConfig, refine};
-use crate::grasp::trial::{TrialConfig, verify};
+use crate::grasp::trial::{GraspObject, TrialConfig, verify};
 use crate::grasp::{Grasp, filter::FilterVerdict};
 use crate::pose::Pose;
 use crate::raytrace::PlacedVolume;
@@ -257,27 +257,43 @@ pub fn evaluate_grasps(
     let (filtered, unfiltered) = both_rates(&objects, k, config.success_score);
     let refined: Vec<&Executed> = objects.iter().filter_map(|o| o.refined.as_ref()).collect();
     let refined = rates(&refined, k, config.success_score);
+    let test_ceiling = label_ceiling(dataset, &test, config.success_score)?;
     let mut diagnostics = Vec::new();
     if config.diagnose {
         let train = training_objects(model, dataset, DIAGNOSTIC_TRAIN_OBJECTS)?;
+        let train_ceiling = label_ceiling(dataset, &train, config.success_score)?;
         let views = diagnostic_views(dataset, &test[0], config.input_view)?;
         let rows = [
-            ("test, 1 view", "test", &test, one_view.clone()),
-            ("test, 4 views", "test", &test, LatentSource::Fit { views }),
+            (
+                "test, 1 view",
+                "test",
+                &test,
+                test_ceiling,
+                one_view.clone(),
+            ),
+            (
+                "test, 4 views",
+                "test",
+                &test,
+                test_ceiling,
+                LatentSource::Fit { views },
+            ),
             (
                 "train, pre-trained latents (head ceiling)",
                 "train",
                 &train,
+                train_ceiling,
                 LatentSource::Trained,
             ),
             (
                 "train, 1 view (fit cost)",
                 "train",
                 &train,
+                train_ceiling,
                 one_view.clone(),
             ),
         ];
-        for (n, (name, split, ids, latents)) in rows.into_iter().enumerate() {
+        for (n, (name, split, ids, ceiling, latents)) in rows.into_iter().enumerate() {
             let objects = if n == 0 {
                 objects.clone()
             } else {
@@ -288,7 +304,7 @@ pub fn evaluate_grasps(
                 name: name.to_string(),
                 split: split.to_string(),
                 latents,
-                label_ceiling: label_ceiling(dataset, ids, config.success_score)?,
+                label_ceiling: ceiling,
                 objects,
                 filtered,
                 unfiltered,
@@ -300,7 +316,7 @@ pub fn evaluate_grasps(
         filtered,
         unfiltered,
         refined,
-        label_ceiling: label_ceiling(dataset, &test, config.success_score)?,
+        label_ceiling: test_ceiling,
         objects,
         diagnostics,
     })
@@ -424,13 +440,11 @@ fn evaluate_object(
         gripper.max_opening(),
     )?;
     let k = config.proposal.top_k;
-    let (mesh, object) = dataset_grasp_object(dataset, id)?;
-    let collider = crate::physics::collider::ConvexParts::cached(
-        &crate::data::dataset::object_dir(dataset, id),
-        &mesh,
-        crate::physics::collider::DEFAULT_RESOLUTION,
-    )?
-    .proud_distance(&mesh)?;
+    let (mesh, parts) = object_dir_parts(&crate::data::dataset::object_dir(dataset, id))?;
+    let collider = parts.proud_distance(&mesh)?;
+    let object = GraspObject {
+        shape: parts.shape()?,
+    };
     let open = [gripper.fingers[0].upper, gripper.fingers[1].upper];
     let execute = |proposals: Vec<Proposal>| -> Result<Executed> {
         let grasps: Vec<Grasp> = proposals.iter().map(|p| p.grasp).collect();

@@ -128,14 +128,21 @@ pub fn dataset_grasp_object(
 
 /// The same for an object folder (`objects/<id>`).
 pub fn object_dir_grasp_object(dir: &Path) -> Result<(crate::mesh::TriMesh, GraspObject)> {
-    let (_, mesh) = load_object_dir(dir)?;
-    let parts = ConvexParts::cached(dir, &mesh, DEFAULT_RESOLUTION)?;
+    let (mesh, parts) = object_dir_parts(dir)?;
     Ok((
         mesh,
         GraspObject {
             shape: parts.shape()?,
         },
     ))
+}
+
+/// An object folder's mesh and the convex parts its physics collider is made of (cached in the
+/// folder), for callers that also measure the collider against the mesh.
+pub fn object_dir_parts(dir: &Path) -> Result<(crate::mesh::TriMesh, ConvexParts)> {
+    let (_, mesh) = load_object_dir(dir)?;
+    let parts = ConvexParts::cached(dir, &mesh, DEFAULT_RESOLUTION)?;
+    Ok((mesh, parts))
 }
 
 /// Candidates scored in one parallel batch between checkpoints.

@@ -329,7 +329,7 @@ impl PretrainJob {
             let report = StepReport {
                 seconds: state.elapsed,
                 val_psnr: if validate {
-                    Some(validation.psnr(&objects, &state, c.samples_per_ray, &mut cache)?)
+                    Some(validation.psnr(&objects, &state, c, &mut cache)?)
                 } else {
                     None
                 },
@@ -500,11 +500,11 @@ impl ValidationSet {
         &self,
         objects: &[TrainObject],
         state: &TrainState,
-        samples_per_ray: usize,
+        c: &PretrainConfig,
         cache: &mut ViewCache,
     ) -> Result<f64> {
         let kernel = CpuDecoder::new(&state.params);
-        let dim = state.latents.len() / objects.len().max(1);
+        let dim = c.field.latent_dim;
         let (mut error, mut values) = (0.0f64, 0usize);
         for &(object, view, seed) in &self.views {
             let cached = cache.get(objects, object, view)?;
@@ -521,7 +521,7 @@ impl ValidationSet {
                 &field,
                 &rays,
                 [1.0; 3],
-                samples_per_ray,
+                c.samples_per_ray,
             );
             for (c, t) in colors.iter().zip(&targets) {
                 for (a, b) in c.rgb.iter().zip(t) {
