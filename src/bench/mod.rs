@@ -201,26 +201,59 @@ pub fn kernel() -> Result<KernelBench> {
 pub struct PhysicsBench {
     pub workload: &'static str,
     pub triangles: usize,
-    pub hulls: usize,
+    /// Parts of the shoe's two colliders: carved (the default) and V-HACD (the first labels').
+    pub parts: usize,
+    pub parts_vhacd: usize,
     pub trials: usize,
-    /// Seconds for one 50-trial score (median of 3), all cores.
+    /// Seconds for one 50-trial score (median of 3), all cores, default trial and collider.
     pub score_s: f64,
     pub trial_ms: f64,
     pub score: f32,
     pub threads: usize,
     /// The annotation's mix: 16 antipodal candidates (holding and failing) scored with
-    /// `trials` trials each, with trials that stop once failed and with every trial run to its
-    /// end, in the same run; and their ratio.
+    /// `trials` trials each, in the same run, four ways: the reference trial on V-HACD hulls (how
+    /// the first labels were made), the default trial on those hulls, the default trial on the
+    /// carved collider (how labels are made now), and that never stopped early.
     pub candidates: usize,
-    pub candidates_s: f64,
-    pub candidates_full_s: f64,
+    pub reference_vhacd_s: f64,
+    pub default_vhacd_s: f64,
+    pub default_s: f64,
+    pub default_full_s: f64,
+    /// Now over before (`default_s / reference_vhacd_s`), the trial settings alone on one
+    /// collider, and stopped early over run in full.
+    pub speedup_ratio: f64,
+    pub trial_settings_ratio: f64,
     pub early_stop_ratio: f64,
-    /// Mean physics steps per trial, stopped early and in full.
-    pub steps_per_trial: f64,
-    pub steps_per_trial_full: f64,
+    /// Mean physics steps per trial in each of the four runs.
+    pub steps_reference_vhacd: f64,
+    pub steps_default_vhacd: f64,
+    pub steps_default: f64,
+    pub steps_default_full: f64,
+    /// The trial settings' effect on one collider (V-HACD): mean and largest absolute difference
+    /// of the candidates' scores, and the candidates whose verdict (score ≥ 0.5) is the same.
+    pub settings_score_difference_mean: f64,
+    pub settings_score_difference_max: f64,
+    pub settings_verdicts_agree: usize,
+    /// The collider's effect under the default trial (carved against V-HACD), the same way.
+    pub collider_score_difference_mean: f64,
+    pub collider_verdicts_agree: usize,
 }
 
-/// One 50-trial score of a candidate grasp on a generated shoe (dataset shoe 0, seed 0).
+/// Mean and largest absolute difference of two score lists, and how many verdicts agree.
+fn score_agreement(a: &[f64], b: &[f64]) -> (f64, f64, usize) {
+    let differences: Vec<f64> = a.iter().zip(b).map(|(x, y)| (x - y).abs()).collect();
+    (
+        differences.iter().sum::<f64>() / differences.len().max(1) as f64,
+        differences.iter().copied().fold(0.0, f64::max),
+        a.iter()
+            .zip(b)
+            .filter(|(x, y)| (**x >= 0.5) == (**y >= 0.5))
+            .count(),
+    )
+}
+
+/// One 50-trial score of a candidate grasp on a generated shoe (dataset shoe 0, seed 0), and
+/// the annotation's mix of trials before and after.
 pub fn physics(trials: usize) -> Result<PhysicsBench> {
     use crate::data::dataset::{centre_and_box, shoe_params};
     use crate::data::shoes::{SHOE_CELL, Shoe};
@@ -228,15 +261,15 @@ pub fn physics(trials: usize) -> Result<PhysicsBench> {
     use crate::grasp::gripper::{Gripper, project_gripper_path};
     use crate::grasp::trial::{GraspObject, TrialConfig, perturb, run_trial, score};
     use crate::mesh::bvh::Bvh;
-    use crate::physics::collider::{ConvexParts, DEFAULT_RESOLUTION};
+    use crate::physics::collider::{ConvexParts, Decomposition};
     use rayon::prelude::*;
 
     let mut mesh = Shoe::new(shoe_params(0, 0)).mesh(SHOE_CELL);
     centre_and_box(&mut mesh)?;
-    let parts = ConvexParts::decompose(&mesh, DEFAULT_RESOLUTION)?;
-    let object = GraspObject {
-        shape: parts.shape()?,
-    };
+    let parts = ConvexParts::decompose(&mesh, Decomposition::default())?;
+    let parts_vhacd = ConvexParts::decompose(&mesh, Decomposition::Vhacd { resolution: 64 })?;
+    let object = GraspObject::new(parts.shape()?);
+    let vhacd = GraspObject::new(parts_vhacd.shape()?);
     let gripper = Gripper::load(project_gripper_path(8))?;
     const CANDIDATES: usize = 16;
     let config = CandidateConfig {
@@ -263,10 +296,11 @@ pub fn physics(trials: usize) -> Result<PhysicsBench> {
         times.push(start.elapsed().as_secs_f64());
     }
     let score_s = median(times);
-    // Every candidate's perturbed trials, stopped early or run in full, as annotation runs them.
-    let mix = |config: &TrialConfig| -> Result<(f64, f64)> {
+    // Every candidate's perturbed trials as annotation runs them: seconds, mean steps per
+    // trial, and each candidate's score.
+    let mix = |config: &TrialConfig, object: &GraspObject| -> Result<(f64, f64, Vec<f64>)> {
         let start = Instant::now();
-        let steps: Vec<usize> = candidates
+        let outcomes: Vec<(usize, usize, bool)> = candidates
             .par_iter()
             .enumerate()
             .flat_map_iter(|(k, g)| (0..trials).map(move |t| (k, g, t)))
@@ -278,33 +312,108 @@ pub fn physics(trials: usize) -> Result<PhysicsBench> {
                     config.perturb_rotation,
                     &mut rng,
                 );
-                Ok(run_trial(&gripper, &object, &tcp, config).steps)
+                let outcome = run_trial(&gripper, object, &tcp, config);
+                Ok((k, outcome.steps, outcome.held))
             })
             .collect::<Result<_>>()?;
-        let mean = steps.iter().sum::<usize>() as f64 / steps.len().max(1) as f64;
-        Ok((start.elapsed().as_secs_f64(), mean))
+        let seconds = start.elapsed().as_secs_f64();
+        let steps = outcomes.iter().map(|o| o.1).sum::<usize>() as f64;
+        let mut scores = vec![0.0; candidates.len()];
+        for &(k, _, held) in &outcomes {
+            scores[k] += f64::from(u8::from(held)) / trials.max(1) as f64;
+        }
+        Ok((seconds, steps / outcomes.len().max(1) as f64, scores))
     };
-    let (candidates_full_s, steps_full) = mix(&TrialConfig {
+    let (reference_vhacd_s, steps_reference_vhacd, reference) =
+        mix(&TrialConfig::reference(), &vhacd)?;
+    let (default_vhacd_s, steps_default_vhacd, default_on_vhacd) = mix(&trial, &vhacd)?;
+    let full = TrialConfig {
         early_stop: false,
         ..trial
-    })?;
-    let (candidates_s, steps_early) = mix(&trial)?;
+    };
+    let (default_full_s, steps_default_full, _) = mix(&full, &object)?;
+    let (default_s, steps_default, default) = mix(&trial, &object)?;
+    let settings = score_agreement(&reference, &default_on_vhacd);
+    let collider = score_agreement(&default_on_vhacd, &default);
     Ok(PhysicsBench {
         workload: "physics",
         triangles: mesh.triangles.len(),
-        hulls: parts.hulls.len(),
+        parts: parts.hulls.len(),
+        parts_vhacd: parts_vhacd.hulls.len(),
         trials,
         score_s,
         trial_ms: 1e3 * score_s * rayon::current_num_threads() as f64 / trials as f64,
         score: s,
         threads: rayon::current_num_threads(),
         candidates: candidates.len(),
-        candidates_s,
-        candidates_full_s,
-        early_stop_ratio: candidates_s / candidates_full_s.max(1e-9),
-        steps_per_trial: steps_early,
-        steps_per_trial_full: steps_full,
+        reference_vhacd_s,
+        default_vhacd_s,
+        default_s,
+        default_full_s,
+        speedup_ratio: default_s / reference_vhacd_s.max(1e-9),
+        trial_settings_ratio: default_vhacd_s / reference_vhacd_s.max(1e-9),
+        early_stop_ratio: default_s / default_full_s.max(1e-9),
+        steps_reference_vhacd,
+        steps_default_vhacd,
+        steps_default,
+        steps_default_full,
+        settings_score_difference_mean: settings.0,
+        settings_score_difference_max: settings.1,
+        settings_verdicts_agree: settings.2,
+        collider_score_difference_mean: collider.0,
+        collider_verdicts_agree: collider.2,
     })
+}
+
+/// Figures of `bench collider` for one shoe and one decomposition.
+#[derive(Clone, Debug, Serialize)]
+pub struct ColliderBench {
+    pub workload: &'static str,
+    pub shoe: usize,
+    pub decomposition: crate::physics::collider::Decomposition,
+    pub triangles: usize,
+    pub parts: usize,
+    pub seconds: f64,
+    /// How far the parts stand proud of the mesh, millimetres (rounding included).
+    pub proud_max_mm: f32,
+    pub proud_mean_mm: f32,
+    /// The parts' volume over the mesh's.
+    pub volume_ratio: f32,
+    pub threads: usize,
+}
+
+/// Decompose dataset shoes 0..`shoes` (seed 0) carved and with V-HACD, and measure each.
+pub fn collider(shoes: usize) -> Result<Vec<ColliderBench>> {
+    use crate::data::dataset::{centre_and_box, shoe_params};
+    use crate::data::shoes::{SHOE_CELL, Shoe};
+    use crate::physics::collider::{ConvexParts, Decomposition};
+    let mut lines = Vec::new();
+    for shoe in 0..shoes {
+        let mut mesh = Shoe::new(shoe_params(0, shoe)).mesh(SHOE_CELL);
+        centre_and_box(&mut mesh)?;
+        for decomposition in [
+            Decomposition::default(),
+            Decomposition::Vhacd { resolution: 64 },
+        ] {
+            let start = Instant::now();
+            let parts = ConvexParts::decompose(&mesh, decomposition)?;
+            let seconds = start.elapsed().as_secs_f64();
+            let proud = parts.proud_distance(&mesh)?;
+            lines.push(ColliderBench {
+                workload: "collider",
+                shoe,
+                decomposition,
+                triangles: mesh.triangles.len(),
+                parts: parts.hulls.len(),
+                seconds,
+                proud_max_mm: 1e3 * proud.max,
+                proud_mean_mm: 1e3 * proud.mean,
+                volume_ratio: parts.shape()?.mass_properties(1.0).mass() / mesh.volume(),
+                threads: rayon::current_num_threads(),
+            });
+        }
+    }
+    Ok(lines)
 }
 
 /// Figures of `bench place`.
@@ -380,14 +489,9 @@ pub fn place(w: &PlaceWorkload) -> Result<PlaceBench> {
     use crate::grasp::pick_place::{PickPlaceConfig, pick_and_place};
     use crate::grasp::trial::GraspObject;
 
-    let objects = w.poses.map(|pose| {
-        (
-            GraspObject {
-                shape: w.shoe.shape.clone(),
-            },
-            pose,
-        )
-    });
+    let objects = w
+        .poses
+        .map(|pose| (GraspObject::new(w.shoe.shape.clone()), pose));
     let config = PickPlaceConfig::default();
     let mut times = Vec::new();
     let mut out = None;

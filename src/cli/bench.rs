@@ -14,8 +14,12 @@ pub enum BenchCommand {
     Render(RenderBenchArgs),
     /// Ground-truth ray tracing of a generated shoe (images per second).
     Groundtruth(GroundTruthBenchArgs),
-    /// One 50-trial grasp score on a generated shoe.
+    /// One 50-trial grasp score on a generated shoe, and the annotation's mix of trials with
+    /// the reference and the default trial settings.
     Physics(PhysicsBenchArgs),
+    /// Colliders of generated shoes, carved and V-HACD: parts, seconds and how far they stand
+    /// proud of the mesh.
+    Collider(ColliderBenchArgs),
     /// A pick and place on the table: simulated seconds per wall second, in the core's own
     /// rapier world and (`ecs`) in a headless Bevy app through bevy_rapier3d.
     Place,
@@ -27,6 +31,13 @@ pub enum BenchCommand {
     Fit(FitBenchArgs),
     /// Grasp proposal on a res³ grid plus the collision filter, for one unseen shoe.
     Grasp(GraspBenchArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct ColliderBenchArgs {
+    /// Generated shoes to decompose (dataset shoes 0, 1, ... of seed 0).
+    #[arg(long, default_value_t = 4, value_parser = bounds::count(1, 256))]
+    shoes: usize,
 }
 
 #[derive(Args, Debug)]
@@ -130,6 +141,12 @@ pub fn run(command: BenchCommand) -> Result<()> {
             print_line(&bench::fit(&model, label, args.size, args.epochs)?)
         }
         BenchCommand::Physics(args) => print_line(&bench::physics(args.trials)?),
+        BenchCommand::Collider(args) => {
+            for line in bench::collider(args.shoes)? {
+                print_line(&line)?;
+            }
+            Ok(())
+        }
         BenchCommand::Place => {
             let workload = bench::PlaceWorkload::new()?;
             let core = bench::place(&workload)?;

@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use clap::{Args, Subcommand};
 use nerfgrasp::data::dataset::DatasetManifest;
-use nerfgrasp::grasp::annotate::{AnnotateJob, GraspFile, Shard, object_dir_grasp_object};
+use nerfgrasp::grasp::annotate::{AnnotateJob, GraspFile, Objects, Shard, object_dir_grasp_object};
 use nerfgrasp::grasp::candidates::CandidateConfig;
 use nerfgrasp::grasp::gripper::{Gripper, project_gripper_path};
 use nerfgrasp::grasp::picture::{grasp_camera, render_state, strip};
@@ -106,6 +106,9 @@ pub struct AnnotateArgs {
     /// Label only objects i, i+n, i+2n, … (split a dataset over machines).
     #[arg(long, default_value = "0/1")]
     shard: Shard,
+    /// Label only this split's objects (their labels are the same as in a run over all).
+    #[arg(long, value_enum, default_value_t = Objects::All)]
+    split: Objects,
     #[arg(long, default_value_t = 0)]
     seed: u64,
     #[command(flatten)]
@@ -240,9 +243,15 @@ fn annotate(args: AnnotateArgs) -> Result<()> {
         },
         trial: TrialConfig::default(),
         shard: args.shard,
+        objects: args.split,
     };
     let manifest = DatasetManifest::load(&args.dataset)?;
-    let mine = manifest.objects().len().div_ceil(args.shard.count);
+    let selected = match args.split {
+        Objects::All => manifest.objects().len(),
+        Objects::Train => manifest.split.train.len(),
+        Objects::Test => manifest.split.test.len(),
+    };
+    let mine = selected.div_ceil(args.shard.count);
     let bar = progress::bar("grasps", (mine * args.candidates) as u64, "candidates");
     let last = std::sync::Mutex::new((usize::MAX, 0usize));
     job.run(&args.dataset, &|object, done, total| {

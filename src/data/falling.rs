@@ -15,7 +15,7 @@ use super::groundtruth::{Ground, GtScene, Instance, Lighting};
 use super::views::{ViewConfig, render_views, transforms_path};
 use crate::error::{Error, Result};
 use crate::mesh::TriMesh;
-use crate::physics::collider::{ConvexParts, DEFAULT_RESOLUTION};
+use crate::physics::collider::{ConvexParts, Decomposition};
 use crate::physics::{PhysicsConfig, World, to_rapier};
 use crate::pose::Pose;
 use crate::rng::Rng;
@@ -212,7 +212,7 @@ impl FallingJob {
 
     fn prepare(dataset: &Path, id: &str) -> Result<Prepared> {
         let (record, mesh) = load_object(dataset, id)?;
-        let parts = ConvexParts::cached(&object_dir(dataset, id), &mesh, DEFAULT_RESOLUTION)?;
+        let parts = ConvexParts::cached(&object_dir(dataset, id), &mesh, Decomposition::default())?;
         let radius = mesh
             .positions
             .iter()

@@ -14,7 +14,7 @@ use crate::data::shoes::{SHOE_CELL, Shoe};
 use crate::error::Result;
 use crate::grasp::pick_place::Bin;
 use crate::mesh::TriMesh;
-use crate::physics::collider::{ConvexParts, DEFAULT_RESOLUTION};
+use crate::physics::collider::{ConvexParts, Decomposition};
 use crate::pose::Pose;
 use crate::scene::Volume;
 
@@ -36,14 +36,14 @@ impl TrueObject {
     pub fn generated_shoe(seed: u64, index: usize) -> Result<Self> {
         let mut mesh = Shoe::new(shoe_params(seed, index)).mesh(SHOE_CELL);
         let (volume, _) = centre_and_box(&mut mesh)?;
-        let parts = ConvexParts::decompose(&mesh, DEFAULT_RESOLUTION)?;
+        let parts = ConvexParts::decompose(&mesh, Decomposition::default())?;
         Ok(Self::new(mesh, volume, parts.shape()?))
     }
 
     /// Object `id` of a dataset, with its recorded volume (convex parts cached beside it).
     pub fn from_dataset(dataset: &Path, id: &str) -> Result<Self> {
         let (record, mesh) = load_object(dataset, id)?;
-        let parts = ConvexParts::cached(&object_dir(dataset, id), &mesh, DEFAULT_RESOLUTION)?;
+        let parts = ConvexParts::cached(&object_dir(dataset, id), &mesh, Decomposition::default())?;
         Ok(Self::new(mesh, record.volume, parts.shape()?))
     }
 

@@ -442,9 +442,7 @@ fn evaluate_object(
     let k = config.proposal.top_k;
     let (mesh, parts) = object_dir_parts(&crate::data::dataset::object_dir(dataset, id))?;
     let collider = parts.proud_distance(&mesh)?;
-    let object = GraspObject {
-        shape: parts.shape()?,
-    };
+    let object = GraspObject::new(parts.shape()?);
     let open = [gripper.fingers[0].upper, gripper.fingers[1].upper];
     let execute = |proposals: Vec<Proposal>| -> Result<Executed> {
         let grasps: Vec<Grasp> = proposals.iter().map(|p| p.grasp).collect();

@@ -14,7 +14,7 @@ use super::trial::{GraspObject, TrialConfig, score};
 use crate::data::dataset::{DatasetManifest, load_object_dir, object_dir};
 use crate::error::{Error, Result};
 use crate::mesh::bvh::Bvh;
-use crate::physics::collider::{ConvexParts, DEFAULT_RESOLUTION};
+use crate::physics::collider::{ConvexParts, Decomposition};
 use crate::rng::Rng;
 
 /// Everything that determines an object's labels; stored in its files so that a resumed or
@@ -107,6 +107,15 @@ impl Shard {
     }
 }
 
+/// Which of a dataset's objects a job labels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Objects {
+    #[default]
+    All,
+    Train,
+    Test,
+}
+
 /// The `grasps annotate` job.
 #[derive(Clone, Debug)]
 pub struct AnnotateJob {
@@ -116,6 +125,8 @@ pub struct AnnotateJob {
     pub candidates: CandidateConfig,
     pub trial: TrialConfig,
     pub shard: Shard,
+    /// The split to label; an object's labels do not depend on which objects a job labels.
+    pub objects: Objects,
 }
 
 /// A physics object for an object of a dataset: its decomposition collider (cached in its folder).
@@ -129,19 +140,14 @@ pub fn dataset_grasp_object(
 /// The same for an object folder (`objects/<id>`).
 pub fn object_dir_grasp_object(dir: &Path) -> Result<(crate::mesh::TriMesh, GraspObject)> {
     let (mesh, parts) = object_dir_parts(dir)?;
-    Ok((
-        mesh,
-        GraspObject {
-            shape: parts.shape()?,
-        },
-    ))
+    Ok((mesh, GraspObject::new(parts.shape()?)))
 }
 
 /// An object folder's mesh and the convex parts its physics collider is made of (cached in the
 /// folder), for callers that also measure the collider against the mesh.
 pub fn object_dir_parts(dir: &Path) -> Result<(crate::mesh::TriMesh, ConvexParts)> {
     let (_, mesh) = load_object_dir(dir)?;
-    let parts = ConvexParts::cached(dir, &mesh, DEFAULT_RESOLUTION)?;
+    let parts = ConvexParts::cached(dir, &mesh, Decomposition::default())?;
     Ok((mesh, parts))
 }
 
@@ -181,7 +187,12 @@ impl AnnotateJob {
         let manifest = DatasetManifest::load(dataset)?;
         let _lock = self.shard.lock(dataset)?;
         for (i, id) in manifest.objects().iter().enumerate() {
-            if i % self.shard.count != self.shard.index {
+            let selected = match self.objects {
+                Objects::All => true,
+                Objects::Train => manifest.split.train.contains(id),
+                Objects::Test => manifest.split.test.contains(id),
+            };
+            if !selected || i % self.shard.count != self.shard.index {
                 continue;
             }
             let dir = object_dir(dataset, id);

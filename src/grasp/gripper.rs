@@ -361,6 +361,61 @@ impl Gripper {
         })
     }
 
+    /// Whether either finger's shapes, at finger values `q` with the palm at `palm`, intersect
+    /// `shape` (placed at the origin).
+    fn fingers_intersect(&self, palm: &Pose, q: [f32; 2], shape: &dyn Shape) -> bool {
+        let poses = self.link_poses(palm, q);
+        self.shapes
+            .iter()
+            .filter(|s| self.fingers.iter().any(|f| f.link == s.link))
+            .filter_map(|s| poses.get(&s.link).map(|p| (p.compose(&s.origin), s)))
+            .any(|(pose, s)| {
+                rapier3d::parry::query::intersection_test(
+                    &crate::physics::to_rapier(&pose),
+                    s.shape.as_ref(),
+                    &rapier3d::math::Pose::IDENTITY,
+                    shape,
+                )
+                .unwrap_or(true)
+            })
+    }
+
+    /// How far both fingers can close together from open, with the palm at `palm`, before the
+    /// first of them comes within `margin` of `object` (placed at the origin): the free travel a
+    /// grasp trial need not simulate. The closing is stepped a millimetre at a time and the first
+    /// step that meets the object bisected to a micrometre or so. A gripper that closes on
+    /// nothing may close all the way, less the margin.
+    pub fn free_travel(&self, palm: &Pose, object: &dyn Shape, margin: f32) -> f32 {
+        const STEP: f32 = 0.001;
+        let open = [self.fingers[0].upper, self.fingers[1].upper];
+        let range = (open[0] - self.fingers[0].lower)
+            .min(open[1] - self.fingers[1].lower)
+            .max(0.0);
+        let meets = |s: f32| self.fingers_intersect(palm, [open[0] - s, open[1] - s], object);
+        let (mut clear, mut hit) = (0.0f32, None);
+        let steps = (range / STEP).ceil() as usize;
+        for k in 1..=steps {
+            let s = (k as f32 * STEP).min(range);
+            if meets(s) {
+                hit = Some(s);
+                break;
+            }
+            clear = s;
+        }
+        let Some(mut hit) = hit else {
+            return (range - margin).max(0.0);
+        };
+        for _ in 0..10 {
+            let mid = 0.5 * (clear + hit);
+            if meets(mid) {
+                hit = mid;
+            } else {
+                clear = mid;
+            }
+        }
+        (clear - margin).max(0.0)
+    }
+
     /// Visual meshes per link (link frame), with the URDF's colours, for rendering.
     pub fn link_meshes(&self) -> Result<Vec<(String, Arc<TriMesh>)>> {
         let named: HashMap<&str, [f32; 3]> = self

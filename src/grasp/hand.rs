@@ -164,14 +164,16 @@ pub(crate) struct Hand {
 }
 
 impl Hand {
-    /// Insert `gripper` with its palm at `palm0` and its fingers open.
+    /// Insert `gripper` with its palm at `palm0` and its fingers at values `q0`. Links with
+    /// neither collider nor mass (the tool-centre frame) are left out: they would only add a
+    /// fixed joint for the solver to satisfy every substep.
     pub(crate) fn insert(
         world: &mut World,
         gripper: &Gripper,
         palm0: &Pose,
+        q0: [f32; 2],
         config: &TrialConfig,
     ) -> Hand {
-        let open = [gripper.fingers[0].upper, gripper.fingers[1].upper];
         let handles = gripper_robot(gripper, config).insert_using_impulse_joints(
             &mut world.bodies,
             &mut world.colliders,
@@ -180,8 +182,24 @@ impl Hand {
         let body_of = |name: &str| handles.links[link_index(gripper, name)].body;
         let palm = body_of(&gripper.spec.palm_link);
         world.bodies[palm].set_body_type(RigidBodyType::KinematicPositionBased, true);
-        for (name, pose) in gripper.link_poses(palm0, open) {
+        for (name, pose) in gripper.link_poses(palm0, q0) {
             world.bodies[body_of(&name)].set_position(to_rapier(&pose), true);
+        }
+        let driven: Vec<RigidBodyHandle> = std::iter::once(palm)
+            .chain(gripper.fingers.iter().map(|f| body_of(&f.link)))
+            .collect();
+        for link in &handles.links {
+            let body = &world.bodies[link.body];
+            if !driven.contains(&link.body) && body.colliders().is_empty() && body.mass() == 0.0 {
+                world.bodies.remove(
+                    link.body,
+                    &mut world.islands,
+                    &mut world.colliders,
+                    &mut world.impulse_joints,
+                    &mut world.multibody_joints,
+                    true,
+                );
+            }
         }
         let finger_colliders = [0, 1].map(|k| {
             world.bodies[body_of(&gripper.fingers[k].link)]
@@ -236,23 +254,37 @@ impl Hand {
         }
     }
 
-    /// Close at the approach speed for `config.close_time`, squeezing once a pad touches
-    /// ([`closing_speed`]). `after_step` sees the world after every step. Returns the speed to
-    /// keep driving at.
+    /// Close at the approach speed for at most `steps` steps, squeezing once a pad touches
+    /// ([`closing_speed`]), and stop `config.settle_time` after both pads touch when that is
+    /// set. `after_step` sees the world after every step. Returns the speed to keep driving at
+    /// and the steps taken.
     pub(crate) fn close(
         &self,
         world: &mut World,
         object: ColliderHandle,
         config: &TrialConfig,
+        steps: usize,
         after_step: &mut dyn FnMut(&World),
-    ) -> f32 {
+    ) -> (f32, usize) {
+        let settle = config.settle_time.map(|t| (t / config.dt).round() as usize);
         let mut speed = config.close_speed;
-        for _ in 0..(config.close_time / config.dt).round() as usize {
-            speed = closing_speed(speed, self.touching(world, object));
+        let mut both_since = None;
+        for step in 0..steps {
+            let touching = self.touching(world, object);
+            if let Some(settle) = settle {
+                if touching == [true, true] {
+                    if step - *both_since.get_or_insert(step) >= settle {
+                        return (speed, step);
+                    }
+                } else {
+                    both_since = None;
+                }
+            }
+            speed = closing_speed(speed, touching);
             self.drive(world, speed);
             world.step();
             after_step(world);
         }
-        speed
+        (speed, steps)
     }
 }

@@ -45,7 +45,10 @@ pub struct PickPlaceConfig {
 impl Default for PickPlaceConfig {
     fn default() -> Self {
         PickPlaceConfig {
-            trial: TrialConfig::default(),
+            // 240 Hz: the pick and place is stepped by hand or by bevy_rapier one step a frame,
+            // and carries an object past others on a table, where the trials' 120 Hz steps
+            // were never checked.
+            trial: TrialConfig::reference(),
             approach_distance: 0.08,
             approach_time: 0.4,
             lift_height: 0.15,
@@ -210,7 +213,7 @@ pub fn pick_and_place(
         colliders.push(
             world.colliders.insert_with_parent(
                 ColliderBuilder::new(object.shape.clone())
-                    .density(trial.object_density)
+                    .mass_properties(object.mass_properties(trial.object_density))
                     .friction(trial.friction),
                 body,
                 &mut world.bodies,
@@ -219,7 +222,8 @@ pub fn pick_and_place(
         bodies.push(body);
     }
     let (body, collider) = (bodies[picked], colliders[picked]);
-    let hand = Hand::insert(&mut world, gripper, &controller.palm_start(), trial);
+    let open = [gripper.fingers[0].upper, gripper.fingers[1].upper];
+    let hand = Hand::insert(&mut world, gripper, &controller.palm_start(), open, trial);
     let observe = |world: &World| Observation {
         palm: world.pose(hand.palm),
         q: hand.q(world),

@@ -144,9 +144,7 @@ mod tests {
 
         // A heavy box that the default grip just carries: half the force drops it.
         let gripper = Gripper::load(project_gripper_path(8)).unwrap();
-        let object = GraspObject {
-            shape: SharedShape::cuboid(0.025, 0.025, 0.025),
-        };
+        let object = GraspObject::new(SharedShape::cuboid(0.025, 0.025, 0.025));
         let grasp = Grasp {
             position: Vec3::ZERO,
             rotation: grasp_frame(Vec3::X, -Vec3::Z),

@@ -60,6 +60,21 @@ pub struct TrialConfig {
     /// test that).
     #[serde(default = "early_stop_default")]
     pub early_stop: bool,
+    /// Skip the fingers' free travel: both start this far (metres) short of where the first of
+    /// them would touch the object. `None` closes from fully open, as the reference trial does.
+    #[serde(default)]
+    pub preclose_margin: Option<f32>,
+    /// End the close phase this long (seconds) after both pads touch, instead of always closing
+    /// for `close_time` (which stays the limit). `None` always closes for `close_time`.
+    #[serde(default)]
+    pub settle_time: Option<f32>,
+    /// Continuous collision detection (see [`PhysicsConfig::ccd`]).
+    #[serde(default = "ccd_default")]
+    pub ccd: bool,
+}
+
+fn ccd_default() -> bool {
+    true
 }
 
 fn early_stop_default() -> bool {
@@ -67,7 +82,26 @@ fn early_stop_default() -> bool {
 }
 
 impl Default for TrialConfig {
+    /// The reference trial made cheaper where that does not change the judgement (see
+    /// `bench physics`, which compares the two): 120 Hz steps with the same 8 substeps, the
+    /// fingers' free travel skipped, the close phase ended once both pads have settled, and no
+    /// continuous collision detection (the object moves with the hand; the pads are 12 mm thick
+    /// and move under 5 mm a step).
     fn default() -> Self {
+        TrialConfig {
+            dt: 1.0 / 120.0,
+            preclose_margin: Some(0.002),
+            settle_time: Some(0.15),
+            ccd: false,
+            ..TrialConfig::reference()
+        }
+    }
+}
+
+impl TrialConfig {
+    /// The trial the first labels were made with: 240 Hz, fingers closing from fully open for
+    /// the whole `close_time`.
+    pub fn reference() -> Self {
         TrialConfig {
             dt: 1.0 / 240.0,
             solver_iterations: 8,
@@ -85,17 +119,19 @@ impl Default for TrialConfig {
             perturb_translation: 0.005,
             perturb_rotation: 5f32.to_radians(),
             early_stop: true,
+            preclose_margin: None,
+            settle_time: None,
+            ccd: true,
         }
     }
-}
 
-impl TrialConfig {
     pub fn physics(&self) -> PhysicsConfig {
         PhysicsConfig {
             dt: self.dt,
             solver_iterations: self.solver_iterations,
             contact: Some((self.contact_hz, 1.0)),
             gravity: 0.0,
+            ccd: self.ccd,
         }
     }
 
@@ -111,6 +147,25 @@ impl TrialConfig {
 #[derive(Clone)]
 pub struct GraspObject {
     pub shape: SharedShape,
+    /// The collider's mass properties at unit density, computed once: rapier would compute a
+    /// compound's from every part's hull again for every trial, which costs more than the trial.
+    unit_mass: MassProperties,
+}
+
+impl GraspObject {
+    pub fn new(shape: SharedShape) -> Self {
+        let unit_mass = shape.mass_properties(1.0);
+        GraspObject { shape, unit_mass }
+    }
+
+    /// The collider's mass properties at `density`, kg/m³.
+    pub fn mass_properties(&self, density: f32) -> MassProperties {
+        MassProperties {
+            inv_mass: self.unit_mass.inv_mass / density,
+            inv_principal_inertia: self.unit_mass.inv_principal_inertia / density,
+            ..self.unit_mass
+        }
+    }
 }
 
 /// Gripper and object at one moment of a trial.
@@ -163,12 +218,18 @@ pub fn run_trial(
         .insert(RigidBodyBuilder::dynamic().can_sleep(false));
     let object_collider = world.colliders.insert_with_parent(
         ColliderBuilder::new(object.shape.clone())
-            .density(config.object_density)
+            .mass_properties(object.mass_properties(config.object_density))
             .friction(config.friction),
         object_body,
         &mut world.bodies,
     );
-    let hand = Hand::insert(&mut world, gripper, &palm0, config);
+    // Both fingers close together through free space first; with `preclose_margin` that travel
+    // is skipped, and the time it took comes off the close phase.
+    let travel = config.preclose_margin.map_or(0.0, |margin| {
+        gripper.free_travel(&palm0, object.shape.as_ref(), margin)
+    });
+    let q0 = [open[0] - travel, open[1] - travel];
+    let hand = Hand::insert(&mut world, gripper, &palm0, q0, config);
     let palm = hand.palm;
     let record = |world: &World, outcome: &mut TrialOutcome| {
         for (travel, q) in outcome.finger_travel.iter_mut().zip(hand.q(world)) {
@@ -182,10 +243,16 @@ pub fn run_trial(
     };
 
     let dt = config.dt;
-    let speed = hand.close(&mut world, object_collider, config, &mut |world| {
-        record(world, &mut outcome)
-    });
-    outcome.steps = (config.close_time / dt).round() as usize;
+    let close_steps = ((config.close_time - travel / config.close_speed.max(1e-6)).max(0.0) / dt)
+        .round() as usize;
+    let (speed, steps) = hand.close(
+        &mut world,
+        object_collider,
+        config,
+        close_steps,
+        &mut |world| record(world, &mut outcome),
+    );
+    outcome.steps = steps;
     outcome.closed = Some(state(&world));
     if config.early_stop && hand.touching(&world, object_collider) == [false, false] {
         // Closed on nothing: without gravity the object stays where it was, out of reach.

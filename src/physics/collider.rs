@@ -1,6 +1,9 @@
-//! Colliders for meshes: a convex decomposition (V-HACD) into hulls of voxels, which enclose
-//! their piece of the mesh (any vertex left outside is added to the nearest hull), so resting
-//! objects never sink below their visible surface; the price is up to a voxel of padding.
+//! Colliders for meshes: convex parts that enclose the mesh. Two decompositions:
+//! - [`Decomposition::Carved`] (the default): parts carved by an octree to within a tolerance of
+//!   the surface ([`super::carve`]), so concavities such as a shoe's collar stay open;
+//! - [`Decomposition::Vhacd`]: V-HACD's hulls of voxels, which enclose their piece of the mesh
+//!   (any vertex left outside is added to the nearest hull), at the price of up to a voxel of
+//!   padding and of concavities under V-HACD's threshold filled in.
 //!
 //! Voxel hulls rather than V-HACD's "exact" hulls: exact hulls carry every mesh vertex, and
 //! parry's `ConvexPolyhedron` merges faces less than about 1.5° apart, which on dense curved
@@ -10,11 +13,11 @@
 use std::path::Path;
 
 use glam::Vec3;
-use rapier3d::parry::shape::TriMeshFlags;
 use rapier3d::parry::transformation::vhacd::{VHACD, VHACDParameters};
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::carve::{Surface, hull_samples};
 use crate::error::{Error, Result};
 use crate::mesh::TriMesh;
 
@@ -22,49 +25,81 @@ use crate::mesh::TriMesh;
 /// function alone, which keeps piles of compounds from jittering.
 pub const ROUNDING: f32 = 0.001;
 
-/// V-HACD voxel resolution used for dataset objects: about 5 mm voxels on a 30 cm shoe.
-pub const DEFAULT_RESOLUTION: u32 = 64;
+/// How a mesh is cut into convex parts.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Decomposition {
+    /// Octree-carved parts within `tolerance` metres of the surface (hull rounding excluded).
+    Carved { tolerance: f32 },
+    /// V-HACD voxel hulls at this voxel resolution.
+    Vhacd { resolution: u32 },
+}
+
+impl Default for Decomposition {
+    /// Parts within 1 mm of the mesh, 2 mm with the hulls' rounding: the collider of dataset
+    /// objects and grasp trials.
+    fn default() -> Self {
+        Decomposition::Carved { tolerance: 0.001 }
+    }
+}
+
+/// The decomposition code's version: a cached `collision.json` of another version is made again.
+pub const DECOMPOSITION_VERSION: u32 = 2;
 
 /// A mesh's convex pieces, as stored in an object's `collision.json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ConvexParts {
     /// Hash of the mesh they were computed from (see [`TriMesh::content_hash`]).
     pub mesh_hash: String,
-    pub resolution: u32,
+    pub decomposition: Decomposition,
+    /// [`DECOMPOSITION_VERSION`] when they were made.
+    #[serde(default)]
+    pub version: u32,
     pub hulls: Vec<Vec<[f32; 3]>>,
 }
 
 impl ConvexParts {
     /// Decompose a closed mesh.
-    pub fn decompose(mesh: &TriMesh, resolution: u32) -> Result<Self> {
+    pub fn decompose(mesh: &TriMesh, decomposition: Decomposition) -> Result<Self> {
         if mesh.is_empty() {
             return Err(Error::invalid("mesh", "has no triangles to decompose"));
         }
-        let params = VHACDParameters {
-            resolution,
-            ..Default::default()
+        let hulls = match decomposition {
+            Decomposition::Carved { tolerance } => super::carve::carve(mesh, tolerance)?,
+            Decomposition::Vhacd { resolution } => vhacd(mesh, resolution)?,
         };
-        let decomposition = VHACD::decompose(&params, &mesh.positions, &mesh.triangles, true);
-        let hulls: Vec<Vec<[f32; 3]>> = decomposition
-            .compute_convex_hulls(1)
-            .into_iter()
-            .map(|(points, _)| points.iter().map(|p| p.to_array()).collect::<Vec<_>>())
-            .filter(|points| points.len() >= 4)
-            .collect();
-        if hulls.is_empty() {
-            return Err(Error::invalid(
-                "mesh",
-                "convex decomposition produced no hulls",
-            ));
-        }
-        let hulls = enclose_all_vertices(hulls, &mesh.positions)?;
         Ok(ConvexParts {
             mesh_hash: format!("{:016x}", mesh.content_hash()),
-            resolution,
+            decomposition,
+            version: DECOMPOSITION_VERSION,
             hulls,
         })
     }
+}
 
+/// V-HACD's voxel hulls, grown to take in any vertex they missed.
+fn vhacd(mesh: &TriMesh, resolution: u32) -> Result<Vec<Vec<[f32; 3]>>> {
+    let params = VHACDParameters {
+        resolution,
+        ..Default::default()
+    };
+    let decomposition = VHACD::decompose(&params, &mesh.positions, &mesh.triangles, true);
+    let hulls: Vec<Vec<[f32; 3]>> = decomposition
+        .compute_convex_hulls(1)
+        .into_iter()
+        .map(|(points, _)| points.iter().map(|p| p.to_array()).collect::<Vec<_>>())
+        .filter(|points| points.len() >= 4)
+        .collect();
+    if hulls.is_empty() {
+        return Err(Error::invalid(
+            "mesh",
+            "convex decomposition produced no hulls",
+        ));
+    }
+    enclose_all_vertices(hulls, &mesh.positions)
+}
+
+impl ConvexParts {
     /// The compound shape of all hulls (in the mesh's frame).
     pub fn shape(&self) -> Result<SharedShape> {
         let parts: Vec<(rapier3d::math::Pose, SharedShape)> = self
@@ -85,18 +120,22 @@ impl ConvexParts {
         Ok(SharedShape::compound(parts))
     }
 
-    /// Load `collision.json` from `dir` if it was made from this mesh at this resolution,
-    /// otherwise decompose and save it there.
-    pub fn cached(dir: &Path, mesh: &TriMesh, resolution: u32) -> Result<Self> {
+    /// Load `collision.json` from `dir` if it was made from this mesh with this decomposition,
+    /// otherwise decompose and save it there (a file of another format is a stale cache).
+    pub fn cached(dir: &Path, mesh: &TriMesh, decomposition: Decomposition) -> Result<Self> {
         let path = dir.join("collision.json");
         let hash = format!("{:016x}", mesh.content_hash());
         if path.exists() {
-            let parts: ConvexParts = crate::io::load_json(&path)?;
-            if parts.mesh_hash == hash && parts.resolution == resolution {
-                return Ok(parts);
+            if let Ok(parts) = crate::io::load_json::<ConvexParts>(&path) {
+                if parts.mesh_hash == hash
+                    && parts.decomposition == decomposition
+                    && parts.version == DECOMPOSITION_VERSION
+                {
+                    return Ok(parts);
+                }
             }
         }
-        let parts = Self::decompose(mesh, resolution)?;
+        let parts = Self::decompose(mesh, decomposition)?;
         crate::io::save_json(&path, &parts)?;
         Ok(parts)
     }
@@ -119,35 +158,18 @@ impl ConvexParts {
     /// the points outside the closed `mesh` are from it: what a gripper meets before the true
     /// surface. Points inside the mesh (or inside another hull's share of it) do not stand proud.
     pub fn proud_distance(&self, mesh: &TriMesh) -> Result<ProudDistance> {
-        let surface = SharedShape::trimesh_with_flags(
-            mesh.positions.clone(),
-            mesh.triangles.clone(),
-            TriMeshFlags::MERGE_DUPLICATE_VERTICES,
-        )
-        .map_err(|e| Error::invalid("mesh", format!("not a usable triangle mesh: {e}")))?;
-        let pose = rapier3d::math::Pose::IDENTITY;
-        let bvh = crate::mesh::bvh::Bvh::new(mesh);
+        let surface = Surface::new(mesh)?;
         let mut samples = 0usize;
         let mut distances = Vec::new();
         for hull in &self.hulls {
             let points: Vec<Vec3> = hull.iter().map(|&p| Vec3::from_array(p)).collect();
-            let (vertices, faces) = rapier3d::parry::transformation::convex_hull(&points);
-            let mut sampled: Vec<Vec3> = vertices.clone();
-            for f in &faces {
-                let [a, b, c] = f.map(|i| vertices[i as usize]);
-                sampled.extend([
-                    (a + b) / 2.0,
-                    (b + c) / 2.0,
-                    (c + a) / 2.0,
-                    (a + b + c) / 3.0,
-                ]);
-            }
+            let sampled = hull_samples(&points);
             samples += sampled.len();
             distances.extend(
                 sampled
                     .iter()
-                    .filter(|&&p| !inside(&bvh, p))
-                    .map(|&p| surface.distance_to_point(&pose, p, false) + ROUNDING),
+                    .filter_map(|&p| surface.outside_distance(p))
+                    .map(|d| d + ROUNDING),
             );
         }
         let outside = distances.len();
@@ -158,32 +180,6 @@ impl ConvexParts {
             outside,
         })
     }
-}
-
-/// Whether `p` is inside the closed mesh: rays in three skew directions, each counting its
-/// crossings, vote (a ray grazing an edge can miscount once).
-fn inside(bvh: &crate::mesh::bvh::Bvh, p: Vec3) -> bool {
-    const DIRECTIONS: [Vec3; 3] = [
-        Vec3::new(0.5773, 0.5774, 0.5776),
-        Vec3::new(-0.6401, 0.3127, 0.7017),
-        Vec3::new(0.2113, -0.8846, 0.4158),
-    ];
-    let odd = DIRECTIONS
-        .iter()
-        .filter(|&&dir| {
-            let (mut origin, mut crossings) = (p, 0usize);
-            // A closed mesh is crossed a bounded number of times; the cap only guards a bad one.
-            while crossings < 4096 {
-                let Some(hit) = bvh.intersect(origin, dir, f32::INFINITY) else {
-                    break;
-                };
-                crossings += 1;
-                origin += dir * (hit.t + 1e-5);
-            }
-            crossings % 2 == 1
-        })
-        .count();
-    odd >= 2
 }
 
 /// V-HACD's hulls can miss thin parts of a mesh; give every vertex that lies outside all of
@@ -247,7 +243,8 @@ mod tests {
             .collect();
         let parts = ConvexParts {
             mesh_hash: String::new(),
-            resolution: 0,
+            decomposition: Decomposition::default(),
+            version: DECOMPOSITION_VERSION,
             hulls: vec![hull],
         };
         let d = parts.proud_distance(&mesh).unwrap();
@@ -269,7 +266,7 @@ mod tests {
     #[test]
     fn shoe_hulls_enclose_the_mesh_with_sane_volume() {
         let mesh = Shoe::new(ShoeParams::sample(&mut Rng::stream(3, 0))).mesh(0.005);
-        let parts = ConvexParts::decompose(&mesh, 32).unwrap();
+        let parts = ConvexParts::decompose(&mesh, Decomposition::Vhacd { resolution: 32 }).unwrap();
         assert!(parts.hulls.len() > 1);
         let shape = parts.shape().unwrap();
         let volume = shape.mass_properties(1.0).mass();
@@ -298,5 +295,118 @@ mod tests {
             (aabb.mins - lo).abs().max_element() < 1.5 * voxel
                 && (aabb.maxs - hi).abs().max_element() < 1.5 * voxel
         );
+    }
+
+    /// Each part's hull, unrounded.
+    fn hull_shapes(parts: &ConvexParts) -> Vec<SharedShape> {
+        parts
+            .hulls
+            .iter()
+            .filter_map(|h| {
+                let points: Vec<Vec3> = h.iter().map(|&q| Vec3::from_array(q)).collect();
+                SharedShape::convex_hull(&points)
+            })
+            .collect()
+    }
+
+    /// The distance from `p` to the nearest of `hulls` (0 inside one), hull by hull.
+    fn distance_to_hulls(hulls: &[SharedShape], p: Vec3) -> f32 {
+        hulls
+            .iter()
+            .map(|h| h.distance_to_point(&rapier3d::math::Pose::IDENTITY, p, true))
+            .fold(f32::INFINITY, f32::min)
+    }
+
+    /// Points densely over every hull's faces (a barycentric grid of 15 per face).
+    fn dense_hull_points(parts: &ConvexParts) -> Vec<Vec3> {
+        let mut out = Vec::new();
+        for hull in &parts.hulls {
+            let points: Vec<Vec3> = hull.iter().map(|&p| Vec3::from_array(p)).collect();
+            let Some((v, faces)) = crate::physics::carve::hull(&points) else {
+                continue;
+            };
+            for f in faces {
+                let [a, b, c] = f.map(|i| v[i as usize]);
+                for i in 0..=4 {
+                    for j in 0..=4 - i {
+                        let (u, w) = (i as f32 / 4.0, j as f32 / 4.0);
+                        out.push(a + (b - a) * u + (c - a) * w);
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// Every point of a shoe's carved collider lies within the stated distance of the mesh
+    /// (the tolerance, plus the rounding, plus the smallest cells' share), and the parts cover
+    /// the solid: at most one mesh vertex in a thousand lies outside every part's polyhedron,
+    /// and none by more than a millimetre (parry merges nearly coplanar hull faces).
+    #[test]
+    fn carved_shoe_parts_lie_within_the_tolerance_of_the_mesh() {
+        let mesh = Shoe::new(ShoeParams::sample(&mut Rng::stream(3, 0))).mesh(0.005);
+        let tolerance = 0.001;
+        let parts = ConvexParts::decompose(&mesh, Decomposition::Carved { tolerance }).unwrap();
+        let surface = Surface::new(&mesh).unwrap();
+        let points = dense_hull_points(&parts);
+        let worst = points.iter().map(|&p| surface.proud(p)).fold(0.0, f32::max);
+        let measured = parts.proud_distance(&mesh).unwrap();
+        println!(
+            "{} parts; densely sampled worst {:.2} mm; proud_distance {:.2} mm max, {:.2} mm mean",
+            parts.hulls.len(),
+            1e3 * worst,
+            1e3 * measured.max,
+            1e3 * measured.mean
+        );
+        assert!(worst <= 2.0 * tolerance, "{worst} m proud");
+        assert!(measured.max <= 2.0 * tolerance + ROUNDING, "{measured:?}");
+        let hulls = hull_shapes(&parts);
+        let outside: Vec<f32> = mesh
+            .positions
+            .iter()
+            .map(|p| distance_to_hulls(&hulls, *p))
+            .filter(|d| *d > 2e-4)
+            .collect();
+        println!(
+            "{} of {} vertices more than 0.2 mm outside the parts, up to {:.2} mm",
+            outside.len(),
+            mesh.positions.len(),
+            1e3 * outside.iter().copied().fold(0.0, f32::max)
+        );
+        assert!(
+            outside.len() * 1000 <= mesh.positions.len() && outside.iter().all(|d| *d <= 0.001),
+            "{} vertices outside the parts, up to {} m",
+            outside.len(),
+            outside.iter().copied().fold(0.0, f32::max)
+        );
+        let volume = parts.shape().unwrap().mass_properties(1.0).mass();
+        assert!(volume > mesh.volume() && volume < 1.1 * mesh.volume());
+    }
+
+    /// A block with a deep slot, 2 cm wide: the carved parts leave the slot open, where V-HACD
+    /// (concavity under its threshold) may fill it.
+    #[test]
+    fn carving_keeps_a_slot_open() {
+        use crate::mesh::marching::{Grid, marching_cubes};
+        let sdf = |p: Vec3| {
+            let boxed = |p: Vec3, half: Vec3| {
+                let q = p.abs() - half;
+                q.max(Vec3::ZERO).length() + q.max_element().min(0.0)
+            };
+            let block = boxed(p, Vec3::new(0.06, 0.04, 0.04));
+            let slot = boxed(p - Vec3::new(0.0, 0.0, 0.03), Vec3::new(0.01, 0.05, 0.05));
+            block.max(-slot)
+        };
+        let grid = Grid::covering(Vec3::splat(-0.07), Vec3::splat(0.07), 56);
+        let mesh = marching_cubes(&grid, &grid.sample(sdf), 0.0);
+        let parts =
+            ConvexParts::decompose(&mesh, Decomposition::Carved { tolerance: 0.001 }).unwrap();
+        let hulls = hull_shapes(&parts);
+        // The slot runs from z = −0.02 up through the top at z = 0.04.
+        for z in [-0.01, 0.0, 0.02, 0.035] {
+            let d = distance_to_hulls(&hulls, Vec3::new(0.0, 0.0, z));
+            assert!(d > 0.005, "slot filled at z = {z}: {d} m from the parts");
+        }
+        assert!(parts.hulls.len() >= 3, "{} parts", parts.hulls.len());
     }
 }

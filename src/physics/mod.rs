@@ -2,6 +2,7 @@
 //! through): convex-decomposition colliders made from meshes, and a small world you step by
 //! hand. Falling scenes and grasp trials build on it.
 
+pub mod carve;
 pub mod collider;
 
 use glam::Vec3;
@@ -21,6 +22,10 @@ pub struct PhysicsConfig {
     /// 20 N grip sink more than a centimetre into an object.
     pub contact: Option<(f32, f32)>,
     pub gravity: f32,
+    /// Continuous collision detection for bodies fast enough to tunnel. Its sweep computes
+    /// every part's mass properties each step, which on a many-part compound costs more than
+    /// the step: grasp trials, whose object moves with the hand, turn it off.
+    pub ccd: bool,
 }
 
 impl Default for PhysicsConfig {
@@ -30,6 +35,7 @@ impl Default for PhysicsConfig {
             solver_iterations: 8,
             contact: None,
             gravity: 9.81,
+            ccd: true,
         }
     }
 }
@@ -56,6 +62,9 @@ impl World {
             num_solver_iterations: config.solver_iterations,
             ..Default::default()
         };
+        if !config.ccd {
+            params.max_ccd_substeps = 0;
+        }
         if let Some((hz, damping)) = config.contact {
             params.contact_softness = SpringCoefficients::new(hz, damping);
         }

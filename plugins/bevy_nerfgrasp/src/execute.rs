@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use bevy::prelude::*;
 use nerfgrasp::grasp::trial::{GraspObject, TrialConfig, run_trial, verify};
-use nerfgrasp::physics::collider::{ConvexParts, DEFAULT_RESOLUTION};
+use nerfgrasp::physics::collider::{ConvexParts, Decomposition};
 use nerfgrasp::pose::Pose;
 use rapier3d::geometry::SharedShape;
 
@@ -20,7 +20,7 @@ use crate::{ExecuteGrasp, GraspExecuted, NeuralObject, SimulationMesh};
 fn grasp_shape(mesh: &nerfgrasp::mesh::TriMesh) -> nerfgrasp::Result<SharedShape> {
     let mut mesh = mesh.clone();
     mesh.transform(&object_frame_to_core()?, Vec3::ONE);
-    ConvexParts::decompose(&mesh, DEFAULT_RESOLUTION)?.shape()
+    ConvexParts::decompose(&mesh, Decomposition::default())?.shape()
 }
 
 /// The grasped object's collider: already in the physics world, or to be made from its mesh.
@@ -118,9 +118,7 @@ pub(crate) fn start_executions(
 /// The trials; for a pick and place, then the colliders it needs, to run in the physics world.
 fn execute(request: ExecuteGrasp, run: Execution) -> nerfgrasp::Result<Done> {
     let gripper = run.loaded.gripper.as_ref();
-    let object = GraspObject {
-        shape: run.picked.shape()?,
-    };
+    let object = GraspObject::new(run.picked.shape()?);
     // The trials hold the object at the origin of its own (core, Z-up) frame.
     let grasp = request.grasp.transformed(&run.pose.inverse());
     let trial = TrialConfig::default();

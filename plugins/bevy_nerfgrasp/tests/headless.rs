@@ -466,12 +466,10 @@ fn a_pick_and_place_runs_in_bevy_rapier_with_the_urdf_gripper_as_entities() {
     mesh.transform(&coords::object_frame_to_core().unwrap(), Vec3::ONE);
     let parts = nerfgrasp::physics::collider::ConvexParts::decompose(
         &mesh,
-        nerfgrasp::physics::collider::DEFAULT_RESOLUTION,
+        nerfgrasp::physics::collider::Decomposition::default(),
     )
     .unwrap();
-    let object = nerfgrasp::grasp::trial::GraspObject {
-        shape: parts.shape().unwrap(),
-    };
+    let object = nerfgrasp::grasp::trial::GraspObject::new(parts.shape().unwrap());
     let core = pick_and_place(
         &gripper,
         &[(

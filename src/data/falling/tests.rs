@@ -69,10 +69,14 @@ fn dropped_shoes_rest_on_the_plane_without_interpenetrating() {
             .iter()
             .map(|o| {
                 let (_, mesh) = load_object(&dir, &o.object).unwrap();
-                ConvexParts::cached(&object_dir(&dir, &o.object), &mesh, DEFAULT_RESOLUTION)
-                    .unwrap()
-                    .shape()
-                    .unwrap()
+                ConvexParts::cached(
+                    &object_dir(&dir, &o.object),
+                    &mesh,
+                    Decomposition::default(),
+                )
+                .unwrap()
+                .shape()
+                .unwrap()
             })
             .collect();
         for i in 0..shapes.len() {

@@ -32,6 +32,7 @@ fn tiny_dataset(dir: &Path) {
 
 fn job(shard: Shard) -> AnnotateJob {
     AnnotateJob {
+        objects: Objects::All,
         gripper: project_gripper_path(8),
         trials: 3,
         seed: 1,

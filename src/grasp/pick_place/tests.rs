@@ -11,9 +11,7 @@ fn gripper() -> Gripper {
 /// A 5 cm box resting on the table at (x, y).
 fn box_on_table(x: f32, y: f32) -> (GraspObject, Pose) {
     (
-        GraspObject {
-            shape: SharedShape::cuboid(0.025, 0.025, 0.025),
-        },
+        GraspObject::new(SharedShape::cuboid(0.025, 0.025, 0.025)),
         Pose::from_translation(Vec3::new(x, y, 0.025)).unwrap(),
     )
 }

@@ -9,9 +9,7 @@ fn gripper() -> Gripper {
 }
 
 fn cuboid(half: Vec3) -> GraspObject {
-    GraspObject {
-        shape: SharedShape::cuboid(half.x, half.y, half.z),
-    }
+    GraspObject::new(SharedShape::cuboid(half.x, half.y, half.z))
 }
 
 /// Closing along x, approaching from above (−z), tool centre at `at`.
@@ -131,20 +129,23 @@ fn flip_force(object: &GraspObject, config: &TrialConfig, mut lo: f32, mut hi: f
     0.5 * (lo + hi)
 }
 
-/// Two pads of friction μ squeezing at F each carry a box of mass m when 2μF ≥ m·g. With the
-/// load static (a slow lift, no shake) the trial's verdict must flip there, within 10 %, for two
-/// frictions and three weights. The default trial adds inertial loads: the lift's acceleration
-/// (up to 2 m/s², which a grip just above m·g/(2μ) survives by slipping a few centimetres down
-/// its 3 cm pads) and the shake's; they only ever raise the force needed, by at most 20 %.
+/// Two pads of friction μ squeezing at F each carry a box of mass m when 2μF ≥ m·(g + a), with
+/// a the largest upward acceleration of the lift (`lift_height·π²/(2·lift_time²)`, about
+/// 2 m/s²). The shake turns the box about its own centre (the tool centre), which adds no
+/// tangential load at the pads: turning about the closing axis keeps gravity in the pads' plane,
+/// and turning across it tilts gravity out of that plane, which only lowers the tangential
+/// share. So the verdict must flip at m·(g + a)/(2μ), within 10 %: with the load static (a slow
+/// lift, no shake) and in the default trial, for two frictions and three weights.
 #[test]
 fn the_verdict_flips_at_the_squeeze_force_that_carries_the_weight() {
     let half = 0.025;
     let object = cuboid(Vec3::splat(half));
     let volume = (2.0 * half).powi(3);
     let mut off = Vec::new();
-    for (friction, derived) in [(0.5, 4.0), (1.0, 8.0), (0.5, 10.0)] {
-        // The density that makes `derived` newtons the force that just carries the box.
-        let mass = 2.0 * friction * derived / 9.81;
+    for (friction, weight_force) in [(0.5, 4.0), (1.0, 8.0), (0.5, 10.0)] {
+        // The density that makes `weight_force` newtons the squeeze that just carries the
+        // box's weight.
+        let mass = 2.0 * friction * weight_force / 9.81;
         let base = TrialConfig {
             friction,
             object_density: mass / volume,
@@ -155,19 +156,19 @@ fn the_verdict_flips_at_the_squeeze_force_that_carries_the_weight() {
             shake_angle: 0.0,
             ..base
         };
-        for (name, config, bounds) in [
-            ("static", static_load, (0.9, 1.1)),
-            ("default trial", base, (1.0, 1.2)),
-        ] {
+        for (name, config) in [("static", static_load), ("default trial", base)] {
+            let lift = config.lift_height * std::f32::consts::PI.powi(2)
+                / (2.0 * config.lift_time.powi(2));
+            let derived = mass * (9.81 + lift) / (2.0 * friction);
             let flip = flip_force(&object, &config, 0.5 * derived, 2.0 * derived);
             let ratio = flip / derived;
             println!(
-                "μ {friction}, m {mass:.3} kg, {name}: derived {derived} N, flips at {flip:.2} N ({:+.1} %)",
+                "μ {friction}, m {mass:.3} kg, {name}: derived {derived:.2} N, flips at {flip:.2} N ({:+.1} %)",
                 100.0 * (ratio - 1.0)
             );
-            if !(bounds.0..=bounds.1).contains(&ratio) {
+            if !(0.9..=1.1).contains(&ratio) {
                 off.push(format!(
-                    "μ {friction}, m {mass:.3} kg, {name}: flips at {flip:.2} N, derived {derived} N"
+                    "μ {friction}, m {mass:.3} kg, {name}: flips at {flip:.2} N, derived {derived:.2} N"
                 ));
             }
         }
@@ -182,7 +183,7 @@ fn early_stopped_trials_give_the_full_trials_verdicts() {
     let g = gripper();
     let mut rng = Rng::new(11);
     let (mut held, mut failed, mut saved) = (0, 0, 0);
-    for _ in 0..48 {
+    for _ in 0..96 {
         let half = Vec3::new(
             rng.uniform(0.01, 0.035),
             rng.uniform(0.01, 0.06),
@@ -236,4 +237,73 @@ fn the_lift_eases_from_rest_to_rest_within_its_acceleration_bound() {
             / (c.dt * c.dt);
         assert!(a.abs() <= bound * 1.01, "step {k}: {a} m/s² over {bound}");
     }
+}
+
+/// The default trial skips the fingers' free travel, ends the close phase once the pads have
+/// settled and steps at 120 Hz; the reference trial does none of that. On random grasps of
+/// random boxes (holding, slipping, missing) they agree on nearly every verdict.
+#[test]
+fn the_default_trial_gives_the_reference_trials_verdicts() {
+    let g = gripper();
+    let mut rng = Rng::new(5);
+    let (mut agree, mut held, mut failed, mut steps, mut steps_reference) = (0, 0, 0, 0, 0);
+    const GRASPS: usize = 48;
+    for _ in 0..GRASPS {
+        let half = Vec3::new(
+            rng.uniform(0.01, 0.035),
+            rng.uniform(0.01, 0.06),
+            rng.uniform(0.01, 0.06),
+        );
+        let object = cuboid(half);
+        let at = Vec3::new(
+            rng.uniform(-0.03, 0.03),
+            rng.uniform(-0.05, 0.05),
+            rng.uniform(-0.04, 0.04),
+        );
+        let tcp = perturb(&top_grasp(at).pose().unwrap(), 0.0, 0.6, &mut rng);
+        let density = rng.uniform(100.0, 3000.0);
+        let reference = TrialConfig {
+            object_density: density,
+            ..TrialConfig::reference()
+        };
+        let fast = TrialConfig {
+            object_density: density,
+            ..TrialConfig::default()
+        };
+        let a = run_trial(&g, &object, &tcp, &reference);
+        let b = run_trial(&g, &object, &tcp, &fast);
+        agree += usize::from(a.held == b.held);
+        held += usize::from(a.held);
+        failed += usize::from(!a.held && !a.collided_open);
+        steps += b.steps;
+        steps_reference += a.steps;
+    }
+    println!(
+        "{agree}/{GRASPS} verdicts agree ({held} held, {failed} failed after closing); \
+         {steps} steps against {steps_reference}"
+    );
+    assert!(held >= 5 && failed >= 5, "{held} held, {failed} failed");
+    assert!(agree >= GRASPS - 2, "{agree}/{GRASPS} verdicts agree");
+    assert!(
+        2 * steps < steps_reference,
+        "{steps} steps against {steps_reference}"
+    );
+}
+
+#[test]
+fn free_travel_stops_the_fingers_a_margin_short_of_the_object() {
+    let g = gripper();
+    let object = cuboid(Vec3::new(0.025, 0.025, 0.025));
+    let palm = g.palm_pose(&top_grasp(Vec3::ZERO).pose().unwrap());
+    // Fingers open at 4 cm from the centre line meet the faces at 2.5 cm.
+    let travel = g.free_travel(&palm, object.shape.as_ref(), 0.002);
+    assert!((travel - 0.013).abs() < 2e-4, "{travel}");
+    // Off centre by 1 cm towards one finger: that finger meets it first, after 0.5 cm.
+    let off = g.palm_pose(&top_grasp(Vec3::new(-0.01, 0.0, 0.0)).pose().unwrap());
+    let travel = g.free_travel(&off, object.shape.as_ref(), 0.002);
+    assert!((travel - 0.003).abs() < 2e-4, "{travel}");
+    // Nothing between the fingers: they may close all the way, less the margin.
+    let away = g.palm_pose(&top_grasp(Vec3::new(0.0, 0.2, 0.0)).pose().unwrap());
+    let travel = g.free_travel(&away, object.shape.as_ref(), 0.002);
+    assert!((travel - 0.038).abs() < 1e-4, "{travel}");
 }

@@ -109,8 +109,10 @@ pub fn place(
             .next()
         {
             let placed = done.placed.as_ref().ok_or("no pick and place ran")?;
-            let simulated_s =
-                frames as f64 * nerfgrasp::grasp::trial::TrialConfig::default().dt as f64;
+            let simulated_s = frames as f64
+                * nerfgrasp::grasp::pick_place::PickPlaceConfig::default()
+                    .trial
+                    .dt as f64;
             return Ok(EcsPlaceBench {
                 executor: if single_threaded {
                     "single_threaded"

@@ -19,7 +19,7 @@ use bevy_rapier3d::prelude::{
     NoUserData, PhysicsSet, RapierConfiguration, RapierContextInitialization, RapierPhysicsPlugin,
     TimestepMode,
 };
-use nerfgrasp::grasp::trial::TrialConfig;
+use nerfgrasp::grasp::pick_place::PickPlaceConfig;
 use rapier3d::dynamics::{IntegrationParameters, SpringCoefficients};
 
 pub use hand::{GripperCollider, GripperLink};
@@ -36,8 +36,7 @@ pub struct NerfgraspPhysicsPlugin;
 
 impl Plugin for NerfgraspPhysicsPlugin {
     fn build(&self, app: &mut App) {
-        let trial = TrialConfig::default();
-        let physics = trial.physics();
+        let physics = PickPlaceConfig::default().trial.physics();
         let integration_parameters = IntegrationParameters {
             dt: physics.dt,
             num_solver_iterations: physics.solver_iterations,
