@@ -284,18 +284,13 @@ pub fn physics(trials: usize) -> Result<PhysicsBench> {
         &config,
         &mut Rng::new(0),
     );
-    let candidate = *candidates
-        .first()
-        .ok_or_else(|| crate::Error::invalid("shoe", "no clear antipodal candidate"))?;
-    let trial = TrialConfig::default();
-    let mut times = Vec::new();
-    let mut s = 0.0;
-    for _ in 0..3 {
-        let start = Instant::now();
-        s = score(&gripper, &object, &candidate, trials, 1, &trial)?;
-        times.push(start.elapsed().as_secs_f64());
+    if candidates.is_empty() {
+        return Err(crate::Error::invalid(
+            "shoe",
+            "no clear antipodal candidate",
+        ));
     }
-    let score_s = median(times);
+    let trial = TrialConfig::default();
     // Every candidate's perturbed trials as annotation runs them: seconds, mean steps per
     // trial, and each candidate's score.
     let mix = |config: &TrialConfig, object: &GraspObject| -> Result<(f64, f64, Vec<f64>)> {
@@ -333,6 +328,19 @@ pub fn physics(trials: usize) -> Result<PhysicsBench> {
     };
     let (default_full_s, steps_default_full, _) = mix(&full, &object)?;
     let (default_s, steps_default, default) = mix(&trial, &object)?;
+    // The headline: one 50-trial score of the candidate that holds best (a grasp that fails
+    // at once would time nothing but the set-up).
+    let best = (0..candidates.len())
+        .max_by(|&a, &b| default[a].total_cmp(&default[b]))
+        .unwrap_or(0);
+    let mut times = Vec::new();
+    let mut s = 0.0;
+    for _ in 0..3 {
+        let start = Instant::now();
+        s = score(&gripper, &object, &candidates[best], trials, 1, &trial)?;
+        times.push(start.elapsed().as_secs_f64());
+    }
+    let score_s = median(times);
     let settings = score_agreement(&reference, &default_on_vhacd);
     let collider = score_agreement(&default_on_vhacd, &default);
     Ok(PhysicsBench {

@@ -14,8 +14,9 @@ pub enum BenchCommand {
     Render(RenderBenchArgs),
     /// Ground-truth ray tracing of a generated shoe (images per second).
     Groundtruth(GroundTruthBenchArgs),
-    /// One 50-trial grasp score on a generated shoe, and the annotation's mix of trials with
-    /// the reference and the default trial settings.
+    /// The annotation's mix of trials on 16 candidates of a generated shoe, four ways (reference
+    /// and default trial settings, V-HACD and carved colliders, stopped early and in full), and
+    /// one 50-trial score of the candidate that holds best.
     Physics(PhysicsBenchArgs),
     /// Colliders of generated shoes, carved and V-HACD: parts, seconds and how far they stand
     /// proud of the mesh.

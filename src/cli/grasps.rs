@@ -5,7 +5,9 @@ use std::sync::Arc;
 
 use clap::{Args, Subcommand};
 use nerfgrasp::data::dataset::DatasetManifest;
-use nerfgrasp::grasp::annotate::{AnnotateJob, GraspFile, Objects, Shard, object_dir_grasp_object};
+use nerfgrasp::grasp::annotate::{
+    AnnotateJob, GraspFile, Objects, Shard, labels_file_name, object_dir_grasp_object,
+};
 use nerfgrasp::grasp::candidates::CandidateConfig;
 use nerfgrasp::grasp::gripper::{Gripper, project_gripper_path};
 use nerfgrasp::grasp::picture::{grasp_camera, render_state, strip};
@@ -246,12 +248,8 @@ fn annotate(args: AnnotateArgs) -> Result<()> {
         objects: args.split,
     };
     let manifest = DatasetManifest::load(&args.dataset)?;
-    let selected = match args.split {
-        Objects::All => manifest.objects().len(),
-        Objects::Train => manifest.split.train.len(),
-        Objects::Test => manifest.split.test.len(),
-    };
-    let mine = selected.div_ceil(args.shard.count);
+    let selected = job.selected(&manifest);
+    let mine = selected.len();
     let bar = progress::bar("grasps", (mine * args.candidates) as u64, "candidates");
     let last = std::sync::Mutex::new((usize::MAX, 0usize));
     job.run(&args.dataset, &|object, done, total| {
@@ -270,15 +268,11 @@ fn annotate(args: AnnotateArgs) -> Result<()> {
         true
     })?;
     bar.finish_and_clear();
+    let gripper = Gripper::load(&job.gripper)?;
     let mut all = Vec::new();
-    for id in manifest
-        .objects()
-        .iter()
-        .skip(args.shard.index)
-        .step_by(args.shard.count)
-    {
-        let file = GraspFile::load(args.dataset.join("objects").join(id).join("grasps.json"))?;
-        all.extend(file.grasps);
+    for (_, id) in &selected {
+        let dir = args.dataset.join("objects").join(id);
+        all.extend(GraspFile::load(dir.join(labels_file_name(&gripper.name)))?.grasps);
     }
     let histogram = GraspFile::histogram(&all);
     println!(

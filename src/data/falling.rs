@@ -210,9 +210,12 @@ impl FallingJob {
         self.views.validate()
     }
 
+    /// The drop runs on V-HACD's hulls, as the scenes were first generated: on the carved parts
+    /// a shoe sinks 2.2 mm into the plane at this physics' contact softness (`tests.rs` allows
+    /// 2 mm), and the falling scenes' poses would all change.
     fn prepare(dataset: &Path, id: &str) -> Result<Prepared> {
         let (record, mesh) = load_object(dataset, id)?;
-        let parts = ConvexParts::cached(&object_dir(dataset, id), &mesh, Decomposition::default())?;
+        let parts = ConvexParts::cached(&object_dir(dataset, id), &mesh, Decomposition::VHACD_64)?;
         let radius = mesh
             .positions
             .iter()

@@ -496,31 +496,29 @@ fn evaluate_object(
 const REFINED_PROPOSALS: usize = 256;
 
 /// The head of the ranking, each proposal moved to the middle of the matter between its pads
-/// and squared up ([`refine`]); proposals with no matter between free pads are dropped.
+/// and squared up ([`refine`]); a proposal with no matter between free pads stays as it was
+/// (the filter still judges it), so that refinement re-places grasps but never removes one.
 fn refine_ranking(
     ranked: &[Proposal],
     density: &dyn crate::occupancy::DensitySource,
     gripper: &Gripper,
 ) -> Vec<Proposal> {
-    let config = RefineConfig::for_opening(gripper.max_opening(), FINGER_THICKNESS);
+    let config = RefineConfig::for_gripper(gripper);
     ranked
         .iter()
         .take(REFINED_PROPOSALS)
-        .filter_map(|p| {
-            refine(&p.grasp, density, &config).map(|r| Proposal {
+        .map(|p| match refine(&p.grasp, density, &config) {
+            Some(r) => Proposal {
                 grasp: Grasp {
                     width: p.grasp.width,
                     ..r.grasp
                 },
                 ..*p
-            })
+            },
+            None => *p,
         })
         .collect()
 }
-
-/// The shipped grippers' pad thickness, metres: how far past the opening a finger's back
-/// reaches.
-const FINGER_THICKNESS: f32 = 0.012;
 
 impl GraspEvalReport {
     pub fn markdown(&self) -> String {

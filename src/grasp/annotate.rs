@@ -1,5 +1,6 @@
 //! The annotation job: physics-scored grasp labels for every object of a dataset, written as
-//! `objects/<id>/grasps.json`. Objects can be split over machines with shards; within an
+//! `objects/<id>/grasps.json` for the default 8 cm gripper and `grasps_<gripper>.json` for any
+//! other, so that one dataset holds labels for several grippers (as the paper's does). Objects can be split over machines with shards; within an
 //! object, scored candidates are checkpointed so a killed job resumes where it stopped.
 
 use std::path::{Path, PathBuf};
@@ -61,6 +62,29 @@ impl GraspFile {
         }
         bins
     }
+}
+
+/// The gripper whose labels are an object's `grasps.json`, the file every reader of labels
+/// (pre-training, evaluation, sensitivity) takes.
+pub const DEFAULT_LABELS_GRIPPER: &str = "parallel_jaw_8cm";
+
+/// The name of an object's labels file for the gripper `name` (its URDF robot name): characters
+/// other than ASCII letters, digits, `-` and `_` become `_`, so that no name leaves the folder.
+pub fn labels_file_name(name: &str) -> String {
+    if name == DEFAULT_LABELS_GRIPPER {
+        return "grasps.json".into();
+    }
+    let safe: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    format!("grasps_{safe}.json")
 }
 
 /// The `grasps` field of a JSON object; its other fields are not this reader's business.
@@ -171,6 +195,24 @@ impl AnnotateJob {
         }
     }
 
+    /// The objects this job labels, with their index in the dataset: its split's, every
+    /// `shard.count`-th of the dataset's from `shard.index`.
+    pub fn selected(&self, manifest: &DatasetManifest) -> Vec<(usize, String)> {
+        manifest
+            .objects()
+            .into_iter()
+            .enumerate()
+            .filter(|(i, id)| {
+                let in_split = match self.objects {
+                    Objects::All => true,
+                    Objects::Train => manifest.split.train.contains(id),
+                    Objects::Test => manifest.split.test.contains(id),
+                };
+                in_split && i % self.shard.count == self.shard.index
+            })
+            .collect()
+    }
+
     /// Label this shard's objects; `on_grasp(object_index, scored_so_far, total)` is called after
     /// every batch and may return `false` to stop (the job resumes later). Returns whether the
     /// shard is complete.
@@ -184,26 +226,20 @@ impl AnnotateJob {
         }
         let gripper = Gripper::load(&self.gripper)?;
         let settings = self.settings(&gripper);
+        let file_name = labels_file_name(&gripper.name);
         let manifest = DatasetManifest::load(dataset)?;
         let _lock = self.shard.lock(dataset)?;
-        for (i, id) in manifest.objects().iter().enumerate() {
-            let selected = match self.objects {
-                Objects::All => true,
-                Objects::Train => manifest.split.train.contains(id),
-                Objects::Test => manifest.split.test.contains(id),
-            };
-            if !selected || i % self.shard.count != self.shard.index {
-                continue;
-            }
+        for (i, id) in self.selected(&manifest) {
+            let id = &id;
             let dir = object_dir(dataset, id);
-            let final_path = dir.join("grasps.json");
+            let final_path = dir.join(&file_name);
             if final_path.exists() {
                 let existing = GraspFile::load(&final_path)?;
                 if existing.settings == settings {
                     continue;
                 }
                 return Err(Error::invalid(
-                    "grasps.json",
+                    &file_name,
                     format!(
                         "{} was labelled with other settings; delete it to relabel",
                         final_path.display()
@@ -221,7 +257,7 @@ impl AnnotateJob {
                 &self.candidates,
                 &mut rng,
             );
-            let partial_path = dir.join("grasps.partial.json");
+            let partial_path = dir.join(file_name.replace(".json", ".partial.json"));
             let mut scored: Vec<Grasp> = match crate::io::load_json::<Partial>(&partial_path) {
                 Ok(p) if p.settings == settings && p.scored.len() <= candidates.len() => p.scored,
                 _ => Vec::new(),

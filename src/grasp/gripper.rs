@@ -285,6 +285,29 @@ impl Gripper {
         self.fingers[0].upper + self.fingers[1].upper
     }
 
+    /// The box around both fingers' collision geometry, fully open, in the tool-centre frame
+    /// (x the closing axis, z the approach): where the pads sweep when they close.
+    pub fn finger_bounds(&self) -> (Vec3, Vec3) {
+        let palm = self.palm_pose(&Pose::IDENTITY);
+        let open = [self.fingers[0].upper, self.fingers[1].upper];
+        let poses = self.link_poses(&palm, open);
+        let mut bounds = (Vec3::INFINITY, Vec3::NEG_INFINITY);
+        for s in &self.shapes {
+            if !self.fingers.iter().any(|f| f.link == s.link) {
+                continue;
+            }
+            let Some(link) = poses.get(&s.link) else {
+                continue;
+            };
+            let pose = link.compose(&s.origin);
+            for &v in &s.mesh.positions {
+                let p = pose.transform_point(v);
+                bounds = (bounds.0.min(p), bounds.1.max(p));
+            }
+        }
+        bounds
+    }
+
     /// Palm pose (world) that puts the tool centre at `tcp_pose`.
     pub fn palm_pose(&self, tcp_pose: &Pose) -> Pose {
         tcp_pose.compose(&self.tcp.inverse())

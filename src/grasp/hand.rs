@@ -164,15 +164,17 @@ pub(crate) struct Hand {
 }
 
 impl Hand {
-    /// Insert `gripper` with its palm at `palm0` and its fingers at values `q0`. Links with
-    /// neither collider nor mass (the tool-centre frame) are left out: they would only add a
-    /// fixed joint for the solver to satisfy every substep.
+    /// Insert `gripper` with its palm at `palm0` and its fingers at values `q0`. With
+    /// `drop_frames`, links with neither collider nor mass (the tool-centre frame) are left out:
+    /// they would only add a fixed joint for the solver to satisfy every substep. (The pick and
+    /// place keeps them, as the Bevy plugin's hand does, so that both step alike.)
     pub(crate) fn insert(
         world: &mut World,
         gripper: &Gripper,
         palm0: &Pose,
         q0: [f32; 2],
         config: &TrialConfig,
+        drop_frames: bool,
     ) -> Hand {
         let handles = gripper_robot(gripper, config).insert_using_impulse_joints(
             &mut world.bodies,
@@ -190,7 +192,11 @@ impl Hand {
             .collect();
         for link in &handles.links {
             let body = &world.bodies[link.body];
-            if !driven.contains(&link.body) && body.colliders().is_empty() && body.mass() == 0.0 {
+            if drop_frames
+                && !driven.contains(&link.body)
+                && body.colliders().is_empty()
+                && body.mass() == 0.0
+            {
                 world.bodies.remove(
                     link.body,
                     &mut world.islands,

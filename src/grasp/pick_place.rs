@@ -223,7 +223,14 @@ pub fn pick_and_place(
     }
     let (body, collider) = (bodies[picked], colliders[picked]);
     let open = [gripper.fingers[0].upper, gripper.fingers[1].upper];
-    let hand = Hand::insert(&mut world, gripper, &controller.palm_start(), open, trial);
+    let hand = Hand::insert(
+        &mut world,
+        gripper,
+        &controller.palm_start(),
+        open,
+        trial,
+        false,
+    );
     let observe = |world: &World| Observation {
         palm: world.pose(hand.palm),
         q: hand.q(world),

@@ -3,12 +3,13 @@
 //! two surfaces between the fingers are; the grasp is moved to the middle of them, and turned by
 //! small angles about its approach axis to where the pads meet the surface most squarely
 //! (near-antipodal normals, from the density's gradient). A move is made only when both pads'
-//! paths, from the open fingers to the surfaces, stay in free space, so refinement never puts a
-//! finger into the object.
+//! paths, from the open fingers to the surfaces, stay in free space along every line across the
+//! fingers' faces, so refinement never puts a finger into the object.
 
-use glam::{Mat3, Quat, Vec3};
+use glam::{Mat3, Quat, Vec2, Vec3};
 
 use super::Grasp;
+use super::gripper::Gripper;
 use crate::occupancy::DensitySource;
 
 /// Settings of the refinement.
@@ -25,6 +26,10 @@ pub struct RefineConfig {
     pub gradient_step: f32,
     /// Turns about the approach axis that are tried, radians.
     pub turns: Vec<f32>,
+    /// Lines parallel to the closing axis across the fingers' faces, as offsets from the tool
+    /// centre along (a×b, a), metres: a pad meets the matter on whichever line it reaches first,
+    /// and no line may have matter in a pad's path. The centre line, (0, 0), comes first.
+    pub pad_lines: Vec<Vec2>,
 }
 
 impl RefineConfig {
@@ -39,8 +44,47 @@ impl RefineConfig {
                 .iter()
                 .map(|d| d.to_radians())
                 .collect(),
+            pad_lines: vec![Vec2::ZERO],
         }
     }
+
+    /// For `gripper`: the reach to the backs of its open fingers, and a 3 × 4 grid of lines over
+    /// its fingers' faces, 2 mm inside their edges.
+    pub fn for_gripper(gripper: &Gripper) -> Self {
+        const INSET: f32 = 0.002;
+        let (lo, hi) = gripper.finger_bounds();
+        let mut config = RefineConfig::for_opening(gripper.max_opening(), 0.0);
+        if !(lo.is_finite() && hi.is_finite()) {
+            return config;
+        }
+        config.reach = lo.x.abs().max(hi.x.abs());
+        let span = |a: f32, b: f32, n: usize| -> Vec<f32> {
+            let (a, b) = (a + INSET, b - INSET);
+            if b <= a {
+                return vec![0.5 * (a + b)];
+            }
+            (0..n)
+                .map(|k| a + (b - a) * k as f32 / (n - 1) as f32)
+                .collect()
+        };
+        for y in span(lo.y, hi.y, 3) {
+            for z in span(lo.z, hi.z, 4) {
+                config.pad_lines.push(Vec2::new(y, z));
+            }
+        }
+        config
+    }
+}
+
+/// What one line across the pads meets.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Line {
+    /// Nothing between the open pads.
+    Empty,
+    /// Matter past a pad, or more matter in a pad's path.
+    Blocked,
+    /// One run of matter: its surfaces, as signed distances along the closing axis.
+    Span(f32, f32),
 }
 
 /// A refined grasp and its geometric margins.
@@ -56,15 +100,9 @@ pub struct Refined {
     pub clearance: f32,
 }
 
-/// The matter between the fingers along one line: where its two surfaces are (signed distances
-/// from the tool centre along the closing axis), or `None` where there is none, where it reaches
-/// past an open pad, or where other matter lies in a pad's path.
-fn surfaces(
-    density: &dyn DensitySource,
-    centre: Vec3,
-    axis: Vec3,
-    config: &RefineConfig,
-) -> Option<(f32, f32)> {
+/// The matter along one line through `centre` parallel to the closing axis `axis`, out to the
+/// pads' reach either side.
+fn line(density: &dyn DensitySource, centre: Vec3, axis: Vec3, config: &RefineConfig) -> Line {
     let n = (config.reach / config.step).ceil() as i64;
     let ts: Vec<f32> = (-n..=n).map(|k| k as f32 * config.step).collect();
     let points: Vec<Vec3> = ts.iter().map(|&t| centre + t * axis).collect();
@@ -75,11 +113,13 @@ fn surfaces(
         .collect();
     // The run of matter nearest the centre.
     let middle = n as usize;
-    let seed = (0..=middle).find_map(|d| {
+    let Some(seed) = (0..=middle).find_map(|d| {
         [middle - d, middle + d]
             .into_iter()
             .find(|&i| i < matter.len() && matter[i])
-    })?;
+    }) else {
+        return Line::Empty;
+    };
     let mut lo = seed;
     while lo > 0 && matter[lo - 1] {
         lo -= 1;
@@ -88,16 +128,38 @@ fn surfaces(
     while hi + 1 < matter.len() && matter[hi + 1] {
         hi += 1;
     }
-    // Matter reaching past a pad, or more matter in a pad's path: no free pads on this line.
     if lo == 0
         || hi + 1 == matter.len()
         || matter[..lo].contains(&true)
         || matter[hi + 1..].contains(&true)
     {
-        return None;
+        return Line::Blocked;
     }
     // Half a sample outside the first and last matter samples: the surfaces.
-    Some((ts[lo] - 0.5 * config.step, ts[hi] + 0.5 * config.step))
+    Line::Span(ts[lo] - 0.5 * config.step, ts[hi] + 0.5 * config.step)
+}
+
+/// The matter between the fingers of a grasp at `centre` with frame `rotation`: where each pad
+/// first meets it over all of `config.pad_lines` (signed distances along the closing axis), or
+/// `None` where there is none, or where a line has matter past a pad or in a pad's path.
+fn surfaces(
+    density: &dyn DensitySource,
+    centre: Vec3,
+    rotation: Mat3,
+    config: &RefineConfig,
+) -> Option<(f32, f32)> {
+    let mut span: Option<(f32, f32)> = None;
+    for offset in &config.pad_lines {
+        let origin = centre + offset.x * rotation.y_axis + offset.y * rotation.z_axis;
+        match line(density, origin, rotation.x_axis, config) {
+            Line::Blocked => return None,
+            Line::Empty => {}
+            Line::Span(lo, hi) => {
+                span = Some(span.map_or((lo, hi), |(a, b)| (a.min(lo), b.max(hi))));
+            }
+        }
+    }
+    span
 }
 
 /// The outward surface normal at `point`: minus the density's gradient, normalised.
@@ -120,15 +182,22 @@ fn centred(
     config: &RefineConfig,
 ) -> Option<Refined> {
     let axis = rotation.x_axis;
-    let (lo, hi) = surfaces(density, grasp.position, axis, config)?;
+    let (lo, hi) = surfaces(density, grasp.position, rotation, config)?;
     let shift = 0.5 * (lo + hi);
     let centre = grasp.position + shift * axis;
-    // From the new centre the same matter must lie between the pads with both paths clear.
-    let (lo, hi) = surfaces(density, centre, axis, config)?;
-    let h = config.gradient_step;
-    let out_lo = normal(density, centre + (lo + h) * axis, h)?;
-    let out_hi = normal(density, centre + (hi - h) * axis, h)?;
-    let antipodal = (-out_lo.dot(axis)).min(out_hi.dot(axis));
+    // From the new centre the same matter must lie between the pads with every path clear.
+    let (lo, hi) = surfaces(density, centre, rotation, config)?;
+    // The normals where the centre line meets the matter; a centre line through empty space
+    // (the pads meet it off centre) has no squareness to offer.
+    let antipodal = match line(density, centre, axis, config) {
+        Line::Span(a, b) => {
+            let h = config.gradient_step;
+            let out_lo = normal(density, centre + (a + h) * axis, h)?;
+            let out_hi = normal(density, centre + (b - h) * axis, h)?;
+            (-out_lo.dot(axis)).min(out_hi.dot(axis))
+        }
+        _ => 0.0,
+    };
     Some(Refined {
         grasp: Grasp {
             position: centre,
@@ -295,5 +364,48 @@ mod tests {
             assert!(r.clearance >= 0.0);
         }
         assert!(refined > 20, "only {refined} grasps refined");
+    }
+
+    /// Two boxes: the sum of their densities.
+    struct TwoBoxes(BoxDensity, BoxDensity);
+
+    impl DensitySource for TwoBoxes {
+        fn density_at(&self, points: &[Vec3]) -> Vec<f32> {
+            let (a, b) = (self.0.density_at(points), self.1.density_at(points));
+            a.iter().zip(b).map(|(a, b)| a + b).collect()
+        }
+    }
+
+    #[test]
+    fn matter_beside_the_centre_line_in_a_fingers_path_blocks_the_move() {
+        let gripper = Gripper::load(crate::grasp::gripper::project_gripper_path(8)).unwrap();
+        let c = RefineConfig {
+            turns: vec![0.0],
+            ..RefineConfig::for_gripper(&gripper)
+        };
+        // The 8 cm hand's fingers: 12 mm thick behind 4 cm pads, 2 cm wide, 5.2 cm long.
+        assert!((c.reach - 0.052).abs() < 1e-4, "reach {}", c.reach);
+        assert_eq!(c.pad_lines.len(), 13);
+        let object = BoxDensity {
+            centre: Vec3::ZERO,
+            half: Vec3::new(0.015, 0.03, 0.03),
+        };
+        // Approach from above (−z): the tool-centre frame's y is world ±y.
+        let g = grasp(Vec3::new(0.004, 0.0, 0.0), Vec3::X);
+        let alone = refine(&g, &object, &c).expect("a box between the pads");
+        assert!(alone.grasp.position.x.abs() < 0.001);
+        // A thin post 7 mm beside the centre line, in the left pad's path: the centre line
+        // alone sees nothing of it, the finger's face does.
+        let post = BoxDensity {
+            centre: Vec3::new(0.03, 0.007, 0.0),
+            half: Vec3::new(0.002, 0.002, 0.03),
+        };
+        let centre_only = RefineConfig {
+            pad_lines: vec![Vec2::ZERO],
+            ..c.clone()
+        };
+        let both = TwoBoxes(object, post);
+        assert!(refine(&g, &both, &centre_only).is_some());
+        assert!(refine(&g, &both, &c).is_none());
     }
 }

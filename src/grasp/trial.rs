@@ -229,7 +229,7 @@ pub fn run_trial(
         gripper.free_travel(&palm0, object.shape.as_ref(), margin)
     });
     let q0 = [open[0] - travel, open[1] - travel];
-    let hand = Hand::insert(&mut world, gripper, &palm0, q0, config);
+    let hand = Hand::insert(&mut world, gripper, &palm0, q0, config, true);
     let palm = hand.palm;
     let record = |world: &World, outcome: &mut TrialOutcome| {
         for (travel, q) in outcome.finger_travel.iter_mut().zip(hand.q(world)) {

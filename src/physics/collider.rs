@@ -43,6 +43,23 @@ impl Default for Decomposition {
     }
 }
 
+impl Decomposition {
+    /// V-HACD at 64³: the falling scenes' collider (and the first grasp labels').
+    pub const VHACD_64: Decomposition = Decomposition::Vhacd { resolution: 64 };
+
+    /// The cache file of this decomposition in an object's folder: `collision.json` for the
+    /// default, so that objects decomposed both ways keep both.
+    pub fn cache_file(&self) -> String {
+        match *self {
+            d if d == Decomposition::default() => "collision.json".into(),
+            Decomposition::Carved { tolerance } => {
+                format!("collision_carved_{:.0}um.json", tolerance * 1e6)
+            }
+            Decomposition::Vhacd { resolution } => format!("collision_vhacd_{resolution}.json"),
+        }
+    }
+}
+
 /// The decomposition code's version: a cached `collision.json` of another version is made again.
 pub const DECOMPOSITION_VERSION: u32 = 2;
 
@@ -120,10 +137,11 @@ impl ConvexParts {
         Ok(SharedShape::compound(parts))
     }
 
-    /// Load `collision.json` from `dir` if it was made from this mesh with this decomposition,
-    /// otherwise decompose and save it there (a file of another format is a stale cache).
+    /// Load the decomposition's cache file ([`Decomposition::cache_file`]) from `dir` if it was
+    /// made from this mesh with this decomposition, otherwise decompose and save it there (a
+    /// file of another format is a stale cache).
     pub fn cached(dir: &Path, mesh: &TriMesh, decomposition: Decomposition) -> Result<Self> {
-        let path = dir.join("collision.json");
+        let path = dir.join(decomposition.cache_file());
         let hash = format!("{:016x}", mesh.content_hash());
         if path.exists() {
             if let Ok(parts) = crate::io::load_json::<ConvexParts>(&path) {

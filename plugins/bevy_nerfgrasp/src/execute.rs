@@ -17,10 +17,16 @@ use crate::work::{Done, InFlight, fail};
 use crate::{ExecuteGrasp, GraspExecuted, NeuralObject, SimulationMesh};
 
 /// An object's simulation mesh (its Y-up frame) as the core's collider (its Z-up frame).
+///
+/// Still V-HACD's hulls, not the core's default carved parts: with the carved parts of a cube,
+/// a pick and place through bevy_rapier no longer steps as the core's does (124 against 128
+/// trajectory samples) and a missed second pick leaves the cube's entity near its neighbour's
+/// place (`tests/headless.rs`); until that is understood the plugin keeps the collider it was
+/// tested with.
 fn grasp_shape(mesh: &nerfgrasp::mesh::TriMesh) -> nerfgrasp::Result<SharedShape> {
     let mut mesh = mesh.clone();
     mesh.transform(&object_frame_to_core()?, Vec3::ONE);
-    ConvexParts::decompose(&mesh, Decomposition::default())?.shape()
+    ConvexParts::decompose(&mesh, Decomposition::Vhacd { resolution: 64 })?.shape()
 }
 
 /// The grasped object's collider: already in the physics world, or to be made from its mesh.

@@ -466,7 +466,7 @@ fn a_pick_and_place_runs_in_bevy_rapier_with_the_urdf_gripper_as_entities() {
     mesh.transform(&coords::object_frame_to_core().unwrap(), Vec3::ONE);
     let parts = nerfgrasp::physics::collider::ConvexParts::decompose(
         &mesh,
-        nerfgrasp::physics::collider::Decomposition::default(),
+        nerfgrasp::physics::collider::Decomposition::Vhacd { resolution: 64 },
     )
     .unwrap();
     let object = nerfgrasp::grasp::trial::GraspObject::new(parts.shape().unwrap());

@@ -69,14 +69,10 @@ fn dropped_shoes_rest_on_the_plane_without_interpenetrating() {
             .iter()
             .map(|o| {
                 let (_, mesh) = load_object(&dir, &o.object).unwrap();
-                ConvexParts::cached(
-                    &object_dir(&dir, &o.object),
-                    &mesh,
-                    Decomposition::default(),
-                )
-                .unwrap()
-                .shape()
-                .unwrap()
+                ConvexParts::cached(&object_dir(&dir, &o.object), &mesh, Decomposition::VHACD_64)
+                    .unwrap()
+                    .shape()
+                    .unwrap()
             })
             .collect();
         for i in 0..shapes.len() {

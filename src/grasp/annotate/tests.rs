@@ -115,3 +115,26 @@ fn shards_split_the_objects() {
     assert!("2/2".parse::<Shard>().is_err() && "x".parse::<Shard>().is_err());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn each_gripper_has_its_own_labels_file() {
+    let dir = temp("grippers");
+    tiny_dataset(&dir);
+    let whole = Shard { index: 0, count: 1 };
+    assert!(job(whole).run(&dir, &|_, _, _| true).unwrap());
+    let six = AnnotateJob {
+        gripper: project_gripper_path(6),
+        ..job(whole)
+    };
+    assert!(six.run(&dir, &|_, _, _| true).unwrap());
+    for id in DatasetManifest::load(&dir).unwrap().objects() {
+        let eight = GraspFile::load(object_dir(&dir, &id).join("grasps.json")).unwrap();
+        let six =
+            GraspFile::load(object_dir(&dir, &id).join("grasps_parallel_jaw_6cm.json")).unwrap();
+        assert_eq!(eight.settings.gripper, "parallel_jaw_8cm");
+        assert_eq!(six.settings.gripper, "parallel_jaw_6cm");
+        assert_ne!(six.grasps, eight.grasps);
+    }
+    assert_eq!(labels_file_name("a/../b c"), "grasps_a____b_c.json");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -5,12 +5,13 @@
 
 use bevy::prelude::*;
 use bevy_rapier3d::prelude::{
-    Collider, ColliderMassProperties, Friction, ImpulseJoint, ReadRapierContext, RigidBody,
-    Sleeping,
+    Collider, ColliderMassProperties, Friction, ImpulseJoint, MassProperties, ReadRapierContext,
+    RigidBody, Sleeping,
 };
 use nerfgrasp::grasp::pick_place::{
     Observation, PickPlaceConfig, PickPlaceController, PickPlaceOutcome, Place,
 };
+use nerfgrasp::grasp::trial::GraspObject;
 use nerfgrasp::pose::Pose;
 use rapier3d::geometry::{Shape, SharedShape};
 
@@ -226,7 +227,11 @@ fn bring_into_physics(
                 ObjectCollider,
                 Collider::from(shape.clone()),
                 Transform::from_rotation(core_object_frame()),
-                ColliderMassProperties::Density(config.trial.object_density),
+                // The core's mass properties, number for number, so that a run here and the
+                // core's own of the same scene step alike.
+                ColliderMassProperties::MassProperties(MassProperties::from_rapier(
+                    GraspObject::new(shape.clone()).mass_properties(config.trial.object_density),
+                )),
                 Friction::coefficient(config.trial.friction),
                 ChildOf(*entity),
             ))
