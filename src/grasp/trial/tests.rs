@@ -176,6 +176,23 @@ fn the_verdict_flips_at_the_squeeze_force_that_carries_the_weight() {
     assert!(off.is_empty(), "{off:#?}");
 }
 
+/// A box of random size and a top-down grasp of it, off centre and turned by up to 0.6 rad.
+fn random_box_grasp(rng: &mut Rng) -> (GraspObject, Pose, String) {
+    let half = Vec3::new(
+        rng.uniform(0.01, 0.035),
+        rng.uniform(0.01, 0.06),
+        rng.uniform(0.01, 0.06),
+    );
+    let object = cuboid(half);
+    let at = Vec3::new(
+        rng.uniform(-0.03, 0.03),
+        rng.uniform(-0.05, 0.05),
+        rng.uniform(-0.04, 0.04),
+    );
+    let tcp = perturb(&top_grasp(at).pose().unwrap(), 0.0, 0.6, rng);
+    (object, tcp, format!("half {half}, at {at}"))
+}
+
 /// Stopping a trial once it has failed saves steps and never changes a verdict: random grasps
 /// (some holding, some slipping, some missing) on boxes of random sizes and weights.
 #[test]
@@ -184,18 +201,7 @@ fn early_stopped_trials_give_the_full_trials_verdicts() {
     let mut rng = Rng::new(11);
     let (mut held, mut failed, mut saved) = (0, 0, 0);
     for _ in 0..96 {
-        let half = Vec3::new(
-            rng.uniform(0.01, 0.035),
-            rng.uniform(0.01, 0.06),
-            rng.uniform(0.01, 0.06),
-        );
-        let object = cuboid(half);
-        let at = Vec3::new(
-            rng.uniform(-0.03, 0.03),
-            rng.uniform(-0.05, 0.05),
-            rng.uniform(-0.04, 0.04),
-        );
-        let tcp = perturb(&top_grasp(at).pose().unwrap(), 0.0, 0.6, &mut rng);
+        let (object, tcp, case) = random_box_grasp(&mut rng);
         let full = TrialConfig {
             object_density: rng.uniform(100.0, 3000.0),
             early_stop: false,
@@ -207,7 +213,7 @@ fn early_stopped_trials_give_the_full_trials_verdicts() {
         };
         let a = run_trial(&g, &object, &tcp, &full);
         let b = run_trial(&g, &object, &tcp, &early);
-        assert_eq!(a.held, b.held, "half {half}, at {at}: {a:?} vs {b:?}");
+        assert_eq!(a.held, b.held, "{case}: {a:?} vs {b:?}");
         assert!(b.steps <= a.steps);
         saved += a.steps - b.steps;
         if a.held {
@@ -249,18 +255,7 @@ fn the_default_trial_gives_the_reference_trials_verdicts() {
     let (mut agree, mut held, mut failed, mut steps, mut steps_reference) = (0, 0, 0, 0, 0);
     const GRASPS: usize = 48;
     for _ in 0..GRASPS {
-        let half = Vec3::new(
-            rng.uniform(0.01, 0.035),
-            rng.uniform(0.01, 0.06),
-            rng.uniform(0.01, 0.06),
-        );
-        let object = cuboid(half);
-        let at = Vec3::new(
-            rng.uniform(-0.03, 0.03),
-            rng.uniform(-0.05, 0.05),
-            rng.uniform(-0.04, 0.04),
-        );
-        let tcp = perturb(&top_grasp(at).pose().unwrap(), 0.0, 0.6, &mut rng);
+        let (object, tcp, _) = random_box_grasp(&mut rng);
         let density = rng.uniform(100.0, 3000.0);
         let reference = TrialConfig {
             object_density: density,
