@@ -239,6 +239,24 @@ pub fn load_json<T: DeserializeOwned>(path: impl AsRef<Path>) -> Result<T> {
     parse_json(path, text)
 }
 
+/// Read a JSON-lines file (a training log): one `T` per line, errors naming the line.
+pub fn read_jsonl<T: DeserializeOwned>(path: impl AsRef<Path>) -> Result<Vec<T>> {
+    let path = path.as_ref();
+    let text = String::from_utf8_lossy(&read(path)?).into_owned();
+    text.lines()
+        .enumerate()
+        .map(|(i, l)| {
+            serde_json::from_str(l).map_err(|e| Error::Parse {
+                path: path.to_path_buf(),
+                line: i + 1,
+                column: e.column(),
+                field: String::new(),
+                message: strip_location(&e.to_string()),
+            })
+        })
+        .collect()
+}
+
 /// `value` as pretty JSON with a final newline: what [`save_json`] writes, for a file staged
 /// in an [`OutputSet`].
 pub fn json_bytes<T: Serialize + ?Sized>(value: &T) -> Result<Vec<u8>> {

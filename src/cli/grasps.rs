@@ -12,6 +12,7 @@ use nerfgrasp::grasp::candidates::CandidateConfig;
 use nerfgrasp::grasp::gripper::{Gripper, project_gripper_path};
 use nerfgrasp::grasp::picture::{grasp_camera, render_state, strip};
 use nerfgrasp::grasp::trial::{TrialConfig, run_trial, verify};
+use nerfgrasp::train::grasp_head::{GraspHeadConfig, GraspHeadJob};
 use nerfgrasp::{Error, Result};
 
 use super::{bounds, progress};
@@ -30,6 +31,50 @@ pub enum GraspsCommand {
     /// How a fixed set of labelled grasps scores as each trial setting (force, friction, shake,
     /// perturbation) is halved and doubled.
     Sensitivity(SensitivityArgs),
+    /// Train the grasp head Φ of a pre-trained model on the dataset's labels (the backbone,
+    /// radiance heads and latents stay as they are) and write the model to `--out`.
+    Train(TrainArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// The pre-trained model.
+    #[arg(long, default_value = nerfgrasp::train::model::SHIPPED_MODEL)]
+    model: PathBuf,
+    /// The dataset it was trained on, labelled (`grasps annotate`).
+    #[arg(long, default_value = "datasets/shoes")]
+    dataset: PathBuf,
+    /// Model folder to write (may be `--model` itself).
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long, default_value_t = GraspHeadConfig::default().steps, value_parser = bounds::count(1, 10_000_000))]
+    steps: usize,
+    /// Grasp labels per step.
+    #[arg(long, default_value_t = GraspHeadConfig::default().grasps_per_step, value_parser = bounds::count(1, 1 << 20))]
+    grasps: usize,
+    #[arg(long, default_value_t = GraspHeadConfig::default().lr)]
+    lr: f32,
+    /// Weight of over-prediction in the score loss (the paper's λ).
+    #[arg(long, default_value_t = GraspHeadConfig::default().lambda)]
+    lambda: f32,
+    /// Weight of the rotation loss.
+    #[arg(long, default_value_t = GraspHeadConfig::default().rotation_weight)]
+    rotation_weight: f32,
+    /// Continue from the model's own Φ instead of fresh weights.
+    #[arg(long)]
+    keep_head: bool,
+    /// Labelled training objects held out and scored.
+    #[arg(long, default_value_t = GraspHeadConfig::default().validation_objects, value_parser = bounds::count(0, 100_000))]
+    validation_objects: usize,
+    /// Use only the first this-many labelled training objects.
+    #[arg(long, value_parser = bounds::count(1, 10_000_000))]
+    max_objects: Option<usize>,
+    #[arg(long, default_value_t = GraspHeadConfig::default().validate_every, value_parser = bounds::count(1, 10_000_000))]
+    validate_every: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[command(flatten)]
+    gripper: GripperArgs,
 }
 
 #[derive(Args, Debug)]
@@ -160,7 +205,56 @@ pub fn run(command: GraspsCommand) -> Result<()> {
         GraspsCommand::Show(args) => show(args),
         GraspsCommand::CalibrateFilter(args) => calibrate(args),
         GraspsCommand::Sensitivity(args) => sensitivity(args),
+        GraspsCommand::Train(args) => train(args),
     }
+}
+
+fn train(args: TrainArgs) -> Result<()> {
+    let gripper = Gripper::load(args.gripper.path())?;
+    let job = GraspHeadJob {
+        model: args.model,
+        dataset: args.dataset,
+        labels: labels_file_name(&gripper.name),
+        out: args.out.clone(),
+        config: GraspHeadConfig {
+            steps: args.steps,
+            grasps_per_step: args.grasps,
+            lr: args.lr,
+            lambda: args.lambda,
+            rotation_weight: args.rotation_weight,
+            reinit: !args.keep_head,
+            validation_objects: args.validation_objects,
+            max_objects: args.max_objects,
+            validate_every: args.validate_every,
+            seed: args.seed,
+        },
+        command: super::command_line(),
+    };
+    let bar = progress::bar("grasp head", args.steps as u64, "steps");
+    let last = job.run(&|s| {
+        bar.set_position(s.step as u64);
+        if let Some(v) = &s.validation {
+            bar.set_message(format!(
+                "held-out top-1 label score {:.3} (oracle {:.3}, random {:.3})",
+                v.top1_label_score, v.oracle_top1, v.random
+            ));
+        }
+    })?;
+    bar.finish_and_clear();
+    match &last.validation {
+        Some(v) => println!(
+            "wrote {}: held-out objects' score loss {:.4}, rotation loss {:.4}; the labelled candidate Φ ranks first scores {:.3} (top 5: {:.3}; best label {:.3}, mean label {:.3})",
+            args.out.display(),
+            v.score_loss,
+            v.rotation_loss,
+            v.top1_label_score,
+            v.top5_label_score,
+            v.oracle_top1,
+            v.random
+        ),
+        None => println!("wrote {} (no objects held out)", args.out.display()),
+    }
+    Ok(())
 }
 
 fn sensitivity(args: SensitivityArgs) -> Result<()> {

@@ -89,6 +89,15 @@ fn run(cli: Cli) -> Result<()> {
     }
 }
 
+/// This process's command line, quoted where an argument has spaces (what a model records of
+/// how it was made).
+fn command_line() -> String {
+    std::env::args()
+        .map(|a| if a.contains(' ') { format!("{a:?}") } else { a })
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 /// burn allocates a fresh buffer per tensor op; mimalloc reuses freed ones instead of returning
 /// them to the OS, which removes most page-fault time from training and fitting.
 #[global_allocator]

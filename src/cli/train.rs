@@ -37,6 +37,9 @@ pub struct PretrainArgs {
     lr_decoder: f32,
     #[arg(long, default_value_t = PretrainConfig::default().lr_latent)]
     lr_latent: f32,
+    /// Weight of the grasp rotation loss (the paper: 1).
+    #[arg(long, default_value_t = PretrainConfig::default().rotation_weight)]
+    rotation_weight: f32,
     #[arg(long, default_value_t = PretrainConfig::default().checkpoint_every)]
     checkpoint_every: usize,
     #[arg(long, default_value_t = 0)]
@@ -65,6 +68,7 @@ pub fn pretrain(args: PretrainArgs) -> Result<()> {
         samples_per_ray: args.samples,
         lr_decoder: args.lr_decoder,
         lr_latent: args.lr_latent,
+        rotation_weight: args.rotation_weight,
         checkpoint_every: args.checkpoint_every,
         seed: args.seed,
         grasps: !args.no_grasps,
@@ -72,10 +76,7 @@ pub fn pretrain(args: PretrainArgs) -> Result<()> {
         validate_every: args.validate_every,
         ..PretrainConfig::default()
     };
-    let command = std::env::args()
-        .map(|a| if a.contains(' ') { format!("{a:?}") } else { a })
-        .collect::<Vec<_>>()
-        .join(" ");
+    let command = super::command_line();
     let job = PretrainJob {
         dataset: args.dataset,
         out: args.out.clone(),

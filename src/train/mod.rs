@@ -5,6 +5,7 @@
 pub mod autodiff;
 pub mod data;
 pub mod fit;
+pub mod grasp_head;
 pub mod model;
 pub mod optim;
 pub mod pretrain;

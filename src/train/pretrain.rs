@@ -18,7 +18,7 @@ use crate::data::dataset::DatasetManifest;
 use crate::error::{Error, Result};
 use crate::field::cpu::CpuDecoder;
 use crate::field::cpu::backward::{Gradients, Wanted};
-use crate::field::cpu::grasp::GraspLabels;
+use crate::field::cpu::grasp::{GraspLabels, GraspWeights};
 use crate::field::{DecoderParams, FieldConfig};
 use crate::raymarch::Placement;
 use crate::rng::Rng;
@@ -36,6 +36,9 @@ pub struct PretrainConfig {
     pub lr_latent: f32,
     /// Weight of over-prediction in the score loss (the paper's λ ≪ 1).
     pub lambda: f32,
+    /// Weight of the rotation loss `L_grot` (the paper: 1).
+    #[serde(default = "one")]
+    pub rotation_weight: f32,
     pub latent_init_std: f32,
     pub checkpoint_every: usize,
     pub log_every: usize,
@@ -59,6 +62,10 @@ pub struct PretrainConfig {
     pub validate_every: usize,
 }
 
+fn one() -> f32 {
+    1.0
+}
+
 impl Default for PretrainConfig {
     fn default() -> Self {
         PretrainConfig {
@@ -72,6 +79,7 @@ impl Default for PretrainConfig {
             lr_decoder: 1e-3,
             lr_latent: 1e-2,
             lambda: 0.01,
+            rotation_weight: 1.0,
             latent_init_std: 0.01,
             checkpoint_every: 500,
             log_every: 25,
@@ -97,6 +105,12 @@ impl PretrainConfig {
             return Err(Error::invalid(
                 "pretrain",
                 "steps, rays, images and samples per ray must be at least 1",
+            ));
+        }
+        if !(self.rotation_weight.is_finite() && self.rotation_weight >= 0.0) {
+            return Err(Error::invalid(
+                "--rotation-weight",
+                format!("{} is not a finite weight ≥ 0", self.rotation_weight),
             ));
         }
         if self.checkpoint_every == 0 || self.log_every == 0 {
@@ -440,7 +454,11 @@ impl PretrainJob {
                     score: &labels.score,
                     rotation: &labels.rotation,
                 };
-                let (g, parts) = kernel.grasp_gradients(&view, &state.latents, c.lambda, wanted);
+                let weights = GraspWeights {
+                    lambda: c.lambda,
+                    rotation: c.rotation_weight,
+                };
+                let (g, parts) = kernel.grasp_gradients(&view, &state.latents, weights, wanted);
                 grasp_score = parts.score;
                 grasp_rotation = parts.rotation;
                 grads.add_assign(&g);
@@ -450,7 +468,7 @@ impl PretrainJob {
         state.step += 1;
         Ok(StepReport {
             step: state.step,
-            loss: rgb_loss + grasp_score + grasp_rotation,
+            loss: rgb_loss + grasp_score + f64::from(c.rotation_weight) * grasp_rotation,
             rgb: rgb_loss,
             grasp_score,
             grasp_rotation,
@@ -621,20 +639,7 @@ fn truncate_log(path: &Path, step: usize) -> Result<()> {
 
 /// The training log, in order.
 pub fn read_log(path: impl AsRef<Path>) -> Result<Vec<StepReport>> {
-    let path = path.as_ref();
-    let text = String::from_utf8_lossy(&crate::io::read(path)?).into_owned();
-    text.lines()
-        .enumerate()
-        .map(|(i, l)| {
-            serde_json::from_str(l).map_err(|e| Error::Parse {
-                path: path.to_path_buf(),
-                line: i + 1,
-                column: e.column(),
-                field: String::new(),
-                message: e.to_string(),
-            })
-        })
-        .collect()
+    crate::io::read_jsonl(path)
 }
 
 #[cfg(test)]

@@ -22,7 +22,15 @@ pub struct GraspLabels<'a> {
     pub rotation: &'a [Mat3],
 }
 
-/// The parts of the grasp loss (means over labels).
+/// Weights of the grasp loss: `lambda` on over-prediction of the score, `rotation` on
+/// `L_grot` (1 is the paper's loss).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GraspWeights {
+    pub lambda: f32,
+    pub rotation: f32,
+}
+
+/// The parts of the grasp loss (means over labels, unweighted by `GraspWeights::rotation`).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct GraspLoss {
     pub score: f64,
@@ -106,7 +114,7 @@ struct GraspTask<'a> {
     range: std::ops::Range<usize>,
     latents: &'a [f32],
     latent_bias: &'a [Vec<f32>],
-    lambda: f32,
+    weights: GraspWeights,
     scale: f32,
     wanted: Wanted,
 }
@@ -138,8 +146,9 @@ impl SimdTask for GraspTask<'_> {
                 let score = math::sigmoid(o[0]);
                 let over = (score - target_s).max(0.0);
                 let under = (target_s - score).max(0.0);
-                loss.score += (self.lambda * over * over + under * under) as f64;
-                let d_score = 2.0 * self.lambda * over - 2.0 * under;
+                let lambda = self.weights.lambda;
+                loss.score += (lambda * over * over + under * under) as f64;
+                let d_score = 2.0 * lambda * over - 2.0 * under;
                 g.d_out[i] = self.scale * d_score * score * (1.0 - score);
                 let (a_raw, b_hat) = (Vec3::new(o[1], o[2], o[3]), Vec3::new(o[4], o[5], o[6]));
                 let r = grasp_rotation(a_raw, b_hat);
@@ -148,8 +157,8 @@ impl SimdTask for GraspTask<'_> {
                 let diff = r - target_r;
                 let mse: f32 = diff.to_cols_array().iter().map(|x| x * x).sum::<f32>() / 9.0;
                 loss.rotation += (target_s * mse) as f64;
-                let (ga, gb) =
-                    rotation_vjp(a_raw, b_hat, diff * (2.0 * target_s * self.scale / 9.0));
+                let weight = self.weights.rotation * target_s * self.scale;
+                let (ga, gb) = rotation_vjp(a_raw, b_hat, diff * (2.0 * weight / 9.0));
                 for k in 0..3 {
                     g.d_out[(1 + k) * w + i] = ga[k];
                     g.d_out[(4 + k) * w + i] = gb[k];
@@ -192,7 +201,8 @@ impl SimdTask for GraspTask<'_> {
             );
             start += n;
         }
-        grads.loss = self.scale as f64 * (loss.score + loss.rotation);
+        grads.loss =
+            self.scale as f64 * (loss.score + f64::from(self.weights.rotation) * loss.rotation);
         (grads, loss)
     }
 }
@@ -244,13 +254,12 @@ impl SimdTask for PredictTask<'_> {
 const CHUNK: usize = 128;
 
 impl CpuDecoder {
-    /// The grasp losses over `labels` (means, `L_gscore` with weight `lambda` on
-    /// over-prediction) and their gradients.
+    /// The grasp losses over `labels` (means, weighted by `weights`) and their gradients.
     pub fn grasp_gradients(
         &self,
         labels: &GraspLabels,
         latents: &[f32],
-        lambda: f32,
+        weights: GraspWeights,
         wanted: Wanted,
     ) -> (Gradients, GraspLoss) {
         let dim = self.config.latent_dim;
@@ -273,7 +282,7 @@ impl CpuDecoder {
                         range: start..(start + CHUNK).min(n),
                         latents,
                         latent_bias: &latent_bias,
-                        lambda,
+                        weights,
                         scale,
                         wanted,
                     },

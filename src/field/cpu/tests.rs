@@ -5,7 +5,7 @@ use burn::tensor::{DType, activation};
 use glam::{Mat3, Quat, Vec3};
 
 use super::backward::Wanted;
-use super::grasp::{GraspLabels, rotation_vjp};
+use super::grasp::{GraspLabels, GraspWeights, rotation_vjp};
 use super::{CpuDecoder, Isa};
 use crate::camera::Rays;
 use crate::field::decoder::{Decoders, grasp_rotation};
@@ -215,7 +215,11 @@ fn grasp_gradients_match_burn_autodiff() {
         })
         .collect();
     let latents: Vec<f32> = (0..2 * 64).map(|_| rng.normal() * 0.5).collect();
-    let lambda = 0.01;
+    // A rotation weight other than 1, so that the weight is checked too.
+    let weights = GraspWeights {
+        lambda: 0.01,
+        rotation: 0.5,
+    };
 
     let ad = Device::flex().autodiff();
     let f64_tensor = |v: Vec<f32>, shape: Vec<usize>| {
@@ -244,14 +248,14 @@ fn grasp_gradients_match_burn_autodiff() {
     );
     let over = activation::relu(prediction.score.clone() - s_hat.clone());
     let under = activation::relu(s_hat.clone() - prediction.score);
-    let l_score = (over.square() * lambda as f64 + under.square()).mean();
+    let l_score = (over.square() * weights.lambda as f64 + under.square()).mean();
     let frob = (prediction.rotation - r_hat)
         .square()
         .sum_dim(2)
         .sum_dim(1)
         .reshape([n, 1]);
     let l_rot = (frob / 9.0 * s_hat).mean();
-    let loss = l_score.clone() + l_rot.clone();
+    let loss = l_score.clone() + l_rot.clone() * weights.rotation as f64;
     let grads = loss.backward();
     let want_z: Vec<f32> = z
         .grad(&grads)
@@ -272,7 +276,7 @@ fn grasp_gradients_match_burn_autodiff() {
     let (got, parts) = kernel.grasp_gradients(
         &labels,
         &latents,
-        lambda,
+        weights,
         Wanted {
             latents: true,
             decoder: true,
