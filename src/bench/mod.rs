@@ -719,7 +719,8 @@ pub fn fit(
     let seconds = clock.elapsed().as_secs_f64();
     let kernel = crate::field::cpu::CpuDecoder::new(&outcome.params);
     let field = kernel.bind(&[outcome.latents[0].as_slice()]);
-    let rendered = crate::eval::render_view(&objects, &field, &camera, config.samples_per_ray);
+    let rendered =
+        crate::eval::render_view(&objects, &field, &camera, config.samples_per_ray).image;
     let psnr_image = crate::metrics::psnr(&rendered, &truth_rgb)?;
     Ok(FitBench {
         workload: "fit",

@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use clap::{Args, Subcommand};
 use nerfgrasp::Result;
 use nerfgrasp::eval::grasps::{EVAL_MIN_SEPARATION, GraspEvalConfig, evaluate_grasps};
+use nerfgrasp::eval::sheet::{SheetConfig, contact_sheet};
 use nerfgrasp::eval::views::{ViewEvalConfig, evaluate_views};
 use nerfgrasp::grasp::filter::FilterConfig;
 use nerfgrasp::grasp::gripper::Gripper;
@@ -20,6 +21,35 @@ pub enum EvalCommand {
     Views(ViewsArgs),
     /// Grasps from one image: top-1 / top-5 success in physics, filtered and unfiltered.
     Grasps(GraspsArgs),
+    /// A contact sheet PNG: every test object's truth beside its one-view fit, from a few
+    /// novel views (one row per object, truth then fit for each view).
+    Sheet(SheetArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct SheetArgs {
+    #[arg(long)]
+    model: PathBuf,
+    #[arg(long, default_value = "datasets/shoes")]
+    dataset: PathBuf,
+    /// The PNG to write.
+    #[arg(long)]
+    out: PathBuf,
+    /// Keep the fits here and reuse them: the `--out` of an `eval grasps` run with the same
+    /// input view, epochs and seed shares its fits.
+    #[arg(long)]
+    fits: Option<PathBuf>,
+    #[arg(long, default_value_t = 0)]
+    input_view: usize,
+    /// The novel views shown, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = SheetConfig::default().views)]
+    views: Vec<usize>,
+    #[arg(long, default_value_t = FitConfig::default().epochs)]
+    epochs: usize,
+    #[arg(long)]
+    max_objects: Option<usize>,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
 }
 
 #[derive(Args, Debug)]
@@ -99,7 +129,34 @@ pub fn run(command: EvalCommand) -> Result<()> {
     match command {
         EvalCommand::Views(args) => views(args),
         EvalCommand::Grasps(args) => grasps(args),
+        EvalCommand::Sheet(args) => sheet(args),
     }
+}
+
+fn sheet(args: SheetArgs) -> Result<()> {
+    let model = Model::load(&args.model, None)?;
+    let config = SheetConfig {
+        input_view: args.input_view,
+        views: args.views,
+        fit: FitConfig {
+            epochs: args.epochs,
+            seed: args.seed,
+            ..FitConfig::default()
+        },
+        max_objects: args.max_objects,
+    };
+    let sheet = contact_sheet(&model, &args.dataset, &config, args.fits.as_deref(), &|m| {
+        eprintln!("{m}")
+    })?;
+    sheet.save(&args.out)?;
+    println!(
+        "wrote {} ({}×{}: per row one test object, per view its truth then its fit from view {})",
+        args.out.display(),
+        sheet.width,
+        sheet.height,
+        config.input_view
+    );
+    Ok(())
 }
 
 fn grasps(args: GraspsArgs) -> Result<()> {

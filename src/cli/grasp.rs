@@ -120,7 +120,7 @@ pub fn run(args: GraspArgs) -> Result<()> {
     let start = Instant::now();
     let decoder = CpuDecoder::new(&model.params);
     let clouds = match &filter {
-        Some(f) => Some(GripperClouds::sample(&gripper, f.points, f.seed)?),
+        Some(f) => Some(GripperClouds::sample(&gripper, f)?),
         None => None,
     };
     let proposals = propose_in_scene(

@@ -117,6 +117,10 @@ pub struct CalibrateArgs {
     /// Fraction of the good labelled grasps each threshold keeps.
     #[arg(long, default_value_t = 0.9)]
     keep: f32,
+    /// How far (metres) the open gripper must clear the fitted surface (the filter's
+    /// `clearance`, stored with the thresholds).
+    #[arg(long, default_value_t = 0.0)]
+    clearance: f32,
     #[command(flatten)]
     gripper: GripperArgs,
 }
@@ -312,6 +316,7 @@ fn calibrate(args: CalibrateArgs) -> Result<()> {
         &gripper,
         args.objects,
         args.keep,
+        args.clearance,
         &|done, _| bar.set_position(done as u64),
     )?;
     bar.finish_and_clear();

@@ -19,19 +19,22 @@ use serde::{Deserialize, Serialize};
 use super::cached;
 use crate::error::{Error, Result};
 use crate::field::cpu::CpuDecoder;
-use crate::grasp::annotate::object_dir_parts;
+use crate::grasp::annotate::{GraspFile, labels_file_name, object_dir_parts};
+use crate::grasp::candidates::CandidateConfig;
 use crate::grasp::filter::{FilterCalibration, FilterConfig, GraspFilter, GripperClouds};
 use crate::grasp::gripper::Gripper;
 use crate::grasp::propose::{
     Proposal, ProposalConfig, ProposalObject, grid_proposals, top_proposals,
 };
 use crate::grasp::refine::{RefineConfig, refine};
+use crate::grasp::surface::surface_proposals;
 use crate::grasp::trial::{GraspObject, TrialConfig, verify};
 use crate::grasp::{Grasp, filter::FilterVerdict};
+use crate::occupancy::{DensityGrid, SURFACE_DENSITY};
 use crate::pose::Pose;
 use crate::raytrace::PlacedVolume;
 use crate::train::data::TrainObject;
-use crate::train::fit::{FitConfig, FitMode, FitView, fit, initial_latents};
+use crate::train::fit::FitConfig;
 use crate::train::model::Model;
 
 /// Settings of `eval grasps`.
@@ -59,6 +62,15 @@ pub const EVAL_MIN_SEPARATION: f32 = 0.03;
 
 /// Input views of the many-view diagnostic row.
 pub const DIAGNOSTIC_VIEWS: usize = 4;
+
+/// Bumped when an object's results gain a row, so that cached ones are recomputed.
+const EVAL_VERSION: u32 = 2;
+
+/// Candidates drawn on each fitted surface for the surface row.
+pub const SURFACE_CANDIDATES: usize = 400;
+
+/// Cells along the longest side of the density grid the fitted surface is meshed from.
+const SURFACE_GRID: usize = 96;
 
 /// Training objects in the diagnostic rows (as many as the paper's test split).
 pub const DIAGNOSTIC_TRAIN_OBJECTS: usize = 16;
@@ -136,6 +148,10 @@ pub struct ObjectGrasps {
     /// ([`crate::grasp::refine`]), then filtered.
     #[serde(default)]
     pub refined: Option<Executed>,
+    /// Beyond the paper too: candidates drawn on the fitted surface as labels are drawn on
+    /// the true one, ranked by Φ ([`crate::grasp::surface`]), then filtered.
+    #[serde(default)]
+    pub surface: Option<Executed>,
     /// How far the physics collider the grasps were executed on stands proud of the mesh.
     #[serde(default)]
     pub collider: Option<crate::physics::collider::ProudDistance>,
@@ -190,6 +206,8 @@ pub struct GraspEvalReport {
     pub unfiltered: SuccessRates,
     #[serde(default)]
     pub refined: SuccessRates,
+    #[serde(default)]
+    pub surface: SuccessRates,
     /// The label ceiling of the test objects.
     #[serde(default)]
     pub label_ceiling: Option<f64>,
@@ -234,7 +252,8 @@ pub fn evaluate_grasps(
         .map(|o| crate::job::JobLock::acquire(o, "eval grasps"))
         .transpose()?;
     let test = super::test_objects(dataset, config.max_objects)?;
-    let clouds = GripperClouds::sample(gripper, config.filter.points, config.filter.seed)?;
+    let labels = labels_file_name(&gripper.name);
+    let clouds = GripperClouds::sample(gripper, &config.filter)?;
     let eval = |kind: &str, ids: &[String], latents: &LatentSource| -> Result<Vec<ObjectGrasps>> {
         let mut objects = Vec::new();
         for (n, id) in ids.iter().enumerate() {
@@ -243,8 +262,16 @@ pub fn evaluate_grasps(
                 out,
                 kind,
                 id,
-                &(config.cache_key(), latents.clone()),
-                || evaluate_object(model, dataset, id, gripper, &clouds, config, latents),
+                &(
+                    config.cache_key(),
+                    latents.clone(),
+                    model.fingerprint(),
+                    EVAL_VERSION,
+                ),
+                || {
+                    let latent = object_latent(model, dataset, id, config, latents, out, kind)?;
+                    evaluate_object(model, dataset, id, gripper, &clouds, config, latent)
+                },
             )?);
         }
         Ok(objects)
@@ -257,11 +284,13 @@ pub fn evaluate_grasps(
     let (filtered, unfiltered) = both_rates(&objects, k, config.success_score);
     let refined: Vec<&Executed> = objects.iter().filter_map(|o| o.refined.as_ref()).collect();
     let refined = rates(&refined, k, config.success_score);
-    let test_ceiling = label_ceiling(dataset, &test, config.success_score)?;
+    let surface: Vec<&Executed> = objects.iter().filter_map(|o| o.surface.as_ref()).collect();
+    let surface = rates(&surface, k, config.success_score);
+    let test_ceiling = label_ceiling(dataset, &labels, &test, config.success_score)?;
     let mut diagnostics = Vec::new();
     if config.diagnose {
         let train = training_objects(model, dataset, DIAGNOSTIC_TRAIN_OBJECTS)?;
-        let train_ceiling = label_ceiling(dataset, &train, config.success_score)?;
+        let train_ceiling = label_ceiling(dataset, &labels, &train, config.success_score)?;
         let views = diagnostic_views(dataset, &test[0], config.input_view)?;
         let rows = [
             (
@@ -316,6 +345,7 @@ pub fn evaluate_grasps(
         filtered,
         unfiltered,
         refined,
+        surface,
         label_ceiling: test_ceiling,
         objects,
         diagnostics,
@@ -360,19 +390,48 @@ fn diagnostic_views(dataset: &Path, id: &str, input_view: usize) -> Result<Vec<u
 }
 
 /// Fraction of `ids` with a labelled grasp scoring at least `success`; `None` if none has labels.
-fn label_ceiling(dataset: &Path, ids: &[String], success: f32) -> Result<Option<f64>> {
+fn label_ceiling(
+    dataset: &Path,
+    labels: &str,
+    ids: &[String],
+    success: f32,
+) -> Result<Option<f64>> {
     let mut labelled = 0usize;
     let mut holding = 0usize;
     for id in ids {
-        let path = crate::data::dataset::object_dir(dataset, id).join("grasps.json");
+        let path = crate::data::dataset::object_dir(dataset, id).join(labels);
         if !path.exists() {
             continue;
         }
-        let grasps = crate::grasp::annotate::GraspFile::load(&path)?.grasps;
+        let grasps = GraspFile::load(&path)?.grasps;
         labelled += 1;
         holding += usize::from(grasps.iter().any(|g| g.score >= success));
     }
     Ok((labelled > 0).then(|| holding as f64 / labelled as f64))
+}
+
+/// An object's latent for a row: its pre-trained code, or one fitted to its views (kept in
+/// `<out>/fits/<kind>/`, see [`super::fitted_latent`]).
+fn object_latent(
+    model: &Model,
+    dataset: &Path,
+    id: &str,
+    config: &GraspEvalConfig,
+    source: &LatentSource,
+    out: Option<&Path>,
+    kind: &str,
+) -> Result<(Vec<f32>, Option<f64>)> {
+    match source {
+        LatentSource::Trained => {
+            let latent = model.latents.get(id).ok_or_else(|| {
+                Error::invalid("latents", format!("the model has no latent for {id}"))
+            })?;
+            Ok((latent.to_vec(), None))
+        }
+        LatentSource::Fit { views } => {
+            super::fitted_latent(model, dataset, id, views, &config.fit, out, kind)
+        }
+    }
 }
 
 fn evaluate_object(
@@ -382,43 +441,10 @@ fn evaluate_object(
     gripper: &Gripper,
     clouds: &GripperClouds,
     config: &GraspEvalConfig,
-    source: &LatentSource,
+    (latent, fit_psnr): (Vec<f32>, Option<f64>),
 ) -> Result<ObjectGrasps> {
     let o = TrainObject::load(dataset, id, false)?;
     let volumes = [o.placed()];
-    let (latent, fit_psnr) = match source {
-        LatentSource::Trained => {
-            let latent = model.latents.get(id).ok_or_else(|| {
-                Error::invalid("latents", format!("the model has no latent for {id}"))
-            })?;
-            (latent.to_vec(), None)
-        }
-        LatentSource::Fit { views } => {
-            let views = views
-                .iter()
-                .map(|&v| {
-                    let frame = o.frames.get(v).ok_or_else(|| {
-                        Error::invalid("input_view", format!("{id} has {} views", o.frames.len()))
-                    })?;
-                    FitView::from_frame(&o.dir, frame, false)
-                })
-                .collect::<Result<Vec<_>>>()?;
-            let start = initial_latents(model, 1, FitMode::Latent, config.fit.seed);
-            let mut fitted = fit(
-                model,
-                &volumes,
-                &start,
-                &views,
-                &FitConfig {
-                    mode: FitMode::Latent,
-                    ..config.fit
-                },
-                &|_, _| true,
-            )?;
-            let psnr = fitted.psnr.last().copied();
-            (fitted.latents.swap_remove(0), psnr)
-        }
-    };
     let decoder = CpuDecoder::new(&model.params);
     let field = decoder.bind(&[latent.as_slice()]);
     let objects = [ProposalObject {
@@ -476,6 +502,18 @@ fn evaluate_object(
     };
     let separation = config.proposal.min_separation;
     let refined = refine_ranking(&ranked, density.as_ref(), gripper);
+    let fitted_mesh = DensityGrid::sample(&volumes, &field, SURFACE_GRID)?.mesh(SURFACE_DENSITY);
+    let on_surface = surface_proposals(
+        &decoder,
+        &objects[0],
+        &fitted_mesh,
+        gripper,
+        &CandidateConfig {
+            count: SURFACE_CANDIDATES,
+            ..CandidateConfig::default()
+        },
+        config.seed,
+    )?;
     Ok(ObjectGrasps {
         object: id.to_string(),
         fit_psnr,
@@ -483,6 +521,12 @@ fn evaluate_object(
         unfiltered: execute(top_proposals(&ranked, k, separation, None)?)?,
         refined: Some(execute(top_proposals(
             &refined,
+            k,
+            separation,
+            Some(&filter),
+        )?)?),
+        surface: Some(execute(top_proposals(
+            &on_surface,
             k,
             separation,
             Some(&filter),
@@ -546,6 +590,10 @@ impl GraspEvalReport {
             (
                 "refined with the field's geometry, then filtered",
                 &self.refined,
+            ),
+            (
+                "candidates on the fitted surface ranked by Φ, then filtered",
+                &self.surface,
             ),
         ] {
             let _ = writeln!(s, "| {name} | {} |", rate_cells(r));
@@ -623,17 +671,38 @@ pub fn calibrate_filter(
     gripper: &Gripper,
     max_objects: usize,
     keep: f32,
+    clearance: f32,
     progress: &dyn Fn(usize, usize),
 ) -> Result<FilterCalibration> {
-    let base = FilterConfig::default();
-    let clouds = GripperClouds::sample(gripper, base.points, base.seed)?;
+    let base = FilterConfig {
+        clearance,
+        ..FilterConfig::default()
+    };
+    base.validate()?;
+    let clouds = GripperClouds::sample(gripper, &base)?;
     let decoder = CpuDecoder::new(&model.params);
-    let ids: Vec<&String> = model.latents.ids.iter().take(max_objects).collect();
+    // The training objects labelled for this gripper (labelling may still be under way).
+    let labels = labels_file_name(&gripper.name);
+    let ids: Vec<&String> = model
+        .latents
+        .ids
+        .iter()
+        .filter(|id| {
+            crate::data::dataset::object_dir(dataset, id)
+                .join(&labels)
+                .exists()
+        })
+        .take(max_objects)
+        .collect();
     let (mut open, mut closed) = (Vec::new(), Vec::new());
     for (n, id) in ids.iter().enumerate() {
         progress(n, ids.len());
-        let o = TrainObject::load(dataset, id, true)?;
-        let latent = model.latents.get(id).expect("listed");
+        let o = TrainObject::load(dataset, id, false)?;
+        let grasps =
+            GraspFile::load(crate::data::dataset::object_dir(dataset, id).join(&labels))?.grasps;
+        let latent = model.latents.get(id).ok_or_else(|| {
+            Error::invalid("latents", format!("the model has no latent for {id}"))
+        })?;
         let field = decoder.bind(&[latent]);
         let volumes = [PlacedVolume::new(Pose::IDENTITY, o.record.volume)];
         let no_thresholds = FilterConfig {
@@ -647,8 +716,7 @@ pub fn calibrate_filter(
             config: &no_thresholds,
             density: density.as_ref(),
         };
-        let good: Vec<Grasp> = o
-            .grasps
+        let good: Vec<Grasp> = grasps
             .iter()
             .copied()
             .filter(|g| g.score >= GOOD_LABEL)
@@ -661,8 +729,8 @@ pub fn calibrate_filter(
     }
     if open.is_empty() {
         return Err(Error::invalid(
-            "grasps.json",
-            format!("no training object has a label scoring ≥ {GOOD_LABEL}"),
+            labels,
+            format!("no labelled training object has a label scoring ≥ {GOOD_LABEL}"),
         ));
     }
     open.sort_by(f32::total_cmp);
@@ -676,9 +744,10 @@ pub fn calibrate_filter(
             ..base
         },
         method: format!(
-            "on {} training objects with their training latents: T_open keeps {:.0} % of the labelled grasps scoring ≥ {GOOD_LABEL} by their open-gripper sum, T_closed keeps {:.0} % by their closed-gripper sum",
+            "on {} training objects with their training latents: T_open keeps {:.0} % of the labelled grasps scoring ≥ {GOOD_LABEL} by their open-gripper sum ({} mm clearance), T_closed keeps {:.0} % by their closed-gripper sum",
             ids.len(),
             100.0 * keep,
+            1000.0 * clearance,
             100.0 * keep
         ),
         objects: ids.len(),

@@ -2,6 +2,7 @@
 //! later, grasp success.
 
 pub mod grasps;
+pub mod sheet;
 pub mod views;
 
 use std::path::Path;
@@ -13,8 +14,9 @@ use crate::camera::Camera;
 use crate::error::Result;
 use crate::field::RadianceField;
 use crate::metrics::lpips::Lpips;
-use crate::metrics::{RgbImage, psnr, ssim};
+use crate::metrics::{RgbImage, psnr, psnr_masked, ssim};
 use crate::raytrace::PlacedVolume;
+use crate::render::image::DEPTH_MIN_OPACITY;
 use crate::render::{RenderOptions, render_rays};
 use crate::train::fit::FitView;
 
@@ -24,6 +26,11 @@ pub struct Metrics {
     pub psnr: f64,
     pub ssim: f64,
     pub lpips: Option<f64>,
+    /// PSNR over the object's pixels only (the union of the truth's and the render's
+    /// masks), so that figures on white and on a table compare. `None` in results cached
+    /// before it existed.
+    #[serde(default)]
+    pub object_psnr: Option<f64>,
     pub views: usize,
 }
 
@@ -38,6 +45,10 @@ impl Metrics {
             lpips: rows
                 .iter()
                 .map(|r| r.lpips.map(|l| w(r) * l))
+                .sum::<Option<f64>>(),
+            object_psnr: rows
+                .iter()
+                .map(|r| r.object_psnr.map(|p| w(r) * p))
                 .sum::<Option<f64>>(),
             views,
         }
@@ -61,63 +72,113 @@ impl Scorer {
         self.lpips.is_some()
     }
 
-    /// Metrics of `rendered` against `truth`, view by view, averaged.
-    pub fn score(&self, pairs: &[(RgbImage, RgbImage)]) -> Result<Metrics> {
+    /// Metrics of each rendered view against its truth, averaged over views.
+    pub fn score(&self, pairs: &[ViewPair]) -> Result<Metrics> {
         let n = pairs.len().max(1) as f64;
         let mut m = Metrics {
             views: pairs.len(),
             lpips: self.lpips.as_ref().map(|_| 0.0),
+            object_psnr: Some(0.0),
             ..Metrics::default()
         };
-        for (a, b) in pairs {
+        let mut object_views = 0usize;
+        for p in pairs {
+            let (a, b) = (&p.rendered.image, &p.truth.image);
             // Identical views would give an infinite PSNR; cap it as NeRF evaluations do (60 dB).
             m.psnr += psnr(a, b)?.min(60.0) / n;
             m.ssim += ssim(a, b)? / n;
             if let (Some(l), Some(total)) = (&self.lpips, &mut m.lpips) {
                 *total += l.distance(a, b)? / n;
             }
+            let union: Vec<bool> = p
+                .truth
+                .object
+                .iter()
+                .zip(&p.rendered.opacity)
+                .map(|(&t, &o)| t || o >= DEPTH_MIN_OPACITY)
+                .collect();
+            if let (Some(v), Some(total)) = (psnr_masked(a, b, &union)?, &mut m.object_psnr) {
+                *total += v.min(60.0);
+                object_views += 1;
+            }
         }
+        // The mean over the views that show an object at all.
+        m.object_psnr = m
+            .object_psnr
+            .filter(|_| object_views > 0)
+            .map(|t| t / object_views as f64);
         Ok(m)
     }
 }
 
-/// Render `field` over white from `camera`.
+/// A rendered view and its ground truth, to be scored.
+pub struct ViewPair {
+    pub rendered: RenderedView,
+    pub truth: TruthView,
+}
+
+/// A render over white with its opacity per pixel.
+#[derive(Clone, Debug)]
+pub struct RenderedView {
+    pub image: RgbImage,
+    pub opacity: Vec<f32>,
+}
+
+/// A ground-truth view over white and which of its pixels show an object.
+#[derive(Clone, Debug)]
+pub struct TruthView {
+    pub image: RgbImage,
+    pub object: Vec<bool>,
+}
+
+/// Render `field` over white from `camera`, with its opacity.
 pub fn render_view(
     volumes: &[PlacedVolume],
     field: &dyn RadianceField,
     camera: &Camera,
     samples_per_ray: usize,
-) -> RgbImage {
+) -> RenderedView {
     let options = RenderOptions {
         samples_per_ray,
         ..RenderOptions::default()
     };
     let colors = render_rays(volumes, field, &camera.rays(), [1.0; 3], &options, &|_| {});
-    RgbImage::new(
-        camera.intrinsics.width,
-        camera.intrinsics.height,
-        colors.iter().map(|c| c.rgb).collect(),
-    )
+    RenderedView {
+        image: RgbImage::new(
+            camera.intrinsics.width,
+            camera.intrinsics.height,
+            colors.iter().map(|c| c.rgb).collect(),
+        ),
+        opacity: colors.iter().map(|c| c.opacity).collect(),
+    }
 }
 
 /// A dataset view as the ground truth: its image over white, with pixels whose instance mask
-/// is 0 (the floor of a falling scene) also white when `objects_only`.
+/// is 0 (the floor of a falling scene) also white when `objects_only`. Object pixels are those
+/// at least half opaque (and, with `objects_only`, inside an instance).
 pub fn truth_view(
     dir: &std::path::Path,
     frame: &crate::camera::Frame,
     objects_only: bool,
-) -> Result<RgbImage> {
+) -> Result<TruthView> {
     let FitView { image, mask, .. } = FitView::from_frame(dir, frame, objects_only)?;
+    let floor = |i: usize| mask.as_ref().is_some_and(|m| m[i] == 0);
     let pixels = (0..image.rgba.len())
         .map(|i| {
-            if mask.as_ref().is_some_and(|m| m[i] == 0) {
+            if floor(i) {
                 [1.0; 3]
             } else {
                 image.over(i, [1.0; 3])
             }
         })
         .collect();
-    Ok(RgbImage::new(image.width, image.height, pixels))
+    let object = (0..image.rgba.len())
+        .map(|i| !floor(i) && image.rgba[i][3] >= 128)
+        .collect();
+    Ok(TruthView {
+        image: RgbImage::new(image.width, image.height, pixels),
+        object,
+    })
 }
 
 /// A finished item's results, kept in `<out>/<kind>/<id>.json` with the settings that made
@@ -162,6 +223,58 @@ where
         }
         None => Ok(result),
     }
+}
+
+/// A test or training object's latent fitted from some of its views (latent mode, decoders
+/// frozen), with the fit's final PSNR. With `out` the fit is kept in `<out>/fits/<kind>/`,
+/// keyed by what it reads (the radiance decoder and latent table, the views, the settings),
+/// so that `eval grasps` runs of models that differ only in the grasp head, and the contact
+/// sheet, share one fit.
+pub(crate) fn fitted_latent(
+    model: &crate::train::model::Model,
+    dataset: &Path,
+    id: &str,
+    views: &[usize],
+    config: &crate::train::fit::FitConfig,
+    out: Option<&Path>,
+    kind: &str,
+) -> Result<(Vec<f32>, Option<f64>)> {
+    use crate::train::fit::{FitConfig, FitMode, fit, initial_latents};
+    cached(
+        out,
+        &format!("fits/{kind}"),
+        id,
+        &(model.radiance_fingerprint(), views.to_vec(), *config),
+        || {
+            let o = crate::train::data::TrainObject::load(dataset, id, false)?;
+            let views = views
+                .iter()
+                .map(|&v| {
+                    let frame = o.frames.get(v).ok_or_else(|| {
+                        crate::error::Error::invalid(
+                            "input_view",
+                            format!("{id} has {} views", o.frames.len()),
+                        )
+                    })?;
+                    FitView::from_frame(&o.dir, frame, false)
+                })
+                .collect::<Result<Vec<_>>>()?;
+            let start = initial_latents(model, 1, FitMode::Latent, config.seed);
+            let mut fitted = fit(
+                model,
+                &[o.placed()],
+                &start,
+                &views,
+                &FitConfig {
+                    mode: FitMode::Latent,
+                    ..*config
+                },
+                &|_, _| true,
+            )?;
+            let psnr = fitted.psnr.last().copied();
+            Ok((fitted.latents.swap_remove(0), psnr))
+        },
+    )
 }
 
 /// The dataset's test objects, the first `max` of them when given; none is an error.

@@ -12,14 +12,13 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use super::{
-    Metrics, SceneFit, Scorer, cached, fit_scene_from_first_view, render_view, test_objects,
-    truth_view,
+    Metrics, SceneFit, Scorer, TruthView, ViewPair, cached, fit_scene_from_first_view, render_view,
+    test_objects, truth_view,
 };
 use crate::data::falling::{FallingScene, scene_dir};
 use crate::error::{Error, Result};
 use crate::field::DecoderParams;
 use crate::field::cpu::CpuDecoder;
-use crate::metrics::RgbImage;
 use crate::raytrace::PlacedVolume;
 use crate::train::data::TrainObject;
 use crate::train::fit::{FitConfig, FitMode, FitView, fit, initial_latents};
@@ -125,7 +124,7 @@ pub const METHODS: [(&str, &str); 4] = [
 /// Held-out ground truth: cameras and images over white.
 struct Truth {
     frames: Vec<crate::camera::Frame>,
-    images: Vec<RgbImage>,
+    images: Vec<TruthView>,
 }
 
 impl Truth {
@@ -150,12 +149,15 @@ impl Truth {
         let kernel = CpuDecoder::new(params);
         let refs: Vec<&[f32]> = latents.iter().map(Vec::as_slice).collect();
         let field = kernel.bind(&refs);
-        let pairs: Vec<(RgbImage, RgbImage)> = self
+        let pairs: Vec<ViewPair> = self
             .frames
             .iter()
             .zip(&self.images)
             .take(count)
-            .map(|(f, t)| (render_view(volumes, &field, &f.camera, samples), t.clone()))
+            .map(|(f, t)| ViewPair {
+                rendered: render_view(volumes, &field, &f.camera, samples),
+                truth: t.clone(),
+            })
             .collect();
         scorer.score(&pairs)
     }
@@ -443,6 +445,10 @@ impl ViewEvalReport {
     /// The table in the shape of the paper's Table 1, plus the few-view and falling rows.
     pub fn markdown(&self) -> String {
         let lp = |m: &Metrics| m.lpips.map_or("n/a".to_string(), |v| format!("{v:.3}"));
+        let op = |m: &Metrics| {
+            m.object_psnr
+                .map_or("n/a".to_string(), |v| format!("{v:.2}"))
+        };
         let mut s = String::new();
         let _ = writeln!(
             s,
@@ -461,7 +467,12 @@ impl ViewEvalReport {
                 .join(" | ")
         );
         let _ = writeln!(s, "|---|{}", "---|".repeat(METHODS.len()));
-        for (label, f) in [("PSNR ↑", 0usize), ("SSIM ↑", 1), ("LPIPS ↓", 2)] {
+        for (label, f) in [
+            ("PSNR ↑", 0usize),
+            ("PSNR, object pixels ↑", 3),
+            ("SSIM ↑", 1),
+            ("LPIPS ↓", 2),
+        ] {
             let cells: Vec<String> = METHODS
                 .iter()
                 .map(|(m, _)| {
@@ -469,7 +480,8 @@ impl ViewEvalReport {
                     match f {
                         0 => format!("{:.2}", row.psnr),
                         1 => format!("{:.3}", row.ssim),
-                        _ => lp(&row),
+                        2 => lp(&row),
+                        _ => op(&row),
                     }
                 })
                 .collect();
@@ -478,29 +490,38 @@ impl ViewEvalReport {
         if !self.few_view.is_empty() {
             let _ = writeln!(
                 s,
-                "\nFew-view fitting (latent mode):\n\n| input views | PSNR | SSIM | LPIPS |\n|---|---|---|---|"
+                "\nFew-view fitting (latent mode):\n\n| input views | PSNR | PSNR, object pixels | SSIM | LPIPS |\n|---|---|---|---|---|"
             );
             for (k, m) in &self.few_view {
-                let _ = writeln!(s, "| {k} | {:.2} | {:.3} | {} |", m.psnr, m.ssim, lp(m));
+                let _ = writeln!(
+                    s,
+                    "| {k} | {:.2} | {} | {:.3} | {} |",
+                    m.psnr,
+                    op(m),
+                    m.ssim,
+                    lp(m)
+                );
             }
         }
         if let Some(f) = &self.falling {
             let _ = writeln!(
                 s,
-                "\nFalling scenes ({} scenes, all objects fitted jointly from one view, {} held-out views, objects only):\n\n| | PSNR | SSIM | LPIPS |\n|---|---|---|---|",
+                "\nFalling scenes ({} scenes, all objects fitted jointly from one view, {} held-out views, objects only):\n\n| | PSNR | PSNR, object pixels | SSIM | LPIPS |\n|---|---|---|---|---|",
                 f.scenes, self.config.falling_views
             );
             let _ = writeln!(
                 s,
-                "| no fit (mean latents) | {:.2} | {:.3} | {} |",
+                "| no fit (mean latents) | {:.2} | {} | {:.3} | {} |",
                 f.baseline.psnr,
+                op(&f.baseline),
                 f.baseline.ssim,
                 lp(&f.baseline)
             );
             let _ = writeln!(
                 s,
-                "| latents fitted | {:.2} | {:.3} | {} |",
+                "| latents fitted | {:.2} | {} | {:.3} | {} |",
                 f.fitted.psnr,
+                op(&f.fitted),
                 f.fitted.ssim,
                 lp(&f.fitted)
             );

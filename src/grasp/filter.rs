@@ -41,7 +41,16 @@ pub struct FilterConfig {
     /// and interpolate the clouds' points in it; `None` queries the field at every point.
     #[serde(default = "default_grid")]
     pub grid: Option<usize>,
+    /// How far (metres) the open gripper must stay clear of the fitted surface: the open
+    /// cloud's points sit this far out along the gripper's surface normals. A one-view fit
+    /// is off by millimetres, so a gripper that only just clears the fitted shape often
+    /// starts inside the real one.
+    #[serde(default)]
+    pub clearance: f32,
 }
+
+/// The largest clearance accepted (metres).
+pub const MAX_CLEARANCE: f32 = 0.05;
 
 fn default_grid() -> Option<usize> {
     Some(128)
@@ -58,6 +67,7 @@ impl Default for FilterConfig {
             ground: None,
             seed: 0,
             grid: default_grid(),
+            clearance: 0.0,
         }
     }
 }
@@ -125,6 +135,12 @@ impl FilterConfig {
                 format!("must be a finite height, got {z}"),
             ));
         }
+        if !(0.0..=MAX_CLEARANCE).contains(&self.clearance) {
+            return Err(Error::invalid(
+                "clearance",
+                format!("must be 0 to {MAX_CLEARANCE} m, got {}", self.clearance),
+            ));
+        }
         if let Some(grid) = self.grid
             && !(2..=MAX_FILTER_GRID).contains(&grid)
         {
@@ -157,20 +173,21 @@ pub struct GripperClouds {
 }
 
 impl GripperClouds {
-    /// `points` area-weighted samples of the collision geometry in each configuration.
-    pub fn sample(gripper: &Gripper, points: usize, seed: u64) -> Result<Self> {
+    /// `config.points` area-weighted samples of the collision geometry in each
+    /// configuration; the open cloud's lie `config.clearance` out from the surface.
+    pub fn sample(gripper: &Gripper, config: &FilterConfig) -> Result<Self> {
         let palm = gripper.palm_pose(&Pose::IDENTITY);
         let open_q = [gripper.fingers[0].upper, gripper.fingers[1].upper];
         let closed_q = [gripper.fingers[0].lower, gripper.fingers[1].lower];
-        let mut rng = Rng::new(seed ^ 0xC10D);
-        let mut cloud = |q| {
+        let mut rng = Rng::new(config.seed ^ 0xC10D);
+        let mut cloud = |q, offset: f32| {
             let mesh = gripper.collision_mesh(&palm, q);
             let samples: Vec<Vec3> = mesh
-                .sample_surface(points, &mut rng)
+                .sample_surface(config.points, &mut rng)
                 .into_iter()
-                .map(|(p, _)| p)
+                .map(|(p, n)| p + n * offset)
                 .collect();
-            if samples.len() == points {
+            if samples.len() == config.points {
                 Ok(samples)
             } else {
                 Err(Error::invalid(
@@ -180,8 +197,8 @@ impl GripperClouds {
             }
         };
         Ok(GripperClouds {
-            open: cloud(open_q)?,
-            closed: cloud(closed_q)?,
+            open: cloud(open_q, config.clearance)?,
+            closed: cloud(closed_q, 0.0)?,
         })
     }
 }

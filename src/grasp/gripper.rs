@@ -357,6 +357,10 @@ impl Gripper {
         for s in &self.shapes {
             if let Some(p) = poses.get(&s.link) {
                 let mut part = (*s.mesh).clone();
+                // Normals out of every part, whatever winding its file used.
+                if part.volume() < 0.0 {
+                    part.flip_winding();
+                }
                 part.transform(&p.compose(&s.origin), Vec3::ONE);
                 out.append(&part);
             }

@@ -15,6 +15,7 @@ pub mod picture;
 pub mod propose;
 pub mod refine;
 pub mod sensitivity;
+pub mod surface;
 pub mod trial;
 
 use glam::{Mat3, Vec3};

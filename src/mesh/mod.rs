@@ -143,6 +143,18 @@ impl TriMesh {
             .sum()
     }
 
+    /// Reverse every triangle's winding (and so its normal).
+    pub fn flip_winding(&mut self) {
+        for t in &mut self.triangles {
+            t.swap(1, 2);
+        }
+        if let Some(uvs) = &mut self.uvs {
+            for c in uvs {
+                c.swap(1, 2);
+            }
+        }
+    }
+
     /// Enclosed volume by the divergence theorem; positive for a closed, outward-wound mesh.
     pub fn volume(&self) -> f32 {
         (0..self.triangles.len())

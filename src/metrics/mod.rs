@@ -54,14 +54,37 @@ impl RgbImage {
 /// Peak signal-to-noise ratio for values in [0, 1]; infinite for identical images.
 pub fn psnr(a: &RgbImage, b: &RgbImage) -> Result<f64> {
     a.check_same_size(b)?;
-    let se: f64 = a
-        .pixels
-        .iter()
-        .zip(&b.pixels)
-        .flat_map(|(p, q)| (0..3).map(move |k| (p[k] as f64 - q[k] as f64).powi(2)))
-        .sum();
-    let mse = se / (3 * a.pixels.len()) as f64;
-    Ok(if mse == 0.0 {
+    Ok(psnr_over(a, b, |_| true).unwrap_or(f64::INFINITY))
+}
+
+/// PSNR over the pixels where `mask` is true (an object's pixels, so that a render on white
+/// and one on a table compare); `None` where the mask is empty.
+pub fn psnr_masked(a: &RgbImage, b: &RgbImage, mask: &[bool]) -> Result<Option<f64>> {
+    a.check_same_size(b)?;
+    if mask.len() != a.pixels.len() {
+        return Err(Error::invalid(
+            "mask",
+            format!("{} values for {} pixels", mask.len(), a.pixels.len()),
+        ));
+    }
+    Ok(psnr_over(a, b, |i| mask[i]))
+}
+
+fn psnr_over(a: &RgbImage, b: &RgbImage, keep: impl Fn(usize) -> bool) -> Option<f64> {
+    let (mut se, mut n) = (0.0f64, 0usize);
+    for (i, (p, q)) in a.pixels.iter().zip(&b.pixels).enumerate() {
+        if keep(i) {
+            se += (0..3)
+                .map(|k| (p[k] as f64 - q[k] as f64).powi(2))
+                .sum::<f64>();
+            n += 3;
+        }
+    }
+    if n == 0 {
+        return None;
+    }
+    let mse = se / n as f64;
+    Some(if mse == 0.0 {
         f64::INFINITY
     } else {
         -10.0 * mse.log10()
@@ -162,6 +185,20 @@ mod tests {
         );
         assert!((psnr(&a, &b).unwrap() - 20.0).abs() < 1e-4);
         assert!(psnr(&a, &image(8, 8, |_, _| [0.0; 3])).is_err());
+        // Only the masked pixels count: offset 0.1 on the left half, 0.3 on the right.
+        let c = RgbImage::new(
+            16,
+            12,
+            a.pixels
+                .iter()
+                .enumerate()
+                .map(|(i, p)| p.map(|v| v + if i % 16 < 8 { 0.1 } else { 0.3 }))
+                .collect(),
+        );
+        let left: Vec<bool> = (0..16 * 12).map(|i| i % 16 < 8).collect();
+        assert!((psnr_masked(&a, &c, &left).unwrap().unwrap() - 20.0).abs() < 1e-4);
+        assert_eq!(psnr_masked(&a, &c, &[false; 16 * 12]).unwrap(), None);
+        assert!(psnr_masked(&a, &c, &[true; 3]).is_err());
     }
 
     #[test]

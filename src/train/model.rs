@@ -105,9 +105,46 @@ pub fn locate(dir: &Path) -> std::path::PathBuf {
     }
 }
 
+/// FNV-1a over the bits of some f32 arrays, as 16 hex digits.
+fn fingerprint<'a>(arrays: impl IntoIterator<Item = &'a [f32]>) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for array in arrays {
+        for x in array {
+            for b in x.to_bits().to_le_bytes() {
+                h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+            }
+        }
+    }
+    format!("{h:016x}")
+}
+
 impl Model {
     pub fn config(&self) -> &FieldConfig {
         &self.params.config
+    }
+
+    /// Names these exact weights and latents: cached results made with another model are
+    /// not reused.
+    pub fn fingerprint(&self) -> String {
+        let layers = self.params.layers();
+        fingerprint(
+            layers
+                .iter()
+                .flat_map(|(_, l)| [l.weight.as_slice(), l.bias.as_slice()])
+                .chain([self.latents.codes.as_slice()]),
+        )
+    }
+
+    /// The same for what a latent fit reads (the radiance decoder Ψ and the latent table it
+    /// starts from): models that differ only in the grasp head fit the same latents.
+    pub fn radiance_fingerprint(&self) -> String {
+        let layers = self.params.layers();
+        fingerprint(
+            layers[..5]
+                .iter()
+                .flat_map(|(_, l)| [l.weight.as_slice(), l.bias.as_slice()])
+                .chain([self.latents.codes.as_slice()]),
+        )
     }
 
     /// Freshly initialised decoders with one zero latent (a starting point, or for timing).

@@ -258,6 +258,56 @@ fn eval_grasps_with_diagnostics(dir: &Scratch) {
         "the training objects"
     );
     assert_eq!(rows[0]["objects"], report["objects"]);
+
+    retrained_head_reuses_the_fits(dir, &args);
+}
+
+/// A model that differs only in its grasp head (`grasps train`) is evaluated again into the
+/// same folder: the fits are reused as they were, the grasps are not (they are another model's).
+fn retrained_head_reuses_the_fits(dir: &Scratch, args: &[&str]) {
+    let id = test_object(dir);
+    let fit = dir.path(&format!("eg/fits/objects/{id}.json"));
+    let object = dir.path(&format!("eg/objects/{id}.json"));
+    let modified = |p: &std::path::Path| std::fs::metadata(p).unwrap().modified().unwrap();
+    let (fit_bytes, fit_time, object_bytes) = (
+        std::fs::read(&fit).unwrap(),
+        modified(&fit),
+        std::fs::read(&object).unwrap(),
+    );
+    let out = ok(nerfgrasp(
+        &dir.0,
+        &[
+            "grasps",
+            "train",
+            "--model",
+            "m",
+            "--dataset",
+            "ds",
+            "--out",
+            "m2",
+            "--steps",
+            "3",
+            "--validation-objects",
+            "0",
+        ],
+    ));
+    assert!(out.contains("wrote m2"), "{out}");
+    assert_eq!(
+        std::fs::read(dir.path("m/latents.safetensors")).unwrap(),
+        std::fs::read(dir.path("m2/latents.safetensors")).unwrap()
+    );
+    let args: Vec<&str> = args
+        .iter()
+        .map(|&a| if a == "m" { "m2" } else { a })
+        .collect();
+    ok(nerfgrasp(&dir.0, &args));
+    assert_eq!(std::fs::read(&fit).unwrap(), fit_bytes);
+    assert_eq!(modified(&fit), fit_time, "the fit was redone");
+    assert_ne!(
+        std::fs::read(&object).unwrap(),
+        object_bytes,
+        "the other model's grasps were reused"
+    );
 }
 
 #[test]

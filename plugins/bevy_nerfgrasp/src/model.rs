@@ -31,7 +31,7 @@ impl NerfgraspModel {
             let model = Model::load(model_dir, None)?;
             let gripper = Gripper::load(gripper_urdf)?;
             let filter = FilterConfig::for_model(model_dir)?;
-            let clouds = GripperClouds::sample(&gripper, filter.points, filter.seed)?;
+            let clouds = GripperClouds::sample(&gripper, &filter)?;
             Ok(Loaded {
                 mean_latent: Arc::new(model.latents.mean()),
                 model: Arc::new(model),

@@ -143,7 +143,7 @@ fn filter_scene(neighbour: bool) -> (Vec<PlacedVolume>, SolidField) {
 #[test]
 fn the_filter_keeps_a_clear_grasp_and_rejects_collisions_and_the_ground() {
     let gripper = Gripper::load(project_gripper_path(8)).unwrap();
-    let clouds = GripperClouds::sample(&gripper, 1000, 0).unwrap();
+    let clouds = GripperClouds::sample(&gripper, &FilterConfig::default()).unwrap();
     assert_eq!((clouds.open.len(), clouds.closed.len()), (1000, 1000));
     let config = FilterConfig {
         t_open: 20.0,
@@ -208,7 +208,7 @@ fn the_filter_keeps_a_clear_grasp_and_rejects_collisions_and_the_ground() {
 #[test]
 fn the_gridded_filter_agrees_with_exact_queries() {
     let gripper = Gripper::load(project_gripper_path(8)).unwrap();
-    let clouds = GripperClouds::sample(&gripper, 1000, 0).unwrap();
+    let clouds = GripperClouds::sample(&gripper, &FilterConfig::default()).unwrap();
     let config = FilterConfig {
         t_open: 20.0,
         t_closed: 20.0,
@@ -242,4 +242,65 @@ fn the_gridded_filter_agrees_with_exact_queries() {
             assert!(near(a.open_density, b.open_density), "{a:?} vs {b:?}");
         }
     }
+}
+
+/// With a clearance the open cloud lies that far out from the gripper, outside every part,
+/// and a grasp on the 5 cm box can only gain open density (the fingers come nearer matter).
+#[test]
+fn clearance_holds_the_open_cloud_off_the_gripper_and_only_adds_density() {
+    let gripper = Gripper::load(project_gripper_path(8)).unwrap();
+    let clearance = 0.004;
+    let tight = GripperClouds::sample(&gripper, &FilterConfig::default()).unwrap();
+    let clear = GripperClouds::sample(
+        &gripper,
+        &FilterConfig {
+            clearance,
+            ..FilterConfig::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(tight.closed, clear.closed);
+    let palm = gripper.palm_pose(&Pose::IDENTITY);
+    let open = [gripper.fingers[0].upper, gripper.fingers[1].upper];
+    let parts = gripper.placed_shapes(&palm, open);
+    let mut far_enough = 0;
+    for (a, b) in tight.open.iter().zip(&clear.open) {
+        assert!((a.distance(*b) - clearance).abs() < 1e-5);
+        let nearest = parts
+            .iter()
+            .map(|(pose, s)| s.distance_to_point(&crate::physics::to_rapier(pose), *b, true))
+            .fold(f32::INFINITY, f32::min);
+        assert!(nearest > 0.0, "a cleared point lies inside the gripper");
+        far_enough += usize::from(nearest > clearance - 1e-4);
+    }
+    // Only points pushed off a face towards a neighbouring part come nearer than that.
+    assert!(far_enough * 10 >= tight.open.len() * 9, "{far_enough}");
+
+    let (volumes, field) = filter_scene(true);
+    let density = SceneDensity {
+        volumes: &volumes,
+        field: &field,
+    };
+    let config = FilterConfig {
+        t_open: 1e9,
+        t_closed: -1.0,
+        ..FilterConfig::default()
+    };
+    let judge = |clouds: &GripperClouds| {
+        GraspFilter {
+            clouds,
+            config: &config,
+            density: &density,
+        }
+        .judge(&[top_grasp(Vec3::ZERO)])
+        .unwrap()[0]
+            .open_density
+            .unwrap()
+    };
+    assert!(
+        judge(&clear) > judge(&tight),
+        "{} {}",
+        judge(&clear),
+        judge(&tight)
+    );
 }

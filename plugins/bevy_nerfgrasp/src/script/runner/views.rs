@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use bevy::prelude::*;
-use nerfgrasp::eval::Scorer;
+use nerfgrasp::eval::{RenderedView, Scorer, TruthView, ViewPair};
 use nerfgrasp::field::cpu::CpuDecoder;
 use nerfgrasp::occupancy::{DensityGrid, SURFACE_DENSITY};
 use nerfgrasp::raytrace::PlacedVolume;
@@ -145,8 +145,8 @@ impl Runner {
     pub(super) fn score(&mut self, camera: &str, truth_file: Option<&str>) -> Result<Step> {
         let entity = self.names.camera(camera)?;
         let render = self.session.render(entity, None)?;
-        let (truth, _) = self.session.photograph(entity, false, PHOTO_SPP)?;
-        let truth = over_white(&truth);
+        let (photo, _) = self.session.photograph(entity, false, PHOTO_SPP)?;
+        let truth = over_white(&photo);
         let mut files = Vec::new();
         if let Some(file) = truth_file {
             truth.save(self.out.join(file))?;
@@ -155,12 +155,17 @@ impl Runner {
         if self.scorer.is_none() {
             self.scorer = Some(Scorer::new()?);
         }
-        let rendered = nerfgrasp::metrics::RgbImage::new(render.width, render.height, render.rgb);
-        let metrics = self
-            .scorer
-            .as_ref()
-            .expect("made above")
-            .score(&[(rendered, truth)])?;
+        let pair = ViewPair {
+            rendered: RenderedView {
+                image: nerfgrasp::metrics::RgbImage::new(render.width, render.height, render.rgb),
+                opacity: render.opacity,
+            },
+            truth: TruthView {
+                object: photo.rgba.iter().map(|p| p[3] >= 0.5).collect(),
+                image: truth,
+            },
+        };
+        let metrics = self.scorer.as_ref().expect("made above").score(&[pair])?;
         let lpips = metrics
             .lpips
             .map_or("n/a (no LPIPS weights)".into(), |l| format!("{l:.3}"));
