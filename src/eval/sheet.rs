@@ -38,6 +38,10 @@ impl Default for SheetConfig {
 
 /// Gap between tiles, in pixels (white on a grey sheet).
 const GAP: u32 = 4;
+/// Side of a tile, in pixels.
+const TILE: u32 = 128;
+/// Margin around the object in a tile, as a fraction of the object's larger side.
+const MARGIN: f32 = 0.15;
 const SHEET_GREY: [f32; 3] = [0.6; 3];
 
 /// The sheet of the dataset's test objects. With `out`, the fits are kept in (and reused
@@ -75,14 +79,57 @@ pub fn contact_sheet(
             let frame = o.frames.get(v).ok_or_else(|| {
                 Error::invalid("--views", format!("{id} has {} views", o.frames.len()))
             })?;
-            tiles.push(truth_view(&o.dir, frame, false)?.image);
-            tiles.push(
-                render_view(&volumes, &field, &frame.camera, config.fit.samples_per_ray).image,
-            );
+            let truth = truth_view(&o.dir, frame, false)?;
+            let render = render_view(&volumes, &field, &frame.camera, config.fit.samples_per_ray);
+            // The object fills little of a 1 m view: both tiles show the square around the
+            // pixels either of them covers, enlarged.
+            let covered: Vec<bool> = truth
+                .object
+                .iter()
+                .zip(&render.opacity)
+                .map(|(&t, &a)| t || a >= 0.05)
+                .collect();
+            let square = object_square(&covered, truth.image.width, truth.image.height);
+            tiles.push(crop(&truth.image, square, TILE));
+            tiles.push(crop(&render.image, square, TILE));
         }
         rows.push(tiles);
     }
     tile(&rows)
+}
+
+/// The square (x0, y0, side) around the `true` pixels of a mask, with a margin, inside the
+/// image where it fits; the whole image's largest square when nothing is covered.
+fn object_square(covered: &[bool], width: u32, height: u32) -> (u32, u32, u32) {
+    let (mut x_lo, mut y_lo, mut x_hi, mut y_hi) = (u32::MAX, u32::MAX, 0, 0);
+    for (i, _) in covered.iter().enumerate().filter(|(_, c)| **c) {
+        let (x, y) = (i as u32 % width, i as u32 / width);
+        (x_lo, y_lo, x_hi, y_hi) = (x_lo.min(x), y_lo.min(y), x_hi.max(x), y_hi.max(y));
+    }
+    let full = width.min(height);
+    if x_lo > x_hi {
+        return (0, 0, full);
+    }
+    let extent = (x_hi - x_lo).max(y_hi - y_lo) + 1;
+    let side = ((extent as f32 * (1.0 + 2.0 * MARGIN)).ceil() as u32).clamp(1, full);
+    let centre = |lo: u32, hi: u32, limit: u32| {
+        let c = (lo + hi + 1) / 2;
+        c.saturating_sub(side / 2).min(limit - side)
+    };
+    (centre(x_lo, x_hi, width), centre(y_lo, y_hi, height), side)
+}
+
+/// A square of `image` resampled (nearest pixel) to `size`².
+fn crop(image: &RgbImage, (x0, y0, side): (u32, u32, u32), size: u32) -> RgbImage {
+    let pixels = (0..size * size)
+        .map(|i| {
+            let (x, y) = (i % size, i / size);
+            let sx = x0 + (x * side / size).min(side - 1);
+            let sy = y0 + (y * side / size).min(side - 1);
+            image.pixels[(sy * image.width + sx) as usize]
+        })
+        .collect();
+    RgbImage::new(size, size, pixels)
 }
 
 /// Lay rows of equally sized tiles out on a grey sheet.
@@ -134,5 +181,33 @@ mod tests {
         assert_eq!(at(0, 0), SHEET_GREY);
         assert!(tile(&[vec![flat(0.0), RgbImage::new(3, 3, vec![[0.0; 3]; 9])]]).is_err());
         assert!(tile(&[]).is_err());
+    }
+
+    #[test]
+    fn the_square_holds_the_object_with_a_margin_and_stays_inside() {
+        let (w, h) = (40u32, 30u32);
+        let mut covered = vec![false; (w * h) as usize];
+        for y in 10..20 {
+            for x in 5..9 {
+                covered[(y * w + x) as usize] = true;
+            }
+        }
+        let (x0, y0, side) = object_square(&covered, w, h);
+        assert_eq!(side, 13, "10 rows and a 15 % margin each side, rounded up");
+        assert!(x0 <= 5 && x0 + side >= 9 && y0 <= 10 && y0 + side >= 20);
+        // Near an edge it moves inside; with nothing covered it is the largest square.
+        covered.fill(false);
+        covered[0] = true;
+        let (x0, y0, _) = object_square(&covered, w, h);
+        assert_eq!((x0, y0), (0, 0));
+        assert_eq!(
+            object_square(&vec![false; (w * h) as usize], w, h),
+            (0, 0, 30)
+        );
+        let image = RgbImage::new(2, 2, vec![[0.0; 3], [1.0; 3], [0.5; 3], [0.25; 3]]);
+        let big = crop(&image, (0, 0, 2), 4);
+        assert_eq!(big.pixels[0], [0.0; 3]);
+        assert_eq!(big.pixels[3], [1.0; 3]);
+        assert_eq!(big.pixels[15], [0.25; 3]);
     }
 }
