@@ -303,6 +303,30 @@ fn retrained_head_reuses_the_fits(dir: &Scratch, args: &[&str]) {
     ok(nerfgrasp(&dir.0, &args));
     assert_eq!(std::fs::read(&fit).unwrap(), fit_bytes);
     assert_eq!(modified(&fit), fit_time, "the fit was redone");
+    // The contact sheet reuses the same fits: one row of two views, truth and fit each.
+    let out = ok(nerfgrasp(
+        &dir.0,
+        &[
+            "eval",
+            "sheet",
+            "--model",
+            "m2",
+            "--dataset",
+            "ds",
+            "--fits",
+            "eg",
+            "--views",
+            "1,2",
+            "--epochs",
+            "2",
+            "--out",
+            "sheet.png",
+        ],
+    ));
+    assert!(out.contains("wrote sheet.png"), "{out}");
+    let sheet = image::open(dir.path("sheet.png")).unwrap();
+    assert_eq!((sheet.width(), sheet.height()), (4 * 132 + 4, 132 + 4));
+    assert_eq!(modified(&fit), fit_time, "the sheet redid the fit");
     assert_ne!(
         std::fs::read(&object).unwrap(),
         object_bytes,
