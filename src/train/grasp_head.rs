@@ -8,7 +8,6 @@
 //! losses and the true score of the labelled candidate Φ ranks first) say whether a setting
 //! generalises to shoes Φ has not seen.
 
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -253,7 +252,6 @@ impl GraspHeadJob {
                 last: last.clone(),
             },
         )?;
-        let _ = std::io::stdout().flush();
         Ok(last)
     }
 
