@@ -27,6 +27,7 @@ use crate::grasp::propose::{
     Proposal, ProposalConfig, ProposalObject, grid_proposals, top_proposals,
 };
 use crate::grasp::refine::{RefineConfig, refine};
+use crate::grasp::rehearsal::{RehearsalConfig, fitted_object, rehearse};
 use crate::grasp::surface::surface_proposals;
 use crate::grasp::trial::{GraspObject, TrialConfig, verify};
 use crate::grasp::{Grasp, filter::FilterVerdict};
@@ -54,6 +55,10 @@ pub struct GraspEvalConfig {
     /// Also compute the diagnostic rows ([`DiagnosticRow`]).
     #[serde(default)]
     pub diagnose: bool,
+    /// The rehearsed row: how many surface candidates are tried on the fitted shape, and in
+    /// how many trials.
+    #[serde(default)]
+    pub rehearsal: RehearsalConfig,
 }
 
 /// The top five must be five different grasps: tool centres at least this far apart (metres)
@@ -64,7 +69,7 @@ pub const EVAL_MIN_SEPARATION: f32 = 0.03;
 pub const DIAGNOSTIC_VIEWS: usize = 4;
 
 /// Bumped when an object's results gain a row, so that cached ones are recomputed.
-const EVAL_VERSION: u32 = 2;
+const EVAL_VERSION: u32 = 3;
 
 /// Candidates drawn on each fitted surface for the surface row.
 pub const SURFACE_CANDIDATES: usize = 400;
@@ -99,6 +104,7 @@ impl GraspEvalConfig {
             seed: 0,
             max_objects: None,
             diagnose: false,
+            rehearsal: RehearsalConfig::default(),
         }
     }
 }
@@ -116,6 +122,9 @@ pub struct Executed {
     /// Whether the fitted shape says so: the open gripper's density sum exceeds `T_open`.
     #[serde(default)]
     pub starts_in_fitted: Vec<bool>,
+    /// Each grasp's score when it was rehearsed on the fitted shape.
+    #[serde(default)]
+    pub rehearsal: Vec<Option<f32>>,
 }
 
 impl Executed {
@@ -152,6 +161,10 @@ pub struct ObjectGrasps {
     /// the true one, ranked by Φ ([`crate::grasp::surface`]), then filtered.
     #[serde(default)]
     pub surface: Option<Executed>,
+    /// The surface candidates that pass the filter, the best rehearsed on the fitted shape and
+    /// ranked by rehearsal and Φ together ([`crate::grasp::rehearsal`]).
+    #[serde(default)]
+    pub rehearsed: Option<Executed>,
     /// How far the physics collider the grasps were executed on stands proud of the mesh.
     #[serde(default)]
     pub collider: Option<crate::physics::collider::ProudDistance>,
@@ -208,6 +221,8 @@ pub struct GraspEvalReport {
     pub refined: SuccessRates,
     #[serde(default)]
     pub surface: SuccessRates,
+    #[serde(default)]
+    pub rehearsed: SuccessRates,
     /// The label ceiling of the test objects.
     #[serde(default)]
     pub label_ceiling: Option<f64>,
@@ -248,6 +263,7 @@ pub fn evaluate_grasps(
     progress: &dyn Fn(&str),
 ) -> Result<GraspEvalReport> {
     config.filter.validate()?;
+    config.rehearsal.validate()?;
     let _lock = out
         .map(|o| crate::job::JobLock::acquire(o, "eval grasps"))
         .transpose()?;
@@ -286,6 +302,11 @@ pub fn evaluate_grasps(
     let refined = rates(&refined, k, config.success_score);
     let surface: Vec<&Executed> = objects.iter().filter_map(|o| o.surface.as_ref()).collect();
     let surface = rates(&surface, k, config.success_score);
+    let rehearsed: Vec<&Executed> = objects
+        .iter()
+        .filter_map(|o| o.rehearsed.as_ref())
+        .collect();
+    let rehearsed = rates(&rehearsed, k, config.success_score);
     let test_ceiling = label_ceiling(dataset, &labels, &test, config.success_score)?;
     let mut diagnostics = Vec::new();
     if config.diagnose {
@@ -346,6 +367,7 @@ pub fn evaluate_grasps(
         unfiltered,
         refined,
         surface,
+        rehearsed,
         label_ceiling: test_ceiling,
         objects,
         diagnostics,
@@ -498,6 +520,7 @@ fn evaluate_object(
             filter: proposals.iter().map(|p| p.filter).collect(),
             starts_in_object,
             starts_in_fitted,
+            rehearsal: proposals.iter().map(|p| p.rehearsal).collect(),
         })
     };
     let separation = config.proposal.min_separation;
@@ -514,6 +537,22 @@ fn evaluate_object(
         },
         config.seed,
     )?;
+    // Every surface candidate the filter passes, in Φ's order; the best of them rehearsed on
+    // the fitted shape.
+    let passed = top_proposals(&on_surface, on_surface.len().max(1), 0.0, Some(&filter))?;
+    let rehearsed = if fitted_mesh.triangles.is_empty() {
+        passed.clone()
+    } else {
+        rehearse(
+            gripper,
+            &fitted_object(&fitted_mesh)?,
+            &Pose::IDENTITY,
+            &passed,
+            &config.rehearsal,
+            &TrialConfig::default(),
+            config.seed,
+        )?
+    };
     Ok(ObjectGrasps {
         object: id.to_string(),
         fit_psnr,
@@ -525,12 +564,8 @@ fn evaluate_object(
             separation,
             Some(&filter),
         )?)?),
-        surface: Some(execute(top_proposals(
-            &on_surface,
-            k,
-            separation,
-            Some(&filter),
-        )?)?),
+        surface: Some(execute(top_proposals(&passed, k, separation, None)?)?),
+        rehearsed: Some(execute(top_proposals(&rehearsed, k, separation, None)?)?),
         collider: Some(collider),
     })
 }
@@ -595,9 +630,18 @@ impl GraspEvalReport {
                 "candidates on the fitted surface ranked by Φ, then filtered",
                 &self.surface,
             ),
+            (
+                "the same, the best rehearsed on the fitted shape and ranked by rehearsal and Φ",
+                &self.rehearsed,
+            ),
         ] {
             let _ = writeln!(s, "| {name} | {} |", rate_cells(r));
         }
+        let _ = writeln!(
+            s,
+            "\nRehearsal: the first {} surface candidates that pass the filter, {} perturbed trials each on a collider carved from the fitted surface (the labels' trial).",
+            c.rehearsal.proposals, c.rehearsal.trials
+        );
         let proud: Vec<_> = self.objects.iter().filter_map(|o| o.collider).collect();
         if !proud.is_empty() {
             let worst = proud.iter().map(|d| d.max).fold(0.0, f32::max);

@@ -14,6 +14,7 @@ pub mod pick_place;
 pub mod picture;
 pub mod propose;
 pub mod refine;
+pub mod rehearsal;
 pub mod sensitivity;
 pub mod surface;
 pub mod trial;

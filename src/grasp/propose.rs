@@ -47,6 +47,10 @@ pub struct Proposal {
     pub grasp: Grasp,
     /// What the collision filter measured, when it ran.
     pub filter: Option<FilterVerdict>,
+    /// The fraction of trials that held on the fitted shape, when the proposal was rehearsed
+    /// ([`super::rehearsal`]).
+    #[serde(default)]
+    pub rehearsal: Option<f32>,
 }
 
 /// An object as the proposer sees it.
@@ -111,6 +115,7 @@ pub fn grid_proposals(
                 }
                 .transformed(&o.pose),
                 filter: None,
+                rehearsal: None,
             }
         }));
     }

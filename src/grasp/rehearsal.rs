@@ -1,0 +1,173 @@
+//! Rehearsal: the best proposals tried in the grasp trial on the object as the field
+//! reconstructs it (a collider carved from the fitted surface) before one is executed on the
+//! real object, and ranked again by how they held there.
+//!
+//! Why: Φ predicts a grasp's score from a latent, learnt on a few thousand labels; the fitted
+//! surface is a second, independent witness of the same object. A grasp that slips off the
+//! reconstruction, or whose fingers meet nothing on it, rarely holds on the object, and a
+//! rehearsal costs a few seconds of the physics that made the labels. Rehearsal and Φ estimate
+//! the same thing (the fraction of perturbed trials that hold), so the ranking is their mean.
+
+use serde::{Deserialize, Serialize};
+
+use super::gripper::Gripper;
+use super::propose::Proposal;
+use super::trial::{GraspObject, TrialConfig, verify};
+use crate::error::{Error, Result};
+use crate::mesh::TriMesh;
+use crate::physics::collider::{ConvexParts, Decomposition};
+use crate::pose::Pose;
+
+/// How many proposals are rehearsed, and in how many trials each.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RehearsalConfig {
+    /// The head of the ranking that is rehearsed; the rest follows it unrehearsed.
+    pub proposals: usize,
+    /// Perturbed trials per rehearsed proposal.
+    pub trials: usize,
+}
+
+/// Largest number of proposals or trials a rehearsal takes (each trial is up to a few hundred
+/// physics steps).
+pub const MAX_REHEARSAL: usize = 1000;
+
+impl Default for RehearsalConfig {
+    fn default() -> Self {
+        RehearsalConfig {
+            proposals: 40,
+            trials: 16,
+        }
+    }
+}
+
+impl RehearsalConfig {
+    pub fn validate(&self) -> Result<()> {
+        for (name, value) in [("proposals", self.proposals), ("trials", self.trials)] {
+            if !(1..=MAX_REHEARSAL).contains(&value) {
+                return Err(Error::invalid(
+                    format!("rehearsal.{name}"),
+                    format!("{value} is not in 1..={MAX_REHEARSAL}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The physics object of a fitted surface (object frame): carved like the true objects'
+/// colliders, so that a rehearsal and a label are the same trial on different shapes.
+pub fn fitted_object(mesh: &TriMesh) -> Result<GraspObject> {
+    let parts = ConvexParts::decompose(mesh, Decomposition::default())?;
+    Ok(GraspObject::new(parts.shape()?))
+}
+
+/// The proposals of one object (world frame; the object at `pose`), the first
+/// `config.proposals` rehearsed on `object` and ranked by the mean of their rehearsal and Φ
+/// scores, best first, each carrying its rehearsal score; the others follow in their order.
+/// Deterministic for a seed.
+pub fn rehearse(
+    gripper: &Gripper,
+    object: &GraspObject,
+    pose: &Pose,
+    proposals: &[Proposal],
+    config: &RehearsalConfig,
+    trial: &TrialConfig,
+    seed: u64,
+) -> Result<Vec<Proposal>> {
+    config.validate()?;
+    let n = config.proposals.min(proposals.len());
+    let local = pose.inverse();
+    let grasps: Vec<_> = proposals[..n]
+        .iter()
+        .map(|p| p.grasp.transformed(&local))
+        .collect();
+    let scores = verify(gripper, object, &grasps, config.trials, seed, trial)?;
+    let mut head: Vec<Proposal> = proposals[..n]
+        .iter()
+        .zip(scores)
+        .map(|(p, s)| Proposal {
+            rehearsal: Some(s),
+            ..*p
+        })
+        .collect();
+    // A stable sort: equal means keep Φ's order.
+    head.sort_by(|a, b| rank(b).total_cmp(&rank(a)));
+    head.extend_from_slice(&proposals[n..]);
+    Ok(head)
+}
+
+/// A rehearsed proposal's rank: the mean of its two estimates of the fraction that holds.
+fn rank(p: &Proposal) -> f32 {
+    0.5 * (p.grasp.score + p.rehearsal.unwrap_or(0.0))
+}
+
+#[cfg(test)]
+mod tests {
+    use glam::Vec3;
+
+    use super::*;
+    use crate::grasp::gripper::project_gripper_path;
+    use crate::grasp::{Grasp, grasp_frame};
+
+    fn proposal(position: Vec3, axis: Vec3, approach: Vec3, score: f32) -> Proposal {
+        Proposal {
+            object: 0,
+            grasp: Grasp {
+                position,
+                rotation: grasp_frame(axis, approach),
+                width: 0.08,
+                score,
+            },
+            filter: None,
+            rehearsal: None,
+        }
+    }
+
+    #[test]
+    fn a_grasp_that_holds_on_the_reconstruction_outranks_one_that_closes_on_nothing() {
+        let gripper = Gripper::load(project_gripper_path(8)).unwrap();
+        // The reconstruction: a 4 × 6 × 12 cm block; the object stands at x = 0.3.
+        let half = Vec3::new(0.02, 0.03, 0.06);
+        let object = fitted_object(&crate::mesh::cuboid(half)).unwrap();
+        let pose = Pose::from_translation(Vec3::new(0.3, 0.0, 0.0)).unwrap();
+        let at = |p: Vec3| pose.transform_point(p);
+        // Φ prefers a grasp 3 cm beside the block (its fingers close on air) over a grasp
+        // across the block's 4 cm from above, and both over one left unrehearsed.
+        let ranked = [
+            proposal(at(Vec3::new(0.0, 0.08, 0.03)), Vec3::X, -Vec3::Z, 0.9),
+            proposal(at(Vec3::new(0.0, 0.0, 0.03)), Vec3::X, -Vec3::Z, 0.6),
+            proposal(at(Vec3::new(0.0, 0.0, 0.0)), Vec3::X, -Vec3::Z, 0.95),
+        ];
+        let config = RehearsalConfig {
+            proposals: 2,
+            trials: 4,
+        };
+        let trial = TrialConfig::default();
+        let out = rehearse(&gripper, &object, &pose, &ranked, &config, &trial, 3).unwrap();
+        assert_eq!(out.len(), 3);
+        assert_eq!(out[0].grasp, ranked[1].grasp, "{out:?}");
+        assert_eq!(out[0].rehearsal, Some(1.0));
+        assert_eq!(out[1].grasp, ranked[0].grasp);
+        assert_eq!(out[1].rehearsal, Some(0.0));
+        // Beyond the rehearsed head the order is Φ's, unrehearsed.
+        assert_eq!(out[2], ranked[2]);
+        // Deterministic, and the same as scoring the grasps in the object's own frame.
+        let again = rehearse(&gripper, &object, &pose, &ranked, &config, &trial, 3).unwrap();
+        assert_eq!(out, again);
+        assert!(
+            rehearse(
+                &gripper,
+                &object,
+                &pose,
+                &ranked,
+                &RehearsalConfig {
+                    trials: 0,
+                    ..config
+                },
+                &trial,
+                3
+            )
+            .is_err()
+        );
+    }
+}
