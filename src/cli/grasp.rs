@@ -11,7 +11,9 @@ use nerfgrasp::grasp::Grasp;
 use nerfgrasp::grasp::filter::{FilterConfig, FilterVerdict, GripperClouds};
 use nerfgrasp::grasp::gripper::Gripper;
 use nerfgrasp::grasp::picture::{grasp_camera, open_at, render_state, strip};
-use nerfgrasp::grasp::propose::{ProposalConfig, propose_in_scene};
+use nerfgrasp::grasp::planner::{ProposalMethod, SURFACE_CANDIDATES, propose_in_scene};
+use nerfgrasp::grasp::propose::ProposalConfig;
+use nerfgrasp::grasp::rehearsal::{MAX_REHEARSAL, RehearsalConfig};
 use nerfgrasp::io::OutputSet;
 use nerfgrasp::mesh::TriMesh;
 use nerfgrasp::occupancy::{DensityGrid, SURFACE_DENSITY};
@@ -33,8 +35,22 @@ pub struct GraspArgs {
     /// Scene JSON whose objects carry fitted latents (what `nerfgrasp fit` writes).
     #[arg(long)]
     scene: PathBuf,
+    /// Grasps to propose.
     #[arg(long, default_value_t = ProposalConfig::default().top_k)]
     top_k: usize,
+    /// Where proposals come from: Φ on a grid (the paper), candidates on each fitted surface
+    /// ranked by Φ, or those rehearsed in the grasp trial on the fitted shape.
+    #[arg(long, value_enum, default_value_t = MethodArg::Grid)]
+    method: MethodArg,
+    /// Candidates drawn on each fitted surface (`surface`, `rehearsed`).
+    #[arg(long, default_value_t = SURFACE_CANDIDATES, value_parser = bounds::count(1, nerfgrasp::grasp::MAX_CANDIDATES))]
+    candidates: usize,
+    /// Best candidates rehearsed per object (`rehearsed`).
+    #[arg(long, default_value_t = RehearsalConfig::default().proposals, value_parser = bounds::count(1, MAX_REHEARSAL))]
+    rehearse_proposals: usize,
+    /// Perturbed trials of each rehearsal (`rehearsed`).
+    #[arg(long, default_value_t = RehearsalConfig::default().trials, value_parser = bounds::count(1, MAX_REHEARSAL))]
+    rehearse_trials: usize,
     /// Grid points per axis over each object's volume.
     #[arg(
         long,
@@ -56,6 +72,32 @@ pub struct GraspArgs {
     /// mesh (marching cubes of the fitted field), side by side in one PNG.
     #[arg(long)]
     picture: Option<PathBuf>,
+}
+
+/// `--method`.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum MethodArg {
+    Grid,
+    Surface,
+    Rehearsed,
+}
+
+impl GraspArgs {
+    fn method(&self) -> ProposalMethod {
+        match self.method {
+            MethodArg::Grid => ProposalMethod::Grid,
+            MethodArg::Surface => ProposalMethod::Surface {
+                candidates: self.candidates,
+            },
+            MethodArg::Rehearsed => ProposalMethod::Rehearsed {
+                candidates: self.candidates,
+                rehearsal: RehearsalConfig {
+                    proposals: self.rehearse_proposals,
+                    trials: self.rehearse_trials,
+                },
+            },
+        }
+    }
 }
 
 /// The collision filter's settings on the command line.
@@ -99,12 +141,15 @@ struct GraspOutput {
     model: PathBuf,
     scene: PathBuf,
     proposal: ProposalConfig,
+    method: ProposalMethod,
     filter: Option<FilterConfig>,
     /// World frame, best first; `score` is the grasp decoder's predicted success.
     grasps: Vec<Grasp>,
     /// Index of the scene object each grasp is on.
     objects: Vec<usize>,
     filter_verdicts: Vec<Option<FilterVerdict>>,
+    /// With `--method rehearsed`: the fraction of trials each grasp held on the fitted shape.
+    rehearsals: Vec<Option<f32>>,
 }
 
 pub fn run(args: GraspArgs) -> Result<()> {
@@ -116,6 +161,7 @@ pub fn run(args: GraspArgs) -> Result<()> {
         top_k: args.top_k,
         min_separation: args.min_separation,
     };
+    let method = args.method();
     let filter = args.filter.config(&args.model)?;
     let start = Instant::now();
     let decoder = CpuDecoder::new(&model.params);
@@ -128,6 +174,7 @@ pub fn run(args: GraspArgs) -> Result<()> {
         &scene,
         &gripper,
         &proposal,
+        &method,
         clouds.as_ref().zip(filter.as_ref()),
     )
     .map_err(|e| e.in_file(&args.scene))?;
@@ -136,10 +183,12 @@ pub fn run(args: GraspArgs) -> Result<()> {
         model: args.model,
         scene: args.scene,
         proposal,
+        method,
         filter,
         grasps: proposals.iter().map(|p| p.grasp).collect(),
         objects: proposals.iter().map(|p| p.object).collect(),
         filter_verdicts: proposals.iter().map(|p| p.filter).collect(),
+        rehearsals: proposals.iter().map(|p| p.rehearsal).collect(),
     };
     // The proposals and their picture, or neither (a picture with nothing to draw, say).
     let mut outputs = OutputSet::new();

@@ -20,18 +20,16 @@ use super::cached;
 use crate::error::{Error, Result};
 use crate::field::cpu::CpuDecoder;
 use crate::grasp::annotate::{GraspFile, labels_file_name, object_dir_parts};
-use crate::grasp::candidates::CandidateConfig;
 use crate::grasp::filter::{FilterCalibration, FilterConfig, GraspFilter, GripperClouds};
 use crate::grasp::gripper::Gripper;
+use crate::grasp::planner::{ProposalMethod, SURFACE_CANDIDATES, propose_in_scene};
 use crate::grasp::propose::{
     Proposal, ProposalConfig, ProposalObject, grid_proposals, top_proposals,
 };
 use crate::grasp::refine::{RefineConfig, refine};
-use crate::grasp::rehearsal::{RehearsalConfig, fitted_object, rehearse};
-use crate::grasp::surface::surface_proposals;
+use crate::grasp::rehearsal::RehearsalConfig;
 use crate::grasp::trial::{GraspObject, TrialConfig, verify};
 use crate::grasp::{Grasp, filter::FilterVerdict};
-use crate::occupancy::{DensityGrid, SURFACE_DENSITY};
 use crate::pose::Pose;
 use crate::raytrace::PlacedVolume;
 use crate::train::data::TrainObject;
@@ -70,12 +68,6 @@ pub const DIAGNOSTIC_VIEWS: usize = 4;
 
 /// Bumped when an object's results gain a row, so that cached ones are recomputed.
 const EVAL_VERSION: u32 = 3;
-
-/// Candidates drawn on each fitted surface for the surface row.
-pub const SURFACE_CANDIDATES: usize = 400;
-
-/// Cells along the longest side of the density grid the fitted surface is meshed from.
-const SURFACE_GRID: usize = 96;
 
 /// Training objects in the diagnostic rows (as many as the paper's test split).
 pub const DIAGNOSTIC_TRAIN_OBJECTS: usize = 16;
@@ -525,34 +517,34 @@ fn evaluate_object(
     };
     let separation = config.proposal.min_separation;
     let refined = refine_ranking(&ranked, density.as_ref(), gripper);
-    let fitted_mesh = DensityGrid::sample(&volumes, &field, SURFACE_GRID)?.mesh(SURFACE_DENSITY);
-    let on_surface = surface_proposals(
-        &decoder,
-        &objects[0],
-        &fitted_mesh,
-        gripper,
-        &CandidateConfig {
-            count: SURFACE_CANDIDATES,
-            ..CandidateConfig::default()
-        },
-        config.seed,
+    // The methods beyond the paper, through the planner the CLI and the plugin use, on the
+    // object alone.
+    let scene = crate::scene::Scene::new(
+        [1.0; 3],
+        vec![crate::scene::NeuralObject::new(
+            id,
+            Pose::IDENTITY,
+            o.record.volume,
+            latent.clone(),
+        )?],
     )?;
-    // Every surface candidate the filter passes, in Φ's order; the best of them rehearsed on
-    // the fitted shape.
-    let passed = top_proposals(&on_surface, on_surface.len().max(1), 0.0, Some(&filter))?;
-    let rehearsed = if fitted_mesh.triangles.is_empty() {
-        passed.clone()
-    } else {
-        rehearse(
+    let planned = |method: ProposalMethod| {
+        propose_in_scene(
+            &decoder,
+            &scene,
             gripper,
-            &fitted_object(&fitted_mesh)?,
-            &Pose::IDENTITY,
-            &passed,
-            &config.rehearsal,
-            &TrialConfig::default(),
-            config.seed,
-        )?
+            &config.proposal,
+            &method,
+            Some((clouds, &config.filter)),
+        )
     };
+    let surface = planned(ProposalMethod::Surface {
+        candidates: SURFACE_CANDIDATES,
+    })?;
+    let rehearsed = planned(ProposalMethod::Rehearsed {
+        candidates: SURFACE_CANDIDATES,
+        rehearsal: config.rehearsal,
+    })?;
     Ok(ObjectGrasps {
         object: id.to_string(),
         fit_psnr,
@@ -564,8 +556,8 @@ fn evaluate_object(
             separation,
             Some(&filter),
         )?)?),
-        surface: Some(execute(top_proposals(&passed, k, separation, None)?)?),
-        rehearsed: Some(execute(top_proposals(&rehearsed, k, separation, None)?)?),
+        surface: Some(execute(surface)?),
+        rehearsed: Some(execute(rehearsed)?),
         collider: Some(collider),
     })
 }

@@ -12,6 +12,7 @@ pub mod gripper;
 pub mod hand;
 pub mod pick_place;
 pub mod picture;
+pub mod planner;
 pub mod propose;
 pub mod refine;
 pub mod rehearsal;

@@ -1,18 +1,17 @@
 //! Grasp proposals from the grasp decoder Φ: a res³ grid of points over each object's volume,
 //! Φ's score and rotation at every point, best first; optionally passed through the collision
 //! filter until the top K survive. Grasps come out in the world frame (object pose applied).
+//! Scenes are proposed for in [`super::planner`], which also has the methods beyond the grid.
 
 use glam::Vec3;
 use serde::{Deserialize, Serialize};
 
 use super::Grasp;
-use super::filter::{FilterConfig, FilterVerdict, GraspFilter, GripperClouds};
-use super::gripper::Gripper;
+use super::filter::{FilterVerdict, GraspFilter};
 use crate::error::{Error, Result};
 use crate::field::cpu::CpuDecoder;
 use crate::pose::Pose;
-use crate::raytrace::PlacedVolume;
-use crate::scene::{Scene, Volume};
+use crate::scene::Volume;
 
 /// Settings of a proposal.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -196,41 +195,6 @@ pub fn top_proposals(
         }
     }
     Ok(kept)
-}
-
-/// The top proposals over every object of a scene, through each object's latent; with filter
-/// settings, the filter sums density over the whole scene (and its ground plane).
-pub fn propose_in_scene(
-    decoder: &CpuDecoder,
-    scene: &Scene,
-    gripper: &Gripper,
-    config: &ProposalConfig,
-    filter: Option<(&GripperClouds, &FilterConfig)>,
-) -> Result<Vec<Proposal>> {
-    scene.check_latent_dim(decoder.config().latent_dim)?;
-    let objects: Vec<ProposalObject> = scene
-        .objects
-        .iter()
-        .map(|o| ProposalObject {
-            pose: o.pose,
-            volume: o.volume,
-            latent: &o.latent,
-        })
-        .collect();
-    let width = gripper.max_opening();
-    let Some((clouds, filter_config)) = filter else {
-        return propose(decoder, &objects, config, width, None);
-    };
-    filter_config.validate()?;
-    let volumes = PlacedVolume::of_scene(scene);
-    let field = decoder.for_scene(scene)?;
-    let density = filter_config.density_source(&volumes, &field)?;
-    let filter = GraspFilter {
-        clouds,
-        config: filter_config,
-        density: density.as_ref(),
-    };
-    propose(decoder, &objects, config, width, Some(&filter))
 }
 
 #[cfg(test)]

@@ -97,7 +97,7 @@ pub fn rehearse(
 }
 
 /// A rehearsed proposal's rank: the mean of its two estimates of the fraction that holds.
-fn rank(p: &Proposal) -> f32 {
+pub fn rank(p: &Proposal) -> f32 {
     0.5 * (p.grasp.score + p.rehearsal.unwrap_or(0.0))
 }
 

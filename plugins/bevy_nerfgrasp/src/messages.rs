@@ -44,6 +44,9 @@ pub struct ProposeGrasps {
     /// Skip grasps closer than this (metres) to a better one on the same object (0: plain
     /// top K).
     pub min_separation: f32,
+    /// Where proposals come from: the grid (the paper's, and the default), surface
+    /// candidates, or those rehearsed on the fitted shape (see `nerfgrasp::grasp::planner`).
+    pub method: nerfgrasp::grasp::planner::ProposalMethod,
 }
 
 impl Default for ProposeGrasps {
@@ -54,6 +57,7 @@ impl Default for ProposeGrasps {
             ground: None,
             resolution: nerfgrasp::grasp::propose::ProposalConfig::default().resolution,
             min_separation: 0.0,
+            method: nerfgrasp::grasp::planner::ProposalMethod::Grid,
         }
     }
 }

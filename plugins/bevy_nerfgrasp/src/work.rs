@@ -9,7 +9,8 @@ use bevy::tasks::{AsyncComputeTaskPool, Task, futures::check_ready};
 use nerfgrasp::camera::Camera;
 use nerfgrasp::field::cpu::CpuDecoder;
 use nerfgrasp::grasp::Grasp;
-use nerfgrasp::grasp::propose::{ProposalConfig, propose_in_scene};
+use nerfgrasp::grasp::planner::propose_in_scene;
+use nerfgrasp::grasp::propose::ProposalConfig;
 use nerfgrasp::raytrace::PlacedVolume;
 use nerfgrasp::render::{RenderOptions, RenderedImage, render_image};
 use nerfgrasp::scene::{NeuralObject as CoreObject, Scene};
@@ -228,7 +229,14 @@ pub(crate) fn start_proposals(
                 min_separation: request.min_separation,
             };
             let filter_with = request.filter.then_some((loaded.clouds.as_ref(), &filter));
-            match propose_in_scene(&decoder, &scene, &loaded.gripper, &config, filter_with) {
+            match propose_in_scene(
+                &decoder,
+                &scene,
+                &loaded.gripper,
+                &config,
+                &request.method,
+                filter_with,
+            ) {
                 Ok(proposals) => Done::Proposed(
                     proposals
                         .iter()

@@ -28,6 +28,7 @@ impl Runner {
             ground: Some(0.0),
             resolution,
             min_separation,
+            ..crate::ProposeGrasps::default()
         });
         let proposed = self
             .session

@@ -1,0 +1,269 @@
+//! Grasps for a whole scene by one of three methods, through the collision filter, top K: the
+//! entry point of `nerfgrasp grasp`, the Bevy plugin and the main job.
+//!
+//! - [`ProposalMethod::Grid`], the paper's: Φ's score and rotation at the points of a grid over
+//!   each volume ([`super::propose`]).
+//! - [`ProposalMethod::Surface`]: antipodal candidates drawn on each object's fitted surface as
+//!   labels are drawn on the true one, ranked by Φ ([`super::surface`]).
+//! - [`ProposalMethod::Rehearsed`]: those that pass the filter, the best tried in the grasp trial
+//!   on the fitted shape and ranked by rehearsal and Φ together ([`super::rehearsal`]).
+//!
+//! `eval grasps` measures all three on the same fits.
+
+use serde::{Deserialize, Serialize};
+
+use super::filter::{FilterConfig, GraspFilter, GripperClouds};
+use super::gripper::Gripper;
+use super::propose::{Proposal, ProposalConfig, ProposalObject, grid_proposals, top_proposals};
+use super::rehearsal::{RehearsalConfig, fitted_object, rehearse};
+use super::surface::surface_proposals;
+use super::trial::TrialConfig;
+use super::{MAX_CANDIDATES, candidates::CandidateConfig};
+use crate::error::{Error, Result};
+use crate::field::cpu::CpuDecoder;
+use crate::mesh::TriMesh;
+use crate::occupancy::{DensityGrid, SURFACE_DENSITY};
+use crate::pose::Pose;
+use crate::raytrace::PlacedVolume;
+use crate::scene::{Scene, Volume};
+
+/// Where proposals come from and how they are ranked.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ProposalMethod {
+    /// Φ on the proposal grid (`ProposalConfig::resolution`), with Φ's rotations.
+    #[default]
+    Grid,
+    /// This many antipodal candidates on each object's fitted surface, ranked by Φ.
+    Surface { candidates: usize },
+    /// Surface candidates that pass the filter, the best rehearsed on the fitted shape.
+    Rehearsed {
+        candidates: usize,
+        rehearsal: RehearsalConfig,
+    },
+}
+
+/// Candidates drawn on each fitted surface (the labels draw 200 on the true one).
+pub const SURFACE_CANDIDATES: usize = 400;
+
+/// Cells along the longest side of the density grid a fitted surface is meshed from (about
+/// 3 mm on a shoe).
+pub const SURFACE_GRID: usize = 96;
+
+impl ProposalMethod {
+    /// Surface candidates, rehearsed with the default settings.
+    pub fn rehearsed() -> Self {
+        ProposalMethod::Rehearsed {
+            candidates: SURFACE_CANDIDATES,
+            rehearsal: RehearsalConfig::default(),
+        }
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        let candidates = match self {
+            ProposalMethod::Grid => return Ok(()),
+            ProposalMethod::Surface { candidates } => candidates,
+            ProposalMethod::Rehearsed {
+                candidates,
+                rehearsal,
+            } => {
+                rehearsal.validate()?;
+                candidates
+            }
+        };
+        if !(1..=MAX_CANDIDATES).contains(candidates) {
+            return Err(Error::invalid(
+                "method.candidates",
+                format!("{candidates} is not in 1..={MAX_CANDIDATES}"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// An object's fitted surface: the level set [`SURFACE_DENSITY`] of its density over its own
+/// volume, in its own frame (empty where the field holds no matter).
+pub fn fitted_surface(decoder: &CpuDecoder, volume: &Volume, latent: &[f32]) -> Result<TriMesh> {
+    let field = decoder.bind(&[latent]);
+    let volumes = [PlacedVolume::new(Pose::IDENTITY, *volume)];
+    Ok(DensityGrid::sample(&volumes, &field, SURFACE_GRID)?.mesh(SURFACE_DENSITY))
+}
+
+/// An object's surface candidates (world frame, object index `index`), ranked by Φ.
+fn object_surface_proposals(
+    decoder: &CpuDecoder,
+    index: usize,
+    object: &ProposalObject,
+    mesh: &TriMesh,
+    gripper: &Gripper,
+    candidates: usize,
+) -> Result<Vec<Proposal>> {
+    let config = CandidateConfig {
+        count: candidates,
+        ..CandidateConfig::default()
+    };
+    let mut ranked = surface_proposals(decoder, object, mesh, gripper, &config, index as u64)?;
+    for p in &mut ranked {
+        p.object = index;
+    }
+    Ok(ranked)
+}
+
+/// The top `config.top_k` proposals over every object of a scene by `method`; with filter
+/// settings, the filter sums density over the whole scene (and its ground plane).
+pub fn propose_in_scene(
+    decoder: &CpuDecoder,
+    scene: &Scene,
+    gripper: &Gripper,
+    config: &ProposalConfig,
+    method: &ProposalMethod,
+    filter: Option<(&GripperClouds, &FilterConfig)>,
+) -> Result<Vec<Proposal>> {
+    method.validate()?;
+    scene.check_latent_dim(decoder.config().latent_dim)?;
+    let objects: Vec<ProposalObject> = scene
+        .objects
+        .iter()
+        .map(|o| ProposalObject {
+            pose: o.pose,
+            volume: o.volume,
+            latent: &o.latent,
+        })
+        .collect();
+    let volumes = PlacedVolume::of_scene(scene);
+    let field = decoder.for_scene(scene)?;
+    let density = match filter {
+        Some((_, filter_config)) => {
+            filter_config.validate()?;
+            Some(filter_config.density_source(&volumes, &field)?)
+        }
+        None => None,
+    };
+    let filter = filter
+        .zip(density.as_ref())
+        .map(|((clouds, config), density)| GraspFilter {
+            clouds,
+            config,
+            density: density.as_ref(),
+        });
+    let filter = filter.as_ref();
+    let width = gripper.max_opening();
+    let surfaces = |candidates: usize| -> Result<Vec<(TriMesh, Vec<Proposal>)>> {
+        objects
+            .iter()
+            .enumerate()
+            .map(|(i, o)| {
+                let mesh = fitted_surface(decoder, &o.volume, o.latent)?;
+                let ranked = object_surface_proposals(decoder, i, o, &mesh, gripper, candidates)?;
+                Ok((mesh, ranked))
+            })
+            .collect()
+    };
+    match method {
+        ProposalMethod::Grid => {
+            let ranked = grid_proposals(decoder, &objects, config.resolution, width)?;
+            top_proposals(&ranked, config.top_k, config.min_separation, filter)
+        }
+        ProposalMethod::Surface { candidates } => {
+            let mut ranked: Vec<Proposal> = surfaces(*candidates)?
+                .into_iter()
+                .flat_map(|s| s.1)
+                .collect();
+            ranked.sort_by(|a, b| b.grasp.score.total_cmp(&a.grasp.score));
+            top_proposals(&ranked, config.top_k, config.min_separation, filter)
+        }
+        ProposalMethod::Rehearsed {
+            candidates,
+            rehearsal,
+        } => {
+            let trial = TrialConfig::default();
+            let mut ranked = Vec::new();
+            for (i, (mesh, proposals)) in surfaces(*candidates)?.into_iter().enumerate() {
+                let passed = top_proposals(&proposals, proposals.len().max(1), 0.0, filter)?;
+                if mesh.triangles.is_empty() {
+                    ranked.extend(passed);
+                    continue;
+                }
+                let object = fitted_object(&mesh)?;
+                let pose = objects[i].pose;
+                ranked.extend(rehearse(
+                    gripper, &object, &pose, &passed, rehearsal, &trial, i as u64,
+                )?);
+            }
+            // Rehearsed proposals of every object first, by their joint rank; then the rest.
+            ranked.sort_by(|a, b| {
+                let key = |p: &Proposal| (p.rehearsal.is_some(), super::rehearsal::rank(p));
+                let (ka, kb) = (key(a), key(b));
+                kb.0.cmp(&ka.0).then(kb.1.total_cmp(&ka.1))
+            });
+            // Every one of them has passed the filter already.
+            top_proposals(&ranked, config.top_k, config.min_separation, None)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use glam::Vec3;
+
+    use super::*;
+    use crate::field::{DecoderParams, FieldConfig};
+    use crate::grasp::gripper::project_gripper_path;
+    use crate::grasp::propose::propose;
+    use crate::scene::NeuralObject;
+
+    #[test]
+    fn the_grid_method_is_the_papers_proposal_and_bad_methods_are_refused() {
+        let params = DecoderParams::init(FieldConfig::default(), 5).unwrap();
+        let decoder = CpuDecoder::new(&params);
+        let gripper = Gripper::load(project_gripper_path(8)).unwrap();
+        let latent: Vec<f32> = (0..params.config.latent_dim)
+            .map(|i| 0.05 * i as f32)
+            .collect();
+        let pose = Pose::from_translation(Vec3::new(0.2, 0.1, 0.0)).unwrap();
+        let volume = Volume::cuboid(Vec3::new(0.03, 0.04, 0.05)).unwrap();
+        let scene = Scene::new(
+            [1.0; 3],
+            vec![NeuralObject::new("a", pose, volume, latent.clone()).unwrap()],
+        )
+        .unwrap();
+        let config = ProposalConfig {
+            resolution: 8,
+            top_k: 4,
+            min_separation: 0.01,
+        };
+        let planned = propose_in_scene(
+            &decoder,
+            &scene,
+            &gripper,
+            &config,
+            &ProposalMethod::Grid,
+            None,
+        )
+        .unwrap();
+        let object = ProposalObject {
+            pose,
+            volume,
+            latent: &latent,
+        };
+        let direct = propose(&decoder, &[object], &config, gripper.max_opening(), None).unwrap();
+        assert_eq!(planned, direct);
+        for bad in [
+            ProposalMethod::Surface { candidates: 0 },
+            ProposalMethod::Rehearsed {
+                candidates: 10,
+                rehearsal: RehearsalConfig {
+                    proposals: 0,
+                    trials: 4,
+                },
+            },
+        ] {
+            let e = propose_in_scene(&decoder, &scene, &gripper, &config, &bad, None).unwrap_err();
+            assert!(
+                e.to_string().contains("method.candidates")
+                    || e.to_string().contains("rehearsal.proposals"),
+                "{e}"
+            );
+        }
+    }
+}
