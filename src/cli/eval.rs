@@ -179,6 +179,7 @@ fn grasps(args: GraspsArgs) -> Result<()> {
     config.rehearsal = RehearsalConfig {
         proposals: args.rehearse_proposals,
         trials: args.rehearse_trials,
+        ..RehearsalConfig::default()
     };
     config.trials = args.trials;
     config.seed = args.seed;

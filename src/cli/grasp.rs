@@ -94,6 +94,7 @@ impl GraspArgs {
                 rehearsal: RehearsalConfig {
                     proposals: self.rehearse_proposals,
                     trials: self.rehearse_trials,
+                    ..RehearsalConfig::default()
                 },
             },
         }

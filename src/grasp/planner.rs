@@ -254,7 +254,7 @@ mod tests {
                 candidates: 10,
                 rehearsal: RehearsalConfig {
                     proposals: 0,
-                    trials: 4,
+                    ..RehearsalConfig::default()
                 },
             },
         ] {

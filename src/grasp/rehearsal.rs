@@ -21,10 +21,14 @@ use crate::pose::Pose;
 /// How many proposals are rehearsed, and in how many trials each.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RehearsalConfig {
-    /// The head of the ranking that is rehearsed; the rest follows it unrehearsed.
+    /// Proposals rehearsed, taken down the ranking; the rest follow them unrehearsed.
     pub proposals: usize,
     /// Perturbed trials per rehearsed proposal.
     pub trials: usize,
+    /// At most this many rehearsed proposals within `region` metres of one another (tool
+    /// centres): Φ's best often crowd one spot, and the top five must be five places.
+    pub per_region: usize,
+    pub region: f32,
 }
 
 /// Largest number of proposals or trials a rehearsal takes (each trial is up to a few hundred
@@ -36,13 +40,25 @@ impl Default for RehearsalConfig {
         RehearsalConfig {
             proposals: 40,
             trials: 16,
+            per_region: 3,
+            region: 0.03,
         }
     }
 }
 
 impl RehearsalConfig {
     pub fn validate(&self) -> Result<()> {
-        for (name, value) in [("proposals", self.proposals), ("trials", self.trials)] {
+        if !(self.region.is_finite() && (0.0..=1.0).contains(&self.region)) {
+            return Err(Error::invalid(
+                "rehearsal.region",
+                format!("{} is not a distance in 0..=1 m", self.region),
+            ));
+        }
+        for (name, value) in [
+            ("proposals", self.proposals),
+            ("trials", self.trials),
+            ("per_region", self.per_region),
+        ] {
             if !(1..=MAX_REHEARSAL).contains(&value) {
                 return Err(Error::invalid(
                     format!("rehearsal.{name}"),
@@ -61,10 +77,10 @@ pub fn fitted_object(mesh: &TriMesh) -> Result<GraspObject> {
     Ok(GraspObject::new(parts.shape()?))
 }
 
-/// The proposals of one object (world frame; the object at `pose`), the first
-/// `config.proposals` rehearsed on `object` and ranked by the mean of their rehearsal and Φ
-/// scores, best first, each carrying its rehearsal score; the others follow in their order.
-/// Deterministic for a seed.
+/// The proposals of one object (world frame; the object at `pose`) with those chosen down the
+/// ranking (at most `per_region` in a region, `proposals` in all) rehearsed on `object` and
+/// ranked by the mean of their rehearsal and Φ scores, best first, each carrying its
+/// rehearsal score; the others follow in their order. Deterministic for a seed.
 pub fn rehearse(
     gripper: &Gripper,
     object: &GraspObject,
@@ -75,25 +91,56 @@ pub fn rehearse(
     seed: u64,
 ) -> Result<Vec<Proposal>> {
     config.validate()?;
-    let n = config.proposals.min(proposals.len());
+    let chosen = choose(proposals, config);
     let local = pose.inverse();
-    let grasps: Vec<_> = proposals[..n]
+    let grasps: Vec<_> = chosen
         .iter()
-        .map(|p| p.grasp.transformed(&local))
+        .map(|&i| proposals[i].grasp.transformed(&local))
         .collect();
     let scores = verify(gripper, object, &grasps, config.trials, seed, trial)?;
-    let mut head: Vec<Proposal> = proposals[..n]
+    let mut head: Vec<Proposal> = chosen
         .iter()
         .zip(scores)
-        .map(|(p, s)| Proposal {
+        .map(|(&i, s)| Proposal {
             rehearsal: Some(s),
-            ..*p
+            ..proposals[i]
         })
         .collect();
     // A stable sort: equal means keep Φ's order.
     head.sort_by(|a, b| rank(b).total_cmp(&rank(a)));
-    head.extend_from_slice(&proposals[n..]);
+    let mut rest = vec![true; proposals.len()];
+    for &i in &chosen {
+        rest[i] = false;
+    }
+    head.extend(
+        proposals
+            .iter()
+            .zip(rest)
+            .filter_map(|(p, keep)| keep.then_some(*p)),
+    );
     Ok(head)
+}
+
+/// Indices of the proposals to rehearse: down the ranking, skipping one with `per_region`
+/// chosen already within `region` of it.
+fn choose(proposals: &[Proposal], config: &RehearsalConfig) -> Vec<usize> {
+    let mut chosen: Vec<usize> = Vec::with_capacity(config.proposals);
+    for (i, p) in proposals.iter().enumerate() {
+        if chosen.len() == config.proposals {
+            break;
+        }
+        let near = chosen
+            .iter()
+            .filter(|&&j| {
+                let q = &proposals[j];
+                q.object == p.object && q.grasp.position.distance(p.grasp.position) < config.region
+            })
+            .count();
+        if near < config.per_region {
+            chosen.push(i);
+        }
+    }
+    chosen
 }
 
 /// A rehearsed proposal's rank: the mean of its two estimates of the fraction that holds.
@@ -141,6 +188,7 @@ mod tests {
         let config = RehearsalConfig {
             proposals: 2,
             trials: 4,
+            ..RehearsalConfig::default()
         };
         let trial = TrialConfig::default();
         let out = rehearse(&gripper, &object, &pose, &ranked, &config, &trial, 3).unwrap();
@@ -154,6 +202,18 @@ mod tests {
         // Deterministic, and the same as scoring the grasps in the object's own frame.
         let again = rehearse(&gripper, &object, &pose, &ranked, &config, &trial, 3).unwrap();
         assert_eq!(out, again);
+        // A crowded spot gives up its place to one further down the ranking.
+        let crowded = [ranked[1], ranked[1], ranked[1], ranked[0]];
+        let config = RehearsalConfig {
+            proposals: 3,
+            per_region: 2,
+            ..config
+        };
+        let out = rehearse(&gripper, &object, &pose, &crowded, &config, &trial, 3).unwrap();
+        let rehearsed: Vec<_> = out.iter().map(|p| p.rehearsal.is_some()).collect();
+        assert_eq!(rehearsed, [true, true, true, false]);
+        assert_eq!(out[2].grasp, ranked[0].grasp);
+        assert_eq!(out[3].grasp, ranked[1].grasp);
         assert!(
             rehearse(
                 &gripper,
