@@ -69,6 +69,20 @@ pub fn is_temporary(path: &Path) -> bool {
     })
 }
 
+/// `name` as a file-name part: every character but ASCII letters, digits, `-` and `_` becomes
+/// `_`, so that no name can leave its folder or trip a file system over its encoding.
+pub fn safe_file_stem(name: &str) -> String {
+    name.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
 /// Largest file read whole into memory (JSON, scripts, weights, images): 256 MiB. The shipped
 /// model's largest file is under 1 MiB, the LPIPS weights 10 MiB.
 pub const MAX_FILE_BYTES: u64 = 256 * 1024 * 1024;

@@ -248,19 +248,9 @@ fn model_ids(files: &[PathBuf]) -> Vec<String> {
     files
         .iter()
         .map(|f| {
-            let stem: String = f
-                .file_stem()
-                .and_then(|s| s.to_str())
-                .unwrap_or("model")
-                .chars()
-                .map(|c| {
-                    if c.is_alphanumeric() || c == '-' || c == '_' {
-                        c
-                    } else {
-                        '_'
-                    }
-                })
-                .collect();
+            let stem = crate::io::safe_file_stem(
+                f.file_stem().and_then(|s| s.to_str()).unwrap_or("model"),
+            );
             let n = next_suffix.entry(stem.clone()).or_insert(1);
             let mut id = stem.clone();
             while !taken.insert(id.clone()) {

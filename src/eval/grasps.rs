@@ -157,6 +157,10 @@ pub struct ObjectGrasps {
     /// ranked by rehearsal and Φ together ([`crate::grasp::rehearsal`]).
     #[serde(default)]
     pub rehearsed: Option<Executed>,
+    /// The same without the density filter: the rehearsal, on the fitted shape grown by its
+    /// margin, is the only collision check.
+    #[serde(default)]
+    pub rehearsed_unfiltered: Option<Executed>,
     /// How far the physics collider the grasps were executed on stands proud of the mesh.
     #[serde(default)]
     pub collider: Option<crate::physics::collider::ProudDistance>,
@@ -215,6 +219,8 @@ pub struct GraspEvalReport {
     pub surface: SuccessRates,
     #[serde(default)]
     pub rehearsed: SuccessRates,
+    #[serde(default)]
+    pub rehearsed_unfiltered: SuccessRates,
     /// The label ceiling of the test objects.
     #[serde(default)]
     pub label_ceiling: Option<f64>,
@@ -299,6 +305,11 @@ pub fn evaluate_grasps(
         .filter_map(|o| o.rehearsed.as_ref())
         .collect();
     let rehearsed = rates(&rehearsed, k, config.success_score);
+    let rehearsed_unfiltered: Vec<&Executed> = objects
+        .iter()
+        .filter_map(|o| o.rehearsed_unfiltered.as_ref())
+        .collect();
+    let rehearsed_unfiltered = rates(&rehearsed_unfiltered, k, config.success_score);
     let test_ceiling = label_ceiling(dataset, &labels, &test, config.success_score)?;
     let mut diagnostics = Vec::new();
     if config.diagnose {
@@ -360,6 +371,7 @@ pub fn evaluate_grasps(
         refined,
         surface,
         rehearsed,
+        rehearsed_unfiltered,
         label_ceiling: test_ceiling,
         objects,
         diagnostics,
@@ -528,23 +540,28 @@ fn evaluate_object(
             latent.clone(),
         )?],
     )?;
-    let planned = |method: ProposalMethod| {
+    let planned = |method: ProposalMethod, filtered: bool| {
         propose_in_scene(
             &decoder,
             &scene,
             gripper,
             &config.proposal,
             &method,
-            Some((clouds, &config.filter)),
+            filtered.then_some((clouds, &config.filter)),
         )
     };
-    let surface = planned(ProposalMethod::Surface {
-        candidates: SURFACE_CANDIDATES,
-    })?;
-    let rehearsed = planned(ProposalMethod::Rehearsed {
+    let surface = planned(
+        ProposalMethod::Surface {
+            candidates: SURFACE_CANDIDATES,
+        },
+        true,
+    )?;
+    let rehearsal = ProposalMethod::Rehearsed {
         candidates: SURFACE_CANDIDATES,
         rehearsal: config.rehearsal,
-    })?;
+    };
+    let rehearsed = planned(rehearsal, true)?;
+    let rehearsed_unfiltered = planned(rehearsal, false)?;
     Ok(ObjectGrasps {
         object: id.to_string(),
         fit_psnr,
@@ -558,6 +575,7 @@ fn evaluate_object(
         )?)?),
         surface: Some(execute(surface)?),
         rehearsed: Some(execute(rehearsed)?),
+        rehearsed_unfiltered: Some(execute(rehearsed_unfiltered)?),
         collider: Some(collider),
     })
 }
@@ -626,13 +644,21 @@ impl GraspEvalReport {
                 "the same, the best rehearsed on the fitted shape and ranked by rehearsal and Φ",
                 &self.rehearsed,
             ),
+            (
+                "the same without the density filter (rehearsal the only collision check)",
+                &self.rehearsed_unfiltered,
+            ),
         ] {
             let _ = writeln!(s, "| {name} | {} |", rate_cells(r));
         }
         let _ = writeln!(
             s,
-            "\nRehearsal: the first {} surface candidates that pass the filter, {} perturbed trials each on a collider carved from the fitted surface (the labels' trial).",
-            c.rehearsal.proposals, c.rehearsal.trials
+            "\nRehearsal: {} surface candidates down Φ's ranking (at most {} within {} cm), {} perturbed trials each (the labels' trial) on a collider carved from the fitted surface and grown by {} mm.",
+            c.rehearsal.proposals,
+            c.rehearsal.per_region,
+            100.0 * c.rehearsal.region,
+            c.rehearsal.trials,
+            1000.0 * c.rehearsal.margin
         );
         let proud: Vec<_> = self.objects.iter().filter_map(|o| o.collider).collect();
         if !proud.is_empty() {

@@ -74,17 +74,7 @@ pub fn labels_file_name(name: &str) -> String {
     if name == DEFAULT_LABELS_GRIPPER {
         return "grasps.json".into();
     }
-    let safe: String = name
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect();
-    format!("grasps_{safe}.json")
+    format!("grasps_{}.json", crate::io::safe_file_stem(name))
 }
 
 /// The `grasps` field of a JSON object; its other fields are not this reader's business.

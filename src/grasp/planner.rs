@@ -184,7 +184,7 @@ pub fn propose_in_scene(
                     ranked.extend(passed);
                     continue;
                 }
-                let object = fitted_object(&mesh)?;
+                let object = fitted_object(&mesh, rehearsal.margin)?;
                 let pose = objects[i].pose;
                 ranked.extend(rehearse(
                     gripper, &object, &pose, &passed, rehearsal, &trial, i as u64,

@@ -29,6 +29,9 @@ pub struct RehearsalConfig {
     /// centres): Φ's best often crowd one spot, and the top five must be five places.
     pub per_region: usize,
     pub region: f32,
+    /// The fitted shape is grown by this much (metres) for the rehearsal: a grasp must clear
+    /// and hold an object somewhat larger than the fit, since fits err by millimetres.
+    pub margin: f32,
 }
 
 /// Largest number of proposals or trials a rehearsal takes (each trial is up to a few hundred
@@ -42,17 +45,20 @@ impl Default for RehearsalConfig {
             trials: 16,
             per_region: 3,
             region: 0.03,
+            margin: 0.003,
         }
     }
 }
 
 impl RehearsalConfig {
     pub fn validate(&self) -> Result<()> {
-        if !(self.region.is_finite() && (0.0..=1.0).contains(&self.region)) {
-            return Err(Error::invalid(
-                "rehearsal.region",
-                format!("{} is not a distance in 0..=1 m", self.region),
-            ));
+        for (name, value, max) in [("region", self.region, 1.0), ("margin", self.margin, 0.05)] {
+            if !(value.is_finite() && (0.0..=max).contains(&value)) {
+                return Err(Error::invalid(
+                    format!("rehearsal.{name}"),
+                    format!("{value} is not a distance in 0..={max} m"),
+                ));
+            }
         }
         for (name, value) in [
             ("proposals", self.proposals),
@@ -70,11 +76,12 @@ impl RehearsalConfig {
     }
 }
 
-/// The physics object of a fitted surface (object frame): carved like the true objects'
-/// colliders, so that a rehearsal and a label are the same trial on different shapes.
-pub fn fitted_object(mesh: &TriMesh) -> Result<GraspObject> {
+/// The physics object of a fitted surface (object frame), grown by `margin` metres: carved like
+/// the true objects' colliders, so that a rehearsal and a label are the same trial on
+/// different shapes.
+pub fn fitted_object(mesh: &TriMesh, margin: f32) -> Result<GraspObject> {
     let parts = ConvexParts::decompose(mesh, Decomposition::default())?;
-    Ok(GraspObject::new(parts.shape()?))
+    Ok(GraspObject::new(parts.grown_shape(margin)?))
 }
 
 /// The proposals of one object (world frame; the object at `pose`) with those chosen down the
@@ -175,7 +182,7 @@ mod tests {
         let gripper = Gripper::load(project_gripper_path(8)).unwrap();
         // The reconstruction: a 4 × 6 × 12 cm block; the object stands at x = 0.3.
         let half = Vec3::new(0.02, 0.03, 0.06);
-        let object = fitted_object(&crate::mesh::cuboid(half)).unwrap();
+        let object = fitted_object(&crate::mesh::cuboid(half), 0.0).unwrap();
         let pose = Pose::from_translation(Vec3::new(0.3, 0.0, 0.0)).unwrap();
         let at = |p: Vec3| pose.transform_point(p);
         // Φ prefers a grasp 3 cm beside the block (its fingers close on air) over a grasp

@@ -119,12 +119,17 @@ fn vhacd(mesh: &TriMesh, resolution: u32) -> Result<Vec<Vec<[f32; 3]>>> {
 impl ConvexParts {
     /// The compound shape of all hulls (in the mesh's frame).
     pub fn shape(&self) -> Result<SharedShape> {
+        self.grown_shape(0.0)
+    }
+
+    /// The compound shape with every hull grown by `margin` metres more than the rounding.
+    pub fn grown_shape(&self, margin: f32) -> Result<SharedShape> {
         let parts: Vec<(rapier3d::math::Pose, SharedShape)> = self
             .hulls
             .iter()
             .filter_map(|h| {
                 let points: Vec<Vec3> = h.iter().map(|&p| Vec3::from_array(p)).collect();
-                SharedShape::round_convex_hull(&points, ROUNDING)
+                SharedShape::round_convex_hull(&points, ROUNDING + margin)
                     .map(|s| (rapier3d::math::Pose::IDENTITY, s))
             })
             .collect();
