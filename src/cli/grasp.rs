@@ -40,7 +40,7 @@ pub struct GraspArgs {
     top_k: usize,
     /// Where proposals come from: Φ on a grid (the paper), candidates on each fitted surface
     /// ranked by Φ, or those rehearsed in the grasp trial on the fitted shape.
-    #[arg(long, value_enum, default_value_t = MethodArg::Grid)]
+    #[arg(long, value_enum, default_value_t = MethodArg::Rehearsed)]
     method: MethodArg,
     /// Candidates drawn on each fitted surface (`surface`, `rehearsed`).
     #[arg(long, default_value_t = SURFACE_CANDIDATES, value_parser = bounds::count(1, nerfgrasp::grasp::MAX_CANDIDATES))]

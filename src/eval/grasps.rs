@@ -224,6 +224,9 @@ pub struct GraspEvalReport {
     /// The label ceiling of the test objects.
     #[serde(default)]
     pub label_ceiling: Option<f64>,
+    /// The labels' top-5 ceiling of the test objects ([`label_top_k_ceiling`]).
+    #[serde(default)]
+    pub label_ceiling_top_k: Option<f64>,
     /// With `diagnose`: the rows that say where the percent goes.
     #[serde(default)]
     pub diagnostics: Vec<DiagnosticRow>,
@@ -311,6 +314,14 @@ pub fn evaluate_grasps(
         .collect();
     let rehearsed_unfiltered = rates(&rehearsed_unfiltered, k, config.success_score);
     let test_ceiling = label_ceiling(dataset, &labels, &test, config.success_score)?;
+    let test_ceiling_top_k = label_top_k_ceiling(
+        dataset,
+        &labels,
+        &test,
+        config.success_score,
+        k,
+        config.proposal.min_separation,
+    )?;
     let mut diagnostics = Vec::new();
     if config.diagnose {
         let train = training_objects(model, dataset, DIAGNOSTIC_TRAIN_OBJECTS)?;
@@ -373,6 +384,7 @@ pub fn evaluate_grasps(
         rehearsed,
         rehearsed_unfiltered,
         label_ceiling: test_ceiling,
+        label_ceiling_top_k: test_ceiling_top_k,
         objects,
         diagnostics,
     })
@@ -415,6 +427,18 @@ fn diagnostic_views(dataset: &Path, id: &str, input_view: usize) -> Result<Vec<u
         .collect())
 }
 
+/// The labelled grasps of those of `ids` that have labels.
+fn labelled_grasps(dataset: &Path, labels: &str, ids: &[String]) -> Result<Vec<Vec<Grasp>>> {
+    let mut out = Vec::new();
+    for id in ids {
+        let path = crate::data::dataset::object_dir(dataset, id).join(labels);
+        if path.exists() {
+            out.push(GraspFile::load(&path)?.grasps);
+        }
+    }
+    Ok(out)
+}
+
 /// Fraction of `ids` with a labelled grasp scoring at least `success`; `None` if none has labels.
 fn label_ceiling(
     dataset: &Path,
@@ -422,18 +446,51 @@ fn label_ceiling(
     ids: &[String],
     success: f32,
 ) -> Result<Option<f64>> {
-    let mut labelled = 0usize;
-    let mut holding = 0usize;
-    for id in ids {
-        let path = crate::data::dataset::object_dir(dataset, id).join(labels);
-        if !path.exists() {
-            continue;
+    let objects = labelled_grasps(dataset, labels, ids)?;
+    let holding = objects
+        .iter()
+        .filter(|grasps| grasps.iter().any(|g| g.score >= success))
+        .count();
+    Ok((!objects.is_empty()).then(|| holding as f64 / objects.len() as f64))
+}
+
+/// The labels' top-k ceiling: the fraction of the `k` slots per object that labelled grasps
+/// scoring at least `success`, each `min_separation` from the others, can fill (taken best
+/// first). `None` if no object has labels.
+fn label_top_k_ceiling(
+    dataset: &Path,
+    labels: &str,
+    ids: &[String],
+    success: f32,
+    k: usize,
+    min_separation: f32,
+) -> Result<Option<f64>> {
+    let objects = labelled_grasps(dataset, labels, ids)?;
+    let filled: usize = objects
+        .iter()
+        .map(|grasps| distinct_holding(grasps, success, k, min_separation))
+        .sum();
+    Ok((!objects.is_empty()).then(|| filled as f64 / (k * objects.len()).max(1) as f64))
+}
+
+/// How many of `grasps` scoring at least `success`, taken best first, are each
+/// `min_separation` from those taken before (at most `k`).
+fn distinct_holding(grasps: &[Grasp], success: f32, k: usize, min_separation: f32) -> usize {
+    let mut holding: Vec<&Grasp> = grasps.iter().filter(|g| g.score >= success).collect();
+    holding.sort_by(|a, b| b.score.total_cmp(&a.score));
+    let mut kept: Vec<&Grasp> = Vec::with_capacity(k);
+    for g in holding {
+        if kept.len() == k {
+            break;
         }
-        let grasps = GraspFile::load(&path)?.grasps;
-        labelled += 1;
-        holding += usize::from(grasps.iter().any(|g| g.score >= success));
+        if kept
+            .iter()
+            .all(|q| q.position.distance(g.position) >= min_separation)
+        {
+            kept.push(g);
+        }
     }
-    Ok((labelled > 0).then(|| holding as f64 / labelled as f64))
+    kept.len()
 }
 
 /// An object's latent for a row: its pre-trained code, or one fitted to its views (kept in
@@ -679,6 +736,17 @@ impl GraspEvalReport {
                 c.success_score
             );
         }
+        if let Some(ceiling) = self.label_ceiling_top_k {
+            let _ = writeln!(
+                s,
+                "Labels' top-{} ceiling: {:.1} % of the {} slots can be filled with labelled grasps scoring at least {:.2}, each at least {} cm from the others.",
+                c.proposal.top_k,
+                100.0 * ceiling,
+                c.proposal.top_k * self.objects.len(),
+                c.success_score,
+                100.0 * c.proposal.min_separation
+            );
+        }
         if !self.diagnostics.is_empty() {
             let _ = writeln!(
                 s,
@@ -817,4 +885,27 @@ pub fn calibrate_filter(
         open_quantiles: qs.iter().map(|&q| (q, quantile(&open, q))).collect(),
         closed_quantiles: qs.iter().map(|&q| (q, quantile(&closed, q))).collect(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use glam::{Mat3, Vec3};
+
+    use super::*;
+
+    #[test]
+    fn the_top_k_label_ceiling_counts_distinct_holding_grasps() {
+        let at = |x: f32, score: f32| Grasp {
+            position: Vec3::new(x, 0.0, 0.0),
+            rotation: Mat3::IDENTITY,
+            width: 0.05,
+            score,
+        };
+        // Two holding grasps 1 cm apart count once at 3 cm separation; a failing one not at all.
+        let grasps = [at(0.0, 0.9), at(0.01, 0.8), at(0.05, 0.6), at(0.1, 0.2)];
+        assert_eq!(distinct_holding(&grasps, 0.5, 5, 0.03), 2);
+        assert_eq!(distinct_holding(&grasps, 0.5, 5, 0.0), 3);
+        assert_eq!(distinct_holding(&grasps, 0.5, 1, 0.03), 1);
+        assert_eq!(distinct_holding(&grasps, 0.95, 5, 0.03), 0);
+    }
 }

@@ -56,9 +56,9 @@ fn grasps_exports_calibration_and_evaluation() {
     let dir = Scratch::new("outputs");
     let object = fitted_scene(&dir);
 
-    // Unfiltered: exactly the top K, best first, on object 0.
+    // Unfiltered: exactly the top K of the grid (the paper's method), best first, on object 0.
     let grasp = words(
-        "grasp --model m --scene fitted.json --top-k 3 --resolution 8 --no-filter --out raw.json",
+        "grasp --model m --scene fitted.json --method grid --top-k 3 --resolution 8 --no-filter --out raw.json",
     );
     ok(nerfgrasp(&dir.0, &grasp));
     let raw = json(&dir, "raw.json");
@@ -70,7 +70,7 @@ fn grasps_exports_calibration_and_evaluation() {
 
     // Filtered, with a picture of each kept grasp on the reconstructed mesh.
     let filtered = words(
-        "grasp --model m --scene fitted.json --top-k 2 --resolution 8 --t-open 1e9 --t-closed=-1 --out kept.json --picture kept.png",
+        "grasp --model m --scene fitted.json --method grid --top-k 2 --resolution 8 --t-open 1e9 --t-closed=-1 --out kept.json --picture kept.png",
     );
     ok(nerfgrasp(&dir.0, &filtered));
     let kept = json(&dir, "kept.json");
@@ -88,7 +88,7 @@ fn grasps_exports_calibration_and_evaluation() {
     dir.write("moved.json", &moved.to_string());
     let mut again = grasp.clone();
     again[4] = "moved.json";
-    again[11] = "raw_moved.json";
+    again[13] = "raw_moved.json";
     ok(nerfgrasp(&dir.0, &again));
     let shifted = json(&dir, "raw_moved.json");
     for (a, b) in raw["grasps"]
