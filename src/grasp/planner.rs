@@ -109,6 +109,19 @@ fn object_surface_proposals(
     Ok(ranked)
 }
 
+/// `proposals` with the filter's verdict on each.
+fn judged(proposals: &[Proposal], filter: &GraspFilter) -> Result<Vec<Proposal>> {
+    let grasps: Vec<_> = proposals.iter().map(|p| p.grasp).collect();
+    Ok(proposals
+        .iter()
+        .zip(filter.judge(&grasps)?)
+        .map(|(p, verdict)| Proposal {
+            filter: Some(verdict),
+            ..*p
+        })
+        .collect())
+}
+
 /// The top `config.top_k` proposals over every object of a scene by `method`; with filter
 /// settings, the filter sums density over the whole scene (and its ground plane).
 pub fn propose_in_scene(
@@ -177,18 +190,36 @@ pub fn propose_in_scene(
             rehearsal,
         } => {
             let trial = TrialConfig::default();
+            // Candidates the density filter rejects get a smaller rehearsal of their own: one
+            // that still holds on the fitted shape may fill a slot, ranked below those that
+            // pass by the filter's penalty in the rank.
+            let backup = RehearsalConfig {
+                proposals: (rehearsal.proposals / 2).max(1),
+                ..*rehearsal
+            };
             let mut ranked = Vec::new();
             for (i, (mesh, proposals)) in surfaces(*candidates)?.into_iter().enumerate() {
-                let passed = top_proposals(&proposals, proposals.len().max(1), 0.0, filter)?;
+                let (passed, rejected) = match filter {
+                    Some(filter) => judged(&proposals, filter)?
+                        .into_iter()
+                        .partition(|p| p.filter.is_none_or(|v| v.keep)),
+                    None => (proposals, Vec::new()),
+                };
                 if mesh.triangles.is_empty() {
                     ranked.extend(passed);
                     continue;
                 }
                 let object = fitted_object(&mesh, rehearsal.margin)?;
                 let pose = objects[i].pose;
+                let seed = i as u64;
                 ranked.extend(rehearse(
-                    gripper, &object, &pose, &passed, rehearsal, &trial, i as u64,
+                    gripper, &object, &pose, &passed, rehearsal, &trial, seed,
                 )?);
+                if !rejected.is_empty() {
+                    let backups =
+                        rehearse(gripper, &object, &pose, &rejected, &backup, &trial, seed)?;
+                    ranked.extend(backups.into_iter().filter(|p| p.rehearsal.is_some()));
+                }
             }
             // Rehearsed proposals of every object first, by their joint rank; then the rest.
             ranked.sort_by(|a, b| {
@@ -196,7 +227,7 @@ pub fn propose_in_scene(
                 let (ka, kb) = (key(a), key(b));
                 kb.0.cmp(&ka.0).then(kb.1.total_cmp(&ka.1))
             });
-            // Every one of them has passed the filter already.
+            // The filter has judged every one of them already.
             top_proposals(&ranked, config.top_k, config.min_separation, None)
         }
     }

@@ -156,10 +156,17 @@ fn choose(proposals: &[Proposal], config: &RehearsalConfig) -> Vec<usize> {
 /// The rehearsal's share of a rehearsed proposal's rank; Φ has the rest.
 pub const REHEARSAL_WEIGHT: f32 = 0.75;
 
+/// What the density filter's rejection costs a rehearsed proposal's rank: one that rehearsed
+/// at 0.5 or more still ranks above one that passed and rehearsed at 0 (of such rejects on
+/// the test shoes, 16 of 21 held on the true shoe and 2 started inside it).
+pub const FILTER_PENALTY: f32 = 0.25;
+
 /// A rehearsed proposal's rank: the weighted mean of its two estimates of the fraction that
-/// holds.
+/// holds, less [`FILTER_PENALTY`] if the filter rejected it.
 pub fn rank(p: &Proposal) -> f32 {
+    let rejected = p.filter.is_some_and(|v| !v.keep);
     REHEARSAL_WEIGHT * p.rehearsal.unwrap_or(0.0) + (1.0 - REHEARSAL_WEIGHT) * p.grasp.score
+        - if rejected { FILTER_PENALTY } else { 0.0 }
 }
 
 #[cfg(test)]
