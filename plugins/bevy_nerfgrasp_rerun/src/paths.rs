@@ -3,17 +3,9 @@
 
 use bevy::prelude::Entity;
 
-/// A name as one path part.
+/// A name as one path part (the same rule as file names, [`nerfgrasp::io::safe_file_stem`]).
 pub fn part(name: &str) -> String {
-    name.chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect()
+    nerfgrasp::io::safe_file_stem(name)
 }
 
 /// `world/objects/<name>`; an unnamed object goes by its entity.
