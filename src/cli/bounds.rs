@@ -19,6 +19,16 @@ pub fn image_side(text: &str) -> Result<u32, String> {
     Ok(side)
 }
 
+/// A fraction in 0..=1 (a score threshold).
+pub fn fraction(text: &str) -> Result<f32, String> {
+    let value: f32 = text.parse().map_err(|e| format!("not a number: {e}"))?;
+    if (0.0..=1.0).contains(&value) {
+        Ok(value)
+    } else {
+        Err(format!("{value} is not in 0..=1"))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use clap::Parser;

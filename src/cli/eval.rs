@@ -9,11 +9,11 @@ use nerfgrasp::eval::sheet::{SheetConfig, contact_sheet};
 use nerfgrasp::eval::views::{ViewEvalConfig, evaluate_views};
 use nerfgrasp::grasp::filter::FilterConfig;
 use nerfgrasp::grasp::gripper::Gripper;
-use nerfgrasp::grasp::rehearsal::{MAX_REHEARSAL, RehearsalConfig};
 use nerfgrasp::train::fit::FitConfig;
 use nerfgrasp::train::model::Model;
 
 use super::bounds;
+use super::grasp::RehearsalArgs;
 use super::grasps::GripperArgs;
 
 #[derive(Subcommand, Debug)]
@@ -80,12 +80,8 @@ pub struct GraspsArgs {
     /// and fitted from one view, test objects fitted from 4 views.
     #[arg(long)]
     diagnose: bool,
-    /// Surface candidates rehearsed on the fitted shape in the rehearsed row.
-    #[arg(long, default_value_t = RehearsalConfig::default().proposals, value_parser = bounds::count(1, MAX_REHEARSAL))]
-    rehearse_proposals: usize,
-    /// Perturbed trials of each rehearsal.
-    #[arg(long, default_value_t = RehearsalConfig::default().trials, value_parser = bounds::count(1, MAX_REHEARSAL))]
-    rehearse_trials: usize,
+    #[command(flatten)]
+    rehearsal: RehearsalArgs,
     /// Evaluate only the first N test objects.
     #[arg(long)]
     max_objects: Option<usize>,
@@ -176,11 +172,7 @@ fn grasps(args: GraspsArgs) -> Result<()> {
     config.proposal.resolution = args.resolution;
     config.proposal.min_separation = args.min_separation;
     config.diagnose = args.diagnose;
-    config.rehearsal = RehearsalConfig {
-        proposals: args.rehearse_proposals,
-        trials: args.rehearse_trials,
-        ..RehearsalConfig::default()
-    };
+    config.rehearsal = args.rehearsal.config();
     config.trials = args.trials;
     config.seed = args.seed;
     config.max_objects = args.max_objects;

@@ -45,12 +45,8 @@ pub struct GraspArgs {
     /// Candidates drawn on each fitted surface (`surface`, `rehearsed`).
     #[arg(long, default_value_t = SURFACE_CANDIDATES, value_parser = bounds::count(1, nerfgrasp::grasp::MAX_CANDIDATES))]
     candidates: usize,
-    /// Best candidates rehearsed per object (`rehearsed`).
-    #[arg(long, default_value_t = RehearsalConfig::default().proposals, value_parser = bounds::count(1, MAX_REHEARSAL))]
-    rehearse_proposals: usize,
-    /// Perturbed trials of each rehearsal (`rehearsed`).
-    #[arg(long, default_value_t = RehearsalConfig::default().trials, value_parser = bounds::count(1, MAX_REHEARSAL))]
-    rehearse_trials: usize,
+    #[command(flatten)]
+    rehearsal: RehearsalArgs,
     /// Grid points per axis over each object's volume.
     #[arg(
         long,
@@ -91,12 +87,40 @@ impl GraspArgs {
             },
             MethodArg::Rehearsed => ProposalMethod::Rehearsed {
                 candidates: self.candidates,
-                rehearsal: RehearsalConfig {
-                    proposals: self.rehearse_proposals,
-                    trials: self.rehearse_trials,
-                    ..RehearsalConfig::default()
-                },
+                rehearsal: self.rehearsal.config(),
             },
+        }
+    }
+}
+
+/// The rehearsal's settings on the command line (`--method rehearsed`, and `eval grasps`'
+/// rehearsed rows); the range of each is checked as it is parsed, `RehearsalConfig::validate`
+/// checks the whole.
+#[derive(Args, Debug)]
+pub struct RehearsalArgs {
+    /// Best candidates rehearsed per object on the fitted shape.
+    #[arg(long, default_value_t = RehearsalConfig::default().proposals, value_parser = bounds::count(1, MAX_REHEARSAL))]
+    rehearse_proposals: usize,
+    /// Perturbed trials of each rehearsal.
+    #[arg(long, default_value_t = RehearsalConfig::default().trials, value_parser = bounds::count(1, MAX_REHEARSAL))]
+    rehearse_trials: usize,
+    /// Candidates rehearsed in a second round on an object left with fewer good places than
+    /// the top K (0: no second round).
+    #[arg(long, default_value_t = RehearsalConfig::default().extra, value_parser = bounds::count(0, MAX_REHEARSAL))]
+    rehearse_extra: usize,
+    /// Refuse a grasp that held in fewer than this fraction of its rehearsal trials (0 to 1).
+    #[arg(long, default_value_t = RehearsalConfig::default().min_score, value_parser = bounds::fraction)]
+    rehearse_min_score: f32,
+}
+
+impl RehearsalArgs {
+    pub fn config(&self) -> RehearsalConfig {
+        RehearsalConfig {
+            proposals: self.rehearse_proposals,
+            trials: self.rehearse_trials,
+            extra: self.rehearse_extra,
+            min_score: self.rehearse_min_score,
+            ..RehearsalConfig::default()
         }
     }
 }

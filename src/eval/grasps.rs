@@ -67,7 +67,7 @@ pub const EVAL_MIN_SEPARATION: f32 = 0.03;
 pub const DIAGNOSTIC_VIEWS: usize = 4;
 
 /// Bumped when an object's results gain a row, so that cached ones are recomputed.
-const EVAL_VERSION: u32 = 4;
+const EVAL_VERSION: u32 = 5;
 
 /// Training objects in the diagnostic rows (as many as the paper's test split).
 pub const DIAGNOSTIC_TRAIN_OBJECTS: usize = 16;

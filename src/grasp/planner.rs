@@ -5,8 +5,9 @@
 //!   each volume ([`super::propose`]).
 //! - [`ProposalMethod::Surface`]: antipodal candidates drawn on each object's fitted surface as
 //!   labels are drawn on the true one, ranked by Φ ([`super::surface`]).
-//! - [`ProposalMethod::Rehearsed`]: those that pass the filter, the best tried in the grasp trial
-//!   on the fitted shape and ranked by rehearsal and Φ together ([`super::rehearsal`]).
+//! - [`ProposalMethod::Rehearsed`]: surface candidates tried in the grasp trial on the fitted
+//!   shape, ranked by rehearsal and Φ together (and below those that pass if the filter
+//!   rejects them); one that rarely held there is refused ([`super::rehearsal`]).
 //!
 //! `eval grasps` measures all three on the same fits.
 
@@ -15,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use super::filter::{FilterConfig, GraspFilter, GripperClouds};
 use super::gripper::Gripper;
 use super::propose::{Proposal, ProposalConfig, ProposalObject, grid_proposals, top_proposals};
-use super::rehearsal::{RehearsalConfig, fitted_object, rehearse};
+use super::rehearsal::{RehearsalConfig, fitted_object, good_places, offered, rank, rehearse};
 use super::surface::surface_proposals;
 use super::trial::TrialConfig;
 use super::{MAX_CANDIDATES, candidates::CandidateConfig};
@@ -36,7 +37,8 @@ pub enum ProposalMethod {
     Grid,
     /// This many antipodal candidates on each object's fitted surface, ranked by Φ.
     Surface { candidates: usize },
-    /// Surface candidates that pass the filter, the best rehearsed on the fitted shape.
+    /// Surface candidates rehearsed on the fitted shape; only those that held there are offered,
+    /// so fewer than the top K may come back.
     Rehearsed {
         candidates: usize,
         rehearsal: RehearsalConfig,
@@ -122,6 +124,77 @@ fn judged(proposals: &[Proposal], filter: &GraspFilter) -> Result<Vec<Proposal>>
         .collect())
 }
 
+/// The rehearsal of one object's proposals: those that pass the filter, and (half as many)
+/// those it rejects, since one that still holds on the fitted shape may fill a slot, ranked
+/// below those that pass by the filter's penalty in the rank. A second round, `extra` further
+/// down both rankings, when the first leaves fewer good places than the top K.
+struct Rounds<'a> {
+    gripper: &'a Gripper,
+    object: &'a super::trial::GraspObject,
+    pose: Pose,
+    config: &'a RehearsalConfig,
+    trial: &'a TrialConfig,
+    seed: u64,
+}
+
+impl Rounds<'_> {
+    /// Every rehearsed proposal, passed and rejected together.
+    fn run(
+        &self,
+        mut passed: Vec<Proposal>,
+        mut rejected: Vec<Proposal>,
+        proposal: &ProposalConfig,
+    ) -> Result<Vec<Proposal>> {
+        let budgets = [
+            (self.config.proposals, self.config.proposals / 2),
+            (self.config.extra, self.config.extra / 2),
+        ];
+        for (round, (main, backup)) in budgets.into_iter().enumerate() {
+            if round > 0 {
+                let mut so_far: Vec<Proposal> = passed
+                    .iter()
+                    .chain(&rejected)
+                    .filter(|p| p.rehearsal.is_some())
+                    .copied()
+                    .collect();
+                so_far.sort_by(|a, b| rank(b).total_cmp(&rank(a)));
+                if good_places(&so_far, proposal.top_k, proposal.min_separation) >= proposal.top_k
+                    || main == 0
+                {
+                    break;
+                }
+            }
+            // Each round and list its own seed, so no two rehearsals share trial streams.
+            let seed = |list: u64| self.seed.wrapping_add((2 * round as u64 + list) << 32);
+            passed = self.round(&passed, main, seed(0))?;
+            if backup > 0 && !rejected.is_empty() {
+                rejected = self.round(&rejected, backup, seed(1))?;
+            }
+        }
+        Ok(passed
+            .into_iter()
+            .chain(rejected)
+            .filter(|p| p.rehearsal.is_some())
+            .collect())
+    }
+
+    fn round(&self, proposals: &[Proposal], count: usize, seed: u64) -> Result<Vec<Proposal>> {
+        let config = RehearsalConfig {
+            proposals: count.max(1),
+            ..*self.config
+        };
+        rehearse(
+            self.gripper,
+            self.object,
+            &self.pose,
+            proposals,
+            &config,
+            self.trial,
+            seed,
+        )
+    }
+}
+
 /// The top `config.top_k` proposals over every object of a scene by `method`; with filter
 /// settings, the filter sums density over the whole scene (and its ground plane).
 pub fn propose_in_scene(
@@ -190,13 +263,6 @@ pub fn propose_in_scene(
             rehearsal,
         } => {
             let trial = TrialConfig::default();
-            // Candidates the density filter rejects get a smaller rehearsal of their own: one
-            // that still holds on the fitted shape may fill a slot, ranked below those that
-            // pass by the filter's penalty in the rank.
-            let backup = RehearsalConfig {
-                proposals: (rehearsal.proposals / 2).max(1),
-                ..*rehearsal
-            };
             let mut ranked = Vec::new();
             for (i, (mesh, proposals)) in surfaces(*candidates)?.into_iter().enumerate() {
                 let (passed, rejected) = match filter {
@@ -206,24 +272,25 @@ pub fn propose_in_scene(
                     None => (proposals, Vec::new()),
                 };
                 if mesh.triangles.is_empty() {
+                    // Nothing to rehearse on: Φ's ranking stands.
                     ranked.extend(passed);
                     continue;
                 }
                 let object = fitted_object(&mesh, rehearsal.margin)?;
-                let pose = objects[i].pose;
-                let seed = i as u64;
-                ranked.extend(rehearse(
-                    gripper, &object, &pose, &passed, rehearsal, &trial, seed,
-                )?);
-                if !rejected.is_empty() {
-                    let backups =
-                        rehearse(gripper, &object, &pose, &rejected, &backup, &trial, seed)?;
-                    ranked.extend(backups.into_iter().filter(|p| p.rehearsal.is_some()));
-                }
+                let rounds = Rounds {
+                    gripper,
+                    object: &object,
+                    pose: objects[i].pose,
+                    config: rehearsal,
+                    trial: &trial,
+                    seed: i as u64,
+                };
+                let rehearsed = rounds.run(passed, rejected, config)?;
+                ranked.extend(rehearsed.into_iter().filter(|p| offered(p, rehearsal)));
             }
             // Rehearsed proposals of every object first, by their joint rank; then the rest.
             ranked.sort_by(|a, b| {
-                let key = |p: &Proposal| (p.rehearsal.is_some(), super::rehearsal::rank(p));
+                let key = |p: &Proposal| (p.rehearsal.is_some(), rank(p));
                 let (ka, kb) = (key(a), key(b));
                 kb.0.cmp(&ka.0).then(kb.1.total_cmp(&ka.1))
             });

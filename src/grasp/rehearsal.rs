@@ -35,6 +35,24 @@ pub struct RehearsalConfig {
     /// The fitted shape is grown by this much (metres) for the rehearsal: a grasp must clear
     /// and hold an object somewhat larger than the fit, since fits err by millimetres.
     pub margin: f32,
+    /// A proposal that held in fewer than this fraction of its rehearsal trials is refused,
+    /// not offered to fill a slot: of such grasps executed on the 16 test shoes (Ψ at 20,000
+    /// steps) 3 of 26 held and 8 began inside the true shoe.
+    #[serde(default = "min_score_default")]
+    pub min_score: f32,
+    /// Proposals rehearsed in a second round, further down the ranking, when the first leaves
+    /// an object with fewer distinct grasps that held half their rehearsals than are asked
+    /// for: hard objects get more physics, easy ones none.
+    #[serde(default = "extra_default")]
+    pub extra: usize,
+}
+
+fn min_score_default() -> f32 {
+    RehearsalConfig::default().min_score
+}
+
+fn extra_default() -> usize {
+    RehearsalConfig::default().extra
 }
 
 /// Largest number of proposals or trials a rehearsal takes (each trial is up to a few hundred
@@ -49,6 +67,8 @@ impl Default for RehearsalConfig {
             per_region: 2,
             region: 0.03,
             margin: 0.003,
+            min_score: 0.1,
+            extra: 64,
         }
     }
 }
@@ -62,6 +82,18 @@ impl RehearsalConfig {
                     format!("{value} is not a distance in 0..={max} m"),
                 ));
             }
+        }
+        if !(self.min_score.is_finite() && (0.0..=1.0).contains(&self.min_score)) {
+            return Err(Error::invalid(
+                "rehearsal.min_score",
+                format!("{} is not a fraction in 0..=1", self.min_score),
+            ));
+        }
+        if self.extra > MAX_REHEARSAL {
+            return Err(Error::invalid(
+                "rehearsal.extra",
+                format!("{} is not in 0..={MAX_REHEARSAL}", self.extra),
+            ));
         }
         for (name, value) in [
             ("proposals", self.proposals),
@@ -87,10 +119,12 @@ pub fn fitted_object(mesh: &TriMesh, margin: f32) -> Result<GraspObject> {
     Ok(GraspObject::new(parts.grown_shape(margin)?))
 }
 
-/// The proposals of one object (world frame; the object at `pose`) with those chosen down the
-/// ranking (at most `per_region` in a region, `proposals` in all) rehearsed on `object` and
-/// ranked by the weighted mean of their rehearsal and Φ scores ([`rank`]), best first, each carrying its
-/// rehearsal score; the others follow in their order. Deterministic for a seed.
+/// The proposals of one object (world frame; the object at `pose`) with `config.proposals`
+/// more of them, chosen down the ranking (at most `per_region` rehearsed in a region),
+/// rehearsed on `object`: every rehearsed proposal (those rehearsed before included) ranked by
+/// the weighted mean of its rehearsal and Φ scores ([`rank`]), best first; the unrehearsed
+/// follow in their order. Deterministic for a seed; a second round on the output (another
+/// seed) goes further down the ranking.
 pub fn rehearse(
     gripper: &Gripper,
     object: &GraspObject,
@@ -108,38 +142,60 @@ pub fn rehearse(
         .map(|&i| proposals[i].grasp.transformed(&local))
         .collect();
     let scores = verify(gripper, object, &grasps, config.trials, seed, trial)?;
-    let mut head: Vec<Proposal> = chosen
-        .iter()
-        .zip(scores)
-        .map(|(&i, s)| Proposal {
-            rehearsal: Some(s),
-            ..proposals[i]
-        })
-        .collect();
-    // A stable sort: equal means keep Φ's order.
-    head.sort_by(|a, b| rank(b).total_cmp(&rank(a)));
-    let mut rest = vec![true; proposals.len()];
-    for &i in &chosen {
-        rest[i] = false;
+    let mut out = proposals.to_vec();
+    for (&i, s) in chosen.iter().zip(scores) {
+        out[i].rehearsal = Some(s);
     }
-    head.extend(
-        proposals
-            .iter()
-            .zip(rest)
-            .filter_map(|(p, keep)| keep.then_some(*p)),
-    );
-    Ok(head)
+    // A stable sort: the rehearsed first by rank (equal ranks keep Φ's order), then the rest
+    // in theirs.
+    out.sort_by(|a, b| match (a.rehearsal, b.rehearsal) {
+        (Some(_), Some(_)) => rank(b).total_cmp(&rank(a)),
+        (x, y) => y.is_some().cmp(&x.is_some()),
+    });
+    Ok(out)
 }
 
-/// Indices of the proposals to rehearse: down the ranking, skipping one with `per_region`
-/// chosen already within `region` of it.
+/// How many places (tool centres `separation` apart) of one object's rehearsed proposals held
+/// at least half their rehearsal trials, up to `wanted`.
+pub fn good_places(proposals: &[Proposal], wanted: usize, separation: f32) -> usize {
+    let mut places: Vec<&Proposal> = Vec::with_capacity(wanted);
+    for p in proposals
+        .iter()
+        .filter(|p| p.rehearsal.is_some_and(|r| r >= 0.5))
+    {
+        if places.len() == wanted {
+            break;
+        }
+        if places
+            .iter()
+            .all(|q| q.grasp.position.distance(p.grasp.position) >= separation)
+        {
+            places.push(p);
+        }
+    }
+    places.len()
+}
+
+/// Whether a rehearsed proposal may be offered: it held in at least `min_score` of its trials.
+pub fn offered(p: &Proposal, config: &RehearsalConfig) -> bool {
+    p.rehearsal.is_some_and(|r| r >= config.min_score)
+}
+
+/// Indices of the unrehearsed proposals to rehearse: down the ranking, skipping one with
+/// `per_region` rehearsed (before or now) within `region` of it.
 fn choose(proposals: &[Proposal], config: &RehearsalConfig) -> Vec<usize> {
+    let mut rehearsed: Vec<usize> = (0..proposals.len())
+        .filter(|&i| proposals[i].rehearsal.is_some())
+        .collect();
     let mut chosen: Vec<usize> = Vec::with_capacity(config.proposals);
     for (i, p) in proposals.iter().enumerate() {
         if chosen.len() == config.proposals {
             break;
         }
-        let near = chosen
+        if p.rehearsal.is_some() {
+            continue;
+        }
+        let near = rehearsed
             .iter()
             .filter(|&&j| {
                 let q = &proposals[j];
@@ -148,6 +204,7 @@ fn choose(proposals: &[Proposal], config: &RehearsalConfig) -> Vec<usize> {
             .count();
         if near < config.per_region {
             chosen.push(i);
+            rehearsed.push(i);
         }
     }
     chosen
@@ -220,6 +277,20 @@ mod tests {
         assert_eq!(out[1].rehearsal, Some(0.0));
         // Beyond the rehearsed head the order is Φ's, unrehearsed.
         assert_eq!(out[2], ranked[2]);
+        // One place held half its trials; the one that closed on nothing is not offered.
+        assert_eq!(good_places(&out, 5, 0.03), 1);
+        assert!(offered(&out[0], &config) && !offered(&out[1], &config));
+        assert!(!offered(&out[2], &config), "unrehearsed");
+        // A second round rehearses only what the first did not, and keeps the first's scores.
+        let second = RehearsalConfig {
+            proposals: 5,
+            ..config
+        };
+        let more = rehearse(&gripper, &object, &pose, &out, &second, &trial, 4).unwrap();
+        assert!(more.iter().all(|p| p.rehearsal.is_some()), "{more:?}");
+        for p in &out[..2] {
+            assert!(more.contains(p), "{p:?} kept");
+        }
         // Deterministic, and the same as scoring the grasps in the object's own frame.
         let again = rehearse(&gripper, &object, &pose, &ranked, &config, &trial, 3).unwrap();
         assert_eq!(out, again);
