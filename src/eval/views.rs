@@ -62,14 +62,16 @@ impl Default for ViewEvalConfig {
 }
 
 impl ViewEvalConfig {
-    /// What a cached object or scene was computed with: how many are evaluated does not
-    /// change any one of them, so a rerun with other limits reuses them.
-    fn cache_key(&self) -> Self {
-        ViewEvalConfig {
+    /// What a cached object or scene was computed with: the radiance decoder and latents (a
+    /// model that differs only in Φ renders the same views) and the settings; how many are
+    /// evaluated does not change any one of them, so a rerun with other limits reuses them.
+    fn cache_key(&self, model: &Model) -> (Self, String) {
+        let config = ViewEvalConfig {
             max_objects: None,
             max_scenes: None,
             ..self.clone()
-        }
+        };
+        (config, model.radiance_fingerprint())
     }
 }
 
@@ -180,11 +182,17 @@ pub fn evaluate_views(
     let mut objects = Vec::new();
     for (n, id) in test.iter().enumerate() {
         let label = format!("object {}/{} {id}", n + 1, test.len());
-        objects.push(cached(out, "objects", id, &config.cache_key(), || {
-            evaluate_object(model, dataset, id, config, &scorer, &|m| {
-                progress(&format!("{label}: {m}"))
-            })
-        })?);
+        objects.push(cached(
+            out,
+            "objects",
+            id,
+            &config.cache_key(model),
+            || {
+                evaluate_object(model, dataset, id, config, &scorer, &|m| {
+                    progress(&format!("{label}: {m}"))
+                })
+            },
+        )?);
     }
     let table = METHODS
         .iter()
@@ -380,7 +388,7 @@ fn evaluate_falling(
     let mut rows = Vec::new();
     for (n, id) in ids.iter().enumerate() {
         progress(&format!("falling scene {}/{} {id}", n + 1, ids.len()));
-        rows.push(cached(out, "scenes", id, &config.cache_key(), || {
+        rows.push(cached(out, "scenes", id, &config.cache_key(model), || {
             evaluate_scene(model, dataset, id, config, scorer)
         })?);
     }
