@@ -122,6 +122,35 @@ mod tests {
                 vec!["bench", "physics", "--trials", "100000000"],
                 "--trials",
             ),
+            (
+                [
+                    &["grasp"][..],
+                    &scene[..],
+                    &["--rehearse-extra", "100000"][..],
+                ]
+                .concat(),
+                "--rehearse-extra",
+            ),
+            (
+                [
+                    &["grasp"][..],
+                    &scene[..],
+                    &["--rehearse-min-score", "1.5"][..],
+                ]
+                .concat(),
+                "--rehearse-min-score",
+            ),
+            (
+                vec![
+                    "eval",
+                    "grasps",
+                    "--model",
+                    "m",
+                    "--rehearse-min-score",
+                    "nan",
+                ],
+                "--rehearse-min-score",
+            ),
         ];
         for (args, flag) in cases {
             let e = parse(&args).map(|_| ()).unwrap_err();

@@ -710,12 +710,15 @@ impl GraspEvalReport {
         }
         let _ = writeln!(
             s,
-            "\nRehearsal: {} surface candidates down Φ's ranking (at most {} within {} cm), {} perturbed trials each (the labels' trial) on a collider carved from the fitted surface and grown by {} mm.",
+            "\nRehearsal: {} surface candidates down Φ's ranking (at most {} within {} cm; half as many of those the filter rejects), {} perturbed trials each (the labels' trial) on a collider carved from the fitted surface and grown by {} mm; {} more on an object left with fewer than {} places that held half their rehearsals; a grasp that held in under {:.0} % of them is refused, so a slot may stay empty.",
             c.rehearsal.proposals,
             c.rehearsal.per_region,
             100.0 * c.rehearsal.region,
             c.rehearsal.trials,
-            1000.0 * c.rehearsal.margin
+            1000.0 * c.rehearsal.margin,
+            c.rehearsal.extra,
+            c.proposal.top_k,
+            100.0 * c.rehearsal.min_score
         );
         let proud: Vec<_> = self.objects.iter().filter_map(|o| o.collider).collect();
         if !proud.is_empty() {
