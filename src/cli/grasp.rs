@@ -233,6 +233,13 @@ pub fn run(args: GraspArgs) -> Result<()> {
             ", unfiltered"
         },
     );
+    let asked = output.proposal.top_k;
+    if output.grasps.len() < asked && matches!(output.method, ProposalMethod::Rehearsed { .. }) {
+        println!(
+            "  only {} of the {asked} asked for held in their rehearsal on the fitted shape (--rehearse-min-score)",
+            output.grasps.len(),
+        );
+    }
     if let Some(path) = &args.picture {
         println!("wrote {}", path.display());
     }
