@@ -57,7 +57,7 @@ pub fn grasp(
         volume,
         latent: &latent,
     }];
-    let clouds = GripperClouds::sample(&gripper, &filter_config)?;
+    let clouds = GripperClouds::sample(&gripper, filter_config)?;
     let volumes = [PlacedVolume::new(Pose::IDENTITY, volume)];
     let field = decoder.bind(&[latent.as_slice()]);
     let density = filter_config.density_source(&volumes, &field)?;

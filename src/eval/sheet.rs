@@ -113,7 +113,7 @@ fn object_square(covered: &[bool], width: u32, height: u32) -> (u32, u32, u32) {
     let extent = (x_hi - x_lo).max(y_hi - y_lo) + 1;
     let side = ((extent as f32 * (1.0 + 2.0 * MARGIN)).ceil() as u32).clamp(1, full);
     let centre = |lo: u32, hi: u32, limit: u32| {
-        let c = (lo + hi + 1) / 2;
+        let c = (lo + hi).div_ceil(2);
         c.saturating_sub(side / 2).min(limit - side)
     };
     (centre(x_lo, x_hi, width), centre(y_lo, y_hi, height), side)

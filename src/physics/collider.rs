@@ -148,15 +148,13 @@ impl ConvexParts {
     pub fn cached(dir: &Path, mesh: &TriMesh, decomposition: Decomposition) -> Result<Self> {
         let path = dir.join(decomposition.cache_file());
         let hash = format!("{:016x}", mesh.content_hash());
-        if path.exists() {
-            if let Ok(parts) = crate::io::load_json::<ConvexParts>(&path) {
-                if parts.mesh_hash == hash
-                    && parts.decomposition == decomposition
-                    && parts.version == DECOMPOSITION_VERSION
-                {
-                    return Ok(parts);
-                }
-            }
+        if path.exists()
+            && let Ok(parts) = crate::io::load_json::<ConvexParts>(&path)
+            && parts.mesh_hash == hash
+            && parts.decomposition == decomposition
+            && parts.version == DECOMPOSITION_VERSION
+        {
+            return Ok(parts);
         }
         let parts = Self::decompose(mesh, decomposition)?;
         crate::io::save_json(&path, &parts)?;
