@@ -164,9 +164,11 @@ fn a_bin_stands_in_the_photographs_and_takes_a_placed_object() {
     ],
 )"#,
     );
+    // A 16³ grid: on an 8³ one the shipped model's filter can keep no proposal of an unfitted
+    // shoe, and the step would have nothing to execute.
     ok(nerfgrasp(
         &dir.0,
-        &words("scene run bin.ron --out out --epochs 1 --grid 8"),
+        &words("scene run bin.ron --out out --epochs 1 --grid 16"),
     ));
     // The bin's blue walls are in the photograph, beside the shoe.
     let photo = read_rgb(&dir.path("out/with_bin.png"));
