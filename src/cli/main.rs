@@ -103,7 +103,18 @@ fn command_line() -> String {
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
+/// Rust ignores SIGPIPE, so `println!` into a closed pipe (`nerfgrasp … | head`) panics; a
+/// command-line tool should end quietly there, as other Unix tools do.
+fn default_sigpipe() {
+    #[cfg(unix)]
+    // SAFETY: called first thing in `main`, before any thread exists; SIG_DFL is a valid handler.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 fn main() -> ExitCode {
+    default_sigpipe();
     let args = Cli::parse();
     match run(args) {
         Ok(()) => ExitCode::SUCCESS,

@@ -672,7 +672,7 @@ impl GraspEvalReport {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "Grasps on {} test objects, each fitted from view {} (latent only, {} epochs); top {} of a {}³ grid, at least {} cm apart; each grasp executed in {} perturbed trials, a success when at least {:.0} % hold.\n",
+            "Grasps on {} test objects, each fitted from view {} (latent only, {} epochs); top {} (the grid rows: of a {}³ grid; the others: of surface candidates), at least {} cm apart; each grasp executed in {} perturbed trials, a success when at least {:.0} % hold.\n",
             self.objects.len(),
             c.input_view,
             c.fit.epochs,

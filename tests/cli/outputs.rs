@@ -310,3 +310,28 @@ fn render_writes_its_colour_and_depth_or_neither() {
         listing(&dir)
     );
 }
+
+/// `nerfgrasp … | head`: a command whose stdout is closed before it prints ends quietly, as Unix
+/// tools do, not with a panic.
+#[cfg(unix)]
+#[test]
+fn a_closed_stdout_ends_the_command_without_a_panic() {
+    use std::process::{Command, Stdio};
+    let dir = Scratch::new("closed-stdout");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_nerfgrasp"))
+        .args(["init-weights", "--out", "w.safetensors", "--seed", "1"])
+        .current_dir(&dir.0)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The read end goes before the command has printed anything.
+    drop(child.stdout.take());
+    let output = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(
+        dir.path("w.safetensors").exists(),
+        "the file is still written"
+    );
+}
