@@ -151,6 +151,9 @@ impl Rounds<'_> {
         ];
         for (round, (main, backup)) in budgets.into_iter().enumerate() {
             if round > 0 {
+                if main == 0 {
+                    break;
+                }
                 let mut so_far: Vec<Proposal> = passed
                     .iter()
                     .chain(&rejected)
@@ -158,8 +161,7 @@ impl Rounds<'_> {
                     .copied()
                     .collect();
                 so_far.sort_by(|a, b| rank(b).total_cmp(&rank(a)));
-                if good_places(&so_far, proposal.top_k, proposal.min_separation) >= proposal.top_k
-                    || main == 0
+                if good_places(&so_far, proposal.top_k, proposal.min_separation)? >= proposal.top_k
                 {
                     break;
                 }
@@ -180,7 +182,7 @@ impl Rounds<'_> {
 
     fn round(&self, proposals: &[Proposal], count: usize, seed: u64) -> Result<Vec<Proposal>> {
         let config = RehearsalConfig {
-            proposals: count.max(1),
+            proposals: count,
             ..*self.config
         };
         rehearse(

@@ -14,7 +14,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::gripper::Gripper;
-use super::propose::Proposal;
+use super::propose::{Proposal, top_proposals};
 use super::trial::{GraspObject, TrialConfig, verify};
 use crate::error::{Error, Result};
 use crate::mesh::TriMesh;
@@ -156,24 +156,14 @@ pub fn rehearse(
 }
 
 /// How many places (tool centres `separation` apart) of one object's rehearsed proposals held
-/// at least half their rehearsal trials, up to `wanted`.
-pub fn good_places(proposals: &[Proposal], wanted: usize, separation: f32) -> usize {
-    let mut places: Vec<&Proposal> = Vec::with_capacity(wanted);
-    for p in proposals
+/// at least half their rehearsal trials, up to `wanted`: the top-K pick of those proposals.
+pub fn good_places(proposals: &[Proposal], wanted: usize, separation: f32) -> Result<usize> {
+    let good: Vec<Proposal> = proposals
         .iter()
         .filter(|p| p.rehearsal.is_some_and(|r| r >= 0.5))
-    {
-        if places.len() == wanted {
-            break;
-        }
-        if places
-            .iter()
-            .all(|q| q.grasp.position.distance(p.grasp.position) >= separation)
-        {
-            places.push(p);
-        }
-    }
-    places.len()
+        .copied()
+        .collect();
+    Ok(top_proposals(&good, wanted, separation, None)?.len())
 }
 
 /// Whether a rehearsed proposal may be offered: it held in at least `min_score` of its trials.
@@ -278,7 +268,7 @@ mod tests {
         // Beyond the rehearsed head the order is Φ's, unrehearsed.
         assert_eq!(out[2], ranked[2]);
         // One place held half its trials; the one that closed on nothing is not offered.
-        assert_eq!(good_places(&out, 5, 0.03), 1);
+        assert_eq!(good_places(&out, 5, 0.03).unwrap(), 1);
         assert!(offered(&out[0], &config) && !offered(&out[1], &config));
         assert!(!offered(&out[2], &config), "unrehearsed");
         // A second round rehearses only what the first did not, and keeps the first's scores.
