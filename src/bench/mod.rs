@@ -1,8 +1,12 @@
 //! Benchmark workloads (DESIGN.md "Benchmark workloads"); the CLI prints each as one JSON line.
 
 mod grasp;
+mod machine;
+mod sparse;
 
 pub use grasp::{GraspBench, grasp};
+pub use machine::Machine;
+pub use sparse::{SparseBench, SparseRow, sparse};
 
 use std::time::Instant;
 
@@ -568,7 +572,7 @@ pub fn render(size: u32) -> Result<RenderBench> {
         Vec3::Z,
     )?;
     let rays = camera.rays();
-    let options = RenderOptions::default();
+    let options = RenderOptions::dense();
     let background = [1.0; 3];
 
     let kernel = CpuDecoder::new(&params);

@@ -91,6 +91,20 @@ pub struct RenderBenchArgs {
     /// Image width and height.
     #[arg(long, default_value_t = 128, value_parser = bounds::image_side)]
     size: u32,
+    /// Model whose shoe the sparse rows render (default: the shipped model).
+    #[arg(long, default_value = nerfgrasp::train::model::SHIPPED_MODEL)]
+    model: PathBuf,
+    /// Occupancy grid of the sparse rows: cells along the box's longest side.
+    #[arg(long, default_value_t = nerfgrasp::render::OccupancyConfig::default().resolution,
+          value_parser = bounds::count(1, nerfgrasp::render::occupancy_grid::MAX_RESOLUTION))]
+    occupancy_resolution: usize,
+    /// Density (1/m) at or above which a cell is occupied.
+    #[arg(long, default_value_t = nerfgrasp::render::OccupancyConfig::default().threshold,
+          value_parser = bounds::non_negative)]
+    occupancy_threshold: f32,
+    /// Transmittance below which the sparse rows stop a ray.
+    #[arg(long, default_value_t = nerfgrasp::render::DEFAULT_TERMINATION, value_parser = bounds::fraction)]
+    termination: f32,
     /// Also run this peer script (e.g. ../shared/bench/reference_torch.py) in the same run and
     /// report its figures and the speed-ups beside ours.
     #[arg(long)]
@@ -100,12 +114,18 @@ pub struct RenderBenchArgs {
     python: String,
 }
 
-/// Print one benchmark's figures as a JSON line.
+/// Print one benchmark's figures as a JSON line, with the machine they ran on.
 fn print_line(figures: &impl serde::Serialize) -> Result<()> {
-    println!(
-        "{}",
-        serde_json::to_string(figures).expect("bench figures serialise")
-    );
+    print_value(to_value(figures))
+}
+
+fn to_value(figures: &impl serde::Serialize) -> serde_json::Value {
+    serde_json::to_value(figures).expect("bench figures serialise")
+}
+
+fn print_value(mut line: serde_json::Value) -> Result<()> {
+    line["machine"] = to_value(&bench::Machine::detect());
+    println!("{line}");
     Ok(())
 }
 
@@ -159,12 +179,10 @@ pub fn run(command: BenchCommand) -> Result<()> {
                 )
                 .map_err(|e| Error::invalid("bench place", e))
             };
-            let mut line = serde_json::to_value(&core).expect("bench figures serialise");
-            line["ecs"] = serde_json::to_value(ecs(true)?).expect("bench figures serialise");
-            line["ecs_multi_threaded"] =
-                serde_json::to_value(ecs(false)?).expect("bench figures serialise");
-            println!("{line}");
-            Ok(())
+            let mut line = to_value(&core);
+            line["ecs"] = to_value(&ecs(true)?);
+            line["ecs_multi_threaded"] = to_value(&ecs(false)?);
+            print_value(line)
         }
         BenchCommand::Gpu(args) => print_line(
             &bevy_nerfgrasp::gpu::bench::gpu(args.size, Default::default())
@@ -176,7 +194,19 @@ pub fn run(command: BenchCommand) -> Result<()> {
 
 fn render(args: RenderBenchArgs) -> Result<()> {
     let ours = bench::render(args.size)?;
-    let mut line = serde_json::to_value(&ours).expect("bench figures serialise");
+    let mut line = to_value(&ours);
+    let model = nerfgrasp::train::model::Model::load(&args.model, None)?;
+    let occupancy = nerfgrasp::render::OccupancyConfig {
+        resolution: args.occupancy_resolution,
+        threshold: args.occupancy_threshold,
+    };
+    line["sparse"] = to_value(&bench::sparse(
+        &model,
+        args.model.display().to_string(),
+        args.size,
+        occupancy,
+        args.termination,
+    )?);
     if let Some(script) = &args.peer {
         let peer = run_peer(&args.python, script, args.size)?;
         let ratio =
@@ -186,8 +216,7 @@ fn render(args: RenderBenchArgs) -> Result<()> {
         line["fit_step_speedup_vs_peer"] =
             ratio("fit_step_s_4096_rays", ours.fit_step_s_4096_rays).into();
     }
-    println!("{line}");
-    Ok(())
+    print_value(line)
 }
 
 /// Run the peer script and parse the last JSON line it prints.

@@ -29,6 +29,16 @@ pub fn fraction(text: &str) -> Result<f32, String> {
     }
 }
 
+/// A finite number ≥ 0 (a density threshold).
+pub fn non_negative(text: &str) -> Result<f32, String> {
+    let value: f32 = text.parse().map_err(|e| format!("not a number: {e}"))?;
+    if value.is_finite() && value >= 0.0 {
+        Ok(value)
+    } else {
+        Err(format!("{value} is not a finite number ≥ 0"))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use clap::Parser;

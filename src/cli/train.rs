@@ -54,6 +54,10 @@ pub struct PretrainArgs {
     /// Steps between validation PSNRs (logged beside the training loss).
     #[arg(long, default_value_t = PretrainConfig::default().validate_every)]
     validate_every: usize,
+    /// What training images are composited over: `random` (a colour per ray) teaches opaque
+    /// surfaces and silhouettes; `white` is how runs were made before. A `--resume` may switch it.
+    #[arg(long, value_enum, default_value_t = PretrainConfig::default().background)]
+    background: nerfgrasp::train::pretrain::Background,
     /// Continue the run in `--out` from its last checkpoint.
     #[arg(long)]
     resume: bool,
@@ -74,6 +78,7 @@ pub fn pretrain(args: PretrainArgs) -> Result<()> {
         grasps: !args.no_grasps,
         validation_views: args.validation_views,
         validate_every: args.validate_every,
+        background: args.background,
         ..PretrainConfig::default()
     };
     let command = super::command_line();

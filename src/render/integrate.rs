@@ -24,6 +24,58 @@ impl RayColor {
     }
 }
 
+/// The quadrature, one sample at a time in depth order: the dense renderer folds a whole ray,
+/// the sparse one stops where the transmittance says the rest cannot show.
+#[derive(Clone, Copy, Debug)]
+pub struct RayAccumulator {
+    transmittance: f32,
+    color: [f32; 3],
+    depth: f32,
+}
+
+impl Default for RayAccumulator {
+    fn default() -> Self {
+        RayAccumulator {
+            transmittance: 1.0,
+            color: [0.0; 3],
+            depth: 0.0,
+        }
+    }
+}
+
+impl RayAccumulator {
+    /// Add the sample at depth `t` standing for a stratum of width `delta`.
+    #[inline]
+    pub fn add(&mut self, t: f32, delta: f32, sigma: f32, rgb: [f32; 3]) {
+        let alpha = 1.0 - (-sigma * delta).exp();
+        let w = self.transmittance * alpha;
+        for (acc, c) in self.color.iter_mut().zip(rgb) {
+            *acc += w * c;
+        }
+        self.depth += w * t;
+        self.transmittance *= 1.0 - alpha;
+    }
+
+    /// Light that still passes every sample added so far.
+    pub fn transmittance(&self) -> f32 {
+        self.transmittance
+    }
+
+    /// The ray's colour over `background`, its depth and opacity.
+    pub fn finish(&self, background: [f32; 3]) -> RayColor {
+        let opacity = 1.0 - self.transmittance;
+        RayColor {
+            rgb: std::array::from_fn(|k| self.color[k] + self.transmittance * background[k]),
+            depth: if opacity > 0.0 {
+                self.depth / opacity
+            } else {
+                0.0
+            },
+            opacity,
+        }
+    }
+}
+
 /// Integrate one ray's samples (sorted by depth).
 pub fn integrate(
     t: &[f32],
@@ -32,22 +84,9 @@ pub fn integrate(
     rgb: &[[f32; 3]],
     background: [f32; 3],
 ) -> RayColor {
-    let mut transmittance = 1.0f32;
-    let mut color = [0.0f32; 3];
-    let mut depth = 0.0f32;
+    let mut ray = RayAccumulator::default();
     for j in 0..t.len() {
-        let alpha = 1.0 - (-sigma[j] * delta[j]).exp();
-        let w = transmittance * alpha;
-        for (acc, c) in color.iter_mut().zip(rgb[j]) {
-            *acc += w * c;
-        }
-        depth += w * t[j];
-        transmittance *= 1.0 - alpha;
+        ray.add(t[j], delta[j], sigma[j], rgb[j]);
     }
-    let opacity = 1.0 - transmittance;
-    RayColor {
-        rgb: std::array::from_fn(|k| color[k] + transmittance * background[k]),
-        depth: if opacity > 0.0 { depth / opacity } else { 0.0 },
-        opacity,
-    }
+    ray.finish(background)
 }

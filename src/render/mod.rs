@@ -4,6 +4,7 @@
 
 pub mod image;
 pub mod integrate;
+pub mod occupancy_grid;
 pub mod packed;
 pub mod scenery;
 pub mod shadow;
@@ -18,11 +19,16 @@ use crate::raymarch::{Placement, RaySamples, raymarch};
 use crate::raytrace::{PlacedVolume, ray_volume_intersect};
 use crate::scene::Scene;
 pub use image::RenderedImage;
-pub use integrate::{RayColor, integrate};
+pub use integrate::{RayAccumulator, RayColor, integrate};
+pub use occupancy_grid::{OccupancyConfig, OccupancyGrid};
 
 /// Most samples per ray (the paper's J+1; 64 by default): fitting and training hold every
 /// sample of a batch of rays at once, with its gradients.
 pub const MAX_SAMPLES_PER_RAY: usize = 1024;
+
+/// Transmittance below which a sparse render stops a ray: each channel of a pixel moves by at
+/// most this, a tenth of one 8-bit step.
+pub const DEFAULT_TERMINATION: f32 = 1e-3;
 
 /// How to render.
 #[derive(Clone, Debug, PartialEq)]
@@ -35,6 +41,24 @@ pub struct RenderOptions {
     pub shadows: Option<shadow::Shadows>,
     /// Solid boxes beside the objects (a bin's walls), drawn only with `shadows`, in their light.
     pub scenery: Vec<scenery::SolidBox>,
+    /// A ray stops once its transmittance falls below this (0: never). What it leaves out
+    /// changes each channel of a pixel by at most this much.
+    pub termination: f32,
+    /// Skip samples in the empty cells of an occupancy grid built from the field for each call
+    /// that decodes more samples than the grid costs (`None`: every sample). To render many
+    /// frames of the same latents, build the grids once and call [`render_rays_skipping`].
+    pub occupancy: Option<OccupancyConfig>,
+}
+
+impl RenderOptions {
+    /// Every sample of every ray: the reference the sparse render is tested against.
+    pub fn dense() -> Self {
+        RenderOptions {
+            termination: 0.0,
+            occupancy: None,
+            ..RenderOptions::default()
+        }
+    }
 }
 
 impl Default for RenderOptions {
@@ -44,6 +68,8 @@ impl Default for RenderOptions {
             chunk_rays: 64,
             shadows: None,
             scenery: Vec::new(),
+            termination: DEFAULT_TERMINATION,
+            occupancy: Some(OccupancyConfig::default()),
         }
     }
 }
@@ -97,6 +123,30 @@ pub fn place_samples(
     }
 }
 
+/// What a render may leave out: samples in the empty cells of one occupancy grid per volume,
+/// and the rest of a ray once its transmittance falls below `termination` (0: never).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Skipping<'a> {
+    pub grids: Option<&'a [OccupancyGrid]>,
+    pub termination: f32,
+}
+
+impl Skipping<'_> {
+    /// Every sample of every ray: the dense render.
+    pub const NONE: Skipping<'static> = Skipping {
+        grids: None,
+        termination: 0.0,
+    };
+
+    fn is_dense(&self) -> bool {
+        self.grids.is_none() && self.termination <= 0.0
+    }
+}
+
+/// Samples each live ray sends to the field per round of a terminating render: enough that an
+/// opaque surface ends most rays in one round, few enough that little is decoded past it.
+const ROUND_SAMPLES: usize = 16;
+
 /// Render a batch of rays sequentially: trace, prune, march, query, integrate.
 pub fn render_rays_serial(
     volumes: &[PlacedVolume],
@@ -104,6 +154,28 @@ pub fn render_rays_serial(
     rays: &Rays,
     background: [f32; 3],
     samples_per_ray: usize,
+) -> Vec<RayColor> {
+    march_rays(
+        volumes,
+        field,
+        rays,
+        background,
+        samples_per_ray,
+        Skipping::NONE,
+    )
+}
+
+/// [`render_rays_serial`] leaving out what `skipping` allows. The field is queried in rounds:
+/// each live ray sends its next [`ROUND_SAMPLES`] samples that lie in occupied cells, and a ray
+/// ends when its samples run out or its transmittance falls below the termination threshold.
+/// With nothing to skip it is one round of every sample, the dense render bit for bit.
+pub fn march_rays(
+    volumes: &[PlacedVolume],
+    field: &dyn RadianceField,
+    rays: &Rays,
+    background: [f32; 3],
+    samples_per_ray: usize,
+    skipping: Skipping,
 ) -> Vec<RayColor> {
     let mut out = vec![RayColor::background(background); rays.len()];
     if volumes.is_empty() || samples_per_ray == 0 {
@@ -113,30 +185,120 @@ pub fn render_rays_serial(
     if placed.rays.is_empty() {
         return out;
     }
-    let (kept, samples) = (&placed.rays, &placed.samples);
-    let query = FieldQuery {
-        volume: &samples.volume,
-        position: &placed.positions,
-        direction: &placed.directions,
-    };
-    let mut sigma = vec![0.0; query.len()];
-    let mut rgb = vec![[0.0; 3]; query.len()];
-    field.query(&query, &mut sigma, &mut rgb);
-    for (k, &ray) in kept.iter().enumerate() {
-        let r = samples.ray(k);
-        out[ray] = integrate(
-            &samples.t[r.clone()],
-            &samples.delta[r.clone()],
-            &sigma[r.clone()],
-            &rgb[r],
-            background,
-        );
+    let samples = &placed.samples;
+    let mut accumulators = vec![RayAccumulator::default(); placed.rays.len()];
+    if skipping.is_dense() {
+        let query = FieldQuery {
+            volume: &samples.volume,
+            position: &placed.positions,
+            direction: &placed.directions,
+        };
+        let mut sigma = vec![0.0; query.len()];
+        let mut rgb = vec![[0.0; 3]; query.len()];
+        field.query(&query, &mut sigma, &mut rgb);
+        for (k, ray) in accumulators.iter_mut().enumerate() {
+            for i in samples.ray(k) {
+                ray.add(samples.t[i], samples.delta[i], sigma[i], rgb[i]);
+            }
+        }
+    } else {
+        march_sparse(field, &placed, &skipping, &mut accumulators);
+    }
+    for (&ray, accumulator) in placed.rays.iter().zip(&accumulators) {
+        out[ray] = accumulator.finish(background);
     }
     out
 }
 
+/// The rounds of a sparse render (see [`march_rays`]).
+fn march_sparse(
+    field: &dyn RadianceField,
+    placed: &PlacedSamples,
+    skipping: &Skipping,
+    accumulators: &mut [RayAccumulator],
+) {
+    let samples = &placed.samples;
+    let occupied = |i: usize| {
+        skipping
+            .grids
+            .is_none_or(|g| g[samples.volume[i] as usize].is_occupied(placed.positions[i]))
+    };
+    // Next sample of each ray, and the rays still marching.
+    let mut next: Vec<usize> = (0..placed.rays.len())
+        .map(|k| samples.ray(k).start)
+        .collect();
+    let mut live: Vec<usize> = (0..placed.rays.len()).collect();
+    let (mut index, mut ends) = (Vec::new(), Vec::new());
+    let (mut volume, mut position, mut direction) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut sigma, mut rgb) = (Vec::new(), Vec::new());
+    // Without termination one round takes everything.
+    let round = if skipping.termination > 0.0 {
+        ROUND_SAMPLES
+    } else {
+        samples.samples_per_ray
+    };
+    while !live.is_empty() {
+        index.clear();
+        ends.clear();
+        for &k in &live {
+            let end = samples.ray(k).end;
+            let mut taken = 0;
+            while next[k] < end && taken < round {
+                if occupied(next[k]) {
+                    index.push(next[k]);
+                    taken += 1;
+                }
+                next[k] += 1;
+            }
+            ends.push(index.len());
+        }
+        if index.is_empty() {
+            break;
+        }
+        volume.clear();
+        position.clear();
+        direction.clear();
+        volume.extend(index.iter().map(|&i| samples.volume[i]));
+        position.extend(index.iter().map(|&i| placed.positions[i]));
+        direction.extend(index.iter().map(|&i| placed.directions[i]));
+        sigma.resize(index.len(), 0.0);
+        rgb.resize(index.len(), [0.0; 3]);
+        field.query(
+            &FieldQuery {
+                volume: &volume,
+                position: &position,
+                direction: &direction,
+            },
+            &mut sigma,
+            &mut rgb,
+        );
+        let mut start = 0;
+        let mut still = 0;
+        for l in 0..live.len() {
+            let k = live[l];
+            let ray = &mut accumulators[k];
+            let mut done = false;
+            for j in start..ends[l] {
+                let i = index[j];
+                ray.add(samples.t[i], samples.delta[i], sigma[j], rgb[j]);
+                if ray.transmittance() < skipping.termination {
+                    done = true;
+                    break;
+                }
+            }
+            start = ends[l];
+            if !done && next[k] < samples.ray(k).end {
+                live[still] = k;
+                still += 1;
+            }
+        }
+        live.truncate(still);
+    }
+}
+
 /// Render many rays in parallel chunks; `on_chunk` is called with the number of rays finished
-/// (for progress bars).
+/// (for progress bars). With `options.occupancy`, the grids are built first, for this call,
+/// where the rays are many enough to repay them.
 pub fn render_rays(
     volumes: &[PlacedVolume],
     field: &dyn RadianceField,
@@ -145,6 +307,37 @@ pub fn render_rays(
     options: &RenderOptions,
     on_chunk: &(dyn Fn(usize) + Sync),
 ) -> Vec<RayColor> {
+    let dense_samples = rays.len() * options.samples_per_ray;
+    let grids = options
+        .occupancy
+        .filter(|config| dense_samples > volumes.len() * config.density_queries())
+        .map(|config| OccupancyGrid::build_all(field, volumes, &config));
+    render_rays_skipping(
+        volumes,
+        field,
+        grids.as_deref(),
+        rays,
+        background,
+        options,
+        on_chunk,
+    )
+}
+
+/// [`render_rays`] through occupancy grids built beforehand (one per volume; `None`: dense),
+/// ignoring `options.occupancy`.
+pub fn render_rays_skipping(
+    volumes: &[PlacedVolume],
+    field: &dyn RadianceField,
+    grids: Option<&[OccupancyGrid]>,
+    rays: &Rays,
+    background: [f32; 3],
+    options: &RenderOptions,
+    on_chunk: &(dyn Fn(usize) + Sync),
+) -> Vec<RayColor> {
+    let skipping = Skipping {
+        grids,
+        termination: options.termination,
+    };
     let chunk = options.chunk_rays.max(1);
     let mut out = vec![RayColor::default(); rays.len()];
     out.par_chunks_mut(chunk).enumerate().for_each(|(c, slot)| {
@@ -153,12 +346,13 @@ pub fn render_rays(
             origins: rays.origins[range.clone()].to_vec(),
             directions: rays.directions[range].to_vec(),
         };
-        slot.copy_from_slice(&render_rays_serial(
+        slot.copy_from_slice(&march_rays(
             volumes,
             field,
             &part,
             background,
             options.samples_per_ray,
+            skipping,
         ));
         if let Some(shadows) = &options.shadows {
             let casters = shadow::ShadowCasters {

@@ -316,9 +316,10 @@ fn solid_boxes_hide_what_is_behind_them_and_share_the_shadows() {
     // A slab between the two neural boxes, and a shelf floating over the open table.
     let slab = solid(Vec3::new(0.0, 0.0, 0.14), Vec3::new(0.06, 0.06, 0.02));
     let shelf = solid(Vec3::new(0.5, 0.5, 0.3), Vec3::new(0.05, 0.05, 0.01));
+    // Dense: a terminated ray lets a box behind it show through by up to the threshold.
     let lit = RenderOptions {
         shadows: Some(shadows(Some(ground))),
-        ..RenderOptions::default()
+        ..RenderOptions::dense()
     };
     let with_boxes = RenderOptions {
         scenery: vec![slab, shelf],

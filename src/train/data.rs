@@ -296,22 +296,58 @@ impl ViewCache {
     }
 }
 
-/// `count` pixels drawn with replacement from `pixels`, with their rays and target colours over
-/// `background`.
+/// The background of a training ray.
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    serde::Serialize,
+    serde::Deserialize,
+    clap::ValueEnum,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum Background {
+    /// White, as the dataset's images are shown: an object may then be see-through where it
+    /// is white or pale at no cost, and its renders on a table show the table through it.
+    #[default]
+    White,
+    /// A uniformly random colour per ray (instant-ngp's trick): any transparency over an
+    /// object's pixels, or opacity beside it, costs error, so the density learns the silhouette
+    /// and surfaces turn opaque, which also lets a render stop at them.
+    Random,
+}
+
+impl Background {
+    /// The colour of one ray's background.
+    pub fn draw(self, rng: &mut Rng) -> [f32; 3] {
+        match self {
+            Background::White => [1.0; 3],
+            Background::Random => [rng.next_f32(), rng.next_f32(), rng.next_f32()],
+        }
+    }
+}
+
+/// `count` pixels drawn with replacement from `pixels`, with their rays, a background for each
+/// and their target colours over it.
 pub fn sample_pixels(
     camera: &Camera,
     view: &CachedView,
     count: usize,
-    background: [f32; 3],
+    background: Background,
     rng: &mut Rng,
-) -> (Rays, Vec<[f32; 3]>) {
+) -> (Rays, Vec<[f32; 3]>, Vec<[f32; 3]>) {
     let chosen: Vec<usize> = (0..count)
         .map(|_| view.pixels[rng.below(view.pixels.len())])
         .collect();
     let rays = camera.rays_for_pixels(chosen.iter().copied());
+    let backgrounds: Vec<[f32; 3]> = chosen.iter().map(|_| background.draw(rng)).collect();
     let targets = chosen
         .iter()
-        .map(|&i| view.image.over(i, background))
+        .zip(&backgrounds)
+        .map(|(&i, &b)| view.image.over(i, b))
         .collect();
-    (rays, targets)
+    (rays, targets, backgrounds)
 }

@@ -11,6 +11,7 @@ use std::time::Instant;
 use glam::{Mat3, Vec3};
 use serde::{Deserialize, Serialize};
 
+pub use super::data::Background;
 use super::data::{RayBatch, TrainObject, ViewCache, sample_pixels};
 use super::model::{LatentTable, Model, ModelRecord};
 use super::optim::RmsProp;
@@ -60,6 +61,10 @@ pub struct PretrainConfig {
     /// Steps between validations (and at the last step).
     #[serde(default)]
     pub validate_every: usize,
+    /// What the training images are composited over and the renders integrated against.
+    /// Runs made before this setting read as `white`.
+    #[serde(default)]
+    pub background: Background,
 }
 
 fn one() -> f32 {
@@ -90,6 +95,7 @@ impl Default for PretrainConfig {
             validation_objects: 16,
             validation_rays: 512,
             validate_every: 500,
+            background: Background::White,
         }
     }
 }
@@ -196,9 +202,11 @@ impl TrainState {
         };
         let stored: PretrainConfig = serde_json::from_str(file.meta("config").map_err(bad)?)
             .map_err(|e| bad(format!("config: {e}")))?;
-        // The step count only says where to stop, so a run can be extended or cut short.
+        // The step count only says where to stop, so a run can be extended or cut short; the
+        // background may change, so that a run made on white is fine-tuned on random ones.
         let same = PretrainConfig {
             steps: config.steps,
+            background: config.background,
             ..stored
         };
         if same != *config {
@@ -419,8 +427,8 @@ impl PretrainJob {
                 continue;
             }
             let camera = objects[object].frames[view].camera;
-            let (rays, targets) = sample_pixels(&camera, &cached, per_image, [1.0; 3], &mut rng);
-            let backgrounds = vec![[1.0; 3]; rays.len()];
+            let (rays, targets, backgrounds) =
+                sample_pixels(&camera, &cached, per_image, c.background, &mut rng);
             batch.push(
                 &rays,
                 &targets,
@@ -531,7 +539,9 @@ impl ValidationSet {
             }
             let camera = objects[object].frames[view].camera;
             let mut rng = Rng::new(seed);
-            let (rays, targets) = sample_pixels(&camera, &cached, self.rays, [1.0; 3], &mut rng);
+            // On white whatever the run trains on, so that validation PSNRs of runs compare.
+            let (rays, targets, _) =
+                sample_pixels(&camera, &cached, self.rays, Background::White, &mut rng);
             let latent = &state.latents[object * dim..(object + 1) * dim];
             let field = kernel.bind(&[latent]);
             let colors = crate::render::render_rays_serial(

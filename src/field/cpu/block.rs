@@ -76,6 +76,36 @@ impl Scratch {
     }
 }
 
+thread_local! {
+    /// One render block's working memory per thread, kept between queries: a sparse render
+    /// queries the field many times per chunk of rays, and fresh zeroed pages for every query
+    /// cost more than the decoding.
+    static CACHED: std::cell::RefCell<Option<(FieldConfig, Scratch)>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+impl Scratch {
+    /// Run `f` with this thread's cached scratch for `config` and `width` (a fresh one when the
+    /// cache holds another shape or is in use further up the stack).
+    pub fn with_cached<R>(
+        config: &FieldConfig,
+        width: usize,
+        f: impl FnOnce(&mut Scratch) -> R,
+    ) -> R {
+        CACHED.with(|cell| match cell.try_borrow_mut() {
+            Ok(mut slot) => {
+                if !matches!(&*slot, Some((c, s)) if c == config && s.width == width) {
+                    *slot = None;
+                }
+                let (_, scratch) =
+                    slot.get_or_insert_with(|| (*config, Scratch::new(config, width)));
+                f(scratch)
+            }
+            Err(_) => f(&mut Scratch::new(config, width)),
+        })
+    }
+}
+
 /// `bias + x · w` for a row-major `x.len() × bias.len()` matrix `w`.
 pub(crate) fn affine(bias: &[f32], x: &[f32], w: &[f32]) -> Vec<f32> {
     let n = bias.len();
@@ -98,6 +128,16 @@ pub(crate) fn fill_columns(
 ) {
     for (n, &v) in values.iter().enumerate() {
         block[n * width + cols.start..n * width + cols.end].fill(v);
+    }
+}
+
+/// Zero columns `from..width` of every row of a feature-major block.
+#[inline(always)]
+pub(crate) fn zero_columns(block: &mut [f32], width: usize, from: usize) {
+    if from < width {
+        for row in block.chunks_exact_mut(width) {
+            row[from..].fill(0.0);
+        }
     }
 }
 
@@ -180,6 +220,8 @@ pub(crate) fn backbone<S: Simd>(
     for (a, b) in runs(volume.len(), |a, b| volume[a] == volume[b]) {
         fill_columns(&mut s.hidden1, w, &latent_bias[volume[a] as usize], a..b);
     }
+    // Padding past the samples starts from zero, not from a reused block's values.
+    zero_columns(&mut s.hidden1, w, volume.len());
     dense::<S>(
         &s.encoded,
         &d.w1_position,
@@ -261,6 +303,7 @@ pub(crate) fn forward<S: Simd>(
             fill_columns(&mut s.direction_encoded, w, &s.direction_scratch, a..b);
         }
     }
+    zero_columns(&mut s.color_hidden, w, n);
     if keep_directions && n < w {
         // Padding contributes nothing to gradients.
         for row in s.direction_encoded.chunks_exact_mut(w) {

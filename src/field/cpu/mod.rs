@@ -218,6 +218,8 @@ struct QueryTask<'q, 'f> {
     sigma: &'q mut [f32],
     /// `None`: density only.
     rgb: Option<&'q mut [[f32; 3]]>,
+    /// [`BlockShape::render`]'s working memory.
+    scratch: &'q mut Scratch,
 }
 
 impl SimdTask for QueryTask<'_, '_> {
@@ -226,17 +228,17 @@ impl SimdTask for QueryTask<'_, '_> {
     fn run<S: Simd>(self) {
         let d = self.field.decoder;
         let shape = BlockShape::render();
-        let mut scratch = Scratch::new(&d.config, shape.width);
+        let scratch = self.scratch;
         let q = self.query;
         let mut rgb = self.rgb;
         for start in (0..q.len()).step_by(shape.width) {
             let n = shape.width.min(q.len() - start);
             let Some(rgb) = rgb.as_deref_mut() else {
-                block::forward_density::<S>(d, &self.field.latent_bias, q, start, n, &mut scratch);
+                block::forward_density::<S>(d, &self.field.latent_bias, q, start, n, scratch);
                 self.sigma[start..start + n].copy_from_slice(&scratch.density[..n]);
                 continue;
             };
-            block::forward::<S>(d, &self.field.latent_bias, q, start, n, &mut scratch, false);
+            block::forward::<S>(d, &self.field.latent_bias, q, start, n, scratch, false);
             self.sigma[start..start + n].copy_from_slice(&scratch.density[..n]);
             let w = shape.width;
             for (i, out) in rgb[start..start + n].iter_mut().enumerate() {
@@ -255,15 +257,19 @@ impl CpuRadianceField<'_> {
     fn run(&self, query: &FieldQuery, sigma: &mut [f32], rgb: Option<&mut [[f32; 3]]>) {
         assert!(sigma.len() >= query.len());
         assert!(rgb.as_ref().is_none_or(|rgb| rgb.len() >= query.len()));
-        dispatch(
-            self.decoder.isa,
-            QueryTask {
-                field: self,
-                query,
-                sigma,
-                rgb,
-            },
-        );
+        let width = BlockShape::render().width;
+        Scratch::with_cached(&self.decoder.config, width, |scratch| {
+            dispatch(
+                self.decoder.isa,
+                QueryTask {
+                    field: self,
+                    query,
+                    sigma,
+                    rgb,
+                    scratch,
+                },
+            )
+        });
     }
 }
 
