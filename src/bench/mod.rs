@@ -643,33 +643,49 @@ pub fn render(size: u32) -> Result<RenderBench> {
     })
 }
 
+/// One fit of `bench fit`.
+#[derive(Clone, Debug, Serialize)]
+pub struct FitRun {
+    pub epochs: usize,
+    pub occupancy: Option<crate::render::OccupancyConfig>,
+    pub termination: f32,
+    pub seconds: f64,
+    /// PSNR over the fitted pixels during the first and the last epoch (stratified samples).
+    pub psnr_first_epoch: f64,
+    pub psnr_last_epoch: f64,
+    /// PSNR of the whole image rendered after the fit (dense, deterministic samples, over white).
+    pub psnr_image: f64,
+    /// Seconds and PSNR over the fitted pixels at the end of each epoch.
+    pub curve: Vec<(f64, f64)>,
+}
+
 /// Figures of `bench fit`: one-shot latent fitting of a ray-traced 128² view of a generated
-/// shoe the model never saw.
+/// shoe the model never saw, densely and sparsely in the same run.
 #[derive(Clone, Debug, Serialize)]
 pub struct FitBench {
     pub workload: &'static str,
     /// `shipped`, a model folder, or `fresh init` (timing only; the PSNR then means little).
     pub model: String,
     pub image: u32,
-    pub epochs: usize,
     /// Pixels whose rays meet the object's box (what each epoch fits).
     pub rays: usize,
-    pub seconds: f64,
-    /// PSNR over those pixels during the first and the last epoch (stratified samples).
-    pub psnr_first_epoch: f64,
-    pub psnr_last_epoch: f64,
-    /// PSNR of the whole image rendered after the fit (deterministic samples, over white).
-    pub psnr_image: f64,
+    pub dense: FitRun,
+    pub sparse: FitRun,
+    /// Seconds until the sparse fit's epoch PSNR came within 0.3 dB of the dense fit's last
+    /// epoch (`None`: never), and that over the dense fit's seconds.
+    pub sparse_to_dense_psnr_s: Option<f64>,
+    pub sparse_to_dense_psnr_ratio: Option<f64>,
     pub threads: usize,
 }
 
 /// Fit a latent (decoders frozen) to one view of shoe 10 000 of seed 7, far outside any
-/// training set's indices.
+/// training set's indices: `epochs` densely, then `sparse` (its own epochs and sparsity).
 pub fn fit(
     model: &crate::train::model::Model,
     label: String,
     size: u32,
     epochs: usize,
+    sparse: crate::train::fit::FitConfig,
 ) -> Result<FitBench> {
     use crate::data::dataset::{centre_and_box, shoe_params};
     use crate::data::groundtruth::{GtScene, Instance, Lighting};
@@ -698,13 +714,7 @@ pub fn fit(
         height: size,
         rgba: truth.rgba8(),
     };
-    let config = FitConfig {
-        epochs,
-        mode: FitMode::Latent,
-        ..FitConfig::default()
-    };
     let objects = [PlacedVolume::new(Pose::IDENTITY, volume)];
-    let start = initial_latents(model, 1, FitMode::Latent, config.seed);
     let view = FitView {
         camera,
         image,
@@ -718,24 +728,62 @@ pub fn fit(
             .map(|i| view.image.over(i, [1.0; 3]))
             .collect(),
     );
-    let clock = Instant::now();
-    let outcome = crate::train::fit::fit(model, &objects, &start, &[view], &config, &|_, _| true)?;
-    let seconds = clock.elapsed().as_secs_f64();
-    let kernel = crate::field::cpu::CpuDecoder::new(&outcome.params);
-    let field = kernel.bind(&[outcome.latents[0].as_slice()]);
-    let rendered =
-        crate::eval::render_view(&objects, &field, &camera, config.samples_per_ray).image;
-    let psnr_image = crate::metrics::psnr(&rendered, &truth_rgb)?;
+    let run = |config: &FitConfig| -> Result<FitRun> {
+        let start = initial_latents(model, 1, FitMode::Latent, config.seed);
+        let curve = std::sync::Mutex::new(Vec::new());
+        let clock = Instant::now();
+        let outcome = crate::train::fit::fit(
+            model,
+            &objects,
+            &start,
+            std::slice::from_ref(&view),
+            config,
+            &|_, p| {
+                if let Ok(mut curve) = curve.lock() {
+                    curve.push((clock.elapsed().as_secs_f64(), p));
+                }
+                true
+            },
+        )?;
+        let seconds = clock.elapsed().as_secs_f64();
+        let kernel = crate::field::cpu::CpuDecoder::new(&outcome.params);
+        let field = kernel.bind(&[outcome.latents[0].as_slice()]);
+        let rendered =
+            crate::eval::render_view(&objects, &field, &camera, config.samples_per_ray).image;
+        Ok(FitRun {
+            epochs: config.epochs,
+            occupancy: config.occupancy,
+            termination: config.termination,
+            seconds,
+            psnr_first_epoch: outcome.psnr.first().copied().unwrap_or(f64::NAN),
+            psnr_last_epoch: outcome.psnr.last().copied().unwrap_or(f64::NAN),
+            psnr_image: crate::metrics::psnr(&rendered, &truth_rgb)?,
+            curve: curve.into_inner().unwrap_or_default(),
+        })
+    };
+    let dense = run(&FitConfig {
+        epochs,
+        mode: FitMode::Latent,
+        ..FitConfig::dense()
+    })?;
+    let sparse = run(&FitConfig {
+        mode: FitMode::Latent,
+        ..sparse
+    })?;
+    let sparse_to_dense_psnr_s = sparse
+        .curve
+        .iter()
+        .find(|(_, p)| *p >= dense.psnr_last_epoch - 0.3)
+        .map(|(s, _)| *s);
     Ok(FitBench {
         workload: "fit",
         model: label,
         image: size,
-        epochs,
         rays,
-        seconds,
-        psnr_first_epoch: outcome.psnr.first().copied().unwrap_or(f64::NAN),
-        psnr_last_epoch: outcome.psnr.last().copied().unwrap_or(f64::NAN),
-        psnr_image,
+        sparse_to_dense_psnr_ratio: sparse_to_dense_psnr_s.map(|s| s / dense.seconds.max(1e-12)),
+        sparse_to_dense_psnr_s,
+        dense,
+        sparse,
         threads: rayon::current_num_threads(),
     })
 }

@@ -62,8 +62,52 @@ pub struct FitBenchArgs {
     fresh: bool,
     #[arg(long, default_value_t = 128, value_parser = bounds::image_side)]
     size: u32,
-    #[arg(long, default_value_t = nerfgrasp::train::fit::FitConfig::default().epochs)]
+    /// Epochs of the dense fit (the paper's 100 epochs of 1024 rays, every sample).
+    #[arg(long, default_value_t = nerfgrasp::train::fit::FitConfig::dense().epochs)]
     epochs: usize,
+    /// Epochs of the sparse fit beside it.
+    #[arg(long, default_value_t = nerfgrasp::train::fit::FitConfig::default().epochs)]
+    sparse_epochs: usize,
+    /// The sparse fit's latent learning rate.
+    #[arg(long, default_value_t = nerfgrasp::train::fit::FitConfig::default().lr_latent,
+          value_parser = bounds::positive)]
+    sparse_lr: f32,
+    /// The sparse fit's last-epoch learning rate as a fraction of `--sparse-lr`.
+    #[arg(long, default_value_t = nerfgrasp::train::fit::FitConfig::default().lr_final,
+          value_parser = bounds::fraction)]
+    sparse_lr_final: f32,
+    /// Rays per step of the sparse fit.
+    #[arg(long, default_value_t = nerfgrasp::train::fit::FitConfig::default().batch_rays,
+          value_parser = bounds::count(1, 1 << 20))]
+    sparse_batch: usize,
+    #[command(flatten)]
+    occupancy: OccupancyArgs,
+    /// Transmittance below which the sparse fit leaves out the rest of a ray (0: never).
+    #[arg(long, default_value_t = nerfgrasp::train::fit::FitConfig::default().termination,
+          value_parser = bounds::fraction)]
+    termination: f32,
+}
+
+/// The occupancy grid of a sparse render or fit.
+#[derive(Args, Debug)]
+pub struct OccupancyArgs {
+    /// Cells along the longest side of an object's box.
+    #[arg(long, default_value_t = nerfgrasp::render::OccupancyConfig::default().resolution,
+          value_parser = bounds::count(1, nerfgrasp::render::occupancy_grid::MAX_RESOLUTION))]
+    occupancy_resolution: usize,
+    /// Density (1/m) at or above which a cell is occupied.
+    #[arg(long, default_value_t = nerfgrasp::render::OccupancyConfig::default().threshold,
+          value_parser = bounds::non_negative)]
+    occupancy_threshold: f32,
+}
+
+impl OccupancyArgs {
+    fn config(&self) -> nerfgrasp::render::OccupancyConfig {
+        nerfgrasp::render::OccupancyConfig {
+            resolution: self.occupancy_resolution,
+            threshold: self.occupancy_threshold,
+        }
+    }
 }
 
 #[derive(Args, Debug)]
@@ -94,14 +138,8 @@ pub struct RenderBenchArgs {
     /// Model whose shoe the sparse rows render (default: the shipped model).
     #[arg(long, default_value = nerfgrasp::train::model::SHIPPED_MODEL)]
     model: PathBuf,
-    /// Occupancy grid of the sparse rows: cells along the box's longest side.
-    #[arg(long, default_value_t = nerfgrasp::render::OccupancyConfig::default().resolution,
-          value_parser = bounds::count(1, nerfgrasp::render::occupancy_grid::MAX_RESOLUTION))]
-    occupancy_resolution: usize,
-    /// Density (1/m) at or above which a cell is occupied.
-    #[arg(long, default_value_t = nerfgrasp::render::OccupancyConfig::default().threshold,
-          value_parser = bounds::non_negative)]
-    occupancy_threshold: f32,
+    #[command(flatten)]
+    occupancy: OccupancyArgs,
     /// Transmittance below which the sparse rows stop a ray.
     #[arg(long, default_value_t = nerfgrasp::render::DEFAULT_TERMINATION, value_parser = bounds::fraction)]
     termination: f32,
@@ -159,7 +197,16 @@ pub fn run(command: BenchCommand) -> Result<()> {
                     args.model.display().to_string(),
                 )
             };
-            print_line(&bench::fit(&model, label, args.size, args.epochs)?)
+            let sparse = nerfgrasp::train::fit::FitConfig {
+                epochs: args.sparse_epochs,
+                lr_latent: args.sparse_lr,
+                lr_final: args.sparse_lr_final,
+                batch_rays: args.sparse_batch,
+                occupancy: Some(args.occupancy.config()),
+                termination: args.termination,
+                ..nerfgrasp::train::fit::FitConfig::default()
+            };
+            print_line(&bench::fit(&model, label, args.size, args.epochs, sparse)?)
         }
         BenchCommand::Physics(args) => print_line(&bench::physics(args.trials)?),
         BenchCommand::Collider(args) => {
@@ -196,10 +243,7 @@ fn render(args: RenderBenchArgs) -> Result<()> {
     let ours = bench::render(args.size)?;
     let mut line = to_value(&ours);
     let model = nerfgrasp::train::model::Model::load(&args.model, None)?;
-    let occupancy = nerfgrasp::render::OccupancyConfig {
-        resolution: args.occupancy_resolution,
-        threshold: args.occupancy_threshold,
-    };
+    let occupancy = args.occupancy.config();
     line["sparse"] = to_value(&bench::sparse(
         &model,
         args.model.display().to_string(),

@@ -29,6 +29,16 @@ pub fn fraction(text: &str) -> Result<f32, String> {
     }
 }
 
+/// A finite number > 0 (a learning rate).
+pub fn positive(text: &str) -> Result<f32, String> {
+    let value: f32 = text.parse().map_err(|e| format!("not a number: {e}"))?;
+    if value.is_finite() && value > 0.0 {
+        Ok(value)
+    } else {
+        Err(format!("{value} is not a finite number > 0"))
+    }
+}
+
 /// A finite number ≥ 0 (a density threshold).
 pub fn non_negative(text: &str) -> Result<f32, String> {
     let value: f32 = text.parse().map_err(|e| format!("not a number: {e}"))?;
@@ -63,6 +73,28 @@ mod tests {
             (vec!["bench", "fit", "--size", "9000"], "--size"),
             (vec!["bench", "groundtruth", "--size", "9000"], "--size"),
             (vec!["bench", "gpu", "--size", "9000"], "--size"),
+            (
+                vec!["bench", "render", "--occupancy-resolution", "0"],
+                "--occupancy-resolution",
+            ),
+            (
+                vec!["bench", "render", "--occupancy-resolution", "100000"],
+                "--occupancy-resolution",
+            ),
+            (
+                vec!["bench", "fit", "--occupancy-threshold", "-1"],
+                "--occupancy-threshold",
+            ),
+            (
+                vec!["bench", "fit", "--occupancy-threshold", "NaN"],
+                "--occupancy-threshold",
+            ),
+            (
+                vec!["bench", "render", "--termination", "2"],
+                "--termination",
+            ),
+            (vec!["bench", "fit", "--sparse-lr", "0"], "--sparse-lr"),
+            (vec!["bench", "fit", "--sparse-lr", "inf"], "--sparse-lr"),
             (
                 [
                     &["render", "--camera", "c.json"][..],

@@ -24,8 +24,10 @@ pub struct OccupancyConfig {
     /// Cells along the longest side of the volume's box; the other sides in proportion.
     pub resolution: usize,
     /// Density σ (1/m) at or above which a corner or centre makes its cell occupied. At the
-    /// default 64 samples a ray the stratum of a 30 cm box is about 5 mm, so σ = 1 skips samples
-    /// whose opacity is under 0.5 %.
+    /// default 0.01, all the empty space a ray crosses in a 30 cm box adds up to an optical
+    /// depth under 0.003: a pixel moves by under 0.3 %. The shipped model's empty cells are far
+    /// below it (σ ≥ 1 leaves out 1 % more cells), and a fresh decoder's faint fog (σ ≈ 0.7
+    /// everywhere) is kept whole.
     pub threshold: f32,
 }
 
@@ -33,7 +35,7 @@ impl Default for OccupancyConfig {
     fn default() -> Self {
         OccupancyConfig {
             resolution: 32,
-            threshold: 1.0,
+            threshold: 0.01,
         }
     }
 }
@@ -204,16 +206,20 @@ impl OccupancyGrid {
 
 /// Density of volume `index` at object-frame points, in parallel chunks.
 fn density(field: &dyn RadianceField, index: u32, points: &[Vec3]) -> Vec<f32> {
+    density_at(field, &vec![index; points.len()], points)
+}
+
+/// Density at object-frame points of the given volumes (one per point), in parallel chunks.
+pub fn density_at(field: &dyn RadianceField, volume: &[u32], points: &[Vec3]) -> Vec<f32> {
     const CHUNK: usize = 4096;
     let mut sigma = vec![0.0; points.len()];
     sigma
         .par_chunks_mut(CHUNK)
-        .zip(points.par_chunks(CHUNK))
-        .for_each(|(out, points)| {
-            let volume = vec![index; points.len()];
+        .zip(points.par_chunks(CHUNK).zip(volume.par_chunks(CHUNK)))
+        .for_each(|(out, (points, volume))| {
             field.density(
                 &FieldQuery {
-                    volume: &volume,
+                    volume,
                     position: points,
                     direction: &[],
                 },

@@ -87,6 +87,7 @@ impl SampledRays {
     ) -> TrainRays<'a> {
         TrainRays {
             samples_per_ray: self.samples_per_ray,
+            starts: None,
             volume: &self.volume,
             position: &self.position,
             direction: &self.direction,

@@ -142,6 +142,9 @@ pub fn pixels_hitting(camera: &Camera, volumes: &[PlacedVolume]) -> Vec<usize> {
 #[derive(Clone, Debug, Default)]
 pub struct RayBatch {
     pub samples_per_ray: usize,
+    /// Where each ray's samples start once some were left out ([`RayBatch::retain`]), with
+    /// the end as the last entry; `None` while every ray has `samples_per_ray`.
+    pub starts: Option<Vec<usize>>,
     pub volume: Vec<u32>,
     pub position: Vec<Vec3>,
     pub direction: Vec<Vec3>,
@@ -174,6 +177,7 @@ impl RayBatch {
         latent_of: &[u32],
         placement: &mut Placement,
     ) {
+        debug_assert!(self.starts.is_none(), "push onto a retained batch");
         let placed = place_samples(rays, volumes, self.samples_per_ray, placement);
         self.volume
             .extend(placed.samples.volume.iter().map(|&v| latent_of[v as usize]));
@@ -186,9 +190,42 @@ impl RayBatch {
             .extend(placed.rays.iter().map(|&r| backgrounds[r]));
     }
 
+    /// The sample range of ray `r`.
+    pub fn ray(&self, r: usize) -> std::ops::Range<usize> {
+        match &self.starts {
+            Some(starts) => starts[r]..starts[r + 1],
+            None => r * self.samples_per_ray..(r + 1) * self.samples_per_ray,
+        }
+    }
+
+    /// The batch with only the samples `keep` marks (one flag per sample), every ray kept (a
+    /// ray left with no sample shows its background).
+    pub fn retain(&self, keep: &[bool]) -> RayBatch {
+        let mut out = RayBatch {
+            samples_per_ray: self.samples_per_ray,
+            target: self.target.clone(),
+            background: self.background.clone(),
+            ..RayBatch::default()
+        };
+        let mut starts = vec![0];
+        for r in 0..self.num_rays() {
+            for i in self.ray(r).filter(|&i| keep[i]) {
+                out.volume.push(self.volume[i]);
+                out.position.push(self.position[i]);
+                out.direction.push(self.direction[i]);
+                out.t.push(self.t[i]);
+                out.delta.push(self.delta[i]);
+            }
+            starts.push(out.volume.len());
+        }
+        out.starts = Some(starts);
+        out
+    }
+
     pub fn train_rays(&self) -> TrainRays<'_> {
         TrainRays {
             samples_per_ray: self.samples_per_ray,
+            starts: self.starts.as_deref(),
             volume: &self.volume,
             position: &self.position,
             direction: &self.direction,

@@ -18,6 +18,8 @@ use crate::field::cpu::CpuDecoder;
 use crate::field::cpu::backward::Wanted;
 use crate::raymarch::Placement;
 use crate::raytrace::PlacedVolume;
+use crate::render::occupancy_grid::density_at;
+use crate::render::{OccupancyConfig, OccupancyGrid};
 use crate::rng::Rng;
 
 /// What is optimised.
@@ -52,18 +54,54 @@ pub struct FitConfig {
     pub lr_decoder: f32,
     pub samples_per_ray: usize,
     pub seed: u64,
+    /// The latent learning rate at the last epoch as a fraction of `lr_latent`, reached
+    /// geometrically epoch by epoch (1: constant, the paper's).
+    #[serde(default = "one")]
+    pub lr_final: f32,
+    /// Train only on samples in occupied cells of occupancy grids of the current latents,
+    /// rebuilt every epoch (`None`: every sample). A sample left out counts as empty space.
+    #[serde(default)]
+    pub occupancy: Option<OccupancyConfig>,
+    /// Leave out a ray's samples past the one where its transmittance, by a density-only pass,
+    /// falls below this (0: none).
+    #[serde(default)]
+    pub termination: f32,
 }
 
 impl Default for FitConfig {
     fn default() -> Self {
         FitConfig {
             mode: FitMode::Latent,
-            epochs: 100,
-            batch_rays: 1024,
+            // 30 epochs of 128 rays on the occupied samples reach the image PSNR of the paper's
+            // 100 epochs of 1024 rays on every sample in 0.38× the time (`bench fit`, README).
+            epochs: 30,
+            batch_rays: 128,
             lr_latent: 1e-2,
             lr_decoder: 1e-4,
             samples_per_ray: 64,
             seed: 0,
+            lr_final: 1.0,
+            occupancy: Some(OccupancyConfig::default()),
+            // Off: the shoes let light through to their backs, and the density pass it needs
+            // cost more than it saved (`bench fit --termination 0.001`).
+            termination: 0.0,
+        }
+    }
+}
+
+fn one() -> f32 {
+    1.0
+}
+
+impl FitConfig {
+    /// The paper's fit: 100 epochs of batches of 1024 rays, every sample of every ray.
+    pub fn dense() -> Self {
+        FitConfig {
+            epochs: 100,
+            batch_rays: 1024,
+            occupancy: None,
+            termination: 0.0,
+            ..FitConfig::default()
         }
     }
 }
@@ -217,7 +255,39 @@ pub fn fit(
     let mut rng = Rng::new(config.seed ^ 0xF17);
     let mut order: Vec<usize> = (0..n).collect();
     let mut psnr = Vec::with_capacity(config.epochs);
+    if let Some(occupancy) = &config.occupancy {
+        occupancy.validate()?;
+    }
+    for (name, lr) in [
+        ("fit.lr_latent", config.lr_latent),
+        ("fit.lr_decoder", config.lr_decoder),
+    ] {
+        if !(lr.is_finite() && lr > 0.0) {
+            return Err(Error::invalid(
+                name,
+                format!("must be a finite learning rate > 0, got {lr}"),
+            ));
+        }
+    }
+    if !(config.lr_final.is_finite() && config.lr_final > 0.0 && config.lr_final <= 1.0) {
+        return Err(Error::invalid(
+            "fit.lr_final",
+            format!("must be in (0, 1], got {}", config.lr_final),
+        ));
+    }
+    if !(0.0..1.0).contains(&config.termination) {
+        return Err(Error::invalid(
+            "fit.termination",
+            format!("must be in [0, 1), got {}", config.termination),
+        ));
+    }
     for epoch in 0..config.epochs {
+        let progress = epoch as f32 / (config.epochs - 1).max(1) as f32;
+        latent_opt.lr = config.lr_latent * config.lr_final.powf(progress);
+        let grids = config.occupancy.map(|occupancy| {
+            let field = kernel.bind(&latents.chunks_exact(dim).collect::<Vec<_>>());
+            OccupancyGrid::build_all(&field, objects, &occupancy)
+        });
         // Shuffle (Fisher–Yates).
         for i in (1..n).rev() {
             order.swap(i, rng.below(i + 1));
@@ -249,6 +319,9 @@ pub fn fit(
                     &mut Placement::Stratified(&mut rng),
                 );
             }
+            if grids.is_some() || config.termination > 0.0 {
+                batch = sparse_batch(&batch, grids.as_deref(), &kernel, &latents, config);
+            }
             let rays = batch.num_rays().max(1);
             let grads = kernel.radiance_gradients(
                 &batch.train_rays(),
@@ -279,6 +352,49 @@ pub fn fit(
         params,
         psnr,
     })
+}
+
+/// `batch` without what the fit leaves out: samples in empty cells of `grids` (one per object,
+/// indexed as the batch's latents), and with `config.termination` every sample of a ray past
+/// the one where a density-only pass through the kept samples finds its transmittance below
+/// it. What is left out contributes nothing and gets no gradient.
+fn sparse_batch(
+    batch: &RayBatch,
+    grids: Option<&[OccupancyGrid]>,
+    kernel: &CpuDecoder,
+    latents: &[f32],
+    config: &FitConfig,
+) -> RayBatch {
+    let mut keep: Vec<bool> = match grids {
+        Some(grids) => (0..batch.volume.len())
+            .map(|i| grids[batch.volume[i] as usize].is_occupied(batch.position[i]))
+            .collect(),
+        None => vec![true; batch.volume.len()],
+    };
+    if config.termination > 0.0 {
+        let kept: Vec<usize> = (0..keep.len()).filter(|&i| keep[i]).collect();
+        let volume: Vec<u32> = kept.iter().map(|&i| batch.volume[i]).collect();
+        let position: Vec<_> = kept.iter().map(|&i| batch.position[i]).collect();
+        let dim = kernel.config().latent_dim;
+        let field = kernel.bind(&latents.chunks_exact(dim).collect::<Vec<_>>());
+        let sigma = density_at(&field, &volume, &position);
+        let mut at = 0;
+        for r in 0..batch.num_rays() {
+            let mut transmittance = 1.0f32;
+            for i in batch.ray(r) {
+                if !keep[i] {
+                    continue;
+                }
+                if transmittance < config.termination {
+                    keep[i] = false;
+                } else {
+                    transmittance *= (-sigma[at] * batch.delta[i]).exp();
+                }
+                at += 1;
+            }
+        }
+    }
+    batch.retain(&keep)
 }
 
 /// Starting latents for a mode: the mean training latent, or for `decoder` a fixed random code.

@@ -13,10 +13,13 @@ use crate::field::FieldQuery;
 use crate::field::params::{DecoderParams, FieldConfig};
 
 /// Rays of a training step with their samples placed (in each sample's object frame) and their
-/// targets: `samples_per_ray` samples per ray, one target and one background colour per ray.
+/// targets: `samples_per_ray` samples per ray, or with `starts` ray r's samples are
+/// `starts[r]..starts[r + 1]` (at most `samples_per_ray`: a sparse batch, its samples in empty
+/// space or behind a surface left out); one target and one background colour per ray.
 #[derive(Clone, Copy, Debug)]
 pub struct TrainRays<'a> {
     pub samples_per_ray: usize,
+    pub starts: Option<&'a [usize]>,
     pub volume: &'a [u32],
     pub position: &'a [Vec3],
     pub direction: &'a [Vec3],
@@ -29,6 +32,14 @@ pub struct TrainRays<'a> {
 impl TrainRays<'_> {
     pub fn num_rays(&self) -> usize {
         self.target.len()
+    }
+
+    /// The sample range of ray `r`.
+    pub fn ray(&self, r: usize) -> std::ops::Range<usize> {
+        match self.starts {
+            Some(starts) => starts[r]..starts[r + 1],
+            None => r * self.samples_per_ray..(r + 1) * self.samples_per_ray,
+        }
     }
 }
 
@@ -294,8 +305,13 @@ impl SimdTask for RadianceTask<'_> {
         };
         let mut r0 = self.ray_range.start;
         while r0 < self.ray_range.end {
-            let nr = shape.rays.min(self.ray_range.end - r0);
-            let (start, n) = (r0 * spr, nr * spr);
+            // Whole rays while they fit the block (rays of a sparse batch are shorter).
+            let start = self.rays.ray(r0).start;
+            let mut nr = 1;
+            while r0 + nr < self.ray_range.end && self.rays.ray(r0 + nr).end - start <= w {
+                nr += 1;
+            }
+            let n = self.rays.ray(r0 + nr - 1).end - start;
             forward::<S>(
                 d,
                 self.latent_bias,
@@ -309,8 +325,8 @@ impl SimdTask for RadianceTask<'_> {
             b.d_density.fill(0.0);
             b.d_color.fill(0.0);
             for k in 0..nr {
-                let cols = k * spr..(k + 1) * spr;
-                let samples = (r0 + k) * spr..(r0 + k + 1) * spr;
+                let samples = self.rays.ray(r0 + k);
+                let cols = samples.start - start..samples.end - start;
                 let (dc0, rest) = b.d_color.split_at_mut(w);
                 let (dc1, dc2) = rest.split_at_mut(w);
                 let (se, loss) = ray_backward(

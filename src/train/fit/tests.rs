@@ -203,3 +203,93 @@ fn mismatched_inputs_are_clear_errors() {
     .to_string();
     assert!(err.contains("64"), "{err}");
 }
+
+/// The fit's sparse batches (occupancy grid and termination, the selection held fixed) give the
+/// latent gradient that finite differences of their loss give.
+#[test]
+fn sparse_batch_gradients_match_finite_differences() {
+    let model = model();
+    let kernel = CpuDecoder::new(&model.params);
+    let object = PlacedVolume::new(
+        Pose::new(Quat::from_rotation_z(0.3), Vec3::new(0.01, 0.0, 0.0)).unwrap(),
+        Volume::cuboid(Vec3::new(0.12, 0.05, 0.06)).unwrap(),
+    );
+    let camera = Camera::look_at(
+        Intrinsics::from_fov_x(24, 24, 0.7).unwrap(),
+        Vec3::new(0.35, -0.3, 0.25),
+        Vec3::ZERO,
+        Vec3::Z,
+    )
+    .unwrap();
+    let mut rng = Rng::new(4);
+    let rays = camera.rays();
+    let targets: Vec<[f32; 3]> = (0..rays.len())
+        .map(|_| [rng.next_f32(), rng.next_f32(), rng.next_f32()])
+        .collect();
+    let mut batch = RayBatch::new(32);
+    batch.push(
+        &rays,
+        &targets,
+        &vec![WHITE; rays.len()],
+        std::slice::from_ref(&object),
+        &[0],
+        &mut Placement::Stratified(&mut rng),
+    );
+    let latent: Vec<f32> = model.latents.codes[..64].to_vec();
+    // A grid at the median density, so that about half the samples are left out, and a
+    // termination that cuts some rays.
+    let field = kernel.bind(&[&latent]);
+    let sigma = density_at(&field, &batch.volume, &batch.position);
+    let mut sorted = sigma.clone();
+    sorted.sort_by(f32::total_cmp);
+    let config = FitConfig {
+        occupancy: Some(OccupancyConfig {
+            resolution: 16,
+            threshold: sorted[sorted.len() / 2],
+        }),
+        termination: 0.5,
+        ..FitConfig::default()
+    };
+    let grids = OccupancyGrid::build_all(
+        &field,
+        std::slice::from_ref(&object),
+        &config.occupancy.unwrap(),
+    );
+    let sparse = sparse_batch(&batch, Some(&grids), &kernel, &latent, &config);
+    let kept = sparse.volume.len();
+    assert!(
+        kept > batch.volume.len() / 10 && kept < batch.volume.len() * 9 / 10,
+        "{kept} of {} samples kept",
+        batch.volume.len()
+    );
+    let lengths: Vec<usize> = (0..sparse.num_rays())
+        .map(|r| sparse.ray(r).len())
+        .collect();
+    assert!(lengths.contains(&0) && lengths.iter().any(|&l| l > 8));
+    let wanted = Wanted {
+        latents: true,
+        decoder: false,
+    };
+    let scale = 1.0 / (3 * sparse.num_rays()) as f32;
+    let loss = |z: &[f32]| {
+        kernel
+            .radiance_gradients(&sparse.train_rays(), z, scale, wanted)
+            .loss
+    };
+    let analytic = kernel.radiance_gradients(&sparse.train_rays(), &latent, scale, wanted);
+    let h = 1e-2;
+    let mut checked = 0;
+    for k in (0..64).step_by(5) {
+        let (mut up, mut down) = (latent.clone(), latent.clone());
+        up[k] += h;
+        down[k] -= h;
+        let numeric = (loss(&up) - loss(&down)) / (2.0 * h as f64);
+        let got = analytic.latents[k] as f64;
+        assert!(
+            (numeric - got).abs() <= 0.02 * numeric.abs().max(got.abs()) + 1e-6,
+            "latent {k}: analytic {got}, finite differences {numeric}"
+        );
+        checked += usize::from(got.abs() > 1e-5);
+    }
+    assert!(checked > 5, "too few non-zero gradients to check");
+}
