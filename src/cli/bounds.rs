@@ -82,7 +82,7 @@ mod tests {
                 "--occupancy-resolution",
             ),
             (
-                vec!["bench", "fit", "--occupancy-threshold", "-1"],
+                vec!["bench", "fit", "--occupancy-threshold=-1"],
                 "--occupancy-threshold",
             ),
             (
