@@ -541,6 +541,8 @@ pub struct RenderBench {
     /// One latent-only RMSprop step (burn autodiff) on 4096 random pixels.
     pub fit_step_s_4096_rays: f64,
     pub fit_rays_in_step: usize,
+    /// The same step as `fit` runs it: the CPU kernel's hand-written backward, dense.
+    pub fit_step_kernel_s_4096_rays: f64,
     pub decoder_params: usize,
     pub kernel: String,
     pub threads: usize,
@@ -628,6 +630,42 @@ pub fn render(size: u32) -> Result<RenderBench> {
     step();
     let fit_step_s_4096_rays = median((0..5).map(|_| step()).collect());
 
+    // The path `fit` runs: marching as above, then the kernel's backward and RMSprop.
+    let mut z = latent.clone();
+    let mut optimiser = crate::train::optim::RmsProp::new(z.len(), 1e-2);
+    let backgrounds = vec![background; pixels.len()];
+    let mut kernel_step = || {
+        let start = Instant::now();
+        let sampled = SampledRays::new(
+            &batch,
+            &volumes,
+            options.samples_per_ray,
+            &mut Placement::Stratified(&mut rng),
+            &config,
+        );
+        let colors: Vec<[f32; 3]> = sampled
+            .rays
+            .iter()
+            .map(|&r| {
+                let p = pixels[r];
+                [target[3 * p], target[3 * p + 1], target[3 * p + 2]]
+            })
+            .collect();
+        let grads = kernel.radiance_gradients(
+            &sampled.train_rays(&colors, &backgrounds[..colors.len()]),
+            &z,
+            1.0 / (3 * colors.len().max(1)) as f32,
+            crate::field::cpu::backward::Wanted {
+                latents: true,
+                decoder: false,
+            },
+        );
+        optimiser.step(&mut z, &grads.latents);
+        start.elapsed().as_secs_f64()
+    };
+    kernel_step();
+    let fit_step_kernel_s_4096_rays = median((0..5).map(|_| kernel_step()).collect());
+
     Ok(RenderBench {
         workload: "render",
         image: size,
@@ -637,6 +675,7 @@ pub fn render(size: u32) -> Result<RenderBench> {
         render_samples_per_s: (hit_rays * options.samples_per_ray) as f64 / render_frame_s,
         fit_step_s_4096_rays,
         fit_rays_in_step,
+        fit_step_kernel_s_4096_rays,
         decoder_params: params.radiance_params(),
         kernel: format!("{:?}", kernel.isa()),
         threads: rayon::current_num_threads(),

@@ -14,8 +14,9 @@ const QUICK: [&str; 8] = [
     "2",
     "--trials",
     "2",
+    // The shipped filter keeps no proposal of a 2-epoch fit at 8³ (Φ on 102 shoes), one at 12³.
     "--grid",
-    "8",
+    "16",
 ];
 
 fn run_script(dir: &Scratch, script: &Path, out: &str) -> String {
@@ -164,11 +165,12 @@ fn a_bin_stands_in_the_photographs_and_takes_a_placed_object() {
     ],
 )"#,
     );
-    // A 16³ grid: on an 8³ one the shipped model's filter can keep no proposal of an unfitted
-    // shoe, and the step would have nothing to execute.
+    // A 24³ grid: on coarser ones the shipped model's filter can keep no proposal of this
+    // unfitted shoe (none at 16³ with Φ on 102 shoes), and the step would have nothing to
+    // execute.
     ok(nerfgrasp(
         &dir.0,
-        &words("scene run bin.ron --out out --epochs 1 --grid 16"),
+        &words("scene run bin.ron --out out --epochs 1 --grid 24"),
     ));
     // The bin's blue walls are in the photograph, beside the shoe.
     let photo = read_rgb(&dir.path("out/with_bin.png"));
