@@ -605,25 +605,30 @@ pub fn render(size: u32) -> Result<RenderBench> {
         directions: pixels.iter().map(|&i| rays.directions[i]).collect(),
     };
     let target: Vec<f32> = (0..3 * rays.len()).map(|_| rng.next_f32()).collect();
-    let mut fit_rays_in_step = 0;
-    let mut step = || {
-        let start = Instant::now();
+    // One step's rays, marched with stratified samples, and their target colours.
+    let draw = |rng: &mut Rng| {
         let sampled = SampledRays::new(
             &batch,
             &volumes,
             options.samples_per_ray,
-            &mut Placement::Stratified(&mut rng),
+            &mut Placement::Stratified(rng),
             &config,
         );
-        let colors: Vec<f32> = sampled
+        let colors: Vec<[f32; 3]> = sampled
             .rays
             .iter()
-            .flat_map(|&r| {
+            .map(|&r| {
                 let p = pixels[r];
-                target[3 * p..3 * p + 3].to_vec()
+                [target[3 * p], target[3 * p + 1], target[3 * p + 2]]
             })
             .collect();
-        fit.step(&sampled, &colors);
+        (sampled, colors)
+    };
+    let mut fit_rays_in_step = 0;
+    let mut step = || {
+        let start = Instant::now();
+        let (sampled, colors) = draw(&mut rng);
+        fit.step(&sampled, &colors.concat());
         fit_rays_in_step = sampled.num_rays();
         start.elapsed().as_secs_f64()
     };
@@ -636,21 +641,7 @@ pub fn render(size: u32) -> Result<RenderBench> {
     let backgrounds = vec![background; pixels.len()];
     let mut kernel_step = || {
         let start = Instant::now();
-        let sampled = SampledRays::new(
-            &batch,
-            &volumes,
-            options.samples_per_ray,
-            &mut Placement::Stratified(&mut rng),
-            &config,
-        );
-        let colors: Vec<[f32; 3]> = sampled
-            .rays
-            .iter()
-            .map(|&r| {
-                let p = pixels[r];
-                [target[3 * p], target[3 * p + 1], target[3 * p + 2]]
-            })
-            .collect();
+        let (sampled, colors) = draw(&mut rng);
         let grads = kernel.radiance_gradients(
             &sampled.train_rays(&colors, &backgrounds[..colors.len()]),
             &z,
