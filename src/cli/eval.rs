@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use clap::{Args, Subcommand};
 use nerfgrasp::Result;
 use nerfgrasp::eval::grasps::{EVAL_MIN_SEPARATION, GraspEvalConfig, evaluate_grasps};
+use nerfgrasp::eval::pick::{PickEvalConfig, evaluate_picks};
 use nerfgrasp::eval::sheet::{SheetConfig, contact_sheet};
 use nerfgrasp::eval::views::{ViewEvalConfig, evaluate_views};
 use nerfgrasp::grasp::filter::FilterConfig;
@@ -22,6 +23,9 @@ pub enum EvalCommand {
     Views(ViewsArgs),
     /// Grasps from one image: top-1 / top-5 success in physics, filtered and unfiltered.
     Grasps(GraspsArgs),
+    /// Grasps in clutter from one image: the falling scenes fitted jointly, the top 1 and
+    /// top 5 over all shoes executed with every other shoe present.
+    Pick(PickArgs),
     /// A contact sheet PNG: every test object's truth beside its one-view fit, from a few
     /// novel views (one row per object, truth then fit for each view).
     Sheet(SheetArgs),
@@ -92,6 +96,39 @@ pub struct GraspsArgs {
 }
 
 #[derive(Args, Debug)]
+pub struct PickArgs {
+    /// The model folder (decoders, latents, filter thresholds).
+    #[arg(long)]
+    model: PathBuf,
+    /// The dataset whose falling scenes are evaluated (`nerfgrasp dataset falling`).
+    #[arg(long, default_value = "datasets/shoes")]
+    dataset: PathBuf,
+    /// Folder for `pick.md`, `pick.json`, per-scene results and fits (a rerun skips finished
+    /// ones).
+    #[arg(long, default_value = "eval/pick")]
+    out: PathBuf,
+    /// Epochs of each scene's joint fit.
+    #[arg(long, default_value_t = FitConfig::default().epochs, value_parser = bounds::count(1, 10_000))]
+    epochs: usize,
+    /// Perturbed clutter trials per executed grasp.
+    #[arg(long, default_value_t = 50, value_parser = bounds::count(1, nerfgrasp::grasp::MAX_TRIALS))]
+    trials: usize,
+    /// Skip proposals closer than this (metres, tool centres) to a better one on the same shoe.
+    #[arg(long, default_value_t = EVAL_MIN_SEPARATION, value_parser = bounds::non_negative)]
+    min_separation: f32,
+    #[command(flatten)]
+    rehearsal: RehearsalArgs,
+    /// Evaluate only the first N falling scenes.
+    #[arg(long, value_parser = bounds::count(1, 100_000))]
+    max_scenes: Option<usize>,
+    /// Seed of the fits and the perturbed trials.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[command(flatten)]
+    gripper: GripperArgs,
+}
+
+#[derive(Args, Debug)]
 pub struct ViewsArgs {
     #[arg(long)]
     model: PathBuf,
@@ -132,6 +169,7 @@ pub fn run(command: EvalCommand) -> Result<()> {
     match command {
         EvalCommand::Views(args) => views(args),
         EvalCommand::Grasps(args) => grasps(args),
+        EvalCommand::Pick(args) => pick(args),
         EvalCommand::Sheet(args) => sheet(args),
     }
 }
@@ -185,6 +223,37 @@ fn grasps(args: GraspsArgs) -> Result<()> {
         &|m| eprintln!("{m}"),
     )?;
     write_report(&args.out, "grasps", &report.markdown(), &report)
+}
+
+fn pick(args: PickArgs) -> Result<()> {
+    let model = Model::load(&args.model, None)?;
+    let gripper = Gripper::load(args.gripper.path())?;
+    let mut config = PickEvalConfig::new(FilterConfig::for_model(&args.model)?);
+    config.fit.epochs = args.epochs;
+    config.fit.seed = args.seed;
+    config.proposal.min_separation = args.min_separation;
+    config.methods = PickEvalConfig::rankings(args.rehearsal.config());
+    config.trials = args.trials;
+    config.seed = args.seed;
+    config.max_scenes = args.max_scenes;
+    let bar = super::progress::bar("eval pick", 0, "scenes");
+    let report = evaluate_picks(
+        &model,
+        &args.dataset,
+        &gripper,
+        &config,
+        Some(&args.out),
+        &|done, total, id| {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+            bar.set_message(id.to_string());
+            if bar.is_hidden() {
+                eprintln!("eval pick: scene {}/{total} {id}", (done + 1).min(total));
+            }
+        },
+    )?;
+    bar.finish_and_clear();
+    write_report(&args.out, "pick", &report.markdown(), &report)
 }
 
 /// `<out>/<name>.md` and `<out>/<name>.json`, both or neither (so the two never describe

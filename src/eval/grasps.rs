@@ -232,7 +232,7 @@ pub struct GraspEvalReport {
     pub diagnostics: Vec<DiagnosticRow>,
 }
 
-fn rates(rows: &[&Executed], k: usize, success: f32) -> SuccessRates {
+pub(crate) fn rates(rows: &[&Executed], k: usize, success: f32) -> SuccessRates {
     let n = rows.len().max(1) as f64;
     let count = |flags: fn(&Executed) -> &Vec<bool>| {
         rows.iter()

@@ -2,6 +2,7 @@
 //! later, grasp success.
 
 pub mod grasps;
+pub mod pick;
 pub mod sheet;
 pub mod views;
 

@@ -4,7 +4,7 @@
 //! separates good candidates from bad ones.
 
 use glam::{Quat, Vec3};
-use rapier3d::prelude::Shape;
+use rapier3d::prelude::{HalfSpace, Shape};
 use serde::{Deserialize, Serialize};
 
 use super::gripper::Gripper;
@@ -43,12 +43,36 @@ pub fn open_gripper_clear(gripper: &Gripper, object: &dyn Shape, tcp: &Pose) -> 
     !gripper.intersects(&gripper.palm_pose(tcp), open, object, &Pose::IDENTITY)
 }
 
+/// Whether the open gripper at `tcp` stays above the ground: the half-space under the plane
+/// through `ground`'s origin, normal to its z axis (both in the object's frame).
+fn above_ground(gripper: &Gripper, ground: &Pose, tcp: &Pose) -> bool {
+    let open = [gripper.fingers[0].upper, gripper.fingers[1].upper];
+    let below = HalfSpace::new(Vec3::Z);
+    !gripper.intersects(&gripper.palm_pose(tcp), open, &below, ground)
+}
+
 /// Up to `config.count` collision-free antipodal candidates (object frame), deterministic for `rng`.
 pub fn sample_candidates(
     gripper: &Gripper,
     mesh: &TriMesh,
     bvh: &Bvh,
     object: &dyn Shape,
+    config: &CandidateConfig,
+    rng: &mut Rng,
+) -> Vec<Grasp> {
+    sample_candidates_above(gripper, mesh, bvh, object, None, config, rng)
+}
+
+/// [`sample_candidates`] on an object standing on the ground (`ground`, object frame, as in
+/// [`above_ground`]): each pair's approach is the first around its axis that clears both, so
+/// that an object on a table gets its candidates from above rather than through the table.
+/// With `None`, the same candidates as [`sample_candidates`].
+pub fn sample_candidates_above(
+    gripper: &Gripper,
+    mesh: &TriMesh,
+    bvh: &Bvh,
+    object: &dyn Shape,
+    ground: Option<&Pose>,
     config: &CandidateConfig,
     rng: &mut Rng,
 ) -> Vec<Grasp> {
@@ -86,7 +110,9 @@ pub fn sample_candidates(
             let approach = Quat::from_axis_angle(axis, angle) * start;
             let rotation = grasp_frame(axis, approach);
             let tcp = Pose::new(Quat::from_mat3(&rotation).normalize(), centre).expect("rigid");
-            if open_gripper_clear(gripper, object, &tcp) {
+            if open_gripper_clear(gripper, object, &tcp)
+                && ground.is_none_or(|g| above_ground(gripper, g, &tcp))
+            {
                 out.push(Grasp {
                     position: centre,
                     rotation,
@@ -160,5 +186,49 @@ mod tests {
         let across =
             Pose::new(Quat::from_mat3(&grasp_frame(Vec3::X, -Vec3::Z)), Vec3::ZERO).unwrap();
         assert!(!open_gripper_clear(&gripper, wide.as_ref(), &across));
+    }
+
+    #[test]
+    fn candidates_on_the_ground_come_from_above_and_none_is_the_plain_sampler() {
+        let gripper = Gripper::load(project_gripper_path(8)).unwrap();
+        // A 4 × 6 × 10 cm box lying on the ground: its centre 2 cm above it.
+        let half = Vec3::new(0.05, 0.03, 0.02);
+        let mesh = crate::mesh::cuboid(half);
+        let bvh = Bvh::new(&mesh);
+        let shape = SharedShape::cuboid(half.x, half.y, half.z);
+        let config = CandidateConfig {
+            count: 30,
+            ..CandidateConfig::default()
+        };
+        let plain = sample_candidates(&gripper, &mesh, &bvh, shape.as_ref(), &config, &mut Rng::new(2));
+        let same = sample_candidates_above(
+            &gripper,
+            &mesh,
+            &bvh,
+            shape.as_ref(),
+            None,
+            &config,
+            &mut Rng::new(2),
+        );
+        assert_eq!(plain, same);
+        let ground = Pose::from_translation(Vec3::new(0.0, 0.0, -half.z)).unwrap();
+        let below = |g: &Grasp| !above_ground(&gripper, &ground, &g.pose().unwrap());
+        assert!(plain.iter().any(below), "some plain candidates go through the ground");
+        let above = sample_candidates_above(
+            &gripper,
+            &mesh,
+            &bvh,
+            shape.as_ref(),
+            Some(&ground),
+            &config,
+            &mut Rng::new(2),
+        );
+        assert_eq!(above.len(), 30);
+        for g in &above {
+            assert!(!below(g));
+            assert!(open_gripper_clear(&gripper, shape.as_ref(), &g.pose().unwrap()));
+            // The palm is above the tool centre: the approach points down.
+            assert!(g.approach().z < 0.0, "{:?}", g.approach());
+        }
     }
 }

@@ -7,6 +7,7 @@
 
 pub mod annotate;
 pub mod candidates;
+pub mod clutter;
 pub mod filter;
 pub mod gripper;
 pub mod hand;

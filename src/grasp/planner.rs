@@ -99,12 +99,14 @@ fn object_surface_proposals(
     mesh: &TriMesh,
     gripper: &Gripper,
     candidates: usize,
+    ground: Option<f32>,
 ) -> Result<Vec<Proposal>> {
     let config = CandidateConfig {
         count: candidates,
         ..CandidateConfig::default()
     };
-    let mut ranked = surface_proposals(decoder, object, mesh, gripper, &config, index as u64)?;
+    let mut ranked =
+        surface_proposals(decoder, object, mesh, gripper, &config, ground, index as u64)?;
     for p in &mut ranked {
         p.object = index;
     }
@@ -236,13 +238,14 @@ pub fn propose_in_scene(
         });
     let filter = filter.as_ref();
     let width = gripper.max_opening();
+    let ground = filter.and_then(|f| f.config.ground);
     let surfaces = |candidates: usize| -> Result<Vec<(TriMesh, Vec<Proposal>)>> {
         objects
             .iter()
             .enumerate()
             .map(|(i, o)| {
                 let mesh = fitted_surface(decoder, &o.volume, o.latent)?;
-                let ranked = object_surface_proposals(decoder, i, o, &mesh, gripper, candidates)?;
+                let ranked = object_surface_proposals(decoder, i, o, &mesh, gripper, candidates, ground)?;
                 Ok((mesh, ranked))
             })
             .collect()
@@ -267,9 +270,12 @@ pub fn propose_in_scene(
             let trial = TrialConfig::default();
             let mut ranked = Vec::new();
             for (i, (mesh, proposals)) in surfaces(*candidates)?.into_iter().enumerate() {
+                // One the filter rejects may still fill a slot if it holds on the fitted shape,
+                // unless the hand would have to go through the ground.
                 let (passed, rejected) = match filter {
                     Some(filter) => judged(&proposals, filter)?
                         .into_iter()
+                        .filter(|p| p.filter.is_none_or(|v| !v.below_ground))
                         .partition(|p| p.filter.is_none_or(|v| v.keep)),
                     None => (proposals, Vec::new()),
                 };

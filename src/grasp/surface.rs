@@ -8,27 +8,31 @@
 //! it knows, and each comes with a rotation that squares the fingers to the fitted surface
 //! and clears it.
 
+use glam::Vec3;
 use rapier3d::prelude::{SharedShape, TriMeshFlags};
 
 use super::Grasp;
-use super::candidates::{CandidateConfig, sample_candidates};
+use super::candidates::{CandidateConfig, sample_candidates_above};
 use super::gripper::Gripper;
 use super::propose::{Proposal, ProposalObject};
 use crate::error::{Error, Result};
 use crate::field::cpu::CpuDecoder;
 use crate::mesh::TriMesh;
 use crate::mesh::bvh::Bvh;
+use crate::pose::Pose;
 use crate::rng::Rng;
 
 /// Candidates drawn on the fitted surface of one object (`mesh`, object frame), ranked by Φ's
 /// score, best first, in the world frame. The rotation is the candidate's own (fingers normal
-/// to the fitted surface, approach clear of it). An empty mesh gives no proposals.
+/// to the fitted surface, approach clear of it, and of the ground plane `z = ground` (world)
+/// when there is one). An empty mesh gives no proposals.
 pub fn surface_proposals(
     decoder: &CpuDecoder,
     object: &ProposalObject,
     mesh: &TriMesh,
     gripper: &Gripper,
     config: &CandidateConfig,
+    ground: Option<f32>,
     seed: u64,
 ) -> Result<Vec<Proposal>> {
     if mesh.triangles.is_empty() {
@@ -42,7 +46,18 @@ pub fn surface_proposals(
     .map_err(|e| Error::invalid("fitted surface", format!("not a usable mesh: {e}")))?;
     let bvh = Bvh::new(mesh);
     let mut rng = Rng::new(seed ^ 0x5F2A);
-    let candidates = sample_candidates(gripper, mesh, &bvh, shape.as_ref(), config, &mut rng);
+    let ground = ground
+        .map(|z| Pose::from_translation(Vec3::Z * z).map(|g| object.pose.inverse().compose(&g)))
+        .transpose()?;
+    let candidates = sample_candidates_above(
+        gripper,
+        mesh,
+        &bvh,
+        shape.as_ref(),
+        ground.as_ref(),
+        config,
+        &mut rng,
+    );
     let positions: Vec<_> = candidates.iter().map(|g| g.position).collect();
     let predicted = decoder.grasp_predict(&vec![0; positions.len()], &positions, object.latent);
     let width = gripper.max_opening();
@@ -94,7 +109,7 @@ mod tests {
             count: 30,
             ..CandidateConfig::default()
         };
-        let ranked = surface_proposals(&decoder, &object, &mesh, &gripper, &config, 0).unwrap();
+        let ranked = surface_proposals(&decoder, &object, &mesh, &gripper, &config, None, 0).unwrap();
         assert_eq!(ranked.len(), 30);
         assert!(
             ranked
@@ -115,7 +130,7 @@ mod tests {
             assert!((p.grasp.score - want).abs() < 1e-6);
         }
         assert!(
-            surface_proposals(&decoder, &object, &TriMesh::default(), &gripper, &config, 0)
+            surface_proposals(&decoder, &object, &TriMesh::default(), &gripper, &config, None, 0)
                 .unwrap()
                 .is_empty()
         );

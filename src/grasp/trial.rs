@@ -261,34 +261,9 @@ pub fn run_trial(
     }
     world.gravity = Vec3::new(0.0, 0.0, -9.81);
 
-    // Lift, then shake about the tool centre around two horizontal axes.
-    let lift_steps = (config.lift_time / dt).round() as usize;
-    let shake_steps = (config.shake_time / dt).round() as usize;
-    let lifted = Pose::from_translation(Vec3::Z * config.lift_height)
-        .expect("finite")
-        .compose(&palm0);
-    let pivot = lifted.compose(&gripper.tcp).translation();
-    for step in 1..=lift_steps + shake_steps {
-        let target = if step <= lift_steps {
-            Pose::from_translation(Vec3::Z * config.lift_offset(step, lift_steps))
-                .expect("finite")
-                .compose(&palm0)
-        } else {
-            let t = (step - lift_steps) as f32 * dt;
-            let axis = if t < 0.5 * config.shake_time {
-                Vec3::X
-            } else {
-                Vec3::Y
-            };
-            let angle =
-                config.shake_angle * (std::f32::consts::TAU * config.shake_frequency * t).sin();
-            let about_pivot = Pose::new(
-                Quat::from_axis_angle(axis, angle),
-                pivot - Quat::from_axis_angle(axis, angle) * pivot,
-            )
-            .expect("rigid");
-            about_pivot.compose(&lifted)
-        };
+    let motion = LiftAndShake::new(gripper, &palm0, config);
+    for step in 1..=motion.steps() {
+        let target = motion.palm(step);
         world.bodies[palm].set_next_kinematic_position(to_rapier(&target));
         hand.drive(&mut world, speed);
         world.step();
@@ -305,6 +280,59 @@ pub fn run_trial(
     outcome.end = Some(state(&world));
     outcome.held = hand.touching(&world, object_collider) == [true, true];
     outcome
+}
+
+/// The palm's path once the fingers have closed: the eased lift, then the shake about the
+/// lifted tool centre around two horizontal axes. Every trial (alone or in clutter) moves so.
+pub(crate) struct LiftAndShake {
+    palm0: Pose,
+    lifted: Pose,
+    pivot: Vec3,
+    lift_steps: usize,
+    shake_steps: usize,
+    config: TrialConfig,
+}
+
+impl LiftAndShake {
+    pub(crate) fn new(gripper: &Gripper, palm0: &Pose, config: &TrialConfig) -> Self {
+        let lifted = Pose::from_translation(Vec3::Z * config.lift_height)
+            .expect("finite")
+            .compose(palm0);
+        LiftAndShake {
+            palm0: *palm0,
+            lifted,
+            pivot: lifted.compose(&gripper.tcp).translation(),
+            lift_steps: (config.lift_time / config.dt).round() as usize,
+            shake_steps: (config.shake_time / config.dt).round() as usize,
+            config: *config,
+        }
+    }
+
+    pub(crate) fn steps(&self) -> usize {
+        self.lift_steps + self.shake_steps
+    }
+
+    /// The palm's kinematic target after `step` (1-based) steps.
+    pub(crate) fn palm(&self, step: usize) -> Pose {
+        let c = &self.config;
+        if step <= self.lift_steps {
+            let h = c.lift_offset(step, self.lift_steps);
+            return Pose::from_translation(Vec3::Z * h)
+                .expect("finite")
+                .compose(&self.palm0);
+        }
+        let t = (step - self.lift_steps) as f32 * c.dt;
+        let axis = if t < 0.5 * c.shake_time {
+            Vec3::X
+        } else {
+            Vec3::Y
+        };
+        let angle = c.shake_angle * (std::f32::consts::TAU * c.shake_frequency * t).sin();
+        let turn = Quat::from_axis_angle(axis, angle);
+        Pose::new(turn, self.pivot - turn * self.pivot)
+            .expect("rigid")
+            .compose(&self.lifted)
+    }
 }
 
 /// `tcp` moved by a random offset within `translation` and a random rotation of at most

@@ -1,0 +1,473 @@
+//! `eval pick`: grasping in clutter from one image, on the dataset's falling scenes. Every shoe
+//! of a scene is fitted jointly from its view 0 with the instance masks (the paper's falling-
+//! shoes task); grasps are proposed over all shoes, filtered against every shoe and the table,
+//! and the top 1 and top 5 executed in clutter trials ([`crate::grasp::clutter`]) with every
+//! other shoe present: a grasp that strikes, lifts or scatters a neighbour fails.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use super::cached;
+use super::grasps::{EVAL_MIN_SEPARATION, Executed, SuccessRates, rates};
+use crate::data::falling::{FallingScene, scene_dir};
+use crate::error::{Error, Result};
+use crate::field::cpu::CpuDecoder;
+use crate::grasp::annotate::object_dir_parts;
+use crate::grasp::clutter::{ClutterConfig, ClutterScore, Obstacle, clutter_score, obstacle};
+use crate::grasp::filter::{FilterConfig, GripperClouds};
+use crate::grasp::gripper::Gripper;
+use crate::grasp::planner::{ProposalMethod, SURFACE_CANDIDATES, propose_in_scene};
+use crate::grasp::propose::Proposal;
+use crate::grasp::rehearsal::RehearsalConfig;
+use crate::grasp::propose::ProposalConfig;
+use crate::grasp::trial::GraspObject;
+use crate::pose::Pose;
+use crate::scene::{NeuralObject, Scene};
+use crate::train::fit::FitConfig;
+use crate::train::model::Model;
+
+/// Settings of `eval pick`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PickEvalConfig {
+    pub fit: FitConfig,
+    pub proposal: ProposalConfig,
+    /// The rows: each ranking, named, executed on the same fits.
+    pub methods: Vec<(String, ProposalMethod)>,
+    pub filter: FilterConfig,
+    pub clutter: ClutterConfig,
+    /// Perturbed clutter trials per executed grasp, and the fraction that must succeed.
+    pub trials: usize,
+    pub success_score: f32,
+    pub seed: u64,
+    pub max_scenes: Option<usize>,
+}
+
+impl PickEvalConfig {
+    /// Surface candidates ranked by Φ, and the same rehearsed (the default of `grasp`); five
+    /// grasps 3 cm apart, 50 trials.
+    pub fn new(filter: FilterConfig) -> Self {
+        PickEvalConfig {
+            fit: FitConfig::default(),
+            proposal: ProposalConfig {
+                min_separation: EVAL_MIN_SEPARATION,
+                ..ProposalConfig::default()
+            },
+            methods: Self::rankings(RehearsalConfig::default()),
+            filter,
+            clutter: ClutterConfig::default(),
+            trials: 50,
+            success_score: 0.5,
+            seed: 0,
+            max_scenes: None,
+        }
+    }
+
+    /// The rows: surface candidates ranked by Φ, and the same rehearsed with `rehearsal`.
+    pub fn rankings(rehearsal: RehearsalConfig) -> Vec<(String, ProposalMethod)> {
+        vec![
+            (
+                "surface candidates ranked by Φ, filtered".into(),
+                ProposalMethod::Surface {
+                    candidates: SURFACE_CANDIDATES,
+                },
+            ),
+            (
+                "the same, rehearsed on the fitted shape (the default of `grasp`)".into(),
+                ProposalMethod::Rehearsed {
+                    candidates: SURFACE_CANDIDATES,
+                    rehearsal,
+                },
+            ),
+        ]
+    }
+
+    fn validate(&self) -> Result<()> {
+        self.filter.validate()?;
+        if self.methods.is_empty() {
+            return Err(Error::invalid("methods", "no ranking to evaluate"));
+        }
+        for (_, method) in &self.methods {
+            method.validate()?;
+        }
+        self.clutter.validate()?;
+        if !(1..=crate::grasp::MAX_TRIALS).contains(&self.trials) {
+            return Err(Error::invalid(
+                "trials",
+                format!("{} is not in 1..={}", self.trials, crate::grasp::MAX_TRIALS),
+            ));
+        }
+        Ok(())
+    }
+
+    /// What a cached scene was computed with (the scene limit changes none of them).
+    fn cache_key(&self) -> Self {
+        PickEvalConfig {
+            max_scenes: None,
+            ..self.clone()
+        }
+    }
+}
+
+/// One falling scene's results.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ScenePicks {
+    pub scene: String,
+    /// Objects in the scene.
+    pub objects: usize,
+    /// The joint fit's PSNR over its input pixels.
+    pub fit_psnr: Option<f64>,
+    /// One per ranking of the config, in its order.
+    pub rows: Vec<PickRow>,
+}
+
+/// One ranking's executed grasps in one scene.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PickRow {
+    /// World frame; `starts_in_object` is the picked object.
+    pub executed: Executed,
+    /// The object each grasp picks, its clutter score, and whether the open gripper at the
+    /// grasp (unperturbed) already meets a neighbour.
+    pub picked: Vec<usize>,
+    pub clutter: Vec<ClutterScore>,
+    pub starts_in_neighbour: Vec<bool>,
+}
+
+/// One ranking over all scenes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PickRates {
+    pub method: String,
+    pub rates: SuccessRates,
+    /// Executed grasps whose open gripper starts in a neighbour.
+    pub start_in_neighbour: usize,
+    /// Mean over executed grasps of each failure's share of the trials.
+    pub failures: ClutterScore,
+}
+
+/// Everything `eval pick` measured.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PickEvalReport {
+    pub config: PickEvalConfig,
+    pub scenes: Vec<ScenePicks>,
+    pub methods: Vec<PickRates>,
+}
+
+/// A scene's objects fitted jointly from view 0, kept under `<out>/fits/scenes/` keyed by what
+/// the fit reads, so that runs differing only in Φ or the grasp settings share it.
+fn scene_latents(
+    model: &Model,
+    dataset: &Path,
+    scene: &FallingScene,
+    fit: &FitConfig,
+    out: Option<&Path>,
+) -> Result<(Vec<Vec<f32>>, Option<f64>)> {
+    cached(
+        out,
+        "fits/scenes",
+        &scene.id,
+        &(model.radiance_fingerprint(), *fit),
+        || {
+            let dir = scene_dir(dataset, &scene.id);
+            let fitted = super::fit_scene_from_first_view(model, &dir, scene, fit)?.fitted;
+            Ok((fitted.latents, fitted.psnr.last().copied()))
+        },
+    )
+}
+
+/// The scene's true objects as the clutter trials take them: carved colliders at their poses.
+fn true_objects(dataset: &Path, scene: &FallingScene) -> Result<Vec<(GraspObject, Pose)>> {
+    scene
+        .objects
+        .iter()
+        .map(|o| {
+            let dir = crate::data::dataset::object_dir(dataset, &o.object);
+            let (_, parts) = object_dir_parts(&dir)?;
+            Ok((GraspObject::new(parts.shape()?), o.pose))
+        })
+        .collect()
+}
+
+fn evaluate_scene(
+    model: &Model,
+    dataset: &Path,
+    scene: &FallingScene,
+    gripper: &Gripper,
+    clouds: &GripperClouds,
+    config: &PickEvalConfig,
+    out: Option<&Path>,
+) -> Result<ScenePicks> {
+    let (latents, fit_psnr) = scene_latents(model, dataset, scene, &config.fit, out)?;
+    let objects = scene
+        .objects
+        .iter()
+        .zip(latents)
+        .map(|(o, z)| NeuralObject::new(&o.object, o.pose, o.volume, z))
+        .collect::<Result<Vec<_>>>()?;
+    let neural = Scene::new([1.0; 3], objects)?;
+    let filter = FilterConfig {
+        ground: Some(scene.ground_height),
+        grid: None,
+        ..config.filter.clone()
+    };
+    let decoder = CpuDecoder::new(&model.params);
+    let truth = true_objects(dataset, scene)?;
+    let rows = config
+        .methods
+        .iter()
+        .map(|(_, method)| {
+            let proposals = propose_in_scene(
+                &decoder,
+                &neural,
+                gripper,
+                &config.proposal,
+                method,
+                Some((clouds, &filter)),
+            )?;
+            execute(gripper, &truth, scene.ground_height, &proposals, &filter, config)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok(ScenePicks {
+        scene: scene.id.clone(),
+        objects: scene.objects.len(),
+        fit_psnr,
+        rows,
+    })
+}
+
+/// Proposals (world frame) executed in clutter trials on the true objects.
+fn execute(
+    gripper: &Gripper,
+    truth: &[(GraspObject, Pose)],
+    table: f32,
+    proposals: &[Proposal],
+    filter: &FilterConfig,
+    config: &PickEvalConfig,
+) -> Result<PickRow> {
+    let mut clutter = Vec::with_capacity(proposals.len());
+    let mut starts_in_object = Vec::with_capacity(proposals.len());
+    let mut starts_in_neighbour = Vec::with_capacity(proposals.len());
+    for (k, p) in proposals.iter().enumerate() {
+        let tcp = p.grasp.pose()?;
+        let start = obstacle(gripper, truth, p.object, &tcp, table, 0.0);
+        starts_in_object.push(start == Some(Obstacle::Picked));
+        starts_in_neighbour.push(matches!(start, Some(Obstacle::Neighbour(_))));
+        let seed = crate::rng::Rng::stream(config.seed, k as u64).next_u64();
+        clutter.push(clutter_score(
+            gripper,
+            truth,
+            p.object,
+            &p.grasp,
+            table,
+            config.trials,
+            seed,
+            &config.clutter,
+        )?);
+    }
+    let t_open = filter.t_open;
+    Ok(PickRow {
+        executed: Executed {
+            grasps: proposals.iter().map(|p| p.grasp).collect(),
+            physics_scores: clutter.iter().map(|c| c.score).collect(),
+            filter: proposals.iter().map(|p| p.filter).collect(),
+            starts_in_object,
+            starts_in_fitted: proposals
+                .iter()
+                .map(|p| {
+                    p.filter
+                        .is_some_and(|v| v.open_density.is_some_and(|d| d >= t_open))
+                })
+                .collect(),
+            rehearsal: proposals.iter().map(|p| p.rehearsal).collect(),
+        },
+        picked: proposals.iter().map(|p| p.object).collect(),
+        clutter,
+        starts_in_neighbour,
+    })
+}
+
+/// The dataset's falling scenes (those with their views rendered), the first `max` of them.
+fn falling_scenes(dataset: &Path, max: Option<usize>) -> Result<Vec<String>> {
+    let scenes = dataset.join("scenes");
+    let entries = std::fs::read_dir(&scenes).map_err(|e| Error::io(&scenes, e))?;
+    let mut ids: Vec<String> = entries
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().join("transforms.json").exists())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    ids.sort();
+    if let Some(n) = max {
+        ids.truncate(n);
+    }
+    if ids.is_empty() {
+        return Err(Error::invalid(
+            "scenes",
+            format!(
+                "{} has no falling scenes (make them with `nerfgrasp dataset falling`)",
+                scenes.display()
+            ),
+        ));
+    }
+    Ok(ids)
+}
+
+/// Run the clutter benchmark over the dataset's falling scenes; with `out`, finished scenes
+/// (and their fits) are kept and a rerun skips them.
+pub fn evaluate_picks(
+    model: &Model,
+    dataset: &Path,
+    gripper: &Gripper,
+    config: &PickEvalConfig,
+    out: Option<&Path>,
+    progress: &dyn Fn(usize, usize, &str),
+) -> Result<PickEvalReport> {
+    config.validate()?;
+    let _lock = out
+        .map(|o| crate::job::JobLock::acquire(o, "eval pick"))
+        .transpose()?;
+    let ids = falling_scenes(dataset, config.max_scenes)?;
+    let clouds = GripperClouds::sample(gripper, &config.filter)?;
+    let key = (config.cache_key(), model.fingerprint());
+    let mut scenes = Vec::with_capacity(ids.len());
+    for (n, id) in ids.iter().enumerate() {
+        progress(n, ids.len(), id);
+        let scene = FallingScene::load(dataset, id)?;
+        scenes.push(cached(out, "scenes", id, &key, || {
+            evaluate_scene(model, dataset, &scene, gripper, &clouds, config, out)
+        })?);
+    }
+    progress(ids.len(), ids.len(), "done");
+    let methods = config
+        .methods
+        .iter()
+        .enumerate()
+        .map(|(m, (name, _))| {
+            let rows: Vec<&PickRow> = scenes.iter().filter_map(|s| s.rows.get(m)).collect();
+            pick_rates(name, &rows, config)
+        })
+        .collect();
+    Ok(PickEvalReport {
+        config: config.clone(),
+        scenes,
+        methods,
+    })
+}
+
+/// One ranking's rates over its scenes.
+fn pick_rates(name: &str, rows: &[&PickRow], config: &PickEvalConfig) -> PickRates {
+    let executed: Vec<&Executed> = rows.iter().map(|r| &r.executed).collect();
+    let all: Vec<&ClutterScore> = rows.iter().flat_map(|r| &r.clutter).collect();
+    let n = all.len().max(1) as f32;
+    let mean = |f: fn(&ClutterScore) -> f32| all.iter().map(|c| f(c)).sum::<f32>() / n;
+    PickRates {
+        method: name.to_string(),
+        rates: rates(&executed, config.proposal.top_k, config.success_score),
+        start_in_neighbour: rows
+            .iter()
+            .map(|r| r.starts_in_neighbour.iter().filter(|&&b| b).count())
+            .sum(),
+        failures: ClutterScore {
+            score: mean(|c| c.score),
+            blocked_table: mean(|c| c.blocked_table),
+            blocked_picked: mean(|c| c.blocked_picked),
+            blocked_neighbour: mean(|c| c.blocked_neighbour),
+            lifted: mean(|c| c.lifted),
+            displaced: mean(|c| c.displaced),
+        },
+    }
+}
+
+impl PickEvalReport {
+    pub fn markdown(&self) -> String {
+        let c = &self.config;
+        let objects: usize = self.scenes.iter().map(|s| s.objects).sum();
+        let mut md = format!(
+            "Grasps in clutter on {} falling scenes ({objects} shoes), every shoe of a scene fitted \
+             jointly from view 0 with instance masks ({} epochs); the top {} over all shoes, at \
+             least {} cm apart, filtered against every shoe and the table; each executed in {} \
+             perturbed clutter trials with every other shoe present, a success when at least \
+             {:.0} % succeed (held, no neighbour lifted {:.0} cm or knocked {:.0} cm away, the \
+             approach from {:.0} cm back clear).\n\n",
+            self.scenes.len(),
+            c.fit.epochs,
+            c.proposal.top_k,
+            c.proposal.min_separation * 100.0,
+            c.trials,
+            c.success_score * 100.0,
+            c.clutter.lifted * 100.0,
+            c.clutter.displaced * 100.0,
+            c.clutter.approach_distance * 100.0,
+        );
+        let _ = writeln!(
+            md,
+            "| ranking | top-1 success | top-5 success | top-1 score | executed | open gripper starts in the picked shoe / in a neighbour / in the fitted shapes |\n|---|---|---|---|---|---|"
+        );
+        for m in &self.methods {
+            let r = &m.rates;
+            let _ = writeln!(
+                md,
+                "| {} | {:.1} % | {:.1} % | {:.3} | {} | {} / {} / {} |",
+                m.method,
+                100.0 * r.top1,
+                100.0 * r.top5,
+                r.top1_score,
+                r.executed,
+                r.start_in_object,
+                m.start_in_neighbour,
+                r.start_in_fitted,
+            );
+        }
+        let _ = writeln!(
+            md,
+            "\nWhere the executed grasps' trials went (mean share: succeeded; refused at the table, the picked shoe, a neighbour; a neighbour lifted, knocked away):\n"
+        );
+        for m in &self.methods {
+            let f = &m.failures;
+            let _ = writeln!(
+                md,
+                "- {}: {:.1} %; {:.1} / {:.1} / {:.1} %; {:.1} / {:.1} %",
+                m.method,
+                100.0 * f.score,
+                100.0 * f.blocked_table,
+                100.0 * f.blocked_picked,
+                100.0 * f.blocked_neighbour,
+                100.0 * f.lifted,
+                100.0 * f.displaced,
+            );
+        }
+        let names: Vec<&str> = self.methods.iter().map(|m| m.method.as_str()).collect();
+        let _ = writeln!(
+            md,
+            "\n| scene | shoes | fit PSNR | top-5 scores ({}) |\n|---|---|---|---|",
+            names.join("; ")
+        );
+        for s in &self.scenes {
+            let rows: Vec<String> = s
+                .rows
+                .iter()
+                .map(|r| {
+                    let scores: Vec<String> = r
+                        .executed
+                        .physics_scores
+                        .iter()
+                        .map(|x| format!("{x:.2}"))
+                        .collect();
+                    if scores.is_empty() {
+                        "none".into()
+                    } else {
+                        scores.join(" ")
+                    }
+                })
+                .collect();
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} |",
+                s.scene,
+                s.objects,
+                s.fit_psnr.map_or("–".into(), |p| format!("{p:.2} dB")),
+                rows.join("; "),
+            );
+        }
+        md
+    }
+}

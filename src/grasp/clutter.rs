@@ -1,0 +1,338 @@
+//! Grasp trials in clutter: the picked object among its neighbours on a table, all of them
+//! free bodies under gravity. The hand starts at the grasp pose (its approach checked by
+//! geometry), closes, lifts and shakes as in the single-object trial ([`super::trial`]), and the
+//! grasp succeeds only if the picked object is held and no neighbour came up with it or was
+//! knocked away.
+//!
+//! Why a trial of its own: a grasp that holds a shoe alone may need to pass its fingers through
+//! the shoe beside it, pinch a neighbour with it, or drag the pile along; the single-object
+//! trial cannot see any of that.
+
+use glam::Vec3;
+use rapier3d::prelude::*;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::Grasp;
+use super::gripper::Gripper;
+use super::hand::Hand;
+use super::trial::{GraspObject, LiftAndShake, TrialConfig, perturb};
+use crate::error::{Error, Result};
+use crate::physics::{PhysicsConfig, World, to_rapier};
+use crate::pose::Pose;
+use crate::rng::Rng;
+
+/// How a clutter trial runs and judges.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ClutterConfig {
+    /// Physics, fingers, lift, shake and perturbation of the single-object trial; gravity is on
+    /// throughout, since everything rests on the table.
+    pub trial: TrialConfig,
+    /// The open gripper must be clear of everything from this far back along its approach
+    /// (metres) to the grasp: a hand that would strike something on the way in is refused
+    /// before it moves.
+    pub approach_distance: f32,
+    /// A neighbour whose centre rose this much (metres) at any moment came up with the hand.
+    pub lifted: f32,
+    /// A neighbour whose centre ends this far (metres) from where it rested was knocked away.
+    pub displaced: f32,
+}
+
+impl Default for ClutterConfig {
+    fn default() -> Self {
+        ClutterConfig {
+            // Lifted as high as the pick and place lifts, so that a shaken shoe swings clear of
+            // the pile it came from.
+            trial: TrialConfig {
+                lift_height: 0.15,
+                ..TrialConfig::default()
+            },
+            approach_distance: 0.08,
+            lifted: 0.03,
+            displaced: 0.05,
+        }
+    }
+}
+
+impl ClutterConfig {
+    pub fn validate(&self) -> Result<()> {
+        for (name, value) in [
+            ("approach_distance", self.approach_distance),
+            ("lifted", self.lifted),
+            ("displaced", self.displaced),
+        ] {
+            if !(value.is_finite() && (0.0..=1.0).contains(&value)) {
+                return Err(Error::invalid(
+                    format!("clutter.{name}"),
+                    format!("{value} is not a distance in 0..=1 m"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What the open gripper meets before it moves.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Obstacle {
+    Table,
+    /// The object to be picked.
+    Picked,
+    /// Another object, by its index.
+    Neighbour(usize),
+}
+
+/// One clutter trial.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ClutterOutcome {
+    /// The open gripper met this at the grasp or on its approach: nothing was simulated.
+    pub blocked: Option<Obstacle>,
+    /// Both pads touch the picked object at the end.
+    pub held: bool,
+    /// Neighbours that rose with the hand, and neighbours knocked away.
+    pub lifted: Vec<usize>,
+    pub displaced: Vec<usize>,
+    /// Physics steps simulated.
+    pub steps: usize,
+}
+
+impl ClutterOutcome {
+    /// Held, and nothing else carried off or scattered.
+    pub fn success(&self) -> bool {
+        self.blocked.is_none() && self.held && self.lifted.is_empty() && self.displaced.is_empty()
+    }
+}
+
+/// The table as a solid for geometric checks: the half-space under the plane `z = table` (a
+/// slab of tens of metres loses the millimetres to GJK's tolerance).
+fn table_slab(table: f32) -> (HalfSpace, Pose) {
+    let pose = Pose::from_translation(Vec3::new(0.0, 0.0, table)).expect("finite");
+    (HalfSpace::new(Vec3::Z), pose)
+}
+
+/// What the open gripper with its tool centre at `tcp` (world) meets, at the grasp or anywhere
+/// on the straight approach from `approach_distance` back (checked every centimetre): the
+/// table first, then the picked object, then the neighbours in order.
+pub fn obstacle(
+    gripper: &Gripper,
+    objects: &[(GraspObject, Pose)],
+    picked: usize,
+    tcp: &Pose,
+    table: f32,
+    approach_distance: f32,
+) -> Option<Obstacle> {
+    let open = [gripper.fingers[0].upper, gripper.fingers[1].upper];
+    let palm = gripper.palm_pose(tcp);
+    let approach = tcp.rotation() * Vec3::Z;
+    let stops = (approach_distance / 0.01).ceil().max(0.0) as usize;
+    let palms: Vec<Pose> = (0..=stops)
+        .map(|k| {
+            let back = approach_distance * k as f32 / stops.max(1) as f32;
+            Pose::from_translation(-approach * back)
+                .expect("finite")
+                .compose(&palm)
+        })
+        .collect();
+    let (slab, slab_pose) = table_slab(table);
+    let meets = |shape: &dyn Shape, pose: &Pose| {
+        palms
+            .iter()
+            .any(|p| gripper.intersects(p, open, shape, pose))
+    };
+    if meets(&slab, &slab_pose) {
+        return Some(Obstacle::Table);
+    }
+    let order = std::iter::once(picked).chain((0..objects.len()).filter(|&i| i != picked));
+    for i in order {
+        let (object, pose) = &objects[i];
+        if meets(object.shape.as_ref(), pose) {
+            return Some(if i == picked {
+                Obstacle::Picked
+            } else {
+                Obstacle::Neighbour(i)
+            });
+        }
+    }
+    None
+}
+
+/// Check the objects and the picked index.
+fn check_scene(objects: &[(GraspObject, Pose)], picked: usize, table: f32) -> Result<()> {
+    if picked >= objects.len() {
+        return Err(Error::invalid(
+            "picked",
+            format!("object {picked} of {}", objects.len()),
+        ));
+    }
+    if !table.is_finite() {
+        return Err(Error::invalid("table", format!("{table} is not a height")));
+    }
+    Ok(())
+}
+
+/// One trial of picking `objects[picked]` with the tool centre at `tcp` (world frame), every
+/// object resting at its pose on the table `z = table`.
+pub fn run_clutter_trial(
+    gripper: &Gripper,
+    objects: &[(GraspObject, Pose)],
+    picked: usize,
+    tcp: &Pose,
+    table: f32,
+    config: &ClutterConfig,
+) -> Result<ClutterOutcome> {
+    check_scene(objects, picked, table)?;
+    config.validate()?;
+    let trial = &config.trial;
+    let mut outcome = ClutterOutcome {
+        blocked: obstacle(gripper, objects, picked, tcp, table, config.approach_distance),
+        held: false,
+        lifted: Vec::new(),
+        displaced: Vec::new(),
+        steps: 0,
+    };
+    if outcome.blocked.is_some() {
+        return Ok(outcome);
+    }
+    let palm0 = gripper.palm_pose(tcp);
+    let mut world = World::new(&PhysicsConfig {
+        gravity: 9.81,
+        ..trial.physics()
+    });
+    world.add_ground(table, trial.friction);
+    let mut bodies = Vec::with_capacity(objects.len());
+    let mut colliders = Vec::with_capacity(objects.len());
+    for (object, pose) in objects {
+        let body = world.bodies.insert(
+            RigidBodyBuilder::dynamic()
+                .pose(to_rapier(pose))
+                .can_sleep(false),
+        );
+        colliders.push(
+            world.colliders.insert_with_parent(
+                ColliderBuilder::new(object.shape.clone())
+                    .mass_properties(object.mass_properties(trial.object_density))
+                    .friction(trial.friction),
+                body,
+                &mut world.bodies,
+            ),
+        );
+        bodies.push(body);
+    }
+    // The free travel is the least over everything the fingers could meet while closing.
+    let travel = trial.preclose_margin.map_or(0.0, |margin| {
+        objects
+            .iter()
+            .map(|(object, pose)| {
+                gripper.free_travel(&pose.inverse().compose(&palm0), object.shape.as_ref(), margin)
+            })
+            .fold(f32::INFINITY, f32::min)
+    });
+    let open = [gripper.fingers[0].upper, gripper.fingers[1].upper];
+    let hand = Hand::insert(
+        &mut world,
+        gripper,
+        &palm0,
+        [open[0] - travel, open[1] - travel],
+        trial,
+        true,
+    );
+    let start: Vec<Vec3> = objects.iter().map(|(_, p)| p.translation()).collect();
+    let mut rise = vec![0.0f32; objects.len()];
+    let mut watch = |world: &World| {
+        for ((r, &b), s) in rise.iter_mut().zip(&bodies).zip(&start) {
+            *r = r.max(world.bodies[b].translation().z - s.z);
+        }
+    };
+    let target = colliders[picked];
+    let close_steps = ((trial.close_time - travel / trial.close_speed.max(1e-6)).max(0.0)
+        / trial.dt)
+        .round() as usize;
+    let (speed, steps) = hand.close(&mut world, target, trial, close_steps, &mut watch);
+    outcome.steps = steps;
+    if !(trial.early_stop && hand.touching(&world, target) == [false, false]) {
+        let motion = LiftAndShake::new(gripper, &palm0, trial);
+        for step in 1..=motion.steps() {
+            world.bodies[hand.palm].set_next_kinematic_position(to_rapier(&motion.palm(step)));
+            hand.drive(&mut world, speed);
+            world.step();
+            outcome.steps += 1;
+            watch(&world);
+            if trial.early_stop
+                && step % 12 == 0
+                && hand.touching(&world, target) == [false, false]
+            {
+                break;
+            }
+        }
+        outcome.held = hand.touching(&world, target) == [true, true];
+    }
+    for (i, (&b, s)) in bodies.iter().zip(&start).enumerate() {
+        if i == picked {
+            continue;
+        }
+        if rise[i] >= config.lifted {
+            outcome.lifted.push(i);
+        }
+        let moved = world.bodies[b].translation() - *s;
+        if moved.truncate().length() >= config.displaced {
+            outcome.displaced.push(i);
+        }
+    }
+    Ok(outcome)
+}
+
+/// A grasp's clutter score and why its trials failed, as fractions of the trials.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ClutterScore {
+    /// Trials that succeeded ([`ClutterOutcome::success`]).
+    pub score: f32,
+    /// Trials refused before moving: the gripper met the table, the picked object, or a
+    /// neighbour.
+    pub blocked_table: f32,
+    pub blocked_picked: f32,
+    pub blocked_neighbour: f32,
+    /// Trials in which a neighbour came up with the hand, or was knocked away.
+    pub lifted: f32,
+    pub displaced: f32,
+}
+
+/// Score `grasp` (world frame) on `objects[picked]` in `trials` perturbed clutter trials (the
+/// single-object trial's perturbation). Deterministic for a seed; trials run in parallel.
+#[allow(clippy::too_many_arguments)]
+pub fn clutter_score(
+    gripper: &Gripper,
+    objects: &[(GraspObject, Pose)],
+    picked: usize,
+    grasp: &Grasp,
+    table: f32,
+    trials: usize,
+    seed: u64,
+    config: &ClutterConfig,
+) -> Result<ClutterScore> {
+    let tcp = grasp.pose()?;
+    let t = &config.trial;
+    let outcomes = (0..trials)
+        .into_par_iter()
+        .map(|k| {
+            let mut rng = Rng::stream(seed, k as u64);
+            let perturbed = perturb(&tcp, t.perturb_translation, t.perturb_rotation, &mut rng);
+            run_clutter_trial(gripper, objects, picked, &perturbed, table, config)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let n = trials.max(1) as f32;
+    let share = |f: &dyn Fn(&ClutterOutcome) -> bool| {
+        outcomes.iter().filter(|o| f(o)).count() as f32 / n
+    };
+    Ok(ClutterScore {
+        score: share(&|o| o.success()),
+        blocked_table: share(&|o| o.blocked == Some(Obstacle::Table)),
+        blocked_picked: share(&|o| o.blocked == Some(Obstacle::Picked)),
+        blocked_neighbour: share(&|o| matches!(o.blocked, Some(Obstacle::Neighbour(_)))),
+        lifted: share(&|o| !o.lifted.is_empty()),
+        displaced: share(&|o| !o.displaced.is_empty()),
+    })
+}
+
+#[cfg(test)]
+mod tests;
