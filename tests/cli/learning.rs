@@ -162,6 +162,76 @@ fn pretrain_fit_render_and_evaluate() {
     assert_eq!(ok(nerfgrasp(&dir.0, &eval)), first);
 
     eval_grasps_with_diagnostics(&dir);
+    eval_pick_in_a_falling_scene(&dir);
+}
+
+/// `eval pick` on one falling scene of two tiny shoes: both rankings computed and executed in
+/// clutter trials, every grasp with its clutter score, and a rerun read from the cache.
+fn eval_pick_in_a_falling_scene(dir: &Scratch) {
+    let falling = [
+        "dataset",
+        "falling",
+        "--dataset",
+        "ds",
+        "--scenes",
+        "1",
+        "--min-objects",
+        "2",
+        "--max-objects",
+        "2",
+        "--views",
+        "2",
+        "--size",
+        "32",
+        "--spp",
+        "1",
+    ];
+    ok(nerfgrasp(&dir.0, &falling));
+    let args = [
+        "eval",
+        "pick",
+        "--model",
+        "m",
+        "--dataset",
+        "ds",
+        "--out",
+        "ep",
+        "--trials",
+        "2",
+        "--epochs",
+        "2",
+        "--rehearse-proposals",
+        "2",
+        "--rehearse-trials",
+        "2",
+        "--rehearse-extra",
+        "0",
+    ];
+    let out = ok(nerfgrasp(&dir.0, &args));
+    for row in [
+        "Grasps in clutter on 1 falling scenes (2 shoes)",
+        "| surface candidates ranked by Φ, filtered |",
+        "| the same, rehearsed on the fitted shape",
+        "| scene_0000 | 2 |",
+    ] {
+        assert!(out.contains(row), "{row} missing from {out}");
+    }
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("ep/pick.json")).unwrap())
+            .unwrap();
+    let rows = report["scenes"][0]["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2, "{report}");
+    for row in rows {
+        let n = row["executed"]["grasps"].as_array().unwrap().len();
+        assert!(n <= 5);
+        assert_eq!(row["clutter"].as_array().unwrap().len(), n);
+        assert_eq!(row["picked"].as_array().unwrap().len(), n);
+        for picked in row["picked"].as_array().unwrap() {
+            assert!(picked.as_u64().unwrap() < 2);
+        }
+    }
+    assert!(dir.path("ep/fits/scenes/scene_0000.json").exists());
+    assert_eq!(ok(nerfgrasp(&dir.0, &args)), out, "a rerun reads the cache");
 }
 
 /// `eval grasps --diagnose` on the tiny model: five distinct grasps, every diagnostic row
