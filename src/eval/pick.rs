@@ -20,8 +20,8 @@ use crate::grasp::filter::{FilterConfig, GripperClouds};
 use crate::grasp::gripper::Gripper;
 use crate::grasp::planner::{ProposalMethod, SURFACE_CANDIDATES, propose_in_scene};
 use crate::grasp::propose::Proposal;
-use crate::grasp::rehearsal::RehearsalConfig;
 use crate::grasp::propose::ProposalConfig;
+use crate::grasp::rehearsal::RehearsalConfig;
 use crate::grasp::trial::GraspObject;
 use crate::pose::Pose;
 use crate::scene::{NeuralObject, Scene};
@@ -224,7 +224,14 @@ fn evaluate_scene(
                 method,
                 Some((clouds, &filter)),
             )?;
-            execute(gripper, &truth, scene.ground_height, &proposals, &filter, config)
+            execute(
+                gripper,
+                &truth,
+                scene.ground_height,
+                &proposals,
+                &filter,
+                config,
+            )
         })
         .collect::<Result<Vec<_>>>()?;
     Ok(ScenePicks {

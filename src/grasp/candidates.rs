@@ -200,7 +200,14 @@ mod tests {
             count: 30,
             ..CandidateConfig::default()
         };
-        let plain = sample_candidates(&gripper, &mesh, &bvh, shape.as_ref(), &config, &mut Rng::new(2));
+        let plain = sample_candidates(
+            &gripper,
+            &mesh,
+            &bvh,
+            shape.as_ref(),
+            &config,
+            &mut Rng::new(2),
+        );
         let same = sample_candidates_above(
             &gripper,
             &mesh,
@@ -213,7 +220,10 @@ mod tests {
         assert_eq!(plain, same);
         let ground = Pose::from_translation(Vec3::new(0.0, 0.0, -half.z)).unwrap();
         let below = |g: &Grasp| !above_ground(&gripper, &ground, &g.pose().unwrap());
-        assert!(plain.iter().any(below), "some plain candidates go through the ground");
+        assert!(
+            plain.iter().any(below),
+            "some plain candidates go through the ground"
+        );
         let above = sample_candidates_above(
             &gripper,
             &mesh,
@@ -226,7 +236,11 @@ mod tests {
         assert_eq!(above.len(), 30);
         for g in &above {
             assert!(!below(g));
-            assert!(open_gripper_clear(&gripper, shape.as_ref(), &g.pose().unwrap()));
+            assert!(open_gripper_clear(
+                &gripper,
+                shape.as_ref(),
+                &g.pose().unwrap()
+            ));
             // The palm is above the tool centre: the approach points down.
             assert!(g.approach().z < 0.0, "{:?}", g.approach());
         }

@@ -185,7 +185,14 @@ pub fn run_clutter_trial(
     config.validate()?;
     let trial = &config.trial;
     let mut outcome = ClutterOutcome {
-        blocked: obstacle(gripper, objects, picked, tcp, table, config.approach_distance),
+        blocked: obstacle(
+            gripper,
+            objects,
+            picked,
+            tcp,
+            table,
+            config.approach_distance,
+        ),
         held: false,
         lifted: Vec::new(),
         displaced: Vec::new(),
@@ -224,7 +231,11 @@ pub fn run_clutter_trial(
         objects
             .iter()
             .map(|(object, pose)| {
-                gripper.free_travel(&pose.inverse().compose(&palm0), object.shape.as_ref(), margin)
+                gripper.free_travel(
+                    &pose.inverse().compose(&palm0),
+                    object.shape.as_ref(),
+                    margin,
+                )
             })
             .fold(f32::INFINITY, f32::min)
     });
@@ -258,9 +269,7 @@ pub fn run_clutter_trial(
             world.step();
             outcome.steps += 1;
             watch(&world);
-            if trial.early_stop
-                && step % 12 == 0
-                && hand.touching(&world, target) == [false, false]
+            if trial.early_stop && step % 12 == 0 && hand.touching(&world, target) == [false, false]
             {
                 break;
             }
@@ -321,9 +330,8 @@ pub fn clutter_score(
         })
         .collect::<Result<Vec<_>>>()?;
     let n = trials.max(1) as f32;
-    let share = |f: &dyn Fn(&ClutterOutcome) -> bool| {
-        outcomes.iter().filter(|o| f(o)).count() as f32 / n
-    };
+    let share =
+        |f: &dyn Fn(&ClutterOutcome) -> bool| outcomes.iter().filter(|o| f(o)).count() as f32 / n;
     Ok(ClutterScore {
         score: share(&|o| o.success()),
         blocked_table: share(&|o| o.blocked == Some(Obstacle::Table)),

@@ -105,8 +105,15 @@ fn object_surface_proposals(
         count: candidates,
         ..CandidateConfig::default()
     };
-    let mut ranked =
-        surface_proposals(decoder, object, mesh, gripper, &config, ground, index as u64)?;
+    let mut ranked = surface_proposals(
+        decoder,
+        object,
+        mesh,
+        gripper,
+        &config,
+        ground,
+        index as u64,
+    )?;
     for p in &mut ranked {
         p.object = index;
     }
@@ -245,7 +252,8 @@ pub fn propose_in_scene(
             .enumerate()
             .map(|(i, o)| {
                 let mesh = fitted_surface(decoder, &o.volume, o.latent)?;
-                let ranked = object_surface_proposals(decoder, i, o, &mesh, gripper, candidates, ground)?;
+                let ranked =
+                    object_surface_proposals(decoder, i, o, &mesh, gripper, candidates, ground)?;
                 Ok((mesh, ranked))
             })
             .collect()

@@ -109,7 +109,8 @@ mod tests {
             count: 30,
             ..CandidateConfig::default()
         };
-        let ranked = surface_proposals(&decoder, &object, &mesh, &gripper, &config, None, 0).unwrap();
+        let ranked =
+            surface_proposals(&decoder, &object, &mesh, &gripper, &config, None, 0).unwrap();
         assert_eq!(ranked.len(), 30);
         assert!(
             ranked
@@ -130,9 +131,17 @@ mod tests {
             assert!((p.grasp.score - want).abs() < 1e-6);
         }
         assert!(
-            surface_proposals(&decoder, &object, &TriMesh::default(), &gripper, &config, None, 0)
-                .unwrap()
-                .is_empty()
+            surface_proposals(
+                &decoder,
+                &object,
+                &TriMesh::default(),
+                &gripper,
+                &config,
+                None,
+                0
+            )
+            .unwrap()
+            .is_empty()
         );
     }
 }

@@ -217,8 +217,7 @@ fn eval_pick_in_a_falling_scene(dir: &Scratch) {
         assert!(out.contains(row), "{row} missing from {out}");
     }
     let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path("ep/pick.json")).unwrap())
-            .unwrap();
+        serde_json::from_str(&std::fs::read_to_string(dir.path("ep/pick.json")).unwrap()).unwrap();
     let rows = report["scenes"][0]["rows"].as_array().unwrap();
     assert_eq!(rows.len(), 2, "{report}");
     for row in rows {

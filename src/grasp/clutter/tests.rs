@@ -37,8 +37,7 @@ fn a_box_alone_on_the_table_is_picked_and_a_far_neighbour_is_left_alone() {
     ];
     let grasp = grasp_at(Vec3::new(0.0, 0.0, 0.03), -Vec3::Z);
     let config = ClutterConfig::default();
-    let outcome =
-        run_clutter_trial(&g, &objects, 0, &grasp.pose().unwrap(), 0.0, &config).unwrap();
+    let outcome = run_clutter_trial(&g, &objects, 0, &grasp.pose().unwrap(), 0.0, &config).unwrap();
     assert!(outcome.success(), "{outcome:?}");
     let s = clutter_score(&g, &objects, 0, &grasp, 0.0, 10, 3, &config).unwrap();
     assert!(s.score >= 0.9, "{s:?}");
@@ -79,7 +78,10 @@ fn a_grasp_whose_fingers_would_strike_a_neighbour_is_refused_before_it_moves() {
     assert_eq!((s.score, s.blocked_neighbour), (0.0, 1.0), "{s:?}");
     // Fingers through the table.
     let low = grasp_at(Vec3::new(0.0, 0.0, 0.0), -Vec3::Z).pose().unwrap();
-    assert_eq!(obstacle(&g, &beside[..1], 0, &low, 0.0, 0.0), Some(Obstacle::Table));
+    assert_eq!(
+        obstacle(&g, &beside[..1], 0, &low, 0.0, 0.0),
+        Some(Obstacle::Table)
+    );
 }
 
 #[test]
@@ -93,15 +95,14 @@ fn a_grasp_that_lifts_two_objects_is_scored_a_failure() {
         placed_box(Vec3::new(0.015, 0.015, 0.01), Vec3::new(0.0, 0.0, 0.1005)),
     ];
     let grasp = grasp_at(Vec3::new(0.0, 0.0, 0.05), Vec3::Y);
-    let outcome =
-        run_clutter_trial(&g, &objects, 0, &grasp.pose().unwrap(), 0.0, &config).unwrap();
+    let outcome = run_clutter_trial(&g, &objects, 0, &grasp.pose().unwrap(), 0.0, &config).unwrap();
     assert_eq!(outcome.blocked, None, "{outcome:?}");
     assert!(outcome.held, "{outcome:?}");
     assert_eq!(outcome.lifted, vec![1], "{outcome:?}");
     assert!(!outcome.success());
     // The same grasp with nothing on top succeeds.
-    let alone = run_clutter_trial(&g, &objects[..1], 0, &grasp.pose().unwrap(), 0.0, &config)
-        .unwrap();
+    let alone =
+        run_clutter_trial(&g, &objects[..1], 0, &grasp.pose().unwrap(), 0.0, &config).unwrap();
     assert!(alone.success(), "{alone:?}");
 }
 
@@ -109,7 +110,9 @@ fn a_grasp_that_lifts_two_objects_is_scored_a_failure() {
 fn bad_scenes_and_settings_are_refused() {
     let g = gripper();
     let objects = [placed_box(CUBE, Vec3::new(0.0, 0.0, 0.025))];
-    let tcp = grasp_at(Vec3::new(0.0, 0.0, 0.03), -Vec3::Z).pose().unwrap();
+    let tcp = grasp_at(Vec3::new(0.0, 0.0, 0.03), -Vec3::Z)
+        .pose()
+        .unwrap();
     let config = ClutterConfig::default();
     let e = run_clutter_trial(&g, &objects, 1, &tcp, 0.0, &config).unwrap_err();
     assert!(e.to_string().contains("picked"), "{e}");
@@ -122,4 +125,3 @@ fn bad_scenes_and_settings_are_refused() {
     let e = run_clutter_trial(&g, &objects, 0, &tcp, 0.0, &bad).unwrap_err();
     assert!(e.to_string().contains("clutter.lifted"), "{e}");
 }
-
