@@ -4,6 +4,7 @@ use std::path::{Path, PathBuf};
 
 use clap::{Args, Subcommand};
 use nerfgrasp::Result;
+use nerfgrasp::eval::clear::{ClearConfig, evaluate_clearing};
 use nerfgrasp::eval::grasps::{EVAL_MIN_SEPARATION, GraspEvalConfig, evaluate_grasps};
 use nerfgrasp::eval::pick::{PickEvalConfig, evaluate_picks};
 use nerfgrasp::eval::sheet::{SheetConfig, contact_sheet};
@@ -26,6 +27,9 @@ pub enum EvalCommand {
     /// Grasps in clutter from one image: the falling scenes fitted jointly, the top 1 and
     /// top 5 over all shoes executed with every other shoe present.
     Pick(PickArgs),
+    /// Clearing the falling scenes' tables into a bin: pick, place, photograph, refit from the
+    /// latents before, until the table is empty or two picks in a row fail.
+    Clear(ClearArgs),
     /// A contact sheet PNG: every test object's truth beside its one-view fit, from a few
     /// novel views (one row per object, truth then fit for each view).
     Sheet(SheetArgs),
@@ -129,6 +133,40 @@ pub struct PickArgs {
 }
 
 #[derive(Args, Debug)]
+pub struct ClearArgs {
+    /// The model folder (decoders, latents, filter thresholds).
+    #[arg(long)]
+    model: PathBuf,
+    /// The dataset whose falling scenes are cleared (`nerfgrasp dataset falling`).
+    #[arg(long, default_value = "datasets/shoes")]
+    dataset: PathBuf,
+    /// Folder for `clear.md`, `clear.json`, per-scene results and fits (a rerun skips finished
+    /// ones; the first fits are `eval pick`'s, so one folder can serve both).
+    #[arg(long, default_value = "eval/clear")]
+    out: PathBuf,
+    /// Epochs of each scene's first joint fit.
+    #[arg(long, default_value_t = FitConfig::default().epochs, value_parser = bounds::count(1, 10_000))]
+    epochs: usize,
+    /// Epochs of each refit after a pick, warm-started from the latents before it.
+    #[arg(long, default_value_t = 10, value_parser = bounds::count(1, 10_000))]
+    refit_epochs: usize,
+    /// Rank the surface candidates by a rehearsal on the fitted shapes too (slower; it
+    /// refuses grasps that fail there, so a pick may find none).
+    #[arg(long)]
+    rehearse: bool,
+    #[command(flatten)]
+    rehearsal: RehearsalArgs,
+    /// Clear only the first N falling scenes.
+    #[arg(long, value_parser = bounds::count(1, 100_000))]
+    max_scenes: Option<usize>,
+    /// Seed of the fits.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[command(flatten)]
+    gripper: GripperArgs,
+}
+
+#[derive(Args, Debug)]
 pub struct ViewsArgs {
     #[arg(long)]
     model: PathBuf,
@@ -170,6 +208,7 @@ pub fn run(command: EvalCommand) -> Result<()> {
         EvalCommand::Views(args) => views(args),
         EvalCommand::Grasps(args) => grasps(args),
         EvalCommand::Pick(args) => pick(args),
+        EvalCommand::Clear(args) => clear(args),
         EvalCommand::Sheet(args) => sheet(args),
     }
 }
@@ -254,6 +293,41 @@ fn pick(args: PickArgs) -> Result<()> {
     )?;
     bar.finish_and_clear();
     write_report(&args.out, "pick", &report.markdown(), &report)
+}
+
+fn clear(args: ClearArgs) -> Result<()> {
+    use nerfgrasp::grasp::planner::{ProposalMethod, SURFACE_CANDIDATES};
+    let model = Model::load(&args.model, None)?;
+    let gripper = Gripper::load(args.gripper.path())?;
+    let mut config = ClearConfig::new(FilterConfig::for_model(&args.model)?);
+    config.fit.epochs = args.epochs;
+    config.fit.seed = args.seed;
+    config.refit_epochs = args.refit_epochs;
+    if args.rehearse {
+        config.method = ProposalMethod::Rehearsed {
+            candidates: SURFACE_CANDIDATES,
+            rehearsal: args.rehearsal.config(),
+        };
+    }
+    config.max_scenes = args.max_scenes;
+    let bar = super::progress::bar("eval clear", 0, "scenes");
+    let report = evaluate_clearing(
+        &model,
+        &args.dataset,
+        &gripper,
+        &config,
+        Some(&args.out),
+        &|done, total, id| {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+            bar.set_message(id.to_string());
+            if bar.is_hidden() {
+                eprintln!("eval clear: scene {}/{total} {id}", (done + 1).min(total));
+            }
+        },
+    )?;
+    bar.finish_and_clear();
+    write_report(&args.out, "clear", &report.markdown(), &report)
 }
 
 /// `<out>/<name>.md` and `<out>/<name>.json`, both or neither (so the two never describe

@@ -1,6 +1,7 @@
 //! Evaluation with the paper's protocols: novel-view synthesis from one image (Table 1) and,
 //! later, grasp success.
 
+pub mod clear;
 pub mod grasps;
 pub mod pick;
 pub mod sheet;

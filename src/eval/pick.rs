@@ -155,7 +155,7 @@ pub struct PickEvalReport {
 
 /// A scene's objects fitted jointly from view 0, kept under `<out>/fits/scenes/` keyed by what
 /// the fit reads, so that runs differing only in Φ or the grasp settings share it.
-fn scene_latents(
+pub(super) fn scene_latents(
     model: &Model,
     dataset: &Path,
     scene: &FallingScene,
@@ -176,7 +176,10 @@ fn scene_latents(
 }
 
 /// The scene's true objects as the clutter trials take them: carved colliders at their poses.
-fn true_objects(dataset: &Path, scene: &FallingScene) -> Result<Vec<(GraspObject, Pose)>> {
+pub(super) fn true_objects(
+    dataset: &Path,
+    scene: &FallingScene,
+) -> Result<Vec<(GraspObject, Pose)>> {
     scene
         .objects
         .iter()
@@ -294,7 +297,7 @@ fn execute(
 }
 
 /// The dataset's falling scenes (those with their views rendered), the first `max` of them.
-fn falling_scenes(dataset: &Path, max: Option<usize>) -> Result<Vec<String>> {
+pub(super) fn falling_scenes(dataset: &Path, max: Option<usize>) -> Result<Vec<String>> {
     let scenes = dataset.join("scenes");
     let entries = std::fs::read_dir(&scenes).map_err(|e| Error::io(&scenes, e))?;
     let mut ids: Vec<String> = entries

@@ -231,6 +231,39 @@ fn eval_pick_in_a_falling_scene(dir: &Scratch) {
     }
     assert!(dir.path("ep/fits/scenes/scene_0000.json").exists());
     assert_eq!(ok(nerfgrasp(&dir.0, &args)), out, "a rerun reads the cache");
+
+    // Clearing the same table, from the same first fit.
+    let clear = [
+        "eval",
+        "clear",
+        "--model",
+        "m",
+        "--dataset",
+        "ds",
+        "--out",
+        "ep",
+        "--epochs",
+        "2",
+        "--refit-epochs",
+        "1",
+        "--rehearse",
+        "--rehearse-proposals",
+        "2",
+        "--rehearse-trials",
+        "2",
+        "--rehearse-extra",
+        "0",
+    ];
+    let out = ok(nerfgrasp(&dir.0, &clear));
+    assert!(out.contains("| scene_0000 | 2 |"), "{out}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("ep/clear.json")).unwrap()).unwrap();
+    let scene = &report["scenes"][0];
+    let picks = scene["picks"].as_array().unwrap();
+    let cleared = scene["cleared"].as_u64().unwrap();
+    assert!(!picks.is_empty() && picks.len() <= 4, "{report}");
+    let placed = picks.iter().filter(|p| p["placed"] == true).count() as u64;
+    assert_eq!(placed, cleared, "{report}");
 }
 
 /// `eval grasps --diagnose` on the tiny model: five distinct grasps, every diagnostic row

@@ -1,0 +1,471 @@
+//! `eval clear`: clearing a falling scene's table into a bin, pick after pick, from one
+//! photograph each time. The best grasp over the shoes still on the table is executed as a
+//! pick and place into the bin with every shoe present; then the table is photographed again
+//! (the ground-truth renderer, from the scene's view 0), the remaining shoes are fitted again
+//! from their previous latents, and the next pick is planned, until the table is empty or two
+//! picks in a row fail.
+//!
+//! With an output folder, each photograph is kept as `photos/<scene>/after_pick_<k>.png`.
+//!
+//! Poses and boxes are known (the falling-shoes task's premise): after each pick the shoes'
+//! boxes follow their true poses, as a tracker would report them. Shoes in the bin are not
+//! drawn in the photographs (the bin stands outside the camera's view).
+
+use std::fmt::Write as _;
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use super::cached;
+use super::pick::{falling_scenes, scene_latents, true_objects};
+use crate::camera::{Camera, Transforms};
+use crate::data::falling::{FallingScene, scene_dir};
+use crate::data::groundtruth::{Ground, GtScene, Instance, Lighting};
+use crate::error::{Error, Result};
+use crate::field::cpu::CpuDecoder;
+use crate::grasp::Grasp;
+use crate::grasp::annotate::object_dir_parts;
+use crate::grasp::filter::{FilterConfig, GripperClouds};
+use crate::grasp::gripper::Gripper;
+use crate::grasp::pick_place::{Bin, PickPlaceConfig, Place, pick_and_place};
+use crate::grasp::planner::{ProposalMethod, SURFACE_CANDIDATES, propose_in_scene};
+use crate::grasp::propose::ProposalConfig;
+use crate::grasp::trial::GraspObject;
+use crate::pose::Pose;
+use crate::raytrace::PlacedVolume;
+use crate::scene::{NeuralObject, Scene};
+use crate::train::data::TargetImage;
+use crate::train::fit::{FitConfig, FitMode, FitView, fit};
+use crate::train::model::Model;
+
+/// Settings of `eval clear`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ClearConfig {
+    /// The first fit of a scene (shared with `eval pick`'s).
+    pub fit: FitConfig,
+    /// Epochs of each refit after a pick, warm-started from the latents before it.
+    pub refit_epochs: usize,
+    pub proposal: ProposalConfig,
+    pub method: ProposalMethod,
+    pub filter: FilterConfig,
+    pub pick: PickPlaceConfig,
+    pub bin: Bin,
+    /// Stop after this many failed picks in a row.
+    pub failures_in_a_row: usize,
+    /// Samples per pixel of the photographs after a pick.
+    pub spp: u32,
+    pub max_scenes: Option<usize>,
+}
+
+impl ClearConfig {
+    pub fn new(filter: FilterConfig) -> Self {
+        ClearConfig {
+            fit: FitConfig::default(),
+            refit_epochs: 10,
+            proposal: ProposalConfig {
+                top_k: 1,
+                ..ProposalConfig::default()
+            },
+            // Φ's ranking of the surface candidates: on the first falling scenes it picked as
+            // well as the rehearsed ranking (`eval pick`), which refuses every grasp of some
+            // scenes, leaving a table that cannot be cleared, and costs minutes a pick.
+            method: ProposalMethod::Surface {
+                candidates: SURFACE_CANDIDATES,
+            },
+            filter,
+            pick: PickPlaceConfig::default(),
+            // Beside the scenes' 0.8 m square, out of view 0.
+            bin: Bin {
+                centre: [0.0, -0.7],
+                inner_half: [0.2, 0.15],
+                wall_height: 0.08,
+                wall_thickness: 0.01,
+            },
+            failures_in_a_row: 2,
+            spp: 4,
+            max_scenes: None,
+        }
+    }
+
+    fn validate(&self) -> Result<()> {
+        self.filter.validate()?;
+        self.method.validate()?;
+        if self.refit_epochs == 0 || self.failures_in_a_row == 0 || self.spp == 0 {
+            return Err(Error::invalid(
+                "clear",
+                "refit epochs, failures in a row and samples per pixel must be at least 1",
+            ));
+        }
+        Ok(())
+    }
+
+    fn cache_key(&self) -> Self {
+        ClearConfig {
+            max_scenes: None,
+            ..self.clone()
+        }
+    }
+}
+
+/// One pick of a clearing.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PickRecord {
+    /// Scene index of the shoe picked; `None` when no grasp was proposed.
+    pub picked: Option<usize>,
+    pub grasp: Option<Grasp>,
+    pub held: bool,
+    /// Into the bin, resting, out of the hand.
+    pub placed: bool,
+    /// Wall time of the pick: planning, physics, photograph and refit.
+    pub seconds: f64,
+    /// The refit's PSNR over its input pixels after the pick.
+    pub refit_psnr: Option<f64>,
+}
+
+/// One scene's clearing.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SceneClearing {
+    pub scene: String,
+    pub present: usize,
+    pub cleared: usize,
+    pub picks: Vec<PickRecord>,
+}
+
+/// The shoes still on the table, where they are, and their latents: what the next pick plans
+/// with.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Table {
+    /// Scene indices of the shoes on the table.
+    pub remaining: Vec<usize>,
+    /// Every shoe's pose (scene order), as physics left it.
+    pub poses: Vec<Pose>,
+    /// Every shoe's latent (scene order), the last fit's.
+    pub latents: Vec<Vec<f32>>,
+}
+
+impl Table {
+    /// After a pick and place of shoe `picked` that left every shoe at `final_poses` (scene
+    /// order): a shoe placed in the bin leaves the table.
+    pub fn after_pick(&mut self, picked: usize, placed: bool, final_poses: &[Pose]) {
+        for (&i, pose) in self.remaining.iter().zip(final_poses) {
+            self.poses[i] = *pose;
+        }
+        if placed {
+            self.remaining.retain(|&i| i != picked);
+        }
+    }
+
+    /// The latents a refit of the remaining shoes starts from: theirs from the last fit.
+    pub fn warm_start(&self) -> Vec<Vec<f32>> {
+        self.remaining
+            .iter()
+            .map(|&i| self.latents[i].clone())
+            .collect()
+    }
+}
+
+/// A photograph of the shoes on the table from `camera`, with its instance mask.
+fn photograph(
+    meshes: &[Arc<crate::mesh::TriMesh>],
+    table: &Table,
+    scene: &FallingScene,
+    camera: &Camera,
+    spp: u32,
+) -> FitView {
+    let gt = GtScene {
+        instances: table
+            .remaining
+            .iter()
+            .map(|&i| Instance::new(meshes[i].clone(), table.poses[i]))
+            .collect(),
+        ground: Some(Ground {
+            height: scene.ground_height,
+            color: scene.ground_color,
+        }),
+        lighting: Lighting::default(),
+    };
+    let image = gt.render(camera, spp);
+    FitView {
+        camera: *camera,
+        mask: Some(image.instance.iter().map(|&k| k.min(255) as u8).collect()),
+        image: TargetImage {
+            width: image.width,
+            height: image.height,
+            rgba: image.rgba8(),
+        },
+    }
+}
+
+/// Clear one scene.
+#[allow(clippy::too_many_arguments)]
+fn clear_scene(
+    model: &Model,
+    dataset: &Path,
+    scene: &FallingScene,
+    gripper: &Gripper,
+    clouds: &GripperClouds,
+    config: &ClearConfig,
+    out: Option<&Path>,
+) -> Result<SceneClearing> {
+    let dir = scene_dir(dataset, &scene.id);
+    let camera = Transforms::load(dir.join("transforms.json"))?
+        .frames
+        .first()
+        .map(|f| f.camera)
+        .ok_or_else(|| Error::invalid("frames", format!("{} has no views", dir.display())))?;
+    let truth: Vec<GraspObject> = true_objects(dataset, scene)?
+        .into_iter()
+        .map(|(o, _)| o)
+        .collect();
+    let meshes = scene
+        .objects
+        .iter()
+        .map(|o| {
+            let (mesh, _) =
+                object_dir_parts(&crate::data::dataset::object_dir(dataset, &o.object))?;
+            Ok(Arc::new(mesh))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let (latents, _) = scene_latents(model, dataset, scene, &config.fit, out)?;
+    let mut table = Table {
+        remaining: (0..scene.objects.len()).collect(),
+        poses: scene.objects.iter().map(|o| o.pose).collect(),
+        latents,
+    };
+    let filter = FilterConfig {
+        ground: Some(scene.ground_height),
+        grid: None,
+        ..config.filter.clone()
+    };
+    let decoder = CpuDecoder::new(&model.params);
+    let mut picks = Vec::new();
+    let mut failures = 0;
+    while !table.remaining.is_empty()
+        && failures < config.failures_in_a_row
+        && picks.len() < 2 * scene.objects.len()
+    {
+        let start = Instant::now();
+        let objects = table
+            .remaining
+            .iter()
+            .map(|&i| {
+                let o = &scene.objects[i];
+                NeuralObject::new(
+                    &o.object,
+                    table.poses[i],
+                    o.volume,
+                    table.latents[i].clone(),
+                )
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let proposals = propose_in_scene(
+            &decoder,
+            &Scene::new([1.0; 3], objects)?,
+            gripper,
+            &config.proposal,
+            &config.method,
+            Some((clouds, &filter)),
+        )?;
+        let Some(best) = proposals.first() else {
+            // Nothing to try: another photograph of the same table would plan the same.
+            picks.push(PickRecord {
+                picked: None,
+                grasp: None,
+                held: false,
+                placed: false,
+                seconds: start.elapsed().as_secs_f64(),
+                refit_psnr: None,
+            });
+            break;
+        };
+        let picked = table.remaining[best.object];
+        let present: Vec<(GraspObject, Pose)> = table
+            .remaining
+            .iter()
+            .map(|&i| (truth[i].clone(), table.poses[i]))
+            .collect();
+        let outcome = pick_and_place(
+            gripper,
+            &present,
+            best.object,
+            &best.grasp,
+            &Place::Bin(config.bin),
+            scene.ground_height,
+            &config.pick,
+        )?;
+        table.after_pick(picked, outcome.placed, &outcome.final_poses);
+        failures = if outcome.placed { 0 } else { failures + 1 };
+        let refit_psnr = if table.remaining.is_empty() {
+            None
+        } else {
+            let view = photograph(&meshes, &table, scene, &camera, config.spp);
+            if let Some(out) = out {
+                let path = out
+                    .join("photos")
+                    .join(&scene.id)
+                    .join(format!("after_pick_{}.png", picks.len() + 1));
+                let image = &view.image;
+                crate::render::image::save_rgba8(
+                    &path,
+                    image.width,
+                    image.height,
+                    image.rgba.concat(),
+                )?;
+            }
+            let volumes: Vec<PlacedVolume> = table
+                .remaining
+                .iter()
+                .map(|&i| PlacedVolume::new(table.poses[i], scene.objects[i].volume))
+                .collect();
+            let refit = fit(
+                model,
+                &volumes,
+                &table.warm_start(),
+                &[view],
+                &FitConfig {
+                    mode: FitMode::Latent,
+                    epochs: config.refit_epochs,
+                    ..config.fit
+                },
+                &|_, _| true,
+            )?;
+            for (&i, z) in table.remaining.iter().zip(refit.latents) {
+                table.latents[i] = z;
+            }
+            refit.psnr.last().copied()
+        };
+        picks.push(PickRecord {
+            picked: Some(picked),
+            grasp: Some(best.grasp),
+            held: outcome.held,
+            placed: outcome.placed,
+            seconds: start.elapsed().as_secs_f64(),
+            refit_psnr,
+        });
+    }
+    Ok(SceneClearing {
+        scene: scene.id.clone(),
+        present: scene.objects.len(),
+        cleared: scene.objects.len() - table.remaining.len(),
+        picks,
+    })
+}
+
+/// Everything `eval clear` measured.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ClearReport {
+    pub config: ClearConfig,
+    pub scenes: Vec<SceneClearing>,
+}
+
+/// Clear every falling scene (the first `max_scenes`); with `out`, finished scenes are kept
+/// and a rerun skips them.
+pub fn evaluate_clearing(
+    model: &Model,
+    dataset: &Path,
+    gripper: &Gripper,
+    config: &ClearConfig,
+    out: Option<&Path>,
+    progress: &dyn Fn(usize, usize, &str),
+) -> Result<ClearReport> {
+    config.validate()?;
+    let _lock = out
+        .map(|o| crate::job::JobLock::acquire(o, "eval clear"))
+        .transpose()?;
+    let ids = falling_scenes(dataset, config.max_scenes)?;
+    let clouds = GripperClouds::sample(gripper, &config.filter)?;
+    let key = (config.cache_key(), model.fingerprint());
+    let mut scenes = Vec::with_capacity(ids.len());
+    for (n, id) in ids.iter().enumerate() {
+        progress(n, ids.len(), id);
+        let scene = FallingScene::load(dataset, id)?;
+        scenes.push(cached(out, "clearings", id, &key, || {
+            clear_scene(model, dataset, &scene, gripper, &clouds, config, out)
+        })?);
+    }
+    progress(ids.len(), ids.len(), "done");
+    Ok(ClearReport {
+        config: config.clone(),
+        scenes,
+    })
+}
+
+impl ClearReport {
+    pub fn markdown(&self) -> String {
+        let present: usize = self.scenes.iter().map(|s| s.present).sum();
+        let cleared: usize = self.scenes.iter().map(|s| s.cleared).sum();
+        let picks: Vec<&PickRecord> = self.scenes.iter().flat_map(|s| &s.picks).collect();
+        let seconds: f64 = picks.iter().map(|p| p.seconds).sum();
+        let mut md = format!(
+            "Clearing {} falling scenes into a bin: the best grasp over the shoes on the table \
+             (one photograph, the shoes fitted jointly; refits warm-started, {} epochs) executed \
+             as a pick and place with every shoe present, until the table is empty or {} picks \
+             in a row fail.\n\n\
+             | shoes cleared | picks per cleared shoe | time per pick |\n|---|---|---|\n\
+             | {cleared} of {present} ({:.1} %) | {} | {:.1} s |\n\n\
+             | scene | shoes | cleared | picks (shoe: held, placed) |\n|---|---|---|---|\n",
+            self.scenes.len(),
+            self.config.refit_epochs,
+            self.config.failures_in_a_row,
+            100.0 * cleared as f64 / present.max(1) as f64,
+            if cleared == 0 {
+                "–".to_string()
+            } else {
+                format!("{:.2}", picks.len() as f64 / cleared as f64)
+            },
+            seconds / picks.len().max(1) as f64,
+        );
+        for s in &self.scenes {
+            let picks: Vec<String> = s
+                .picks
+                .iter()
+                .map(|p| match p.picked {
+                    Some(i) => format!(
+                        "{i}: {}",
+                        match (p.held, p.placed) {
+                            (_, true) => "placed",
+                            (true, false) => "held, not placed",
+                            (false, false) => "dropped",
+                        }
+                    ),
+                    None => "no grasp".into(),
+                })
+                .collect();
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} |",
+                s.scene,
+                s.present,
+                s.cleared,
+                picks.join("; ")
+            );
+        }
+        md
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_placed_shoe_leaves_the_table_and_the_refit_starts_from_the_latents_before() {
+        let pose = |x: f32| Pose::from_translation(glam::Vec3::new(x, 0.0, 0.05)).unwrap();
+        let mut table = Table {
+            remaining: vec![0, 1, 2],
+            poses: vec![pose(0.0), pose(0.2), pose(0.4)],
+            latents: vec![vec![0.0; 4], vec![1.0; 4], vec![2.0; 4]],
+        };
+        // A missed pick bumps shoe 2 but leaves everything on the table.
+        table.after_pick(1, false, &[pose(0.0), pose(0.2), pose(0.45)]);
+        assert_eq!(table.remaining, vec![0, 1, 2]);
+        assert_eq!(table.poses[2], pose(0.45));
+        // A placed one is gone; the refit starts from the others' latents, in order.
+        table.after_pick(1, true, &[pose(0.01), pose(-0.7), pose(0.45)]);
+        assert_eq!(table.remaining, vec![0, 2]);
+        assert_eq!(table.poses[0], pose(0.01));
+        assert_eq!(table.warm_start(), vec![vec![0.0; 4], vec![2.0; 4]]);
+    }
+}
