@@ -118,8 +118,15 @@ pub struct PickRecord {
     pub held: bool,
     /// Into the bin, resting, out of the hand.
     pub placed: bool,
-    /// Wall time of the pick: planning, physics, photograph and refit.
+    /// Wall time of the pick: planning, physics, photograph and refit; and of the first two and
+    /// the last two apart.
     pub seconds: f64,
+    #[serde(default)]
+    pub plan_seconds: f64,
+    #[serde(default)]
+    pub physics_seconds: f64,
+    #[serde(default)]
+    pub refit_seconds: f64,
     /// The refit's PSNR over its input pixels after the pick.
     pub refit_psnr: Option<f64>,
 }
@@ -268,6 +275,7 @@ fn clear_scene(
             &config.method,
             Some((clouds, &filter)),
         )?;
+        let plan_seconds = start.elapsed().as_secs_f64();
         let Some(best) = proposals.first() else {
             // Nothing to try: another photograph of the same table would plan the same.
             picks.push(PickRecord {
@@ -275,7 +283,10 @@ fn clear_scene(
                 grasp: None,
                 held: false,
                 placed: false,
-                seconds: start.elapsed().as_secs_f64(),
+                seconds: plan_seconds,
+                plan_seconds,
+                physics_seconds: 0.0,
+                refit_seconds: 0.0,
                 refit_psnr: None,
             });
             break;
@@ -295,6 +306,7 @@ fn clear_scene(
             scene.ground_height,
             &config.pick,
         )?;
+        let physics_seconds = start.elapsed().as_secs_f64() - plan_seconds;
         table.after_pick(picked, outcome.placed, &outcome.final_poses);
         failures = if outcome.placed { 0 } else { failures + 1 };
         let refit_psnr = if table.remaining.is_empty() {
@@ -336,12 +348,16 @@ fn clear_scene(
             }
             refit.psnr.last().copied()
         };
+        let seconds = start.elapsed().as_secs_f64();
         picks.push(PickRecord {
             picked: Some(picked),
             grasp: Some(best.grasp),
             held: outcome.held,
             placed: outcome.placed,
-            seconds: start.elapsed().as_secs_f64(),
+            seconds,
+            plan_seconds,
+            physics_seconds,
+            refit_seconds: seconds - plan_seconds - physics_seconds,
             refit_psnr,
         });
     }
@@ -398,13 +414,17 @@ impl ClearReport {
         let cleared: usize = self.scenes.iter().map(|s| s.cleared).sum();
         let picks: Vec<&PickRecord> = self.scenes.iter().flat_map(|s| &s.picks).collect();
         let seconds: f64 = picks.iter().map(|p| p.seconds).sum();
+        let mean = |f: &dyn Fn(&PickRecord) -> f64| {
+            picks.iter().map(|p| f(p)).sum::<f64>() / picks.len().max(1) as f64
+        };
         let mut md = format!(
             "Clearing {} falling scenes into a bin: the best grasp over the shoes on the table \
              (one photograph, the shoes fitted jointly; refits warm-started, {} epochs) executed \
              as a pick and place with every shoe present, until the table is empty or {} picks \
              in a row fail.\n\n\
-             | shoes cleared | picks per cleared shoe | time per pick |\n|---|---|---|\n\
-             | {cleared} of {present} ({:.1} %) | {} | {:.1} s |\n\n\
+             | shoes cleared | picks per cleared shoe | time per pick (planning / physics / \
+             photograph and refit) |\n|---|---|---|\n\
+             | {cleared} of {present} ({:.1} %) | {} | {:.1} s ({:.1} / {:.1} / {:.1} s) |\n\n\
              | scene | shoes | cleared | picks (shoe: held, placed) |\n|---|---|---|---|\n",
             self.scenes.len(),
             self.config.refit_epochs,
@@ -416,6 +436,9 @@ impl ClearReport {
                 format!("{:.2}", picks.len() as f64 / cleared as f64)
             },
             seconds / picks.len().max(1) as f64,
+            mean(&|p| p.plan_seconds),
+            mean(&|p| p.physics_seconds),
+            mean(&|p| p.refit_seconds),
         );
         for s in &self.scenes {
             let picks: Vec<String> = s
