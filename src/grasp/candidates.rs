@@ -110,8 +110,10 @@ pub fn sample_candidates_above(
             let approach = Quat::from_axis_angle(axis, angle) * start;
             let rotation = grasp_frame(axis, approach);
             let tcp = Pose::new(Quat::from_mat3(&rotation).normalize(), centre).expect("rigid");
-            if open_gripper_clear(gripper, object, &tcp)
-                && ground.is_none_or(|g| above_ground(gripper, g, &tcp))
+            // The ground first: a half-space test is a support point, the object's a BVH
+            // walk over its mesh, and on a table most approaches go through the ground.
+            if ground.is_none_or(|g| above_ground(gripper, g, &tcp))
+                && open_gripper_clear(gripper, object, &tcp)
             {
                 out.push(Grasp {
                     position: centre,
