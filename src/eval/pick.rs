@@ -259,7 +259,7 @@ fn execute(
     let mut starts_in_neighbour = Vec::with_capacity(proposals.len());
     for (k, p) in proposals.iter().enumerate() {
         let tcp = p.grasp.pose()?;
-        let start = obstacle(gripper, truth, p.object, &tcp, table, 0.0);
+        let start = obstacle(gripper, truth, p.object, &tcp, table, 0.0)?;
         starts_in_object.push(start == Some(Obstacle::Picked));
         starts_in_neighbour.push(matches!(start, Some(Obstacle::Neighbour(_))));
         let seed = crate::rng::Rng::stream(config.seed, k as u64).next_u64();

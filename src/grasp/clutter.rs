@@ -106,14 +106,15 @@ impl ClutterOutcome {
 
 /// The table as a solid for geometric checks: the half-space under the plane `z = table` (a
 /// slab of tens of metres loses the millimetres to GJK's tolerance).
-fn table_slab(table: f32) -> (HalfSpace, Pose) {
-    let pose = Pose::from_translation(Vec3::new(0.0, 0.0, table)).expect("finite");
-    (HalfSpace::new(Vec3::Z), pose)
+fn table_slab(table: f32) -> Result<(HalfSpace, Pose)> {
+    let pose = Pose::from_translation(Vec3::new(0.0, 0.0, table))?;
+    Ok((HalfSpace::new(Vec3::Z), pose))
 }
 
 /// What the open gripper with its tool centre at `tcp` (world) meets, at the grasp or anywhere
 /// on the straight approach from `approach_distance` back (checked every centimetre): the
-/// table first, then the picked object, then the neighbours in order.
+/// table first, then the picked object, then the neighbours in order. A table height or
+/// distance that is not finite, or an object index out of range, is an error.
 pub fn obstacle(
     gripper: &Gripper,
     objects: &[(GraspObject, Pose)],
@@ -121,7 +122,14 @@ pub fn obstacle(
     tcp: &Pose,
     table: f32,
     approach_distance: f32,
-) -> Option<Obstacle> {
+) -> Result<Option<Obstacle>> {
+    check_scene(objects, picked, table)?;
+    if !(approach_distance.is_finite() && (0.0..=1.0).contains(&approach_distance)) {
+        return Err(Error::invalid(
+            "approach_distance",
+            format!("{approach_distance} is not a distance in 0..=1 m"),
+        ));
+    }
     let open = [gripper.fingers[0].upper, gripper.fingers[1].upper];
     let palm = gripper.palm_pose(tcp);
     let approach = tcp.rotation() * Vec3::Z;
@@ -129,32 +137,30 @@ pub fn obstacle(
     let palms: Vec<Pose> = (0..=stops)
         .map(|k| {
             let back = approach_distance * k as f32 / stops.max(1) as f32;
-            Pose::from_translation(-approach * back)
-                .expect("finite")
-                .compose(&palm)
+            Ok(Pose::from_translation(-approach * back)?.compose(&palm))
         })
-        .collect();
-    let (slab, slab_pose) = table_slab(table);
+        .collect::<Result<_>>()?;
+    let (slab, slab_pose) = table_slab(table)?;
     let meets = |shape: &dyn Shape, pose: &Pose| {
         palms
             .iter()
             .any(|p| gripper.intersects(p, open, shape, pose))
     };
     if meets(&slab, &slab_pose) {
-        return Some(Obstacle::Table);
+        return Ok(Some(Obstacle::Table));
     }
     let order = std::iter::once(picked).chain((0..objects.len()).filter(|&i| i != picked));
     for i in order {
         let (object, pose) = &objects[i];
         if meets(object.shape.as_ref(), pose) {
-            return Some(if i == picked {
+            return Ok(Some(if i == picked {
                 Obstacle::Picked
             } else {
                 Obstacle::Neighbour(i)
-            });
+            }));
         }
     }
-    None
+    Ok(None)
 }
 
 /// Check the objects and the picked index.
@@ -192,7 +198,7 @@ pub fn run_clutter_trial(
             tcp,
             table,
             config.approach_distance,
-        ),
+        )?,
         held: false,
         lifted: Vec::new(),
         displaced: Vec::new(),

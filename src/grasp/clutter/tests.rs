@@ -69,9 +69,9 @@ fn a_grasp_whose_fingers_would_strike_a_neighbour_is_refused_before_it_moves() {
         placed_box(CUBE, Vec3::new(0.0, 0.0, 0.025)),
         placed_box(CUBE, Vec3::new(0.0, 0.0, 0.2)),
     ];
-    assert_eq!(obstacle(&g, &above, 0, &tcp, 0.0, 0.0), None);
+    assert_eq!(obstacle(&g, &above, 0, &tcp, 0.0, 0.0).unwrap(), None);
     assert_eq!(
-        obstacle(&g, &above, 0, &tcp, 0.0, config.approach_distance),
+        obstacle(&g, &above, 0, &tcp, 0.0, config.approach_distance).unwrap(),
         Some(Obstacle::Neighbour(1))
     );
     let s = clutter_score(&g, &beside, 0, &grasp, 0.0, 8, 1, &config).unwrap();
@@ -79,7 +79,7 @@ fn a_grasp_whose_fingers_would_strike_a_neighbour_is_refused_before_it_moves() {
     // Fingers through the table.
     let low = grasp_at(Vec3::new(0.0, 0.0, 0.0), -Vec3::Z).pose().unwrap();
     assert_eq!(
-        obstacle(&g, &beside[..1], 0, &low, 0.0, 0.0),
+        obstacle(&g, &beside[..1], 0, &low, 0.0, 0.0).unwrap(),
         Some(Obstacle::Table)
     );
 }
@@ -118,6 +118,9 @@ fn bad_scenes_and_settings_are_refused() {
     assert!(e.to_string().contains("picked"), "{e}");
     let e = run_clutter_trial(&g, &objects, 0, &tcp, f32::NAN, &config).unwrap_err();
     assert!(e.to_string().contains("table"), "{e}");
+    for (table, distance) in [(f32::NAN, 0.05), (0.0, f32::NAN), (0.0, -1.0)] {
+        assert!(obstacle(&g, &objects, 0, &tcp, table, distance).is_err());
+    }
     let bad = ClutterConfig {
         lifted: -0.1,
         ..config
