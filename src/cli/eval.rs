@@ -275,23 +275,16 @@ fn pick(args: PickArgs) -> Result<()> {
     config.trials = args.trials;
     config.seed = args.seed;
     config.max_scenes = args.max_scenes;
-    let bar = super::progress::bar("eval pick", 0, "scenes");
-    let report = evaluate_picks(
-        &model,
-        &args.dataset,
-        &gripper,
-        &config,
-        Some(&args.out),
-        &|done, total, id| {
-            bar.set_length(total as u64);
-            bar.set_position(done as u64);
-            bar.set_message(id.to_string());
-            if bar.is_hidden() {
-                eprintln!("eval pick: scene {}/{total} {id}", (done + 1).min(total));
-            }
-        },
-    )?;
-    bar.finish_and_clear();
+    let report = with_scene_bar("eval pick", |progress| {
+        evaluate_picks(
+            &model,
+            &args.dataset,
+            &gripper,
+            &config,
+            Some(&args.out),
+            progress,
+        )
+    })?;
     write_report(&args.out, "pick", &report.markdown(), &report)
 }
 
@@ -310,24 +303,36 @@ fn clear(args: ClearArgs) -> Result<()> {
         };
     }
     config.max_scenes = args.max_scenes;
-    let bar = super::progress::bar("eval clear", 0, "scenes");
-    let report = evaluate_clearing(
-        &model,
-        &args.dataset,
-        &gripper,
-        &config,
-        Some(&args.out),
-        &|done, total, id| {
-            bar.set_length(total as u64);
-            bar.set_position(done as u64);
-            bar.set_message(id.to_string());
-            if bar.is_hidden() {
-                eprintln!("eval clear: scene {}/{total} {id}", (done + 1).min(total));
-            }
-        },
-    )?;
-    bar.finish_and_clear();
+    let report = with_scene_bar("eval clear", |progress| {
+        evaluate_clearing(
+            &model,
+            &args.dataset,
+            &gripper,
+            &config,
+            Some(&args.out),
+            progress,
+        )
+    })?;
     write_report(&args.out, "clear", &report.markdown(), &report)
+}
+
+/// Run `job` with a bar over falling scenes (`progress(done, total, scene)`), or a line per
+/// scene on stderr when the bar is hidden.
+fn with_scene_bar<T>(
+    what: &str,
+    job: impl FnOnce(&dyn Fn(usize, usize, &str)) -> Result<T>,
+) -> Result<T> {
+    let bar = super::progress::bar(what, 0, "scenes");
+    let result = job(&|done, total, id| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+        bar.set_message(id.to_string());
+        if bar.is_hidden() {
+            eprintln!("{what}: scene {}/{total} {id}", (done + 1).min(total));
+        }
+    });
+    bar.finish_and_clear();
+    result
 }
 
 /// `<out>/<name>.md` and `<out>/<name>.json`, both or neither (so the two never describe

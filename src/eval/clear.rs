@@ -18,8 +18,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use super::cached;
-use super::pick::{falling_scenes, scene_latents, true_objects};
+use super::pick::{each_scene, scene_latents, true_objects};
 use crate::camera::{Camera, Transforms};
 use crate::data::falling::{FallingScene, scene_dir};
 use crate::data::groundtruth::{Ground, GtScene, Instance, Lighting};
@@ -390,18 +389,17 @@ pub fn evaluate_clearing(
     let _lock = out
         .map(|o| crate::job::JobLock::acquire(o, "eval clear"))
         .transpose()?;
-    let ids = falling_scenes(dataset, config.max_scenes)?;
     let clouds = GripperClouds::sample(gripper, &config.filter)?;
     let key = (config.cache_key(), model.fingerprint());
-    let mut scenes = Vec::with_capacity(ids.len());
-    for (n, id) in ids.iter().enumerate() {
-        progress(n, ids.len(), id);
-        let scene = FallingScene::load(dataset, id)?;
-        scenes.push(cached(out, "clearings", id, &key, || {
-            clear_scene(model, dataset, &scene, gripper, &clouds, config, out)
-        })?);
-    }
-    progress(ids.len(), ids.len(), "done");
+    let scenes = each_scene(
+        dataset,
+        config.max_scenes,
+        out,
+        "clearings",
+        &key,
+        progress,
+        |scene| clear_scene(model, dataset, scene, gripper, &clouds, config, out),
+    )?;
     Ok(ClearReport {
         config: config.clone(),
         scenes,

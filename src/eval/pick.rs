@@ -297,7 +297,7 @@ fn execute(
 }
 
 /// The dataset's falling scenes (those with their views rendered), the first `max` of them.
-pub(super) fn falling_scenes(dataset: &Path, max: Option<usize>) -> Result<Vec<String>> {
+fn falling_scenes(dataset: &Path, max: Option<usize>) -> Result<Vec<String>> {
     let scenes = dataset.join("scenes");
     let entries = std::fs::read_dir(&scenes).map_err(|e| Error::io(&scenes, e))?;
     let mut ids: Vec<String> = entries
@@ -321,6 +321,32 @@ pub(super) fn falling_scenes(dataset: &Path, max: Option<usize>) -> Result<Vec<S
     Ok(ids)
 }
 
+/// `run` on each falling scene (the first `max`), its result cached under `<out>/<kind>/`
+/// by `key`, with progress reported per scene.
+pub(super) fn each_scene<K, T>(
+    dataset: &Path,
+    max: Option<usize>,
+    out: Option<&Path>,
+    kind: &str,
+    key: &K,
+    progress: &dyn Fn(usize, usize, &str),
+    run: impl Fn(&FallingScene) -> Result<T>,
+) -> Result<Vec<T>>
+where
+    K: Serialize + serde::de::DeserializeOwned + PartialEq + Clone,
+    T: Serialize + serde::de::DeserializeOwned,
+{
+    let ids = falling_scenes(dataset, max)?;
+    let mut results = Vec::with_capacity(ids.len());
+    for (n, id) in ids.iter().enumerate() {
+        progress(n, ids.len(), id);
+        let scene = FallingScene::load(dataset, id)?;
+        results.push(cached(out, kind, id, key, || run(&scene))?);
+    }
+    progress(ids.len(), ids.len(), "done");
+    Ok(results)
+}
+
 /// Run the clutter benchmark over the dataset's falling scenes; with `out`, finished scenes
 /// (and their fits) are kept and a rerun skips them.
 pub fn evaluate_picks(
@@ -335,18 +361,17 @@ pub fn evaluate_picks(
     let _lock = out
         .map(|o| crate::job::JobLock::acquire(o, "eval pick"))
         .transpose()?;
-    let ids = falling_scenes(dataset, config.max_scenes)?;
     let clouds = GripperClouds::sample(gripper, &config.filter)?;
     let key = (config.cache_key(), model.fingerprint());
-    let mut scenes = Vec::with_capacity(ids.len());
-    for (n, id) in ids.iter().enumerate() {
-        progress(n, ids.len(), id);
-        let scene = FallingScene::load(dataset, id)?;
-        scenes.push(cached(out, "scenes", id, &key, || {
-            evaluate_scene(model, dataset, &scene, gripper, &clouds, config, out)
-        })?);
-    }
-    progress(ids.len(), ids.len(), "done");
+    let scenes = each_scene(
+        dataset,
+        config.max_scenes,
+        out,
+        "scenes",
+        &key,
+        progress,
+        |scene| evaluate_scene(model, dataset, scene, gripper, &clouds, config, out),
+    )?;
     let methods = config
         .methods
         .iter()

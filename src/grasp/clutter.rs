@@ -16,6 +16,7 @@ use serde::{Deserialize, Serialize};
 use super::Grasp;
 use super::gripper::Gripper;
 use super::hand::Hand;
+use super::pick_place::insert_objects;
 use super::trial::{GraspObject, LiftAndShake, TrialConfig, perturb};
 use crate::error::{Error, Result};
 use crate::physics::{PhysicsConfig, World, to_rapier};
@@ -213,25 +214,7 @@ pub fn run_clutter_trial(
         ..trial.physics()
     });
     world.add_ground(table, trial.friction);
-    let mut bodies = Vec::with_capacity(objects.len());
-    let mut colliders = Vec::with_capacity(objects.len());
-    for (object, pose) in objects {
-        let body = world.bodies.insert(
-            RigidBodyBuilder::dynamic()
-                .pose(to_rapier(pose))
-                .can_sleep(false),
-        );
-        colliders.push(
-            world.colliders.insert_with_parent(
-                ColliderBuilder::new(object.shape.clone())
-                    .mass_properties(object.mass_properties(trial.object_density))
-                    .friction(trial.friction),
-                body,
-                &mut world.bodies,
-            ),
-        );
-        bodies.push(body);
-    }
+    let (bodies, colliders) = insert_objects(&mut world, objects, trial);
     // The free travel is the least over everything the fingers could meet while closing.
     let travel = trial.preclose_margin.map_or(0.0, |margin| {
         objects

@@ -202,25 +202,7 @@ pub fn pick_and_place(
             );
         }
     }
-    let mut bodies = Vec::with_capacity(objects.len());
-    let mut colliders = Vec::with_capacity(objects.len());
-    for (object, pose) in objects {
-        let body = world.bodies.insert(
-            RigidBodyBuilder::dynamic()
-                .pose(to_rapier(pose))
-                .can_sleep(false),
-        );
-        colliders.push(
-            world.colliders.insert_with_parent(
-                ColliderBuilder::new(object.shape.clone())
-                    .mass_properties(object.mass_properties(trial.object_density))
-                    .friction(trial.friction),
-                body,
-                &mut world.bodies,
-            ),
-        );
-        bodies.push(body);
-    }
+    let (bodies, colliders) = insert_objects(&mut world, objects, trial);
     let (body, collider) = (bodies[picked], colliders[picked]);
     let open = [gripper.fingers[0].upper, gripper.fingers[1].upper];
     let hand = Hand::insert(
@@ -246,6 +228,33 @@ pub fn pick_and_place(
     }
     let final_poses = bodies.iter().map(|&b| world.pose(b)).collect();
     Ok(controller.finish(&seen, hand.gap(&world, collider), final_poses))
+}
+
+/// Every object as a dynamic body at its pose with the trials' density and friction: the
+/// bodies and their colliders, in input order.
+pub(crate) fn insert_objects(
+    world: &mut World,
+    objects: &[(GraspObject, Pose)],
+    trial: &TrialConfig,
+) -> (Vec<RigidBodyHandle>, Vec<ColliderHandle>) {
+    objects
+        .iter()
+        .map(|(object, pose)| {
+            let body = world.bodies.insert(
+                RigidBodyBuilder::dynamic()
+                    .pose(to_rapier(pose))
+                    .can_sleep(false),
+            );
+            let collider = world.colliders.insert_with_parent(
+                ColliderBuilder::new(object.shape.clone())
+                    .mass_properties(object.mass_properties(trial.object_density))
+                    .friction(trial.friction),
+                body,
+                &mut world.bodies,
+            );
+            (body, collider)
+        })
+        .unzip()
 }
 
 #[cfg(test)]
