@@ -112,7 +112,7 @@ pub struct PickArgs {
     #[arg(long, default_value = "eval/pick")]
     out: PathBuf,
     /// Epochs of each scene's joint fit.
-    #[arg(long, default_value_t = FitConfig::default().epochs, value_parser = bounds::count(1, 10_000))]
+    #[arg(long, default_value_t = FitConfig::default().epochs, value_parser = bounds::count(1, nerfgrasp::train::fit::MAX_EPOCHS))]
     epochs: usize,
     /// Perturbed clutter trials per executed grasp.
     #[arg(long, default_value_t = 50, value_parser = bounds::count(1, nerfgrasp::grasp::MAX_TRIALS))]
@@ -145,10 +145,10 @@ pub struct ClearArgs {
     #[arg(long, default_value = "eval/clear")]
     out: PathBuf,
     /// Epochs of each scene's first joint fit.
-    #[arg(long, default_value_t = FitConfig::default().epochs, value_parser = bounds::count(1, 10_000))]
+    #[arg(long, default_value_t = FitConfig::default().epochs, value_parser = bounds::count(1, nerfgrasp::train::fit::MAX_EPOCHS))]
     epochs: usize,
     /// Epochs of each refit after a pick, warm-started from the latents before it.
-    #[arg(long, default_value_t = 10, value_parser = bounds::count(1, 10_000))]
+    #[arg(long, default_value_t = 10, value_parser = bounds::count(1, nerfgrasp::train::fit::MAX_EPOCHS))]
     refit_epochs: usize,
     /// Rank the surface candidates by a rehearsal on the fitted shapes too (slower; it
     /// refuses grasps that fail there, so a pick may find none).

@@ -50,7 +50,8 @@ pub struct FitArgs {
     frame: Vec<usize>,
     #[arg(long, value_enum, default_value_t = FitMode::Latent)]
     mode: FitMode,
-    #[arg(long, default_value_t = FitConfig::default().epochs)]
+    /// Passes over the pixels that see an object.
+    #[arg(long, default_value_t = FitConfig::default().epochs, value_parser = super::bounds::count(1, nerfgrasp::train::fit::MAX_EPOCHS))]
     epochs: usize,
     #[arg(
         long,

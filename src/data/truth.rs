@@ -47,6 +47,16 @@ impl TrueObject {
         Ok(Self::new(mesh, record.volume, parts.shape()?))
     }
 
+    /// A box of one colour: its volume is the box itself and its collider is exact, so the
+    /// scenes and tests built from boxes have nothing between truth and physics.
+    pub fn cuboid(half_extents: glam::Vec3, color: [f32; 3]) -> Result<Self> {
+        let volume = Volume::cuboid(half_extents)?;
+        let mut mesh = crate::mesh::cuboid(half_extents);
+        mesh.colors = Some(vec![color; mesh.positions.len()]);
+        let shape = SharedShape::cuboid(half_extents.x, half_extents.y, half_extents.z);
+        Ok(Self::new(mesh, volume, shape))
+    }
+
     fn new(mesh: TriMesh, volume: Volume, shape: SharedShape) -> Self {
         let mesh = Arc::new(mesh);
         TrueObject {

@@ -29,7 +29,7 @@ pub struct PickPlaceConfig {
     pub approach_time: f32,
     pub lift_height: f32,
     pub lift_time: f32,
-    /// Horizontal speed of the carry, m/s.
+    /// Mean horizontal speed of the carry, m/s (every motion is eased from rest to rest).
     pub carry_speed: f32,
     /// The object is set down from this high above where it was picked, metres.
     pub place_clearance: f32,

@@ -216,17 +216,49 @@ pub fn propose_in_scene(
     method: &ProposalMethod,
     filter: Option<(&GripperClouds, &FilterConfig)>,
 ) -> Result<Vec<Proposal>> {
+    let every: Vec<usize> = (0..scene.objects.len()).collect();
+    propose_on(decoder, scene, &every, gripper, config, method, filter)
+}
+
+/// As [`propose_in_scene`], with grasps only on the objects `on` (scene indices, which the
+/// proposals' `object` keeps): the others are obstacles, as shoes already in a bin are to a
+/// clearing.
+pub fn propose_on(
+    decoder: &CpuDecoder,
+    scene: &Scene,
+    on: &[usize],
+    gripper: &Gripper,
+    config: &ProposalConfig,
+    method: &ProposalMethod,
+    filter: Option<(&GripperClouds, &FilterConfig)>,
+) -> Result<Vec<Proposal>> {
     method.validate()?;
     scene.check_latent_dim(decoder.config().latent_dim)?;
-    let objects: Vec<ProposalObject> = scene
-        .objects
+    let n = scene.objects.len();
+    if let Some(&bad) = on.iter().find(|&&i| i >= n) {
+        return Err(Error::invalid(
+            "objects",
+            format!("object {bad} of a scene of {n}"),
+        ));
+    }
+    let objects: Vec<ProposalObject> = on
         .iter()
-        .map(|o| ProposalObject {
-            pose: o.pose,
-            volume: o.volume,
-            latent: &o.latent,
+        .map(|&i| {
+            let o = &scene.objects[i];
+            ProposalObject {
+                pose: o.pose,
+                volume: o.volume,
+                latent: &o.latent,
+            }
         })
         .collect();
+    // Proposals number objects by their place in `on`; the caller's are scene indices.
+    let to_scene = |mut ranked: Vec<Proposal>| {
+        for p in &mut ranked {
+            p.object = on[p.object];
+        }
+        ranked
+    };
     let volumes = PlacedVolume::of_scene(scene);
     let field = decoder.for_scene(scene)?;
     let density = match filter {
@@ -260,14 +292,16 @@ pub fn propose_in_scene(
     };
     match method {
         ProposalMethod::Grid => {
-            let ranked = grid_proposals(decoder, &objects, config.resolution, width)?;
+            let ranked = to_scene(grid_proposals(decoder, &objects, config.resolution, width)?);
             top_proposals(&ranked, config.top_k, config.min_separation, filter)
         }
         ProposalMethod::Surface { candidates } => {
-            let mut ranked: Vec<Proposal> = surfaces(*candidates)?
-                .into_iter()
-                .flat_map(|s| s.1)
-                .collect();
+            let mut ranked: Vec<Proposal> = to_scene(
+                surfaces(*candidates)?
+                    .into_iter()
+                    .flat_map(|s| s.1)
+                    .collect(),
+            );
             ranked.sort_by(|a, b| b.grasp.score.total_cmp(&a.grasp.score));
             top_proposals(&ranked, config.top_k, config.min_separation, filter)
         }
@@ -289,7 +323,7 @@ pub fn propose_in_scene(
                 };
                 if mesh.triangles.is_empty() {
                     // Nothing to rehearse on: Φ's ranking stands.
-                    ranked.extend(passed);
+                    ranked.extend(to_scene(passed));
                     continue;
                 }
                 let object = fitted_object(&mesh, rehearsal.margin)?;
@@ -302,7 +336,12 @@ pub fn propose_in_scene(
                     seed: i as u64,
                 };
                 let rehearsed = rounds.run(passed, rejected, config)?;
-                ranked.extend(rehearsed.into_iter().filter(|p| offered(p, rehearsal)));
+                ranked.extend(to_scene(
+                    rehearsed
+                        .into_iter()
+                        .filter(|p| offered(p, rehearsal))
+                        .collect(),
+                ));
             }
             // Rehearsed proposals of every object first, by their joint rank; then the rest.
             ranked.sort_by(|a, b| {
@@ -362,6 +401,40 @@ mod tests {
         };
         let direct = propose(&decoder, &[object], &config, gripper.max_opening(), None).unwrap();
         assert_eq!(planned, direct);
+
+        // Grasps on one object of two: the same as in a scene of it alone, numbered as in the
+        // scene; an index past the scene is refused.
+        let other = NeuralObject::new(
+            "b",
+            Pose::from_translation(Vec3::new(-0.3, 0.0, 0.0)).unwrap(),
+            volume,
+            vec![0.0; params.config.latent_dim],
+        )
+        .unwrap();
+        let pair = Scene::new([1.0; 3], vec![other, scene.objects[0].clone()]).unwrap();
+        for method in [
+            ProposalMethod::Grid,
+            ProposalMethod::Surface { candidates: 20 },
+        ] {
+            let alone =
+                propose_in_scene(&decoder, &scene, &gripper, &config, &method, None).unwrap();
+            let on = propose_on(&decoder, &pair, &[1], &gripper, &config, &method, None).unwrap();
+            assert!(!on.is_empty() || method != ProposalMethod::Grid);
+            assert!(on.iter().all(|p| p.object == 1));
+            let grasps = |ps: &[Proposal]| ps.iter().map(|p| p.grasp).collect::<Vec<_>>();
+            assert_eq!(grasps(&on), grasps(&alone));
+        }
+        let e = propose_on(
+            &decoder,
+            &pair,
+            &[2],
+            &gripper,
+            &config,
+            &ProposalMethod::Grid,
+            None,
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("object 2 of a scene of 2"), "{e}");
         for bad in [
             ProposalMethod::Surface { candidates: 0 },
             ProposalMethod::Rehearsed {

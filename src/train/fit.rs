@@ -43,6 +43,10 @@ impl FitMode {
     }
 }
 
+/// Most epochs a fit runs: 100 times the paper's, hours on a CPU; a bound for every flag and
+/// script that sets one.
+pub const MAX_EPOCHS: usize = 10_000;
+
 /// Settings of a fit.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FitConfig {
@@ -240,6 +244,12 @@ pub fn fit(
         return Err(Error::invalid(
             "fit",
             "epochs and batch size must be at least 1",
+        ));
+    }
+    if config.epochs > MAX_EPOCHS {
+        return Err(Error::invalid(
+            "epochs",
+            format!("{} is more than {MAX_EPOCHS}", config.epochs),
         ));
     }
     let pixels = fit_pixels(views, objects)?;

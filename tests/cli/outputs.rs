@@ -191,7 +191,21 @@ fn grasps_exports_calibration_and_evaluation() {
     assert!(out.contains("ExecuteGrasp"), "{out}");
     assert_eq!(read_rgb(&dir.path("out/input.png")).dimensions(), (32, 32));
     let scene = json(&dir, "out/fitted_scene.json");
-    assert_eq!(scene["objects"].as_array().unwrap().len(), 3);
+    assert_eq!(scene["objects"].as_array().unwrap().len(), 5);
+    // Then the pile is cleared, pick after pick, and the summary says how.
+    let summary = json(&dir, "out/summary.json");
+    let clearing = summary["steps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["command"] == "ClearTable")
+        .map(|s| &s["clearing"])
+        .expect("a ClearTable step");
+    assert_eq!(clearing["present"], 5, "{clearing}");
+    assert!(
+        !clearing["picks"].as_array().unwrap().is_empty(),
+        "{clearing}"
+    );
 
     // Bad inputs: a clear error naming what is wrong.
     let mut short = json(&dir, "fitted.json");

@@ -47,11 +47,15 @@ pub struct ProposeGrasps {
     /// Where proposals come from: the grid (the paper's, and the default), surface
     /// candidates, or those rehearsed on the fitted shape (see `nerfgrasp::grasp::planner`).
     pub method: nerfgrasp::grasp::planner::ProposalMethod,
+    /// Grasps only on these objects (every object when empty); all of them stay obstacles, as
+    /// objects already in a bin are to a clearing.
+    pub objects: Vec<Entity>,
 }
 
 impl Default for ProposeGrasps {
     fn default() -> Self {
         ProposeGrasps {
+            objects: Vec::new(),
             top_k: 5,
             filter: true,
             ground: None,

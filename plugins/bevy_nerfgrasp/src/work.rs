@@ -9,7 +9,7 @@ use bevy::tasks::{AsyncComputeTaskPool, Task, futures::check_ready};
 use nerfgrasp::camera::Camera;
 use nerfgrasp::field::cpu::CpuDecoder;
 use nerfgrasp::grasp::Grasp;
-use nerfgrasp::grasp::planner::propose_in_scene;
+use nerfgrasp::grasp::planner::propose_on;
 use nerfgrasp::grasp::propose::ProposalConfig;
 use nerfgrasp::raytrace::PlacedVolume;
 use nerfgrasp::render::{RenderOptions, RenderedImage, render_image};
@@ -229,9 +229,24 @@ pub(crate) fn start_proposals(
                 min_separation: request.min_separation,
             };
             let filter_with = request.filter.then_some((loaded.clouds.as_ref(), &filter));
-            match propose_in_scene(
+            let on: Vec<usize> = if request.objects.is_empty() {
+                (0..entities.len()).collect()
+            } else {
+                let index = |e: &Entity| {
+                    entities
+                        .iter()
+                        .position(|x| x == e)
+                        .ok_or_else(|| format!("{e} is not a neural object"))
+                };
+                match request.objects.iter().map(index).collect() {
+                    Ok(on) => on,
+                    Err(message) => return fail("propose grasps", message),
+                }
+            };
+            match propose_on(
                 &decoder,
                 &scene,
+                &on,
                 &loaded.gripper,
                 &config,
                 &request.method,

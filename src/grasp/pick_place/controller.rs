@@ -34,7 +34,10 @@ pub struct Command {
     pub phase: Phase,
 }
 
-/// One phase's straight palm motion, step by step.
+/// One phase's straight palm motion, step by step, eased from rest to rest (a cosine ease,
+/// as the grasp trial's lift): a motion that starts at full speed jerks a held object with the
+/// acceleration of one step's change of speed (a 0.3 m/s carry on 240 Hz steps: 7 g), and
+/// drops what the trial, which lifts eased, held.
 #[derive(Clone, Copy, Debug)]
 struct Segment {
     phase: Phase,
@@ -58,7 +61,8 @@ impl Segment {
     /// The palm pose after the next step.
     fn advance(&mut self) -> Pose {
         self.done += 1;
-        let s = self.done as f32 / self.steps as f32;
+        let linear = self.done as f32 / self.steps as f32;
+        let s = 0.5 * (1.0 - (std::f32::consts::PI * linear).cos());
         Pose::new(
             self.from.rotation().slerp(self.to.rotation(), s),
             self.from.translation().lerp(self.to.translation(), s),
@@ -289,5 +293,27 @@ impl PickPlaceController {
             final_poses: poses,
             trajectory: Vec::new(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_motion_starts_and_ends_at_rest_and_reaches_its_target() {
+        let from = Pose::IDENTITY;
+        let to = Pose::from_translation(Vec3::new(0.3, 0.0, 0.15)).unwrap();
+        let mut segment = Segment::new(Phase::Carry, from, to, 1.0, 0.01);
+        let path: Vec<Vec3> = (0..segment.steps)
+            .map(|_| segment.advance().translation())
+            .collect();
+        assert!(segment.finished());
+        assert!((path[99] - to.translation()).length() < 1e-6);
+        let step = |k: usize| (path[k + 1] - path[k]).length();
+        let mean = to.translation().length() / 100.0;
+        // Under a tenth of the mean step at either end, π/2 times it in the middle.
+        assert!(path[0].length() < 0.1 * mean && step(98) < 0.1 * mean);
+        assert!((step(49) / mean - std::f32::consts::FRAC_PI_2).abs() < 0.01);
     }
 }

@@ -40,6 +40,15 @@ fn refs(command: &Command) -> Vec<Ref<'_>> {
         | Command::Remove { object } => vec![Object(object)],
         Command::SwapLatents { a, b } => vec![Object(a), Object(b)],
         Command::Render { camera, .. } => vec![Camera(camera)],
+        Command::ClearTable {
+            camera, objects, ..
+        } => std::iter::once(Camera(camera.as_str()))
+            .chain(
+                objects
+                    .iter()
+                    .map(|o| TrueObject(o, "is picked from the table in physics")),
+            )
+            .collect(),
         Command::Export {
             kind: ExportKind::Points { camera },
             ..
@@ -70,6 +79,8 @@ fn output_names(command: &Command) -> Vec<&str> {
             .collect(),
         Command::Score { truth, .. } => truth.as_deref().into_iter().collect(),
         Command::ProposeGrasps { file, .. } => file.as_deref().into_iter().collect(),
+        // A folder of photographs.
+        Command::ClearTable { photos, .. } => photos.as_deref().into_iter().collect(),
         _ => vec![],
     }
 }
@@ -348,6 +359,13 @@ pub fn check(path: &Path, text: &str, script: &Script) -> nerfgrasp::Result<()> 
                 )
                 .in_file(path));
             }
+            Command::ClearTable { .. } if script.bin.is_none() => {
+                return Err(nerfgrasp::Error::invalid(
+                    format!("commands[{index}]"),
+                    "ClearTable: clears the table into the bin, and the script has none: add bin: Some((centre: (x, y), inner_size: (l, w)))",
+                )
+                .in_file(path));
+            }
             Command::ExecuteGrasp { .. } if !proposed => {
                 return Err(nerfgrasp::Error::invalid(
                     format!("commands[{index}]"),
@@ -367,11 +385,17 @@ pub fn check(path: &Path, text: &str, script: &Script) -> nerfgrasp::Result<()> 
         let fail =
             |message: String| error(output.name, output.n, output.index, output.command, message);
         for file in output.files.clone().map_err(fail)? {
-            if let Some((_, by)) = written.iter().find(|(f, _)| *f == file) {
-                return Err(fail(format!(
-                    "{} is also written by {by}: a run writes each file once",
-                    file.display()
-                )));
+            // A folder of outputs (`ClearTable`'s photographs) clashes with anything in it.
+            if let Some((f, by)) = written
+                .iter()
+                .find(|(f, _)| f.starts_with(&file) || file.starts_with(f))
+            {
+                let what = if *f == file {
+                    format!("{} is also written by {by}", file.display())
+                } else {
+                    format!("{} and {} (by {by}) overlap", file.display(), f.display())
+                };
+                return Err(fail(format!("{what}: a run writes each file once")));
             }
             written.push((
                 file,
@@ -405,12 +429,16 @@ pub fn check_outputs(
         )
         .in_file(path));
     }
+    // A target is the file, or a folder of outputs that holds it.
+    let hit = |target: &Path, file: &Path| {
+        same_file(target, file) || resolve(file).starts_with(resolve(target))
+    };
     let clash = |target: &Path| {
-        if same_file(target, path) {
+        if hit(target, path) {
             Some("the script itself".to_string())
         } else {
             recording
-                .filter(|rrd| same_file(target, rrd))
+                .filter(|rrd| hit(target, rrd))
                 .map(|rrd| format!("the recording ({})", rrd.display()))
         }
     };
@@ -530,6 +558,43 @@ mod tests {
         let e =
             with("        Export(kind: Voxels(resolution: 8), file: \"v.json\"),\n").unwrap_err();
         assert!(e.contains("v.json is also written by commands[0]"), "{e}");
+    }
+
+    #[test]
+    fn a_clearing_needs_a_bin_true_shapes_and_a_folder_of_its_own() {
+        let binned = HEAD.replace(
+            "    cameras:",
+            "    bin: Some((centre: (0.0, -0.5), inner_size: (0.3, 0.2))),\n    cameras:",
+        );
+        let with = |head: &str, commands: &str| check_text(&format!("{head}{commands}    ],\n)"));
+        let clear = "        ClearTable(camera: \"cam\", photos: Some(\"photos\")),\n";
+        with(&binned, clear).unwrap();
+        let e = with(HEAD, clear).unwrap_err();
+        assert!(e.contains("ClearTable") && e.contains("has none"), "{e}");
+        // Its photographs' folder holds no other output, nor lies inside one.
+        let e = with(
+            &binned,
+            &format!("{clear}        Save(file: \"photos/scene.json\"),\n"),
+        )
+        .unwrap_err();
+        assert!(e.contains("commands[1]") && e.contains("overlap"), "{e}");
+        let e = with(
+            &binned,
+            "        Save(file: \"photos\"),\n        ClearTable(camera: \"cam\", photos: Some(\"photos/x\")),\n",
+        )
+        .unwrap_err();
+        assert!(e.contains("overlap"), "{e}");
+        // Objects it clears must have true shapes.
+        let saved = binned.replace(
+            "(name: \"b\", from: Shoe(seed: 1, index: 1))",
+            "(name: \"b\", from: Saved(path: \"s.json\", object: \"b\"))",
+        );
+        let e = with(
+            &saved,
+            "        ClearTable(camera: \"cam\", objects: [\"a\", \"b\"]),\n",
+        )
+        .unwrap_err();
+        assert!(e.contains("no true shape"), "{e}");
     }
 
     /// A script could once overwrite itself or its own recording; both are refused before

@@ -63,6 +63,14 @@ pub enum Source {
     /// An object of a scene file written by `Save` (or `nerfgrasp fit`): its latent, volume
     /// and pose. It has no true shape.
     Saved { path: PathBuf, object: String },
+    /// A box of one colour (red, green, blue in 0..=1), its true shape exact: for scenes whose
+    /// physics must be plain, such as tests. Its latent starts at the model's mean.
+    Cuboid {
+        #[serde(deserialize_with = "checked::positive_triple")]
+        half_extents: [f32; 3],
+        #[serde(deserialize_with = "checked::unit_triple")]
+        color: [f32; 3],
+    },
 }
 
 /// An open box on the table, axis-aligned: inner size (x, y), wall height and thickness.
@@ -195,7 +203,7 @@ pub enum Command {
         objects: Vec<String>,
         #[serde(default)]
         image: Option<PathBuf>,
-        #[serde(default)]
+        #[serde(default, deserialize_with = "checked::some_epochs")]
         epochs: Option<usize>,
     },
     /// Put an object at a position, keeping its orientation.
@@ -280,6 +288,26 @@ pub enum Command {
         #[serde(default = "one", deserialize_with = "checked::attempts")]
         attempts: usize,
     },
+    /// Clear the table into the script's bin, pick after pick: the best grasp over the
+    /// objects still on the table (surface candidates ranked by Φ, filtered against every
+    /// object and the table) is carried into the bin with every object present; then the
+    /// table is photographed again from `camera`, the objects left on it are fitted again
+    /// from their latents for `epochs`, and the next pick is planned, until the table is
+    /// empty, `failures` picks in a row fail or twice as many picks as objects were made.
+    /// The first pick plans from the latents as they are: `Fit` the objects before.
+    ClearTable {
+        camera: String,
+        /// The objects on the table (every object with a true shape when empty).
+        #[serde(default)]
+        objects: Vec<String>,
+        #[serde(default = "default_refit_epochs", deserialize_with = "checked::epochs")]
+        epochs: usize,
+        #[serde(default = "two", deserialize_with = "checked::attempts")]
+        failures: usize,
+        /// A folder for the photographs taken after each pick (`after_pick_<k>.png`).
+        #[serde(default)]
+        photos: Option<String>,
+    },
     /// Write the scene (objects with poses, volumes, latents) as a scene file that `Saved`
     /// objects, `nerfgrasp render` and `nerfgrasp grasp` load.
     Save {
@@ -297,6 +325,15 @@ fn default_trials() -> usize {
 
 fn one() -> usize {
     1
+}
+
+fn two() -> usize {
+    2
+}
+
+/// Epochs of each warm-started refit of a clearing (as `eval clear`'s).
+fn default_refit_epochs() -> usize {
+    10
 }
 
 impl Command {
@@ -317,6 +354,7 @@ impl Command {
             Command::Export { .. } => "Export",
             Command::ProposeGrasps { .. } => "ProposeGrasps",
             Command::ExecuteGrasp { .. } => "ExecuteGrasp",
+            Command::ClearTable { .. } => "ClearTable",
             Command::Save { .. } => "Save",
         }
     }
@@ -341,6 +379,15 @@ impl Overrides {
         if let Some(size) = self.image_size {
             nerfgrasp::camera::check_image_size(size, size)
                 .map_err(|m| nerfgrasp::Error::invalid("image_size", m))?;
+        }
+        let max_epochs = nerfgrasp::train::fit::MAX_EPOCHS;
+        if let Some(epochs) = self.epochs
+            && !(1..=max_epochs).contains(&epochs)
+        {
+            return Err(nerfgrasp::Error::invalid(
+                "epochs",
+                format!("must be 1 to {max_epochs}, got {epochs}"),
+            ));
         }
         if let Some(trials) = self.trials
             && trials > MAX_TRIALS
@@ -460,6 +507,19 @@ mod checked {
         <[Positive; 2]>::deserialize(d).map(|a| a.map(|v| v.0))
     }
 
+    pub fn positive_triple<'de, D: Deserializer<'de>>(d: D) -> Result<[f32; 3], D::Error> {
+        <[Positive; 3]>::deserialize(d).map(|a| a.map(|v| v.0))
+    }
+
+    /// Three numbers in 0..=1: a colour.
+    pub fn unit_triple<'de, D: Deserializer<'de>>(d: D) -> Result<[f32; 3], D::Error> {
+        let v = finite_triple(d)?;
+        match v.iter().find(|c| !(0.0..=1.0).contains(*c)) {
+            Some(c) => Err(D::Error::custom(format!("must be 0 to 1, got {c}"))),
+            None => Ok(v),
+        }
+    }
+
     /// A square image's side, within the camera caps.
     pub fn image_side<'de, D: Deserializer<'de>>(d: D) -> Result<u32, D::Error> {
         let side = u32::deserialize(d)?;
@@ -490,6 +550,21 @@ mod checked {
 
     pub fn attempts<'de, D: Deserializer<'de>>(d: D) -> Result<usize, D::Error> {
         count(d, 1, MAX_PROPOSALS)
+    }
+
+    pub fn epochs<'de, D: Deserializer<'de>>(d: D) -> Result<usize, D::Error> {
+        count(d, 1, nerfgrasp::train::fit::MAX_EPOCHS)
+    }
+
+    /// `Some(epochs)` or `None`, as serde reads an `Option` field.
+    pub fn some_epochs<'de, D: Deserializer<'de>>(d: D) -> Result<Option<usize>, D::Error> {
+        struct Epochs(usize);
+        impl<'de> Deserialize<'de> for Epochs {
+            fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+                epochs(d).map(Epochs)
+            }
+        }
+        Ok(Option::<Epochs>::deserialize(d)?.map(|e| e.0))
     }
 
     /// Perturbed trials (0: only the unperturbed one).
@@ -559,9 +634,11 @@ mod tests {
 
     const NUMBERS: &str = r#"(
     bin: Some((centre: (0.0, -0.6), inner_size: (0.4, 0.26))),
-    objects: [(name: "a", from: Shoe(seed: 1000, index: 0))],
+    objects: [(name: "a", from: Shoe(seed: 1000, index: 0)), (name: "b", from: Cuboid(half_extents: (0.03, 0.02, 0.02), color: (0.5, 0.5, 0.5)))],
     cameras: [Orbit(name: "front", azimuth: 30.0, elevation: 35.0, distance: 0.8)],
     commands: [
+        Fit(camera: "front", objects: ["a"], image: Some("x.png"), epochs: Some(5)),
+        ClearTable(camera: "front", epochs: 10, failures: 2),
         ProposeGrasps(top_k: 5, min_separation: 0.03),
         ExecuteGrasp(trials: 50, place: Some(Spot((0.1, 0.2))), attempts: 2),
         Export(kind: Mesh(resolution: 64), file: "m.obj"),
@@ -615,6 +692,21 @@ mod tests {
             ),
             ("trials: 50", "trials: 100000000", "trials", "0 to 1000"),
             ("top_k: 5", "top_k: 0", "top_k", "1 to"),
+            (
+                "(0.03, 0.02, 0.02)",
+                "(0.03, 0.0, 0.02)",
+                "half_extents[1]",
+                "must be positive",
+            ),
+            ("(0.5, 0.5, 0.5)", "(0.5, 1.5, 0.5)", "color", "0 to 1"),
+            (
+                "epochs: Some(5)",
+                "epochs: Some(100000000000)",
+                "epochs",
+                "1 to 10000",
+            ),
+            ("epochs: 10", "epochs: 0", "epochs", "1 to 10000"),
+            ("failures: 2", "failures: 0", "failures", "1 to"),
             (
                 "attempts: 2",
                 "attempts: 18446744073709551615",

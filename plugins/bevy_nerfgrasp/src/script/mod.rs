@@ -1,6 +1,6 @@
 //! Scripted scene-editing sessions: a RON script names objects (generated, from a dataset, or
 //! saved), cameras, and commands (drop, photograph, fit, move, duplicate, swap latents, render,
-//! score against the truth, export, propose and execute grasps, save). `run_file` checks the
+//! score against the truth, export, propose and execute grasps, clear the table, save). `run_file` checks the
 //! whole script first (names, numbers, and file names against the output folder, the script
 //! and the recording), then runs it headless through the plugin.
 
@@ -18,7 +18,7 @@ pub use format::{
     BinSpec, CameraSpec, Command, ExportKind, MAX_PROPOSALS, ObjectSpec, Overrides, PlaceSpec,
     Placement, Script, Source,
 };
-pub use runner::{GraspOutcome, Step, Summary, run};
+pub use runner::{Clearing, GraspOutcome, Pick, Step, Summary, run};
 pub use session::{Session, TrueShape};
 
 /// Read, check and run the script at `path`, writing its outputs into `out`. `plugins` may add

@@ -2,6 +2,7 @@
 //! out the commands in order. Every output is written atomically as its command finishes, so
 //! a failure later on keeps what was written; the summary says what each command did.
 
+mod clearing;
 mod edit;
 mod grasping;
 mod views;
@@ -20,6 +21,7 @@ use serde::Serialize;
 
 use super::format::{Command, Overrides, Script, Source};
 use super::session::{Session, camera_spec_pose, input_path, upright};
+pub use clearing::{Clearing, Pick};
 
 /// Samples per pixel of photographs and truth renders.
 const PHOTO_SPP: u32 = 4;
@@ -38,6 +40,8 @@ pub struct Step {
     pub metrics: Option<Metrics>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub grasp: Option<GraspOutcome>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub clearing: Option<Clearing>,
 }
 
 /// An executed grasp.
@@ -84,6 +88,13 @@ impl Names {
             .get(name)
             .copied()
             .ok_or_else(|| Error::invalid("camera", format!("no camera named \"{name}\"")))
+    }
+
+    fn camera_name(&self, entity: Entity) -> String {
+        self.cameras
+            .iter()
+            .find(|(_, e)| **e == entity)
+            .map_or_else(|| entity.to_string(), |(n, _)| n.clone())
     }
 
     fn name_of(&self, entity: Entity) -> String {
@@ -148,6 +159,14 @@ pub fn run(
                     .map(<[f32]>::to_vec)
                     .unwrap_or_default();
                 (None, truth.volume, latent, Some(truth))
+            }
+            Source::Cuboid {
+                half_extents,
+                color,
+            } => {
+                let truth =
+                    TrueObject::cuboid(Vec3::from_array(*half_extents), *color).map_err(within)?;
+                (None, truth.volume, Vec::new(), Some(truth))
             }
             Source::Saved { path, object } => {
                 let file = input_path(&script_dir, path);
@@ -263,6 +282,7 @@ fn step(detail: String, files: Vec<String>) -> Step {
         files,
         metrics: None,
         grasp: None,
+        clearing: None,
     }
 }
 
@@ -312,6 +332,13 @@ impl Runner {
                 place,
                 attempts,
             } => self.execute_grasp(*rank, *trials, *place, *attempts),
+            Command::ClearTable {
+                camera,
+                objects,
+                epochs,
+                failures,
+                photos,
+            } => self.clear_table(camera, objects, *epochs, *failures, photos.as_deref()),
             Command::Save { file } => self.save(file),
         }
     }

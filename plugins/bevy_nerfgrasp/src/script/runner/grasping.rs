@@ -96,9 +96,8 @@ impl Runner {
         Ok(done)
     }
 
-    /// Execute proposal `rank`; the outcome and one line saying how it went.
     /// A script's place on the table (Z-up, z = 0) as the plugin takes it.
-    fn place_target(&self, place: PlaceSpec) -> Result<crate::PlaceTarget> {
+    pub(super) fn place_target(&self, place: PlaceSpec) -> Result<crate::PlaceTarget> {
         let on_table = |[x, y]: [f32; 2]| crate::coords::from_core_point(Vec3::new(x, y, 0.0));
         Ok(match place {
             PlaceSpec::Spot(at) => crate::PlaceTarget {
@@ -122,6 +121,7 @@ impl Runner {
         })
     }
 
+    /// Execute proposal `rank`; the outcome and one line saying how it went.
     fn execute_one(
         &mut self,
         rank: usize,

@@ -21,9 +21,26 @@ use crate::CameraImage;
 impl Runner {
     pub(super) fn take_photograph(&mut self, camera: &str, file: &str) -> Result<Step> {
         let entity = self.names.camera(camera)?;
-        let (image, objects) = self.session.photograph(entity, true, PHOTO_SPP)?;
+        let image = self.shoot(entity, Some(&self.out.join(file)))?;
+        Ok(step(
+            format!(
+                "{camera}: {} objects, {}×{}",
+                self.session.true_objects()?.len(),
+                image.width,
+                image.height
+            ),
+            vec![file.into()],
+        ))
+    }
+
+    /// Photograph the true objects and the table from `camera`, save it at `path` (if any)
+    /// and keep it as the camera's latest, which `Fit` fits.
+    pub(super) fn shoot(&mut self, camera: Entity, path: Option<&Path>) -> Result<TargetImage> {
+        let (image, objects) = self.session.photograph(camera, true, PHOTO_SPP)?;
         let rgba = image.rgba8();
-        save_rgba(&self.out.join(file), image.width, image.height, &rgba)?;
+        if let Some(path) = path {
+            save_rgba(path, image.width, image.height, &rgba)?;
+        }
         let photograph = Photograph {
             image: TargetImage {
                 width: image.width,
@@ -40,17 +57,10 @@ impl Runner {
                 })
                 .collect(),
         };
-        self.session.photographs.retain(|(c, _)| *c != entity);
-        self.session.photographs.push((entity, photograph));
-        Ok(step(
-            format!(
-                "{camera}: {} objects, {}×{}",
-                objects.len(),
-                image.width,
-                image.height
-            ),
-            vec![file.into()],
-        ))
+        let taken = photograph.image.clone();
+        self.session.photographs.retain(|(c, _)| *c != camera);
+        self.session.photographs.push((camera, photograph));
+        Ok(taken)
     }
 
     pub(super) fn fit(
@@ -65,48 +75,28 @@ impl Runner {
             .iter()
             .map(|o| self.names.object(o))
             .collect::<Result<_>>()?;
-        let (target, mask) = match image {
-            Some(file) => {
-                let file = input_path(&self.script_dir, file);
-                let target = TargetImage::load(&file)?;
-                target.check_camera(&self.session.camera(camera_entity)?, &file)?;
-                (target, None)
-            }
-            None => {
-                let (_, photo) = self
-                    .session
-                    .photographs
-                    .iter()
-                    .find(|(c, _)| *c == camera_entity)
-                    .ok_or_else(|| {
-                        Error::invalid("camera", format!("\"{camera}\" has no photograph"))
-                    })?;
-                // Pixels of the fitted objects are 1..=n, in the request's order; the rest 0.
-                let mask = photo
-                    .objects
-                    .iter()
-                    .map(|o| {
-                        o.and_then(|e| entities.iter().position(|&x| x == e))
-                            .map_or(0, |k| k as u8 + 1)
-                    })
-                    .collect();
-                (photo.image.clone(), Some(mask))
-            }
-        };
         let epochs = self
             .overrides
             .epochs
             .or(epochs)
             .unwrap_or(FitConfig::default().epochs);
-        let psnr = self.session.fit(
-            entities,
-            vec![CameraImage {
-                camera: camera_entity,
-                image: target,
-                mask,
-            }],
-            epochs,
-        )?;
+        let psnr = match image {
+            Some(file) => {
+                let file = input_path(&self.script_dir, file);
+                let target = TargetImage::load(&file)?;
+                target.check_camera(&self.session.camera(camera_entity)?, &file)?;
+                self.session.fit(
+                    entities,
+                    vec![CameraImage {
+                        camera: camera_entity,
+                        image: target,
+                        mask: None,
+                    }],
+                    epochs,
+                )?
+            }
+            None => self.fit_photographed(camera_entity, entities, epochs)?,
+        };
         Ok(step(
             format!(
                 "{} objects from {camera}, {epochs} epochs: PSNR {psnr:.2} dB on their pixels",
@@ -114,6 +104,43 @@ impl Runner {
             ),
             vec![],
         ))
+    }
+
+    /// Fit `objects` from the camera's latest photograph, masked to their pixels; the PSNR.
+    pub(super) fn fit_photographed(
+        &mut self,
+        camera: Entity,
+        objects: Vec<Entity>,
+        epochs: usize,
+    ) -> Result<f64> {
+        let (_, photo) = self
+            .session
+            .photographs
+            .iter()
+            .find(|(c, _)| *c == camera)
+            .ok_or_else(|| {
+                let name = self.names.camera_name(camera);
+                Error::invalid("camera", format!("\"{name}\" has no photograph"))
+            })?;
+        // Pixels of the fitted objects are 1..=n, in the request's order; the rest 0.
+        let mask = photo
+            .objects
+            .iter()
+            .map(|o| {
+                o.and_then(|e| objects.iter().position(|&x| x == e))
+                    .map_or(0, |k| k as u8 + 1)
+            })
+            .collect();
+        let image = photo.image.clone();
+        self.session.fit(
+            objects,
+            vec![CameraImage {
+                camera,
+                image,
+                mask: Some(mask),
+            }],
+            epochs,
+        )
     }
 
     pub(super) fn render(

@@ -1,0 +1,244 @@
+//! `ClearTable`: the table cleared into the bin, pick after pick, through the plugin's
+//! messages: proposals over the objects still on the table, a pick and place into the bin in
+//! the app's physics, a new photograph, a warm-started refit of what is left.
+
+use std::time::Instant;
+
+use bevy::prelude::*;
+use nerfgrasp::grasp::planner::{ProposalMethod, SURFACE_CANDIDATES};
+use nerfgrasp::{Error, Result};
+use serde::Serialize;
+
+use super::super::format::PlaceSpec;
+use super::{Runner, Step, step};
+use crate::{GraspExecuted, GraspsProposed};
+
+/// How one `ClearTable` went.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Clearing {
+    /// Objects on the table at the start, and those in the bin at the end.
+    pub present: usize,
+    pub cleared: usize,
+    pub picks: Vec<Pick>,
+}
+
+/// One pick of a clearing.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Pick {
+    /// The object grasped; `None` when no grasp was proposed.
+    pub object: Option<String>,
+    /// Φ's score of the grasp.
+    pub predicted: Option<f32>,
+    /// Held in the grasp trial on the object alone (lift and shake, no neighbours).
+    pub held_in_trial: bool,
+    /// The open gripper met an object or the table at the grasp or the approach's start, so
+    /// the pick and place did not move.
+    pub refused: bool,
+    /// Held through the carry; and set down inside the bin, at rest, out of the hand.
+    pub held: bool,
+    pub placed: bool,
+    /// Wall time: planning, the pick and place, and the photograph and refit after it.
+    pub plan_seconds: f64,
+    pub physics_seconds: f64,
+    pub refit_seconds: f64,
+    /// The refit's PSNR over the pixels of the objects left on the table (none once the table
+    /// is empty or none of them is in view).
+    pub refit_psnr: Option<f64>,
+}
+
+impl Clearing {
+    /// One line for the summary.
+    pub fn line(&self) -> String {
+        let n = self.picks.len().max(1) as f64;
+        let mean = |f: fn(&Pick) -> f64| self.picks.iter().map(f).sum::<f64>() / n;
+        let per_shoe = if self.cleared == 0 {
+            "none cleared".to_string()
+        } else {
+            format!(
+                "{:.2} picks a cleared object",
+                self.picks.len() as f64 / self.cleared as f64
+            )
+        };
+        let picks: Vec<String> = self
+            .picks
+            .iter()
+            .map(|p| match &p.object {
+                Some(o) => format!(
+                    "{o} {}",
+                    match (p.refused, p.held, p.placed) {
+                        (true, ..) => "refused (the open hand met something)",
+                        (_, _, true) => "placed",
+                        (_, true, false) => "held, not placed",
+                        _ if p.held_in_trial => "dropped (held in the trial alone)",
+                        _ => "dropped",
+                    }
+                ),
+                None => "no grasp".into(),
+            })
+            .collect();
+        format!(
+            "{} of {} cleared in {} picks ({per_shoe}), {:.1} s a pick (planning {:.1}, pick and place {:.1}, photograph and refit {:.1}): {}",
+            self.cleared,
+            self.present,
+            self.picks.len(),
+            mean(|p| p.plan_seconds + p.physics_seconds + p.refit_seconds),
+            mean(|p| p.plan_seconds),
+            mean(|p| p.physics_seconds),
+            mean(|p| p.refit_seconds),
+            picks.join(", ")
+        )
+    }
+}
+
+impl Runner {
+    pub(super) fn clear_table(
+        &mut self,
+        camera: &str,
+        objects: &[String],
+        epochs: usize,
+        failures_in_a_row: usize,
+        photos: Option<&str>,
+    ) -> Result<Step> {
+        let camera = self.names.camera(camera)?;
+        let place = self.place_target(PlaceSpec::Bin)?;
+        let bin = self
+            .session
+            .bin
+            .ok_or_else(|| Error::invalid("place", "ClearTable: the script has no bin"))?;
+        let mut remaining: Vec<Entity> = if objects.is_empty() {
+            self.session
+                .true_objects()?
+                .into_iter()
+                .map(|(e, _, _)| e)
+                .collect()
+        } else {
+            objects
+                .iter()
+                .map(|o| self.names.object(o))
+                .collect::<Result<_>>()?
+        };
+        let epochs = self.overrides.epochs.unwrap_or(epochs);
+        let present = remaining.len();
+        let mut picks = Vec::new();
+        let mut files = Vec::new();
+        let mut failures = 0;
+        while !remaining.is_empty() && failures < failures_in_a_row && picks.len() < 2 * present {
+            let start = Instant::now();
+            let Some((object, grasp)) = self.best_grasp_on(&remaining)? else {
+                // The same table would plan the same again.
+                picks.push(Pick {
+                    object: None,
+                    predicted: None,
+                    held_in_trial: false,
+                    refused: false,
+                    held: false,
+                    placed: false,
+                    plan_seconds: start.elapsed().as_secs_f64(),
+                    physics_seconds: 0.0,
+                    refit_seconds: 0.0,
+                    refit_psnr: None,
+                });
+                break;
+            };
+            let plan_seconds = start.elapsed().as_secs_f64();
+            let k = self.session.seen::<GraspExecuted>();
+            self.session.world().write_message(crate::ExecuteGrasp {
+                object,
+                grasp: grasp.core,
+                trials: 0,
+                place: Some(place),
+            });
+            let executed = self.session.wait_for::<GraspExecuted>("execute grasp", k)?;
+            let physics_seconds = start.elapsed().as_secs_f64() - plan_seconds;
+            let (held, placed, refused) =
+                executed.placed.as_ref().map_or((false, false, true), |p| {
+                    (p.held, p.placed, p.trajectory.is_empty())
+                });
+            failures = if placed { 0 } else { failures + 1 };
+            // Off the table is in the bin, whichever pick put it there (a box pushed over the
+            // wall by its neighbour's pick counts as cleared too).
+            let mut on_table = Vec::new();
+            for &e in &remaining {
+                if !bin.contains(self.session.pose(e)?.translation()) {
+                    on_table.push(e);
+                }
+            }
+            remaining = on_table;
+            let refit_psnr = if remaining.is_empty() {
+                None
+            } else {
+                let file = photos.map(|f| format!("{f}/after_pick_{}.png", picks.len() + 1));
+                self.shoot(camera, file.as_ref().map(|f| self.out.join(f)).as_deref())?;
+                files.extend(file);
+                // Those the photograph shows; one knocked out of view keeps its latent.
+                let seen = self.shown(camera, &remaining);
+                if seen.is_empty() {
+                    None
+                } else {
+                    Some(self.fit_photographed(camera, seen, epochs)?)
+                }
+            };
+            let seconds = start.elapsed().as_secs_f64();
+            picks.push(Pick {
+                object: Some(self.names.name_of(object)),
+                predicted: Some(grasp.score),
+                held_in_trial: executed.held,
+                refused,
+                held,
+                placed,
+                plan_seconds,
+                physics_seconds,
+                refit_seconds: seconds - plan_seconds - physics_seconds,
+                refit_psnr,
+            });
+        }
+        let clearing = Clearing {
+            present,
+            cleared: present - remaining.len(),
+            picks,
+        };
+        let mut done = step(clearing.line(), files);
+        done.clearing = Some(clearing);
+        Ok(done)
+    }
+
+    /// Which of `objects` the camera's latest photograph shows (one pixel is enough).
+    fn shown(&self, camera: Entity, objects: &[Entity]) -> Vec<Entity> {
+        let photo = self.session.photographs.iter().find(|(c, _)| *c == camera);
+        objects
+            .iter()
+            .copied()
+            .filter(|e| photo.is_some_and(|(_, p)| p.objects.contains(&Some(*e))))
+            .collect()
+    }
+
+    /// The best grasp over `objects` (surface candidates ranked by Φ, filtered against every
+    /// object and the table), or none.
+    fn best_grasp_on(
+        &mut self,
+        objects: &[Entity],
+    ) -> Result<Option<(Entity, crate::ProposedGrasp)>> {
+        let k = self.session.seen::<GraspsProposed>();
+        self.session.world().write_message(crate::ProposeGrasps {
+            top_k: 1,
+            filter: true,
+            // The table is Bevy's y = 0.
+            ground: Some(0.0),
+            method: ProposalMethod::Surface {
+                candidates: SURFACE_CANDIDATES,
+            },
+            objects: objects.to_vec(),
+            ..crate::ProposeGrasps::default()
+        });
+        let proposed = self
+            .session
+            .wait_for::<GraspsProposed>("propose grasps", k)?;
+        if let Some((object, _)) = proposed.best.iter().find(|(e, _)| !objects.contains(e)) {
+            return Err(Error::invalid(
+                "propose grasps",
+                format!("a grasp on {object}, which is not on the table"),
+            ));
+        }
+        Ok(proposed.best.first().copied())
+    }
+}
