@@ -156,6 +156,11 @@ pub struct ClearArgs {
     rehearse: bool,
     #[command(flatten)]
     rehearsal: RehearsalArgs,
+    /// How far (metres) the open gripper must stay clear of the fitted shapes (default: the
+    /// model's `filter.json`): a margin for fits that are millimetres off, whose pads would
+    /// brush and drag the true shoe on the way in.
+    #[arg(long, value_parser = bounds::non_negative)]
+    clearance: Option<f32>,
     /// Clear only the first N falling scenes.
     #[arg(long, value_parser = bounds::count(1, 100_000))]
     max_scenes: Option<usize>,
@@ -292,7 +297,11 @@ fn clear(args: ClearArgs) -> Result<()> {
     use nerfgrasp::grasp::planner::{ProposalMethod, SURFACE_CANDIDATES};
     let model = Model::load(&args.model, None)?;
     let gripper = Gripper::load(args.gripper.path())?;
-    let mut config = ClearConfig::new(FilterConfig::for_model(&args.model)?);
+    let mut filter = FilterConfig::for_model(&args.model)?;
+    if let Some(clearance) = args.clearance {
+        filter.clearance = clearance;
+    }
+    let mut config = ClearConfig::new(filter);
     config.fit.epochs = args.epochs;
     config.fit.seed = args.seed;
     config.refit_epochs = args.refit_epochs;
