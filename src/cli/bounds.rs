@@ -114,6 +114,19 @@ mod tests {
                 "--samples",
             ),
             (vec!["fit", "--samples", "99999999999"], "--samples"),
+            (vec!["fit", "--epochs", "99999999999"], "--epochs"),
+            (
+                vec!["eval", "clear", "--model", "m", "--refit-epochs", "0"],
+                "--refit-epochs",
+            ),
+            (
+                vec!["eval", "clear", "--model", "m", "--clearance=-0.01"],
+                "--clearance",
+            ),
+            (
+                vec!["eval", "clear", "--model", "m", "--clearance", "NaN"],
+                "--clearance",
+            ),
             (vec!["pretrain", "--samples", "2000"], "--samples"),
             (
                 [
