@@ -75,10 +75,12 @@ impl ClearConfig {
             },
             filter,
             pick: PickPlaceConfig::default(),
-            // Beside the scenes' 0.8 m square, out of view 0.
+            // Beside the scenes' 0.8 m square, out of view 0; 60 cm square inside, so that a
+            // 34 cm shoe lands in it however it hangs (40 × 30 cm placed 3 of the first
+            // scenes' 17 shoes, this 4, on the same grasps).
             bin: Bin {
                 centre: [0.0, -0.7],
-                inner_half: [0.2, 0.15],
+                inner_half: [0.3, 0.3],
                 wall_height: 0.08,
                 wall_thickness: 0.01,
             },
