@@ -252,13 +252,6 @@ pub fn propose_on(
             }
         })
         .collect();
-    // Proposals number objects by their place in `on`; the caller's are scene indices.
-    let to_scene = |mut ranked: Vec<Proposal>| {
-        for p in &mut ranked {
-            p.object = on[p.object];
-        }
-        ranked
-    };
     let volumes = PlacedVolume::of_scene(scene);
     let field = decoder.for_scene(scene)?;
     let density = match filter {
@@ -284,24 +277,30 @@ pub fn propose_on(
             .enumerate()
             .map(|(i, o)| {
                 let mesh = fitted_surface(decoder, &o.volume, o.latent)?;
-                let ranked =
+                let mut ranked =
                     object_surface_proposals(decoder, i, o, &mesh, gripper, candidates, ground)?;
+                // Seeded by the place in `on`, numbered by scene index, as the caller's are.
+                for p in &mut ranked {
+                    p.object = on[i];
+                }
                 Ok((mesh, ranked))
             })
             .collect()
     };
     match method {
         ProposalMethod::Grid => {
-            let ranked = to_scene(grid_proposals(decoder, &objects, config.resolution, width)?);
+            let mut ranked = grid_proposals(decoder, &objects, config.resolution, width)?;
+            // The grid numbers objects by their place in `on`; the caller's are scene indices.
+            for p in &mut ranked {
+                p.object = on[p.object];
+            }
             top_proposals(&ranked, config.top_k, config.min_separation, filter)
         }
         ProposalMethod::Surface { candidates } => {
-            let mut ranked: Vec<Proposal> = to_scene(
-                surfaces(*candidates)?
-                    .into_iter()
-                    .flat_map(|s| s.1)
-                    .collect(),
-            );
+            let mut ranked: Vec<Proposal> = surfaces(*candidates)?
+                .into_iter()
+                .flat_map(|s| s.1)
+                .collect();
             ranked.sort_by(|a, b| b.grasp.score.total_cmp(&a.grasp.score));
             top_proposals(&ranked, config.top_k, config.min_separation, filter)
         }
@@ -323,7 +322,7 @@ pub fn propose_on(
                 };
                 if mesh.triangles.is_empty() {
                     // Nothing to rehearse on: Φ's ranking stands.
-                    ranked.extend(to_scene(passed));
+                    ranked.extend(passed);
                     continue;
                 }
                 let object = fitted_object(&mesh, rehearsal.margin)?;
@@ -336,12 +335,7 @@ pub fn propose_on(
                     seed: i as u64,
                 };
                 let rehearsed = rounds.run(passed, rejected, config)?;
-                ranked.extend(to_scene(
-                    rehearsed
-                        .into_iter()
-                        .filter(|p| offered(p, rehearsal))
-                        .collect(),
-                ));
+                ranked.extend(rehearsed.into_iter().filter(|p| offered(p, rehearsal)));
             }
             // Rehearsed proposals of every object first, by their joint rank; then the rest.
             ranked.sort_by(|a, b| {

@@ -233,12 +233,6 @@ impl Runner {
         let proposed = self
             .session
             .wait_for::<GraspsProposed>("propose grasps", k)?;
-        if let Some((object, _)) = proposed.best.iter().find(|(e, _)| !objects.contains(e)) {
-            return Err(Error::invalid(
-                "propose grasps",
-                format!("a grasp on {object}, which is not on the table"),
-            ));
-        }
         Ok(proposed.best.first().copied())
     }
 }

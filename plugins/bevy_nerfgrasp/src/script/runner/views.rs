@@ -21,21 +21,21 @@ use crate::CameraImage;
 impl Runner {
     pub(super) fn take_photograph(&mut self, camera: &str, file: &str) -> Result<Step> {
         let entity = self.names.camera(camera)?;
-        let image = self.shoot(entity, Some(&self.out.join(file)))?;
+        let (objects, width, height) = self.shoot(entity, Some(&self.out.join(file)))?;
         Ok(step(
-            format!(
-                "{camera}: {} objects, {}×{}",
-                self.session.true_objects()?.len(),
-                image.width,
-                image.height
-            ),
+            format!("{camera}: {objects} objects, {width}×{height}"),
             vec![file.into()],
         ))
     }
 
     /// Photograph the true objects and the table from `camera`, save it at `path` (if any)
-    /// and keep it as the camera's latest, which `Fit` fits.
-    pub(super) fn shoot(&mut self, camera: Entity, path: Option<&Path>) -> Result<TargetImage> {
+    /// and keep it as the camera's latest, which `Fit` fits; the number of objects
+    /// photographed, and the image's width and height.
+    pub(super) fn shoot(
+        &mut self,
+        camera: Entity,
+        path: Option<&Path>,
+    ) -> Result<(usize, u32, u32)> {
         let (image, objects) = self.session.photograph(camera, true, PHOTO_SPP)?;
         let rgba = image.rgba8();
         if let Some(path) = path {
@@ -57,10 +57,9 @@ impl Runner {
                 })
                 .collect(),
         };
-        let taken = photograph.image.clone();
         self.session.photographs.retain(|(c, _)| *c != camera);
         self.session.photographs.push((camera, photograph));
-        Ok(taken)
+        Ok((objects.len(), image.width, image.height))
     }
 
     pub(super) fn fit(
