@@ -46,6 +46,7 @@ pub fn run(args: ViewArgs) -> Result<()> {
                 model: args.model.clone(),
                 ..ModelPaths::default()
             },
+            ..default()
         },
         NerfgraspViewerPlugin {
             size: args.size,

@@ -48,6 +48,7 @@ pub use messages::{
     NerfgraspError, PlaceTarget, Placed, ProposeGrasps, TrajectorySample,
 };
 pub use model::{Loaded, ModelPaths, NerfgraspModel};
+pub use physics::PhysicsWorld;
 pub use render::{CameraShadows, NeuralCamera, NeuralFrame};
 pub use work::InFlight;
 
@@ -62,16 +63,24 @@ pub enum NerfgraspSystems {
 }
 
 /// Loads the model and gripper, and answers the requests.
+///
+/// In an app that already has bevy_rapier, add it after `RapierPhysicsPlugin`: it then adds no
+/// second one, and by default ([`PhysicsWorld::Own`]) simulates its pick and places in a rapier
+/// context of its own, leaving the host's world and timestep as they were.
 #[derive(Default)]
 pub struct NerfgraspPlugin {
     pub paths: ModelPaths,
+    /// Which rapier context pick and places run in.
+    pub physics: PhysicsWorld,
 }
 
 impl Plugin for NerfgraspPlugin {
     fn build(&self, app: &mut App) {
         let model = NerfgraspModel::load(&self.paths.model, &self.paths.gripper);
         if !app.is_plugin_added::<physics::NerfgraspPhysicsPlugin>() {
-            app.add_plugins(physics::NerfgraspPhysicsPlugin);
+            app.add_plugins(physics::NerfgraspPhysicsPlugin {
+                world: self.physics,
+            });
         }
         app.insert_resource(model)
             .init_resource::<InFlight>()

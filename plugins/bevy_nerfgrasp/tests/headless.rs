@@ -45,7 +45,11 @@ fn app(model: PathBuf) -> App {
 
 fn app_with(paths: ModelPaths) -> App {
     let mut app = App::new();
-    app.add_plugins((MinimalPlugins, TransformPlugin, NerfgraspPlugin { paths }));
+    app.add_plugins((
+        MinimalPlugins,
+        TransformPlugin,
+        NerfgraspPlugin { paths, ..default() },
+    ));
     watch::<LatentsFitted>(&mut app);
     watch::<GraspsProposed>(&mut app);
     watch::<GraspExecuted>(&mut app);
@@ -417,11 +421,18 @@ fn cube_into_bin(app: &mut App) -> (Placed, usize, usize, Entity) {
         if !seen::<GraspExecuted>(app).is_empty() {
             break;
         }
+        if links == 0 {
+            // The trial before the run is on the task pool: let it work.
+            std::thread::sleep(Duration::from_millis(1));
+        }
     }
     app.update();
-    let outcome = seen::<GraspExecuted>(app)
-        .pop()
-        .expect("the pick and place finished");
+    let outcome = seen::<GraspExecuted>(app).pop().unwrap_or_else(|| {
+        panic!(
+            "the pick and place did not finish: {:?}",
+            seen::<NerfgraspError>(app)
+        )
+    });
     (
         outcome.placed.expect("a pick and place"),
         links,
@@ -620,3 +631,6 @@ fn a_scripted_pile_of_three_boxes_is_cleared_into_the_bin_deterministically() {
     assert!(picks.iter().filter(|p| p.2).count() >= 2, "{picks:?}");
     assert_eq!(clear_three_boxes(&model, &out.join("b")), (cleared, picks));
 }
+
+#[path = "headless/host.rs"]
+mod host;

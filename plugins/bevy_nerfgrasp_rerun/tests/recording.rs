@@ -73,6 +73,7 @@ fn a_recording_holds_objects_cameras_renders_and_grasps() {
                 model: model_dir(&dir),
                 ..ModelPaths::default()
             },
+            ..default()
         },
         RerunRecordingPlugin::to_file(&rrd),
     ))
@@ -183,6 +184,7 @@ fn an_unwritable_recording_is_an_error_message_and_the_app_runs_on() {
                 model: model_dir(&dir),
                 ..ModelPaths::default()
             },
+            ..default()
         },
         RerunRecordingPlugin::to_file(dir.join("blocked/run.rrd")),
     ));

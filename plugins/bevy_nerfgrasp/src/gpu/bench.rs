@@ -45,7 +45,7 @@ pub fn gpu(size: u32, paths: ModelPaths) -> Result<GpuBench, String> {
     let mut app = App::new();
     app.add_plugins((
         headless_render_plugins(),
-        NerfgraspPlugin { paths },
+        NerfgraspPlugin { paths, ..default() },
         NerfgraspGpuPlugin,
     ));
     app.finish();

@@ -32,18 +32,9 @@ pub struct EcsPlaceBench {
     pub placed: bool,
 }
 
-/// Run the workload's pick and place in a headless app, its schedules on one thread or on
-/// Bevy's multi-threaded executor.
-pub fn place(
-    workload: &PlaceWorkload,
-    paths: ModelPaths,
-    single_threaded: bool,
-) -> Result<EcsPlaceBench, String> {
-    let mut app = App::new();
-    app.add_plugins((MinimalPlugins, TransformPlugin, NerfgraspPlugin { paths }));
-    if single_threaded {
-        crate::single_threaded_schedules(&mut app);
-    }
+/// Spawn the workload's shoes as neural objects with their simulation meshes, and return the
+/// request that picks the first and puts it down on the workload's spot.
+pub fn spawn_workload(app: &mut App, workload: &PlaceWorkload) -> Result<ExecuteGrasp, String> {
     let mut mesh = workload.shoe.mesh.as_ref().clone();
     mesh.transform(
         &object_frame_to_core().map_err(|e| e.to_string())?.inverse(),
@@ -66,11 +57,10 @@ pub fn place(
                 .id()
         })
         .collect();
-    app.update();
     let Place::Spot([x, y]) = workload.place else {
         return Err("the workload places on a spot".into());
     };
-    app.world_mut().write_message(ExecuteGrasp {
+    Ok(ExecuteGrasp {
         object: shoes[0],
         grasp: workload.grasp,
         trials: 0,
@@ -78,7 +68,28 @@ pub fn place(
             at: from_core_point(Vec3::new(x, y, 0.0)),
             bin: None,
         }),
-    });
+    })
+}
+
+/// Run the workload's pick and place in a headless app, its schedules on one thread or on
+/// Bevy's multi-threaded executor.
+pub fn place(
+    workload: &PlaceWorkload,
+    paths: ModelPaths,
+    single_threaded: bool,
+) -> Result<EcsPlaceBench, String> {
+    let mut app = App::new();
+    app.add_plugins((
+        MinimalPlugins,
+        TransformPlugin,
+        NerfgraspPlugin { paths, ..default() },
+    ));
+    if single_threaded {
+        crate::single_threaded_schedules(&mut app);
+    }
+    let request = spawn_workload(&mut app, workload)?;
+    app.update();
+    app.world_mut().write_message(request);
     let mut executed = app
         .world()
         .resource::<Messages<GraspExecuted>>()

@@ -17,6 +17,7 @@ use nerfgrasp::grasp::trial::TrialConfig;
 use nerfgrasp::pose::Pose;
 use rapier3d::dynamics::RigidBodyAdditionalMassProps;
 
+use super::context::link as in_context;
 use crate::coords::body_transform;
 
 /// A link of a gripper spawned by a pick and place.
@@ -54,9 +55,11 @@ fn rapier_global(t: &GlobalTransform) -> rapier3d::math::Pose {
 }
 
 impl SpawnedHand {
-    /// Spawn `gripper` with its palm at `palm0` (core world) and its fingers open.
+    /// Spawn `gripper` in the rapier `context` with its palm at `palm0` (core world) and its
+    /// fingers open.
     pub fn spawn(
         commands: &mut Commands,
+        context: Entity,
         gripper: &Gripper,
         palm0: &Pose,
         config: &TrialConfig,
@@ -97,6 +100,7 @@ impl SpawnedHand {
                         name: urdf.name.clone(),
                     },
                     Name::new(format!("gripper/{}", urdf.name)),
+                    in_context(context),
                     kind,
                     mass,
                     Sleeping::disabled(),
@@ -114,6 +118,7 @@ impl SpawnedHand {
                         let id = parent
                             .spawn((
                                 GripperCollider,
+                                in_context(context),
                                 Collider::from(c.shared_shape().clone()),
                                 local,
                                 Friction::coefficient(c.friction()),

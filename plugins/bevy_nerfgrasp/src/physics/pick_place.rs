@@ -5,8 +5,8 @@
 
 use bevy::prelude::*;
 use bevy_rapier3d::prelude::{
-    Collider, ColliderMassProperties, Friction, ImpulseJoint, MassProperties, ReadRapierContext,
-    RigidBody, Sleeping,
+    Collider, ColliderMassProperties, Friction, ImpulseJoint, MassProperties, RapierConfiguration,
+    RapierContextSimulation, ReadRapierContext, RigidBody, Sleeping, TimestepMode,
 };
 use nerfgrasp::grasp::pick_place::{
     Observation, PickPlaceConfig, PickPlaceController, PickPlaceOutcome, Place,
@@ -15,6 +15,7 @@ use nerfgrasp::grasp::trial::GraspObject;
 use nerfgrasp::pose::Pose;
 use rapier3d::geometry::{Shape, SharedShape};
 
+use super::context::{GraspContext, GraspPhysics, PhysicsWorld, TrialPhysics, link};
 use super::hand::{GripperLink, SpawnedHand};
 use crate::coords::{
     body_pose, body_transform, core_object_frame, from_core_point, object_pose, object_transform,
@@ -79,6 +80,8 @@ pub(crate) fn start_runs(
     objects: Query<(Entity, &GlobalTransform, Option<&ObjectBody>), With<NeuralObject>>,
     tables: Query<(), With<PhysicsTable>>,
     walls: Query<Entity, With<BinWall>>,
+    contexts: Query<(Entity, &RapierConfiguration, &RapierContextSimulation), With<GraspContext>>,
+    (physics, timestep): (Res<GraspPhysics>, Option<Res<TimestepMode>>),
     mut executed: MessageWriter<GraspExecuted>,
     mut errors: MessageWriter<NerfgraspError>,
 ) {
@@ -94,6 +97,17 @@ pub(crate) fn start_runs(
     let started = (|| -> Result<Option<PickPlaceRun>, String> {
         let loaded = model.get()?;
         let gripper = loaded.gripper.as_ref();
+        let Ok((context, configuration, simulation)) = contexts.single() else {
+            return Err("the plugin has no rapier context to run in".into());
+        };
+        if physics.world == PhysicsWorld::Host {
+            let timestep = timestep.as_deref().copied().unwrap_or_default();
+            if let Some(problem) =
+                TrialPhysics::new().mismatch(&timestep, configuration, simulation)
+            {
+                return Err(problem);
+            }
+        }
         let config = PickPlaceConfig::default();
         let friction = config.trial.friction;
         let (place, table) = target.to_core();
@@ -134,12 +148,13 @@ pub(crate) fn start_runs(
         }
 
         if tables.is_empty() {
-            spawn_table(&mut commands, table, friction);
+            spawn_table(&mut commands, context, table, friction);
         }
-        put_up_bin(&mut commands, &walls, &place, table, friction);
-        let object_collider = bring_into_physics(&mut commands, &objects, &run, &config)?;
+        put_up_bin(&mut commands, context, &walls, &place, table, friction);
+        let object_collider = bring_into_physics(&mut commands, context, &objects, &run, &config)?;
         let hand = SpawnedHand::spawn(
             &mut commands,
+            context,
             gripper,
             &controller.palm_start(),
             &config.trial,
@@ -170,9 +185,10 @@ pub(crate) fn start_runs(
 }
 
 /// The fixed table: a half-space whose top is the core's `z = height`.
-fn spawn_table(commands: &mut Commands, height: f32, friction: f32) {
+fn spawn_table(commands: &mut Commands, context: Entity, height: f32, friction: f32) {
     commands.spawn((
         PhysicsTable,
+        link(context),
         Name::new("table"),
         Collider::halfspace(Vec3::Y).expect("non-zero normal"),
         Transform::from_translation(from_core_point(Vec3::Z * height)),
@@ -183,6 +199,7 @@ fn spawn_table(commands: &mut Commands, height: f32, friction: f32) {
 /// The bin's walls for this run (none for a spot), replacing any earlier bin's.
 fn put_up_bin(
     commands: &mut Commands,
+    context: Entity,
     walls: &Query<Entity, With<BinWall>>,
     place: &Place,
     table: f32,
@@ -195,6 +212,7 @@ fn put_up_bin(
         for (pose, half) in bin.walls(table) {
             commands.spawn((
                 BinWall { half_extents: half },
+                link(context),
                 Name::new("bin wall"),
                 Collider::cuboid(half.x, half.y, half.z),
                 body_transform(&pose),
@@ -208,6 +226,7 @@ fn put_up_bin(
 /// picked object's collider entity.
 fn bring_into_physics(
     commands: &mut Commands,
+    context: Entity,
     objects: &Query<(Entity, &GlobalTransform, Option<&ObjectBody>), With<NeuralObject>>,
     run: &PreparedRun,
     config: &PickPlaceConfig,
@@ -225,6 +244,7 @@ fn bring_into_physics(
         let collider = commands
             .spawn((
                 ObjectCollider,
+                link(context),
                 Collider::from(shape.clone()),
                 Transform::from_rotation(core_object_frame()),
                 // The core's mass properties, number for number, so that a run here and the
@@ -238,6 +258,7 @@ fn bring_into_physics(
             .id();
         commands.entity(*entity).insert((
             RigidBody::Dynamic,
+            link(context),
             Sleeping::disabled(),
             ObjectBody {
                 shape: shape.clone(),
@@ -261,7 +282,7 @@ pub(crate) fn drive_runs(
     objects: Query<(Entity, &GlobalTransform), With<ObjectBody>>,
     colliders: Query<(&Collider, &GlobalTransform)>,
     mut joints: Query<&mut ImpulseJoint>,
-    context: ReadRapierContext,
+    context: ReadRapierContext<With<GraspContext>>,
     mut executed: MessageWriter<GraspExecuted>,
     mut errors: MessageWriter<NerfgraspError>,
     mut in_flight: ResMut<InFlight>,

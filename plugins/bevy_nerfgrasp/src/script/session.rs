@@ -74,7 +74,7 @@ impl Session {
         app.add_plugins((
             MinimalPlugins,
             TransformPlugin,
-            crate::NerfgraspPlugin { paths },
+            crate::NerfgraspPlugin { paths, ..default() },
         ));
         // A pick and place steps physics once a frame: one thread runs a frame fastest.
         crate::single_threaded_schedules(&mut app);
