@@ -8,7 +8,7 @@
 use std::path::Path;
 
 use rapier3d::prelude::*;
-use rapier3d_urdf::{UrdfLoaderOptions, UrdfRobot};
+use rapier3d_urdf::{UrdfCollider, UrdfLoaderOptions, UrdfRobot};
 
 use super::gripper::Gripper;
 use super::trial::TrialConfig;
@@ -34,6 +34,10 @@ const MAX_SKEW: f32 = 0.25;
 /// The gripper's URDF as rapier bodies, colliders and joints, all at the URDF's rest pose:
 /// dynamic bodies that never sleep (a slow finger must not stop), massless colliders (the
 /// URDF's inertials carry the mass) with the trials' friction, in [`GRIPPER_GROUP`].
+///
+/// rapier3d-urdf builds the primitives; it is built without mesh loaders (and would not
+/// resolve `package://` paths), so each mesh collision is the gripper's own convex hull of it,
+/// read through [`crate::urdf`] as every other use of the gripper's geometry is.
 pub fn gripper_robot(gripper: &Gripper, config: &TrialConfig) -> UrdfRobot {
     let options = UrdfLoaderOptions {
         squeeze_empty_fixed_links: false,
@@ -50,11 +54,31 @@ pub fn gripper_robot(gripper: &Gripper, config: &TrialConfig) -> UrdfRobot {
             )),
         ..Default::default()
     };
-    UrdfRobot::from_robot(
+    let blueprint = options.collider_blueprint.clone();
+    let mut robot = UrdfRobot::from_robot(
         &gripper.robot,
         options,
         gripper.path.parent().unwrap_or(Path::new("")),
-    )
+    );
+    // `Gripper::shapes` holds one hull per collision element, link by link, in URDF order.
+    let mut shapes = gripper.shapes.iter();
+    for (link, urdf) in robot.links.iter_mut().zip(&gripper.robot.links) {
+        for collision in &urdf.collision {
+            let Some(shape) = shapes.next() else {
+                break;
+            };
+            if matches!(collision.geometry, urdf_rs::Geometry::Mesh { .. }) {
+                let mut collider = blueprint.clone();
+                collider.shape = shape.shape.clone();
+                collider.position = to_rapier(&shape.origin);
+                link.colliders.push(UrdfCollider {
+                    collider: collider.build(),
+                    visual: None,
+                });
+            }
+        }
+    }
+    robot
 }
 
 /// Index of a link in the URDF (and so in [`UrdfRobot::links`]).

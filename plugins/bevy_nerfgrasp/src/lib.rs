@@ -76,7 +76,7 @@ pub struct NerfgraspPlugin {
 
 impl Plugin for NerfgraspPlugin {
     fn build(&self, app: &mut App) {
-        let model = NerfgraspModel::load(&self.paths.model, &self.paths.gripper);
+        let model = NerfgraspModel::load(&self.paths);
         if !app.is_plugin_added::<physics::NerfgraspPhysicsPlugin>() {
             app.add_plugins(physics::NerfgraspPhysicsPlugin {
                 world: self.physics,

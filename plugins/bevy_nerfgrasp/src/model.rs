@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use bevy::prelude::*;
 use nerfgrasp::grasp::filter::{FilterConfig, GripperClouds};
-use nerfgrasp::grasp::gripper::Gripper;
+use nerfgrasp::grasp::gripper::{Gripper, GripperSpec};
 use nerfgrasp::train::model::Model;
 
 /// What the requests run with.
@@ -26,11 +26,11 @@ pub struct Loaded {
 pub struct NerfgraspModel(pub Result<Loaded, String>);
 
 impl NerfgraspModel {
-    pub fn load(model_dir: &std::path::Path, gripper_urdf: &std::path::Path) -> Self {
+    pub fn load(paths: &ModelPaths) -> Self {
         let load = || -> nerfgrasp::Result<Loaded> {
-            let model = Model::load(model_dir, None)?;
-            let gripper = Gripper::load(gripper_urdf)?;
-            let filter = FilterConfig::for_model(model_dir)?;
+            let model = Model::load(&paths.model, None)?;
+            let gripper = Gripper::load_with(&paths.gripper, paths.gripper_spec.clone())?;
+            let filter = FilterConfig::for_model(&paths.model)?;
             let clouds = GripperClouds::sample(&gripper, &filter)?;
             Ok(Loaded {
                 mean_latent: Arc::new(model.latents.mean()),
@@ -49,11 +49,14 @@ impl NerfgraspModel {
     }
 }
 
-/// Where the plugin finds its files.
+/// Where the plugin finds its files, and which parts of the gripper's URDF make the hand.
 #[derive(Clone, Debug)]
 pub struct ModelPaths {
     pub model: PathBuf,
+    /// Any parallel-jaw URDF: primitives or meshes (`package://`, `file://` or relative paths).
     pub gripper: PathBuf,
+    /// Its palm link, finger joints and tool-centre link, by name.
+    pub gripper_spec: GripperSpec,
 }
 
 impl Default for ModelPaths {
@@ -62,6 +65,7 @@ impl Default for ModelPaths {
         ModelPaths {
             model: nerfgrasp::train::model::SHIPPED_MODEL.into(),
             gripper: nerfgrasp::grasp::gripper::project_gripper_path(8),
+            gripper_spec: GripperSpec::default(),
         }
     }
 }

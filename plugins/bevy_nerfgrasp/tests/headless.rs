@@ -538,6 +538,7 @@ fn a_missing_gripper_urdf_is_an_error_message_and_the_app_runs_on() {
     let mut app = app_with(ModelPaths {
         model: model_dir("no-urdf"),
         gripper: PathBuf::from("/nonexistent/gripper.urdf"),
+        ..ModelPaths::default()
     });
     let cube = spawn_cube(&mut app, "cube", Vec3::new(0.0, 0.025, 0.0));
     app.update();
@@ -632,5 +633,7 @@ fn a_scripted_pile_of_three_boxes_is_cleared_into_the_bin_deterministically() {
     assert_eq!(clear_three_boxes(&model, &out.join("b")), (cleared, picks));
 }
 
+#[path = "headless/gripper.rs"]
+mod gripper;
 #[path = "headless/host.rs"]
 mod host;
