@@ -46,6 +46,31 @@ impl RenderedImage {
             .collect()
     }
 
+    /// Depth along the optical axis, metres, as depth images are read (rerun, OpenCV): the
+    /// ray depth times the cosine between the pixel's ray and the axis, for intrinsics `k` of
+    /// this image's size; 0 for pixels without a surface. `None` when `k` is another size.
+    pub fn axial_depth(&self, k: &crate::camera::Intrinsics) -> Option<Vec<f32>> {
+        if (k.width, k.height) != (self.width, self.height) {
+            return None;
+        }
+        let w = self.width as usize;
+        Some(
+            self.depth
+                .iter()
+                .zip(&self.opacity)
+                .enumerate()
+                .map(|(i, (&d, &a))| {
+                    if a < DEPTH_MIN_OPACITY {
+                        return 0.0;
+                    }
+                    // The direction has unit length along the axis (z = −1).
+                    let direction = k.pixel_direction((i % w) as f32, (i / w) as f32);
+                    d / direction.length()
+                })
+                .collect(),
+        )
+    }
+
     /// 16-bit depth in millimetres, 0 for pixels without a surface.
     pub fn depth16(&self) -> Vec<u16> {
         self.depth
@@ -165,4 +190,36 @@ pub fn save_gray8(path: &Path, width: u32, height: u32, data: Vec<u8>) -> Result
 /// Write a 16-bit greyscale PNG atomically.
 pub fn save_gray16(path: &Path, width: u32, height: u32, data: Vec<u16>) -> Result<()> {
     save_buffer::<Luma<u16>>(path, width, height, data)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Intrinsics;
+
+    /// A wall facing the camera 2 m away is 2 m deep at every pixel along the axis, though its
+    /// corners are farther along their rays; uncovered pixels stay 0.
+    #[test]
+    fn axial_depth_of_a_facing_wall_is_its_distance_everywhere() {
+        let k = Intrinsics::new(8, 6, 5.0, 5.0, 4.0, 3.0).unwrap();
+        let colors: Vec<RayColor> = (0..48)
+            .map(|i| RayColor {
+                rgb: [0.0; 3],
+                depth: 2.0 * k.pixel_direction((i % 8) as f32, (i / 8) as f32).length(),
+                opacity: if i == 5 { 0.1 } else { 1.0 },
+            })
+            .collect();
+        let image = RenderedImage::from_rays(8, 6, &colors);
+        let axial = image.axial_depth(&k).unwrap();
+        assert!(image.depth[0] > 2.2, "a corner's ray is longer");
+        for (i, d) in axial.iter().enumerate() {
+            let want = if i == 5 { 0.0 } else { 2.0 };
+            assert!((d - want).abs() < 1e-5, "pixel {i}: {d}");
+        }
+        assert!(
+            image
+                .axial_depth(&Intrinsics::new(4, 3, 5.0, 5.0, 2.0, 1.5).unwrap())
+                .is_none()
+        );
+    }
 }

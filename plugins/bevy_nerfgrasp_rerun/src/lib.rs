@@ -1,7 +1,10 @@
 //! Records a nerfgrasp Bevy app to a rerun `.rrd` file: every neural object's box and pose,
-//! every neural camera's pose, render and depth, the images latents are fitted from, grasp
-//! proposals with their scores, and fits, executed grasps and errors as a text log. All in the
-//! core's Z-up world (`world/...`), one `frame` tick per app update.
+//! every neural camera's pose, full pinhole, render and depth (along the optical axis, as rerun
+//! reads depth images), the images latents are fitted from, grasp proposals with their scores,
+//! fits and executed grasps as plotted scalars (`metrics/...`) and a text log, errors in the
+//! log. All in the core's Z-up world (`world/...`), one `frame` tick per app update; a pick and
+//! place's samples on a `sim_time` duration timeline. What leaves the app (objects, the
+//! gripper after a run, a bin taken down) is cleared from the recording.
 //!
 //! ```no_run
 //! use bevy::prelude::*;
@@ -184,14 +187,19 @@ fn record_objects(
     }
 }
 
-/// The gripper's links while a pick and place runs, every physics step, as it moves.
+/// The gripper's links while a pick and place runs, every physics step, as it moves; cleared
+/// when the run takes the gripper away.
 fn record_gripper_links(
     recording: Res<Recording>,
     links: Query<(&GripperLink, &GlobalTransform), Changed<GlobalTransform>>,
+    mut gone: RemovedComponents<GripperLink>,
 ) {
     let Some(stream) = &recording.stream else {
         return;
     };
+    if gone.read().count() > 0 {
+        log(stream, "world/gripper/links", &rerun::Clear::recursive());
+    }
     for (link, global) in &links {
         let (_, rotation, translation) = global.to_scale_rotation_translation();
         if let Ok(pose) = body_pose(rotation, translation) {
@@ -204,14 +212,18 @@ fn record_gripper_links(
     }
 }
 
-/// The bin's walls, when a pick and place puts them up.
+/// The bin's walls, when a pick and place puts them up; an earlier bin's are cleared first.
 fn record_bin(
     recording: Res<Recording>,
     walls: Query<(&BinWall, &GlobalTransform), Added<BinWall>>,
+    mut gone: RemovedComponents<BinWall>,
 ) {
     let Some(stream) = &recording.stream else {
         return;
     };
+    if gone.read().count() > 0 {
+        log(stream, "world/bin", &rerun::Clear::recursive());
+    }
     for (k, (wall, global)) in walls.iter().enumerate() {
         let (_, rotation, translation) = global.to_scale_rotation_translation();
         if let Ok(pose) = body_pose(rotation, translation) {
@@ -252,14 +264,13 @@ fn record_cameras(recording: Res<Recording>, cameras: RenderedCameras) {
         let k = camera.intrinsics;
         log(stream, &path, &transform(&pose));
         // The core's cameras look down −Z with +Y up: rerun's RUB.
+        // Column-major, principal point included (both conventions put pixel centres at +0.5).
         log(
             stream,
             &path,
-            &rerun::Pinhole::from_focal_length_and_resolution(
-                [k.fx, k.fy],
-                [k.width as f32, k.height as f32],
-            )
-            .with_camera_xyz(rerun::components::ViewCoordinates::RUB),
+            &rerun::Pinhole::new([[k.fx, 0.0, 0.0], [0.0, k.fy, 0.0], [k.cx, k.cy, 1.0]])
+                .with_resolution([k.width as f32, k.height as f32])
+                .with_camera_xyz(rerun::components::ViewCoordinates::RUB),
         );
         let image = &frame.0;
         log(
@@ -267,7 +278,12 @@ fn record_cameras(recording: Res<Recording>, cameras: RenderedCameras) {
             &format!("{path}/render"),
             &rerun::Image::from_rgb24(image.rgb8(), [image.width, image.height]),
         );
-        let depth: Vec<u8> = image.depth.iter().flat_map(|d| d.to_le_bytes()).collect();
+        // The core's depth runs along each ray; rerun's along the optical axis.
+        let Some(axial) = image.axial_depth(&k) else {
+            eprintln!("rerun: {path}: a render of another size than its camera");
+            continue;
+        };
+        let depth: Vec<u8> = axial.iter().flat_map(|d| d.to_le_bytes()).collect();
         log(
             stream,
             &format!("{path}/depth"),
@@ -344,7 +360,7 @@ fn record_grasps(recording: Res<Recording>, mut proposed: MessageReader<GraspsPr
 }
 
 /// A pick and place: the tool centre's and the object's paths, and the gripper's pose at every
-/// sample on its own `sim_step` timeline.
+/// sample on its own `sim_time` timeline (simulated seconds from the run's start).
 fn record_trajectory(stream: &RecordingStream, object: &str, placed: &bevy_nerfgrasp::Placed) {
     // Objects turn on both sides between the frames; tools, as cameras, on the world side only.
     let tcp: Vec<Pose> = placed
@@ -370,8 +386,8 @@ fn record_trajectory(stream: &RecordingStream, object: &str, placed: &bevy_nerfg
         &format!("{}/path", object_path(object, Entity::PLACEHOLDER)),
         &rerun::LineStrips3D::new([strip(&carried)]),
     );
-    for (k, (sample, pose)) in placed.trajectory.iter().zip(&tcp).enumerate() {
-        stream.set_time_sequence("sim_step", k as i64);
+    for (sample, pose) in placed.trajectory.iter().zip(&tcp) {
+        stream.set_duration_secs("sim_time", sample.time);
         // The tool frame as a pose, and its phase as a label on a marker at the tool centre.
         log(stream, "world/gripper", &transform(pose));
         log(
@@ -382,7 +398,7 @@ fn record_trajectory(stream: &RecordingStream, object: &str, placed: &bevy_nerfg
                 .with_labels([format!("{:?}", sample.phase)]),
         );
     }
-    stream.disable_timeline("sim_step");
+    stream.disable_timeline("sim_time");
 }
 
 fn record_events(
@@ -401,6 +417,7 @@ fn record_events(
             .map_or_else(|_| e.to_string(), |o| o.name.clone())
     };
     for f in fitted.read() {
+        log(stream, "metrics/fit_psnr", &rerun::Scalars::single(f.psnr));
         let names: Vec<String> = f.objects.iter().map(|&e| name(e)).collect();
         log(
             stream,
@@ -413,7 +430,24 @@ fn record_events(
         );
     }
     for e in executed.read() {
+        log(
+            stream,
+            "metrics/grasp_held",
+            &rerun::Scalars::single(if e.held { 1.0 } else { 0.0 }),
+        );
+        if let Some(score) = e.score {
+            log(
+                stream,
+                "metrics/grasp_score",
+                &rerun::Scalars::single(score as f64),
+            );
+        }
         if let Some(placed) = &e.placed {
+            log(
+                stream,
+                "metrics/placed",
+                &rerun::Scalars::single(if placed.placed { 1.0 } else { 0.0 }),
+            );
             record_trajectory(stream, &name(e.object), placed);
         }
         let score = e.score.map_or(String::new(), |s| {
