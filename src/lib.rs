@@ -50,3 +50,7 @@ pub mod train;
 pub mod urdf;
 
 pub use error::{Error, Result};
+
+/// The main job's scene script (`scenes/pick_and_place.ron`), built in so that
+/// `cargo run --release` runs it from any folder and the published crate carries it.
+pub const MAIN_JOB_SCRIPT: &str = include_str!("../scenes/pick_and_place.ron");

@@ -11,8 +11,8 @@ use nerfgrasp::Result;
 
 use super::scene::{SessionArgs, run_session};
 
-/// The script the main job runs.
-pub const PICK_AND_PLACE: &str = include_str!("../../scenes/pick_and_place.ron");
+/// The script the main job runs (the core crate embeds it: this package holds no copy).
+pub const PICK_AND_PLACE: &str = nerfgrasp::MAIN_JOB_SCRIPT;
 
 #[derive(Args, Debug)]
 pub struct DemoArgs {

@@ -1,5 +1,5 @@
 //! A scene, a camera and the decoder packed into flat arrays for the GPU raymarching shader
-//! (`assets/shaders/neural_field.wgsl`, run by the Bevy plugin). Plain data and no graphics
+//! (`plugins/bevy_nerfgrasp/src/gpu/neural_field.wgsl`, run by the Bevy plugin). Plain data and no graphics
 //! API, so that the layout, and the per-pixel algorithm the shader runs ([`reference`]), are
 //! tested here against the CPU renderer.
 //!

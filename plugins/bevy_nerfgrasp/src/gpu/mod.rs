@@ -92,8 +92,8 @@ impl Plugin for NerfgraspGpuPlugin {
         let Some(mut shaders) = app.world_mut().get_resource_mut::<Assets<Shader>>() else {
             return;
         };
-        let field = include_str!("../../../../assets/shaders/neural_field.wgsl");
-        let composite = include_str!("../../../../assets/shaders/neural_composite.wgsl");
+        let field = include_str!("neural_field.wgsl");
+        let composite = include_str!("neural_composite.wgsl");
         // UUID handles never fail to insert.
         // Bounds-checked: its indices come from user data (object counts, sample counts).
         let mut field_shader = Shader::from_wgsl(field, "nerfgrasp/neural_field.wgsl");
