@@ -12,9 +12,71 @@ use rapier3d::geometry::SharedShape;
 
 use crate::coords::{object_frame_to_core, object_pose};
 use crate::model::{Loaded, NerfgraspModel};
-use crate::physics::{ObjectBody, PreparedRun};
-use crate::work::{Done, InFlight, fail};
-use crate::{ExecuteGrasp, GraspExecuted, NeuralObject, SimulationMesh};
+use crate::physics::{ObjectBody, PickPlaceQueue, PreparedRun};
+use crate::tasks::{TaskList, none_in};
+use crate::{
+    ExecuteGrasp, GraspExecuted, NerfgraspError, NerfgraspSystems, NeuralObject, SimulationMesh,
+};
+
+/// What an execution's task hands back.
+enum Executed {
+    /// Trials only: the answer.
+    Done(GraspExecuted),
+    /// Trials done; the pick and place is to run in the physics world.
+    Place(Box<PreparedRun>),
+    Failed(NerfgraspError),
+}
+
+fn failed(message: String) -> Executed {
+    Executed::Failed(NerfgraspError {
+        request: "execute grasp",
+        message,
+    })
+}
+
+/// Executes grasps on request: the trials here, a pick and place then handed to
+/// [`crate::physics`]. [`crate::NerfgraspPlugin`] adds it.
+pub struct ExecutionPlugin;
+
+impl Plugin for ExecutionPlugin {
+    fn build(&self, app: &mut App) {
+        app.init_resource::<TaskList<Executed>>()
+            .add_message::<ExecuteGrasp>()
+            .add_message::<GraspExecuted>()
+            .add_systems(
+                PostUpdate,
+                (
+                    start_executions.in_set(NerfgraspSystems::Start),
+                    finish_executions.in_set(NerfgraspSystems::Finish),
+                ),
+            );
+    }
+}
+
+/// No execution's trials in flight.
+pub(crate) fn is_idle(world: &World) -> bool {
+    none_in::<Executed>(world)
+}
+
+/// Finished trials: the answer, or the pick and place queued for the physics world.
+fn finish_executions(
+    mut tasks: ResMut<TaskList<Executed>>,
+    mut queue: ResMut<PickPlaceQueue>,
+    mut executed: MessageWriter<GraspExecuted>,
+    mut errors: MessageWriter<NerfgraspError>,
+) {
+    for done in tasks.finished() {
+        match done {
+            Executed::Done(message) => {
+                executed.write(message);
+            }
+            Executed::Place(run) => queue.push(*run),
+            Executed::Failed(error) => {
+                errors.write(error);
+            }
+        }
+    }
+}
 
 /// An object's simulation mesh (its Y-up frame) as the core's collider (its Z-up frame).
 ///
@@ -66,11 +128,11 @@ type ExecutableObjects<'w, 's> = Query<
     With<NeuralObject>,
 >;
 
-pub(crate) fn start_executions(
+fn start_executions(
     mut requests: MessageReader<ExecuteGrasp>,
     objects: ExecutableObjects,
     model: Res<NerfgraspModel>,
-    mut in_flight: ResMut<InFlight>,
+    mut tasks: ResMut<TaskList<Executed>>,
 ) {
     for request in requests.read() {
         let request = request.clone();
@@ -108,21 +170,21 @@ pub(crate) fn start_executions(
                 new_bodies,
             })
         })();
-        in_flight.spawn(move || {
+        tasks.spawn(move || {
             let execution = match prepared {
                 Ok(p) => p,
-                Err(message) => return fail("execute grasp", message),
+                Err(message) => return failed(message),
             };
             match execute(request, execution) {
                 Ok(done) => done,
-                Err(e) => fail("execute grasp", e.to_string()),
+                Err(e) => failed(e.to_string()),
             }
         });
     }
 }
 
 /// The trials; for a pick and place, then the colliders it needs, to run in the physics world.
-fn execute(request: ExecuteGrasp, run: Execution) -> nerfgrasp::Result<Done> {
+fn execute(request: ExecuteGrasp, run: Execution) -> nerfgrasp::Result<Executed> {
     let gripper = run.loaded.gripper.as_ref();
     let object = GraspObject::new(run.picked.shape()?);
     // The trials hold the object at the origin of its own (core, Z-up) frame.
@@ -135,7 +197,7 @@ fn execute(request: ExecuteGrasp, run: Execution) -> nerfgrasp::Result<Done> {
         None
     };
     if request.place.is_none() {
-        return Ok(Done::Executed(GraspExecuted {
+        return Ok(Executed::Done(GraspExecuted {
             object: request.object,
             held,
             score,
@@ -149,7 +211,7 @@ fn execute(request: ExecuteGrasp, run: Execution) -> nerfgrasp::Result<Done> {
     for (entity, mesh) in &run.new_bodies {
         new_bodies.push((*entity, grasp_shape(mesh)?));
     }
-    Ok(Done::Place(Box::new(PreparedRun {
+    Ok(Executed::Place(Box::new(PreparedRun {
         request,
         held,
         score,

@@ -25,17 +25,22 @@
 
 mod components;
 pub mod coords;
+mod cpu_render;
 mod execute;
+mod fitting;
 #[cfg(feature = "gpu")]
 pub mod gpu;
 mod messages;
 mod model;
 pub mod physics;
+mod proposing;
 mod render;
 pub mod script;
+mod sets;
+mod snapshot;
+mod tasks;
 #[cfg(feature = "viewer")]
 pub mod viewer;
-mod work;
 
 use bevy::prelude::*;
 use bevy::transform::TransformSystems;
@@ -43,26 +48,23 @@ use bevy::transform::TransformSystems;
 pub use components::{
     GraspProposals, Latent, NeuralObject, ObjectVolume, ProposedGrasp, SimulationMesh,
 };
+pub use cpu_render::CpuRenderPlugin;
+pub use execute::ExecutionPlugin;
+pub use fitting::FittingPlugin;
 pub use messages::{
     BinWalls, CameraImage, ExecuteGrasp, FitLatents, GraspExecuted, GraspsProposed, LatentsFitted,
     NerfgraspError, PlaceTarget, Placed, ProposeGrasps, TrajectorySample,
 };
 pub use model::{Loaded, ModelPaths, NerfgraspModel};
 pub use physics::PhysicsWorld;
+pub use proposing::ProposingPlugin;
 pub use render::{CameraShadows, NeuralCamera, NeuralFrame};
-pub use work::InFlight;
+pub use sets::NerfgraspSystems;
 
-/// The plugin's systems, in `PostUpdate` after transform propagation, so that requests see
-/// this frame's poses: requests start work, then finished work lands.
-#[derive(SystemSet, Debug, Clone, PartialEq, Eq, Hash)]
-pub enum NerfgraspSystems {
-    /// Read requests and start tasks.
-    Start,
-    /// Collect finished tasks into components and messages.
-    Finish,
-}
-
-/// Loads the model and gripper, and answers the requests.
+/// Loads the model and gripper, and answers the requests through its sub-plugins: fitting
+/// ([`FittingPlugin`]), proposing ([`ProposingPlugin`]), executing ([`ExecutionPlugin`]), CPU
+/// rendering ([`CpuRenderPlugin`]) and pick-and-place physics
+/// ([`physics::NerfgraspPhysicsPlugin`]), each owning its systems and its tasks.
 ///
 /// In an app that already has bevy_rapier, add it after `RapierPhysicsPlugin`: it then adds no
 /// second one, and by default ([`PhysicsWorld::Own`]) simulates its pick and places in a rapier
@@ -77,19 +79,7 @@ pub struct NerfgraspPlugin {
 impl Plugin for NerfgraspPlugin {
     fn build(&self, app: &mut App) {
         let model = NerfgraspModel::load(&self.paths);
-        if !app.is_plugin_added::<physics::NerfgraspPhysicsPlugin>() {
-            app.add_plugins(physics::NerfgraspPhysicsPlugin {
-                world: self.physics,
-            });
-        }
         app.insert_resource(model)
-            .init_resource::<InFlight>()
-            .add_message::<FitLatents>()
-            .add_message::<LatentsFitted>()
-            .add_message::<ProposeGrasps>()
-            .add_message::<GraspsProposed>()
-            .add_message::<ExecuteGrasp>()
-            .add_message::<GraspExecuted>()
             .add_message::<NerfgraspError>()
             .configure_sets(
                 PostUpdate,
@@ -98,21 +88,29 @@ impl Plugin for NerfgraspPlugin {
                     .after(TransformSystems::Propagate),
             )
             .add_systems(Startup, report_load_error)
-            .add_systems(
-                PostUpdate,
-                (
-                    (
-                        work::start_fits,
-                        work::start_proposals,
-                        execute::start_executions,
-                        work::start_renders,
-                    )
-                        .chain()
-                        .in_set(NerfgraspSystems::Start),
-                    work::finish_work.in_set(NerfgraspSystems::Finish),
-                ),
-            );
+            .add_plugins((
+                FittingPlugin,
+                ProposingPlugin,
+                ExecutionPlugin,
+                CpuRenderPlugin,
+            ));
+        if !app.is_plugin_added::<physics::NerfgraspPhysicsPlugin>() {
+            app.add_plugins(physics::NerfgraspPhysicsPlugin {
+                world: self.physics,
+            });
+        }
     }
+}
+
+/// Nothing in flight: no fit, proposal, grasp execution or CPU render running, no camera
+/// waiting to be rendered again, and no pick and place waiting or under way. Asked of each
+/// sub-plugin's own state.
+pub fn is_idle(world: &World) -> bool {
+    fitting::is_idle(world)
+        && proposing::is_idle(world)
+        && execute::is_idle(world)
+        && cpu_render::is_idle(world)
+        && physics::is_idle(world)
 }
 
 /// Run every schedule the app has so far on the calling thread. For headless simulation on a

@@ -86,7 +86,7 @@ fn cpu_frame(app: &mut App, camera: Entity) -> RenderedImage {
     for _ in 0..20_000 {
         app.update();
         if let Some(frame) = app.world().get::<NeuralFrame>(camera)
-            && app.world().resource::<InFlight>().is_idle()
+            && bevy_nerfgrasp::is_idle(app.world())
         {
             return frame.0.clone();
         }

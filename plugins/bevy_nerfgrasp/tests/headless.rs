@@ -79,7 +79,7 @@ fn pump(app: &mut App, done: impl Fn(&mut App) -> bool) {
 }
 
 fn idle(app: &mut App) -> bool {
-    app.world().resource::<InFlight>().is_idle()
+    bevy_nerfgrasp::is_idle(app.world())
 }
 
 const SIZE: u32 = 24;

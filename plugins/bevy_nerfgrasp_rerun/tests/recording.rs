@@ -129,7 +129,7 @@ fn a_recording_holds_objects_cameras_renders_and_grasps() {
     while ticks < 20_000
         && !(app.world().resource::<Seen>().proposed == 1
             && app.world().resource::<Seen>().executed == 1
-            && app.world().resource::<InFlight>().is_idle()
+            && bevy_nerfgrasp::is_idle(app.world())
             && app
                 .world_mut()
                 .query::<&NeuralFrame>()

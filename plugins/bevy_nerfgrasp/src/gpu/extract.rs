@@ -12,7 +12,7 @@ use nerfgrasp::train::model::Model;
 
 use super::{GpuNeuralCamera, NeuralTargets};
 use crate::render::CameraShadows;
-use crate::work::{ObjectQuery, core_camera, snapshot};
+use crate::snapshot::{ObjectQuery, core_camera, snapshot};
 use crate::{NerfgraspModel, NeuralCamera};
 
 /// One GPU camera's part of a frame.

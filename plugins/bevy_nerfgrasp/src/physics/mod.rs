@@ -20,8 +20,22 @@ use bevy_rapier3d::prelude::PhysicsSet;
 
 pub use context::{GraspContext, GraspPhysics, PhysicsWorld, TrialPhysics};
 pub use hand::{GripperCollider, GripperLink};
-pub(crate) use pick_place::PreparedRun;
 pub use pick_place::{BinWall, ObjectBody, ObjectCollider, PhysicsTable, PickPlaceRun};
+pub(crate) use pick_place::{PickPlaceQueue, PreparedRun};
+
+/// No pick and place waiting or under way.
+pub(crate) fn is_idle(world: &World) -> bool {
+    world
+        .get_resource::<PickPlaceQueue>()
+        .is_none_or(PickPlaceQueue::is_idle)
+}
+
+/// A pick and place under way: its work is the frames themselves.
+pub(crate) fn is_running(world: &World) -> bool {
+    world
+        .get_resource::<PickPlaceQueue>()
+        .is_some_and(PickPlaceQueue::is_running)
+}
 
 /// The systems that run pick and places: before bevy_rapier syncs the world and steps it.
 #[derive(SystemSet, Debug, Clone, PartialEq, Eq, Hash)]
@@ -37,7 +51,8 @@ pub struct NerfgraspPhysicsPlugin {
 impl Plugin for NerfgraspPhysicsPlugin {
     fn build(&self, app: &mut App) {
         context::build(app, self.world);
-        app.configure_sets(PostUpdate, PickPlaceSystems.before(PhysicsSet::SyncBackend))
+        app.init_resource::<PickPlaceQueue>()
+            .configure_sets(PostUpdate, PickPlaceSystems.before(PhysicsSet::SyncBackend))
             .add_systems(
                 PostUpdate,
                 (pick_place::start_runs, pick_place::drive_runs)

@@ -21,7 +21,6 @@ use crate::coords::{
     body_pose, body_transform, core_object_frame, from_core_point, object_pose, object_transform,
 };
 use crate::model::NerfgraspModel;
-use crate::work::InFlight;
 use crate::{ExecuteGrasp, GraspExecuted, NerfgraspError, NeuralObject, Placed, TrajectorySample};
 
 /// The fixed table: a half-space below `Transform.translation.y`.
@@ -57,6 +56,28 @@ pub(crate) struct PreparedRun {
     pub new_bodies: Vec<(Entity, SharedShape)>,
 }
 
+/// Pick and places whose trials are done, waiting their turn, and the one under way.
+#[derive(Resource, Default)]
+pub(crate) struct PickPlaceQueue {
+    waiting: std::collections::VecDeque<PreparedRun>,
+    /// The run entity under way.
+    running: Option<Entity>,
+}
+
+impl PickPlaceQueue {
+    pub fn push(&mut self, run: PreparedRun) {
+        self.waiting.push_back(run);
+    }
+
+    pub fn is_running(&self) -> bool {
+        self.running.is_some()
+    }
+
+    pub fn is_idle(&self) -> bool {
+        self.waiting.is_empty() && self.running.is_none()
+    }
+}
+
 /// A pick and place under way.
 #[derive(Component)]
 pub struct PickPlaceRun {
@@ -74,9 +95,8 @@ pub struct PickPlaceRun {
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn start_runs(
     mut commands: Commands,
-    mut in_flight: ResMut<InFlight>,
+    mut queue: ResMut<PickPlaceQueue>,
     model: Res<NerfgraspModel>,
-    running: Query<(), With<PickPlaceRun>>,
     objects: Query<(Entity, &GlobalTransform, Option<&ObjectBody>), With<NeuralObject>>,
     tables: Query<(), With<PhysicsTable>>,
     walls: Query<Entity, With<BinWall>>,
@@ -85,10 +105,10 @@ pub(crate) fn start_runs(
     mut executed: MessageWriter<GraspExecuted>,
     mut errors: MessageWriter<NerfgraspError>,
 ) {
-    if !running.is_empty() {
+    if queue.is_running() {
         return;
     }
-    let Some(run) = in_flight.placing.pop_front() else {
+    let Some(run) = queue.waiting.pop_front() else {
         return;
     };
     let Some(target) = run.request.place else {
@@ -171,8 +191,11 @@ pub(crate) fn start_runs(
     })();
     match started {
         Ok(Some(pick_place)) => {
-            in_flight.running += 1;
-            commands.spawn((Name::new("pick and place"), pick_place));
+            queue.running = Some(
+                commands
+                    .spawn((Name::new("pick and place"), pick_place))
+                    .id(),
+            );
         }
         Ok(None) => {}
         Err(message) => {
@@ -285,7 +308,7 @@ pub(crate) fn drive_runs(
     context: ReadRapierContext<With<GraspContext>>,
     mut executed: MessageWriter<GraspExecuted>,
     mut errors: MessageWriter<NerfgraspError>,
-    mut in_flight: ResMut<InFlight>,
+    mut queue: ResMut<PickPlaceQueue>,
 ) {
     let Ok(context) = context.single() else {
         return;
@@ -321,7 +344,7 @@ pub(crate) fn drive_runs(
                     request: "execute grasp",
                     message,
                 });
-                end_run(&mut commands, entity, &run, &objects, &mut in_flight);
+                end_run(&mut commands, entity, &run, &objects, &mut queue);
                 continue;
             }
         };
@@ -341,7 +364,7 @@ pub(crate) fn drive_runs(
                     run.score,
                     &outcome,
                 ));
-                end_run(&mut commands, entity, &run, &objects, &mut in_flight);
+                end_run(&mut commands, entity, &run, &objects, &mut queue);
             }
         }
     }
@@ -355,14 +378,14 @@ fn end_run(
     entity: Entity,
     run: &PickPlaceRun,
     objects: &Query<(Entity, &GlobalTransform), With<ObjectBody>>,
-    in_flight: &mut InFlight,
+    queue: &mut PickPlaceQueue,
 ) {
     run.hand.despawn(commands);
     commands.entity(entity).despawn();
     for (object, _) in objects {
         commands.entity(object).insert(RigidBody::Fixed);
     }
-    in_flight.running -= 1;
+    queue.running = None;
 }
 
 fn executed_message(

@@ -21,10 +21,10 @@ use nerfgrasp::{Error, Result};
 
 use crate::coords::{camera_pose, camera_transform, object_pose, object_transform};
 use crate::model::NerfgraspModel;
-use crate::work::{ObjectQuery, snapshot};
+use crate::snapshot::{ObjectQuery, snapshot};
 use crate::{
-    CameraImage, GraspExecuted, GraspsProposed, InFlight, LatentsFitted, NerfgraspError,
-    NeuralCamera, NeuralFrame, NeuralObject, ProposedGrasp,
+    CameraImage, GraspExecuted, GraspsProposed, LatentsFitted, NerfgraspError, NeuralCamera,
+    NeuralFrame, NeuralObject, ProposedGrasp,
 };
 
 /// An object's true shape, for photographs, drops and grasp execution.
@@ -122,7 +122,7 @@ impl Session {
             }
             // Waiting on the task pools, let them have the cores; a pick and place, whose
             // work is the frames themselves, runs flat out.
-            if self.app.world().resource::<InFlight>().running == 0 {
+            if !crate::physics::is_running(self.app.world()) {
                 std::thread::sleep(Duration::from_millis(1));
             }
         }
@@ -142,9 +142,7 @@ impl Session {
 
     /// Wait until no work is in flight.
     pub fn settle(&mut self) -> Result<()> {
-        self.pump("settle", |app| {
-            app.world().resource::<InFlight>().is_idle().then_some(())
-        })
+        self.pump("settle", |app| crate::is_idle(app.world()).then_some(()))
     }
 
     /// Spawn a neural object at a core pose, with its true shape where it has one.

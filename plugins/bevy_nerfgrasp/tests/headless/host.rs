@@ -189,8 +189,9 @@ fn a_host_world_stepped_as_the_trials_need_runs_the_pick_and_place_with_its_own_
     );
     let placed = seen::<GraspExecuted>(&app)[0].placed.clone().unwrap();
     assert!(placed.held && placed.placed, "{:?}", placed.distance);
-    // The cube is a body of the host's world: a ball the host drops on it comes to rest on
-    // its top, 5 cm up, not on the table.
+    // The cube is a body of the host's world: a small box the host drops on it comes to rest
+    // on its top, 5 cm up, not on the table (a ball would roll off a cube left a little
+    // tilted).
     let world = app.world_mut();
     let default = world
         .query_filtered::<Entity, With<DefaultRapierContext>>()
@@ -199,20 +200,20 @@ fn a_host_world_stepped_as_the_trials_need_runs_the_pick_and_place_with_its_own_
     let link = world.get::<bevy_rapier3d::prelude::RapierContextEntityLink>(cube);
     assert_eq!(link.map(|l| l.0), Some(default));
     let at = world.get::<Transform>(cube).unwrap().translation;
-    let ball = world
+    let dropped = world
         .spawn((
             RigidBody::Dynamic,
-            Collider::ball(0.01),
-            Transform::from_translation(at + Vec3::Y * 0.2),
+            Collider::cuboid(0.01, 0.01, 0.01),
+            Transform::from_translation(at + Vec3::Y * 0.1),
         ))
         .id();
     for _ in 0..480 {
         app.update();
     }
-    let rest = app.world().get::<Transform>(ball).unwrap().translation;
+    let rest = app.world().get::<Transform>(dropped).unwrap().translation;
     assert!(
-        (rest.y - (at.y + 0.025 + 0.01)).abs() < 0.005,
-        "ball at {rest}, cube at {at}"
+        (rest.y - (at.y + 0.025 + 0.01)).abs() < 0.006 && (rest - at).xz().length() < 0.025,
+        "box at {rest}, cube at {at}"
     );
 }
 
