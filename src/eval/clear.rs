@@ -110,6 +110,53 @@ impl ClearConfig {
     }
 }
 
+/// When a clearing stops, the same for `eval clear` and the plugin's `ClearTable`: the table
+/// is empty, `failures_in_a_row` picks in a row did not place their object, or twice as many
+/// picks as objects were made (a clearing that keeps moving shoes about must end).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct StopRule {
+    pub failures_in_a_row: usize,
+    /// Objects on the table at the start.
+    pub present: usize,
+}
+
+/// Picks made so far, and how many of the last ones failed in a row.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Progress {
+    pub picks: usize,
+    pub failures: usize,
+}
+
+impl StopRule {
+    /// Whether to pick again with `left` objects on the table.
+    pub fn goes_on(&self, left: usize, progress: Progress) -> bool {
+        left > 0 && progress.failures < self.failures_in_a_row && progress.picks < 2 * self.present
+    }
+}
+
+impl Progress {
+    pub fn record(&mut self, placed: bool) {
+        self.picks += 1;
+        self.failures = if placed { 0 } else { self.failures + 1 };
+    }
+}
+
+/// A pick's outcome for summaries; `held_in_trial` where the grasp was also tried alone.
+pub fn verdict(refused: bool, held: bool, placed: bool, held_in_trial: bool) -> &'static str {
+    match (refused, held, placed) {
+        (true, ..) => "refused (the open hand met something)",
+        (_, _, true) => "placed",
+        (_, true, false) => "held, not placed",
+        _ if held_in_trial => "dropped (held in the trial alone)",
+        _ => "dropped",
+    }
+}
+
+/// Picks per cleared object, `None` when none was cleared.
+pub fn picks_per_cleared(picks: usize, cleared: usize) -> Option<f64> {
+    (cleared > 0).then(|| picks as f64 / cleared as f64)
+}
+
 /// One pick of a clearing.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PickRecord {
@@ -249,11 +296,12 @@ fn clear_scene(
     };
     let decoder = CpuDecoder::new(&model.params);
     let mut picks = Vec::new();
-    let mut failures = 0;
-    while !table.remaining.is_empty()
-        && failures < config.failures_in_a_row
-        && picks.len() < 2 * scene.objects.len()
-    {
+    let rule = StopRule {
+        failures_in_a_row: config.failures_in_a_row,
+        present: scene.objects.len(),
+    };
+    let mut progress = Progress::default();
+    while rule.goes_on(table.remaining.len(), progress) {
         let start = Instant::now();
         let objects = table
             .remaining
@@ -309,7 +357,7 @@ fn clear_scene(
         )?;
         let physics_seconds = start.elapsed().as_secs_f64() - plan_seconds;
         table.after_pick(picked, outcome.placed, &outcome.final_poses);
-        failures = if outcome.placed { 0 } else { failures + 1 };
+        progress.record(outcome.placed);
         let refit_psnr = if table.remaining.is_empty() {
             None
         } else {
@@ -430,11 +478,8 @@ impl ClearReport {
             self.config.refit_epochs,
             self.config.failures_in_a_row,
             100.0 * cleared as f64 / present.max(1) as f64,
-            if cleared == 0 {
-                "–".to_string()
-            } else {
-                format!("{:.2}", picks.len() as f64 / cleared as f64)
-            },
+            picks_per_cleared(picks.len(), cleared)
+                .map_or("–".to_string(), |x| format!("{x:.2}")),
             seconds / picks.len().max(1) as f64,
             mean(&|p| p.plan_seconds),
             mean(&|p| p.physics_seconds),
@@ -445,14 +490,7 @@ impl ClearReport {
                 .picks
                 .iter()
                 .map(|p| match p.picked {
-                    Some(i) => format!(
-                        "{i}: {}",
-                        match (p.held, p.placed) {
-                            (_, true) => "placed",
-                            (true, false) => "held, not placed",
-                            (false, false) => "dropped",
-                        }
-                    ),
+                    Some(i) => format!("{i}: {}", verdict(false, p.held, p.placed, false)),
                     None => "no grasp".into(),
                 })
                 .collect();
@@ -472,6 +510,49 @@ impl ClearReport {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A clearing stops on an empty table, after the failures in a row (a placed pick resets
+    /// them), and at twice as many picks as objects.
+    #[test]
+    fn the_stop_rule_ends_on_an_empty_table_failures_in_a_row_or_too_many_picks() {
+        let rule = StopRule {
+            failures_in_a_row: 2,
+            present: 2,
+        };
+        let mut progress = Progress::default();
+        assert!(rule.goes_on(2, progress));
+        assert!(!rule.goes_on(0, progress));
+        progress.record(false);
+        assert!(rule.goes_on(2, progress));
+        progress.record(true);
+        assert_eq!(
+            progress,
+            Progress {
+                picks: 2,
+                failures: 0
+            }
+        );
+        progress.record(false);
+        assert!(rule.goes_on(1, progress));
+        progress.record(false);
+        assert!(!rule.goes_on(1, progress), "two failures in a row");
+        let busy = Progress {
+            picks: 4,
+            failures: 0,
+        };
+        assert!(!rule.goes_on(1, busy), "twice as many picks as objects");
+        assert_eq!(
+            verdict(true, true, true, true),
+            "refused (the open hand met something)"
+        );
+        assert_eq!(verdict(false, true, false, false), "held, not placed");
+        assert_eq!(
+            verdict(false, false, false, true),
+            "dropped (held in the trial alone)"
+        );
+        assert_eq!(picks_per_cleared(3, 0), None);
+        assert_eq!(picks_per_cleared(3, 2), Some(1.5));
+    }
 
     #[test]
     fn a_placed_shoe_leaves_the_table_and_the_refit_starts_from_the_latents_before() {

@@ -5,6 +5,7 @@
 use std::time::Instant;
 
 use bevy::prelude::*;
+use nerfgrasp::eval::clear::{Progress, StopRule, picks_per_cleared, verdict};
 use nerfgrasp::grasp::planner::{ProposalMethod, SURFACE_CANDIDATES};
 use nerfgrasp::{Error, Result};
 use serde::Serialize;
@@ -51,27 +52,17 @@ impl Clearing {
     pub fn line(&self) -> String {
         let n = self.picks.len().max(1) as f64;
         let mean = |f: fn(&Pick) -> f64| self.picks.iter().map(f).sum::<f64>() / n;
-        let per_shoe = if self.cleared == 0 {
-            "none cleared".to_string()
-        } else {
-            format!(
-                "{:.2} picks a cleared object",
-                self.picks.len() as f64 / self.cleared as f64
-            )
-        };
+        let per_shoe = picks_per_cleared(self.picks.len(), self.cleared)
+            .map_or("none cleared".to_string(), |x| {
+                format!("{x:.2} picks a cleared object")
+            });
         let picks: Vec<String> = self
             .picks
             .iter()
             .map(|p| match &p.object {
                 Some(o) => format!(
                     "{o} {}",
-                    match (p.refused, p.held, p.placed) {
-                        (true, ..) => "refused (the open hand met something)",
-                        (_, _, true) => "placed",
-                        (_, true, false) => "held, not placed",
-                        _ if p.held_in_trial => "dropped (held in the trial alone)",
-                        _ => "dropped",
-                    }
+                    verdict(p.refused, p.held, p.placed, p.held_in_trial)
                 ),
                 None => "no grasp".into(),
             })
@@ -121,8 +112,12 @@ impl Runner {
         let present = remaining.len();
         let mut picks = Vec::new();
         let mut files = Vec::new();
-        let mut failures = 0;
-        while !remaining.is_empty() && failures < failures_in_a_row && picks.len() < 2 * present {
+        let rule = StopRule {
+            failures_in_a_row,
+            present,
+        };
+        let mut progress = Progress::default();
+        while rule.goes_on(remaining.len(), progress) {
             let start = Instant::now();
             let Some((object, grasp)) = self.best_grasp_on(&remaining)? else {
                 // The same table would plan the same again.
@@ -154,7 +149,7 @@ impl Runner {
                 executed.placed.as_ref().map_or((false, false, true), |p| {
                     (p.held, p.placed, p.trajectory.is_empty())
                 });
-            failures = if placed { 0 } else { failures + 1 };
+            progress.record(placed);
             // Off the table is in the bin, whichever pick put it there (a box pushed over the
             // wall by its neighbour's pick counts as cleared too).
             let mut on_table = Vec::new();
