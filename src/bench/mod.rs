@@ -92,8 +92,53 @@ pub struct KernelBench {
     pub forward_samples_per_s: f64,
     pub latent_backward_samples_per_s: f64,
     pub full_backward_samples_per_s: f64,
+    /// Floating-point operations of one sample's forward pass as the kernel does it (the
+    /// latent's share of the first layer is computed once per object, not per sample).
+    pub forward_flops_per_sample: f64,
+    /// The forward pass's arithmetic rate, and the machine's sgemm rate beside it (burn's CPU
+    /// backend, 2048³, on as many threads): the share of the machine's peak the kernel reaches.
+    pub forward_gflops: f64,
+    pub sgemm_gflops: f64,
+    pub forward_share_of_sgemm: f64,
     pub kernel: String,
     pub threads: usize,
+}
+
+/// Multiply-adds of a dense layer, ×2.
+fn dense_flops(d: &crate::field::params::DenseParams) -> f64 {
+    2.0 * (d.inputs * d.outputs) as f64
+}
+
+/// Floating-point operations of one radiance query through Ψ (backbone, density head, colour
+/// head), with the latent's share of the first layer folded out as the kernel folds it.
+pub fn forward_flops_per_sample(params: &DecoderParams) -> f64 {
+    let latent = 2.0 * (params.config.latent_dim * params.backbone[0].outputs) as f64;
+    params.backbone.iter().map(dense_flops).sum::<f64>() - latent
+        + dense_flops(&params.density)
+        + params.color.iter().map(dense_flops).sum::<f64>()
+}
+
+/// The machine's single-precision matrix-multiply rate, GFLOP/s: 2048 × 2048 × 2048 through
+/// burn's CPU backend on its threads, the median of five after a warm-up.
+pub fn sgemm_gflops() -> f64 {
+    // Large enough (0.1–0.2 s a product here) that thread wake-ups and frequency steps are noise.
+    let n: usize = 2048;
+    let device = Device::flex();
+    let mut rng = Rng::new(1);
+    let mut matrix = || {
+        let values: Vec<f32> = (0..n * n).map(|_| rng.next_f32() - 0.5).collect();
+        Tensor::<2>::from_data(TensorData::new(values, [n, n]), &device)
+    };
+    let (a, b) = (matrix(), matrix());
+    let once = || {
+        let t = Instant::now();
+        let c = a.clone().matmul(b.clone());
+        std::hint::black_box(c.into_data());
+        t.elapsed().as_secs_f64()
+    };
+    once();
+    let seconds = median((0..5).map(|_| once()).collect());
+    2.0 * (n * n * n) as f64 / seconds / 1e9
 }
 
 /// Forward and backward passes over the rays of the render workload's view.
@@ -188,10 +233,17 @@ pub fn kernel() -> Result<KernelBench> {
         ));
     });
     let samples = sampled.num_samples() as f64;
+    let flops = forward_flops_per_sample(&params);
+    let forward_gflops = samples / forward * flops / 1e9;
+    let sgemm = sgemm_gflops();
     Ok(KernelBench {
         workload: "kernel",
         rays: n,
         samples: sampled.num_samples(),
+        forward_flops_per_sample: flops,
+        forward_gflops,
+        sgemm_gflops: sgemm,
+        forward_share_of_sgemm: forward_gflops / sgemm,
         forward_samples_per_s: samples / forward,
         latent_backward_samples_per_s: samples / latent_only,
         full_backward_samples_per_s: samples / full,
@@ -816,4 +868,17 @@ pub fn fit(
         sparse,
         threads: rayon::current_num_threads(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The default Ψ: 39 position features (the latent's 64 folded out) → 128 → 128, density
+    /// 128 → 1, colour (128 + 27) → 64 → 3: 31,616 multiply-adds a sample.
+    #[test]
+    fn the_default_decoders_forward_costs_31616_multiply_adds_a_sample() {
+        let params = DecoderParams::init(FieldConfig::default(), 0).unwrap();
+        assert_eq!(forward_flops_per_sample(&params), 2.0 * 31_616.0);
+    }
 }
