@@ -4,21 +4,31 @@
 use std::sync::Arc;
 
 use bevy::prelude::*;
+use bevy::reflect::reflect_remote;
 use nerfgrasp::grasp::Grasp;
 use nerfgrasp::grasp::filter::FilterVerdict;
 use nerfgrasp::mesh::TriMesh;
 use nerfgrasp::scene::Volume;
 
 /// An object of the compositional field. The name is what outputs call it.
-#[derive(Component, Clone, Debug, Default)]
+#[derive(Component, Clone, Debug, Default, Reflect)]
+#[reflect(Component, Default, Debug)]
 #[require(Transform, ObjectVolume, Latent)]
 pub struct NeuralObject {
     pub name: String,
 }
 
+/// bevy_reflect's view of the core's `Volume` (the core crate has no Bevy dependency).
+#[reflect_remote(Volume)]
+pub enum VolumeReflect {
+    Cuboid { half_extents: Vec3 },
+    Sphere { radius: f32 },
+}
+
 /// The object's bounding volume in its own frame (Y-up, centred on the entity's origin).
-#[derive(Component, Clone, Copy, Debug)]
-pub struct ObjectVolume(pub Volume);
+#[derive(Component, Clone, Copy, Debug, Reflect)]
+#[reflect(Component, Default, Debug)]
+pub struct ObjectVolume(#[reflect(remote = VolumeReflect)] pub Volume);
 
 impl Default for ObjectVolume {
     /// A shoe-sized box: 30 × 12 × 12 cm, long along X, as the shipped model's objects.
@@ -31,11 +41,13 @@ impl Default for ObjectVolume {
 
 /// The latent code. Empty until fitted or set; the plugin then uses the model's mean
 /// training latent (the paper's no-fit baseline).
-#[derive(Component, Clone, Debug, Default, PartialEq)]
+#[derive(Component, Clone, Debug, Default, PartialEq, Reflect)]
+#[reflect(Component, Default, Debug, PartialEq)]
 pub struct Latent(pub Vec<f32>);
 
 /// The object's true shape for physics (object frame, Y-up), where the simulation has it:
-/// grasps on it are executed in the grasp-physics trials.
+/// grasps on it are executed in the grasp-physics trials. Not reflected, as the proposals and
+/// frames are not: it is the simulation's data, not the scene's description.
 #[derive(Component, Clone, Debug)]
 pub struct SimulationMesh(pub Arc<TriMesh>);
 

@@ -81,6 +81,11 @@ impl Plugin for NerfgraspPlugin {
         let model = NerfgraspModel::load(&self.paths);
         app.insert_resource(model)
             .add_message::<NerfgraspError>()
+            .register_type::<NeuralObject>()
+            .register_type::<ObjectVolume>()
+            .register_type::<Latent>()
+            .register_type::<NeuralCamera>()
+            .register_type::<CameraShadows>()
             .configure_sets(
                 PostUpdate,
                 (NerfgraspSystems::Start, NerfgraspSystems::Finish)

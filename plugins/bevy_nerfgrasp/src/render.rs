@@ -6,6 +6,7 @@
 
 use bevy::ecs::system::SystemParam;
 use bevy::prelude::*;
+use bevy::reflect::reflect_remote;
 use nerfgrasp::camera::Intrinsics;
 use nerfgrasp::render::RenderedImage;
 use nerfgrasp::render::scenery::SolidBox;
@@ -15,18 +16,32 @@ use crate::physics::BinWall;
 
 /// A camera whose view of the neural objects is rendered. Its pose is its `Transform`
 /// (looking down its −Z, as Bevy's cameras do).
-#[derive(Component, Clone, Copy, Debug)]
+#[derive(Component, Clone, Copy, Debug, Reflect)]
+#[reflect(Component, Debug)]
 #[require(Transform)]
 pub struct NeuralCamera {
+    #[reflect(remote = IntrinsicsReflect)]
     pub intrinsics: Intrinsics,
     pub samples_per_ray: usize,
     /// Shadows between the neural objects and on a table, with this light.
     pub shadows: Option<CameraShadows>,
 }
 
+/// bevy_reflect's view of the core's pinhole `Intrinsics`.
+#[reflect_remote(Intrinsics)]
+pub struct IntrinsicsReflect {
+    pub width: u32,
+    pub height: u32,
+    pub fx: f32,
+    pub fy: f32,
+    pub cx: f32,
+    pub cy: f32,
+}
+
 /// A directional light and, optionally, a table that receives the objects' shadows (Bevy's
 /// world frame).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Reflect)]
+#[reflect(Debug, PartialEq)]
 pub struct CameraShadows {
     /// Unit vector toward the light.
     pub to_light: Vec3,

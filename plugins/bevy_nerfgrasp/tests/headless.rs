@@ -637,3 +637,5 @@ fn a_scripted_pile_of_three_boxes_is_cleared_into_the_bin_deterministically() {
 mod gripper;
 #[path = "headless/host.rs"]
 mod host;
+#[path = "headless/reflect.rs"]
+mod reflect;
