@@ -52,3 +52,119 @@ fn neural_objects_and_cameras_reflect_and_round_trip_through_ron() {
     assert_eq!(back.samples_per_ray, 48);
     assert_eq!(back.shadows, camera.shadows);
 }
+
+/// Neural scenes hold no asset handles: a handle met while loading one is a bug.
+struct NoAssets;
+
+impl bevy::asset::LoadFromPath for NoAssets {
+    fn load_from_path_erased(
+        &mut self,
+        _: std::any::TypeId,
+        path: bevy::asset::AssetPath<'static>,
+    ) -> bevy::asset::UntypedHandle {
+        panic!("a neural scene asked for the asset {path}")
+    }
+}
+
+/// A scene of neural objects and a camera saves as Bevy's own dynamic world (RON) and loads
+/// into another app: names, poses, volumes, latents and the camera come back as they were.
+#[test]
+fn a_scene_of_neural_objects_saves_and_loads_through_bevys_dynamic_world() {
+    use bevy::world_serialization::serde::WorldDeserializer;
+    use bevy::world_serialization::{DynamicWorld, DynamicWorldBuilder};
+
+    // Bevy registers its reflected types by itself only with its `reflect_auto_register`
+    // feature, which this build leaves off: `Transform` is registered here, as a host would.
+    let mut app = app(model_dir("scene-save"));
+    app.register_type::<Transform>();
+    let objects = [
+        (
+            "left",
+            Transform::from_xyz(0.1, 0.06, 0.0).with_rotation(Quat::from_rotation_y(0.4)),
+            nerfgrasp::scene::Volume::Cuboid {
+                half_extents: Vec3::new(0.15, 0.06, 0.05),
+            },
+            vec![0.25, -0.5],
+        ),
+        (
+            "right",
+            Transform::from_xyz(-0.2, 0.05, 0.1),
+            nerfgrasp::scene::Volume::Sphere { radius: 0.05 },
+            vec![1.0, 2.0],
+        ),
+    ];
+    let mut spawned: Vec<Entity> = objects
+        .iter()
+        .map(|(name, at, volume, latent)| {
+            app.world_mut()
+                .spawn((
+                    NeuralObject {
+                        name: (*name).into(),
+                    },
+                    *at,
+                    ObjectVolume(*volume),
+                    Latent(latent.clone()),
+                ))
+                .id()
+        })
+        .collect();
+    let mut lens = NeuralCamera::square(24).unwrap();
+    lens.intrinsics.cy = 11.0;
+    let view = Transform::from_xyz(0.0, 0.3, 0.8).looking_at(Vec3::ZERO, Vec3::Y);
+    spawned.push(app.world_mut().spawn((lens, view)).id());
+
+    let text = {
+        let registry = app.world().resource::<AppTypeRegistry>().read();
+        DynamicWorldBuilder::from_world(app.world(), &registry)
+            .deny_all()
+            .allow_component::<NeuralObject>()
+            .allow_component::<ObjectVolume>()
+            .allow_component::<Latent>()
+            .allow_component::<NeuralCamera>()
+            .allow_component::<Transform>()
+            .extract_entities(spawned.into_iter())
+            .build()
+            .serialize(&registry)
+            .unwrap()
+    };
+    assert!(text.contains("left") && text.contains("Sphere"), "{text}");
+    assert!(text.contains("Transform"), "{text}");
+
+    let mut other = self::app(model_dir("scene-load"));
+    other.register_type::<Transform>();
+    let world: DynamicWorld = {
+        let registry = other.world().resource::<AppTypeRegistry>().read();
+        let mut reader = ron::Deserializer::from_str(&text).unwrap();
+        WorldDeserializer {
+            type_registry: &registry,
+            load_from_path: &mut NoAssets,
+        }
+        .deserialize(&mut reader)
+        .unwrap()
+    };
+    world
+        .write_to_world(other.world_mut(), &mut Default::default())
+        .unwrap();
+    let w = other.world_mut();
+    let mut loaded: Vec<(String, Transform, nerfgrasp::scene::Volume, Vec<f32>)> = w
+        .query::<(&NeuralObject, &Transform, &ObjectVolume, &Latent)>()
+        .iter(w)
+        .map(|(o, t, v, l)| (o.name.clone(), *t, v.0, l.0.clone()))
+        .collect();
+    loaded.sort_by(|a, b| a.0.cmp(&b.0));
+    assert_eq!(loaded.len(), 2);
+    for ((name, at, volume, latent), back) in objects.iter().zip(&loaded) {
+        assert_eq!(
+            (*name, *at, *volume, latent),
+            (back.0.as_str(), back.1, back.2, &back.3)
+        );
+    }
+    let cameras: Vec<(NeuralCamera, Transform)> = w
+        .query::<(&NeuralCamera, &Transform)>()
+        .iter(w)
+        .map(|(c, t)| (*c, *t))
+        .collect();
+    assert_eq!(cameras.len(), 1);
+    assert_eq!(cameras[0].0.intrinsics, lens.intrinsics);
+    assert_eq!(cameras[0].1, view);
+}
