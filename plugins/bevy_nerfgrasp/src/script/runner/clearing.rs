@@ -10,7 +10,7 @@ use nerfgrasp::grasp::planner::{ProposalMethod, SURFACE_CANDIDATES};
 use nerfgrasp::{Error, Result};
 use serde::Serialize;
 
-use super::super::format::PlaceSpec;
+use super::grasping::bin_target;
 use super::{Runner, Step, step};
 use crate::{GraspExecuted, GraspsProposed};
 
@@ -91,11 +91,11 @@ impl Runner {
         photos: Option<&str>,
     ) -> Result<Step> {
         let camera = self.names.camera(camera)?;
-        let place = self.place_target(PlaceSpec::Bin)?;
         let bin = self
             .session
             .bin
             .ok_or_else(|| Error::invalid("place", "ClearTable: the script has no bin"))?;
+        let place = bin_target(&bin);
         let mut remaining: Vec<Entity> = if objects.is_empty() {
             self.session
                 .true_objects()?

@@ -98,26 +98,17 @@ impl Runner {
 
     /// A script's place on the table (Z-up, z = 0) as the plugin takes it.
     pub(super) fn place_target(&self, place: PlaceSpec) -> Result<crate::PlaceTarget> {
-        let on_table = |[x, y]: [f32; 2]| crate::coords::from_core_point(Vec3::new(x, y, 0.0));
         Ok(match place {
             PlaceSpec::Spot(at) => crate::PlaceTarget {
                 at: on_table(at),
                 bin: None,
             },
-            PlaceSpec::Bin => {
-                let bin = self
+            PlaceSpec::Bin => bin_target(
+                &self
                     .session
                     .bin
-                    .ok_or_else(|| Error::invalid("place", "Bin: the script has no bin"))?;
-                crate::PlaceTarget {
-                    at: on_table(bin.centre),
-                    bin: Some(crate::BinWalls {
-                        inner_half: Vec2::from(bin.inner_half),
-                        height: bin.wall_height,
-                        thickness: bin.wall_thickness,
-                    }),
-                }
-            }
+                    .ok_or_else(|| Error::invalid("place", "Bin: the script has no bin"))?,
+            ),
         })
     }
 
@@ -186,4 +177,21 @@ struct ListedGrasp {
     object: String,
     grasp: nerfgrasp::grasp::Grasp,
     filter: Option<nerfgrasp::grasp::filter::FilterVerdict>,
+}
+
+/// A point of the table (core x, y) in Bevy's world.
+fn on_table([x, y]: [f32; 2]) -> Vec3 {
+    crate::coords::from_core_point(Vec3::new(x, y, 0.0))
+}
+
+/// The pick-and-place target of putting an object into `bin`.
+pub(super) fn bin_target(bin: &nerfgrasp::grasp::pick_place::Bin) -> crate::PlaceTarget {
+    crate::PlaceTarget {
+        at: on_table(bin.centre),
+        bin: Some(crate::BinWalls {
+            inner_half: Vec2::from(bin.inner_half),
+            height: bin.wall_height,
+            thickness: bin.wall_thickness,
+        }),
+    }
 }
