@@ -4,11 +4,12 @@
 use std::sync::Arc;
 
 use bevy::prelude::*;
-use bevy::reflect::reflect_remote;
 use nerfgrasp::grasp::Grasp;
 use nerfgrasp::grasp::filter::FilterVerdict;
 use nerfgrasp::mesh::TriMesh;
 use nerfgrasp::scene::Volume;
+
+use crate::reflect_core::{GraspReflect, VolumeReflect};
 
 /// An object of the compositional field. The name is what outputs call it.
 #[derive(Component, Clone, Debug, Default, Reflect)]
@@ -16,13 +17,6 @@ use nerfgrasp::scene::Volume;
 #[require(Transform, ObjectVolume, Latent)]
 pub struct NeuralObject {
     pub name: String,
-}
-
-/// bevy_reflect's view of the core's `Volume` (the core crate has no Bevy dependency).
-#[reflect_remote(Volume)]
-pub enum VolumeReflect {
-    Cuboid { half_extents: Vec3 },
-    Sphere { radius: f32 },
 }
 
 /// The object's bounding volume in its own frame (Y-up, centred on the entity's origin).
@@ -52,16 +46,22 @@ pub struct Latent(pub Vec<f32>);
 pub struct SimulationMesh(pub Arc<TriMesh>);
 
 /// The latest grasp proposals on this object, best first, in Bevy's world frame.
-#[derive(Component, Clone, Debug, Default)]
+#[derive(Component, Clone, Debug, Default, Reflect)]
+#[reflect(Component, Default, Debug)]
 pub struct GraspProposals(pub Vec<ProposedGrasp>);
 
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, Reflect)]
+#[reflect(Debug)]
 pub struct ProposedGrasp {
     /// Tool-centre pose in Bevy's world.
     pub transform: Transform,
     /// The grasp decoder's predicted success.
     pub score: f32,
     /// The grasp in the core's world frame (what `ExecuteGrasp` takes back).
+    #[reflect(remote = GraspReflect)]
     pub core: Grasp,
+    // Not reflected: bevy_reflect mirrors no `Option` of a foreign type; the verdict is
+    // diagnostic data of the proposal, not its description.
+    #[reflect(ignore)]
     pub filter: Option<FilterVerdict>,
 }

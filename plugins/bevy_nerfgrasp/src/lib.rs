@@ -34,6 +34,7 @@ mod messages;
 mod model;
 pub mod physics;
 mod proposing;
+mod reflect_core;
 mod render;
 pub mod script;
 mod sets;
@@ -86,6 +87,13 @@ impl Plugin for NerfgraspPlugin {
             .register_type::<Latent>()
             .register_type::<NeuralCamera>()
             .register_type::<CameraShadows>()
+            .register_type::<GraspProposals>()
+            .register_type::<FitLatents>()
+            .register_type::<LatentsFitted>()
+            .register_type::<GraspsProposed>()
+            .register_type::<ExecuteGrasp>()
+            .register_type::<GraspExecuted>()
+            .register_type::<NerfgraspError>()
             .configure_sets(
                 PostUpdate,
                 (NerfgraspSystems::Start, NerfgraspSystems::Finish)

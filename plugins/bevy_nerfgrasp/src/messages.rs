@@ -5,8 +5,11 @@ use bevy::prelude::*;
 use nerfgrasp::grasp::Grasp;
 use nerfgrasp::train::data::TargetImage;
 
+use crate::reflect_core::{GraspReflect, PhaseReflect, TargetImageReflect};
+
 /// Fit the latents of `objects` jointly from camera images (decoders frozen).
-#[derive(Message, Clone, Debug)]
+#[derive(Message, Clone, Debug, Reflect)]
+#[reflect(Debug)]
 pub struct FitLatents {
     pub objects: Vec<Entity>,
     pub images: Vec<CameraImage>,
@@ -14,9 +17,11 @@ pub struct FitLatents {
 }
 
 /// An image taken by a `NeuralCamera` entity, where it stands now.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Reflect)]
+#[reflect(Debug)]
 pub struct CameraImage {
     pub camera: Entity,
+    #[reflect(remote = TargetImageReflect)]
     pub image: TargetImage,
     /// Instance mask, row-major: 0 where no object shows, k where the k-th of the request's
     /// objects does.
@@ -24,7 +29,8 @@ pub struct CameraImage {
 }
 
 /// The latents were fitted and written to the objects' `Latent`.
-#[derive(Message, Clone, Debug)]
+#[derive(Message, Clone, Debug, Reflect)]
+#[reflect(Debug)]
 pub struct LatentsFitted {
     pub objects: Vec<Entity>,
     /// PSNR over the images' object pixels after the last epoch.
@@ -67,17 +73,20 @@ impl Default for ProposeGrasps {
 }
 
 /// The proposals are on the objects; the best `top_k` over all of them, best first.
-#[derive(Message, Clone, Debug)]
+#[derive(Message, Clone, Debug, Reflect)]
+#[reflect(Debug)]
 pub struct GraspsProposed {
     pub best: Vec<(Entity, crate::ProposedGrasp)>,
 }
 
 /// Execute a grasp (as proposed) on an object's `SimulationMesh`: the grasp-physics trials,
 /// and optionally a pick and place.
-#[derive(Message, Clone, Debug)]
+#[derive(Message, Clone, Debug, Reflect)]
+#[reflect(Debug)]
 pub struct ExecuteGrasp {
     pub object: Entity,
     /// Core world frame, as in `ProposedGrasp::core`.
+    #[reflect(remote = GraspReflect)]
     pub grasp: Grasp,
     /// Perturbed trials for the score (0: only the unperturbed one).
     pub trials: usize,
@@ -89,7 +98,8 @@ pub struct ExecuteGrasp {
 }
 
 /// Where a pick and place sets the object down (Bevy world frame).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Reflect)]
+#[reflect(Debug, PartialEq)]
 pub struct PlaceTarget {
     /// A point on the table: the spot, or the bin's centre.
     pub at: Vec3,
@@ -98,7 +108,8 @@ pub struct PlaceTarget {
 }
 
 /// An open box standing on the table, axis-aligned.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Reflect)]
+#[reflect(Debug, PartialEq)]
 pub struct BinWalls {
     /// Half the inner size along world X and Z.
     pub inner_half: Vec2,
@@ -125,7 +136,8 @@ impl PlaceTarget {
     }
 }
 
-#[derive(Message, Clone, Debug, PartialEq)]
+#[derive(Message, Clone, Debug, PartialEq, Reflect)]
+#[reflect(Debug, PartialEq)]
 pub struct GraspExecuted {
     pub object: Entity,
     /// Whether the unperturbed trial held the object after lifting and shaking.
@@ -137,7 +149,8 @@ pub struct GraspExecuted {
 }
 
 /// How a pick and place went (Bevy world frame).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Reflect)]
+#[reflect(Debug, PartialEq)]
 pub struct Placed {
     /// Held through the carry.
     pub held: bool,
@@ -149,17 +162,20 @@ pub struct Placed {
     pub trajectory: Vec<TrajectorySample>,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Reflect)]
+#[reflect(Debug, PartialEq)]
 pub struct TrajectorySample {
     /// Simulated seconds since the approach began.
     pub time: f32,
+    #[reflect(remote = PhaseReflect)]
     pub phase: nerfgrasp::grasp::pick_place::Phase,
     pub tcp: Transform,
     pub object: Transform,
 }
 
 /// A request that could not be done, and why.
-#[derive(Message, Clone, Debug, PartialEq)]
+#[derive(Message, Clone, Debug, PartialEq, Reflect)]
+#[reflect(Debug, PartialEq)]
 pub struct NerfgraspError {
     pub request: &'static str,
     pub message: String,

@@ -6,13 +6,13 @@
 
 use bevy::ecs::system::SystemParam;
 use bevy::prelude::*;
-use bevy::reflect::reflect_remote;
 use nerfgrasp::camera::Intrinsics;
 use nerfgrasp::render::RenderedImage;
 use nerfgrasp::render::scenery::SolidBox;
 
 use crate::coords::body_pose;
 use crate::physics::BinWall;
+use crate::reflect_core::IntrinsicsReflect;
 
 /// A camera whose view of the neural objects is rendered. Its pose is its `Transform`
 /// (looking down its −Z, as Bevy's cameras do).
@@ -25,17 +25,6 @@ pub struct NeuralCamera {
     pub samples_per_ray: usize,
     /// Shadows between the neural objects and on a table, with this light.
     pub shadows: Option<CameraShadows>,
-}
-
-/// bevy_reflect's view of the core's pinhole `Intrinsics`.
-#[reflect_remote(Intrinsics)]
-pub struct IntrinsicsReflect {
-    pub width: u32,
-    pub height: u32,
-    pub fx: f32,
-    pub fy: f32,
-    pub cx: f32,
-    pub cy: f32,
 }
 
 /// A directional light and, optionally, a table that receives the objects' shadows (Bevy's

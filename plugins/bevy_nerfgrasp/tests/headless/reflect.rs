@@ -1,4 +1,4 @@
-//! What users see reflects: neural objects' and cameras' components written through
+//! What users see reflects: neural objects', cameras' and messages' values written through
 //! bevy_reflect's serde as RON and read back with the app's type registry are what they were.
 
 use bevy::reflect::serde::{ReflectDeserializer, ReflectSerializer};
@@ -17,7 +17,7 @@ fn round_trip<T: Reflect + FromReflect>(value: &T, registry: &bevy::reflect::Typ
 }
 
 #[test]
-fn neural_objects_and_cameras_reflect_and_round_trip_through_ron() {
+fn neural_objects_cameras_and_messages_reflect_and_round_trip_through_ron() {
     let app = app(model_dir("reflect"));
     let registry = app.world().resource::<AppTypeRegistry>().read();
     for name in ["NeuralObject", "ObjectVolume", "Latent", "NeuralCamera"] {
@@ -51,6 +51,56 @@ fn neural_objects_and_cameras_reflect_and_round_trip_through_ron() {
     assert_eq!(back.intrinsics, camera.intrinsics);
     assert_eq!(back.samples_per_ray, 48);
     assert_eq!(back.shadows, camera.shadows);
+
+    // Messages too: a request with a core grasp and a bin, an outcome with a trajectory.
+    for name in [
+        "FitLatents",
+        "LatentsFitted",
+        "GraspsProposed",
+        "ExecuteGrasp",
+        "GraspExecuted",
+        "NerfgraspError",
+    ] {
+        assert!(
+            registry.get_with_short_type_path(name).is_some(),
+            "{name} is not registered"
+        );
+    }
+    let request = ExecuteGrasp {
+        object: Entity::from_raw_u32(7).unwrap(),
+        grasp: top_down(Vec3::new(0.01, 0.02, 0.03)),
+        trials: 20,
+        place: Some(PlaceTarget {
+            at: Vec3::new(0.2, 0.0, -0.1),
+            bin: Some(BinWalls {
+                inner_half: Vec2::splat(0.06),
+                height: 0.05,
+                thickness: 0.01,
+            }),
+        }),
+    };
+    let back = round_trip(&request, &registry);
+    assert_eq!(
+        (back.object, back.grasp, back.trials, back.place),
+        (request.object, request.grasp, request.trials, request.place)
+    );
+    let outcome = GraspExecuted {
+        object: request.object,
+        held: true,
+        score: Some(0.75),
+        placed: Some(Placed {
+            held: true,
+            placed: false,
+            distance: 0.04,
+            trajectory: vec![TrajectorySample {
+                time: 0.5,
+                phase: nerfgrasp::grasp::pick_place::Phase::Carry,
+                tcp: Transform::from_xyz(0.0, 0.2, 0.0),
+                object: Transform::from_xyz(0.0, 0.1, 0.0),
+            }],
+        }),
+    };
+    assert_eq!(round_trip(&outcome, &registry), outcome);
 }
 
 /// Neural scenes hold no asset handles: a handle met while loading one is a bug.

@@ -1,0 +1,53 @@
+//! bevy_reflect's views of the core's plain types that the plugin's components and messages
+//! hold (the core crate has no Bevy dependency): a leaf, used with `#[reflect(remote = ...)]`.
+
+use bevy::prelude::*;
+use bevy::reflect::reflect_remote;
+use nerfgrasp::camera::Intrinsics;
+use nerfgrasp::grasp::Grasp;
+use nerfgrasp::grasp::pick_place::Phase;
+use nerfgrasp::scene::Volume;
+use nerfgrasp::train::data::TargetImage;
+
+#[reflect_remote(Volume)]
+pub enum VolumeReflect {
+    Cuboid { half_extents: Vec3 },
+    Sphere { radius: f32 },
+}
+
+#[reflect_remote(Intrinsics)]
+pub struct IntrinsicsReflect {
+    pub width: u32,
+    pub height: u32,
+    pub fx: f32,
+    pub fy: f32,
+    pub cx: f32,
+    pub cy: f32,
+}
+
+#[reflect_remote(Grasp)]
+pub struct GraspReflect {
+    pub position: Vec3,
+    pub rotation: Mat3,
+    pub width: f32,
+    pub score: f32,
+}
+
+#[reflect_remote(Phase)]
+pub enum PhaseReflect {
+    Approach,
+    Close,
+    Lift,
+    Carry,
+    Place,
+    Open,
+    Retreat,
+    Settle,
+}
+
+#[reflect_remote(TargetImage)]
+pub struct TargetImageReflect {
+    pub width: u32,
+    pub height: u32,
+    pub rgba: Vec<[u8; 4]>,
+}
