@@ -739,17 +739,11 @@ mod tests {
         std::fs::create_dir_all(dir.join("hand/urdf")).unwrap();
         std::fs::create_dir_all(dir.join("hand/meshes")).unwrap();
         let mesh = crate::mesh::cuboid(glam::Vec3::new(0.1, 0.03, 0.03));
-        let mut stl = String::from("solid palm\n");
-        for t in &mesh.triangles {
-            stl.push_str("facet normal 0 0 0\nouter loop\n");
-            for &i in t {
-                let p = mesh.positions[i as usize];
-                stl.push_str(&format!("vertex {} {} {}\n", p.x, p.y, p.z));
-            }
-            stl.push_str("endloop\nendfacet\n");
-        }
-        stl.push_str("endsolid palm\n");
-        std::fs::write(dir.join("hand/meshes/palm.stl"), stl).unwrap();
+        std::fs::write(
+            dir.join("hand/meshes/palm.stl"),
+            crate::mesh::stl::to_ascii(&mesh, "palm"),
+        )
+        .unwrap();
         let text = std::fs::read_to_string(project_gripper_path(8)).unwrap();
         let from = r#"<collision>
       <origin xyz="0 0 0.03"/>

@@ -27,6 +27,21 @@ fn bad(path: &Path, line: usize, column: usize, field: &str, message: impl Into<
     }
 }
 
+/// `mesh` as ASCII STL text (facet normals left 0, as readers recompute them), solid `name`.
+pub fn to_ascii(mesh: &TriMesh, name: &str) -> String {
+    let mut text = format!("solid {name}\n");
+    for t in &mesh.triangles {
+        text.push_str("  facet normal 0 0 0\n    outer loop\n");
+        for &i in t {
+            let p = mesh.positions[i as usize];
+            text.push_str(&format!("      vertex {} {} {}\n", p.x, p.y, p.z));
+        }
+        text.push_str("    endloop\n  endfacet\n");
+    }
+    text.push_str(&format!("endsolid {name}\n"));
+    text
+}
+
 /// Load an STL file.
 pub fn load(path: impl AsRef<Path>) -> Result<TriMesh> {
     let path = path.as_ref();
@@ -259,6 +274,12 @@ mod tests {
                      vertex 0 1 0\nendloop\nendfacet\nendsolid t\n";
         std::fs::write(dir.join("a.stl"), ascii).unwrap();
         assert_eq!(load(dir.join("a.stl")).unwrap().positions, TRIANGLE);
+        // What `to_ascii` writes reads back as the mesh it was.
+        let cube = crate::mesh::cuboid(Vec3::new(0.1, 0.02, 0.03));
+        std::fs::write(dir.join("cube.stl"), to_ascii(&cube, "cube")).unwrap();
+        let back = load(dir.join("cube.stl")).unwrap();
+        assert_eq!(back.triangles.len(), cube.triangles.len());
+        assert_eq!(back.bounds(), cube.bounds());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -67,7 +67,7 @@ fn seen<M: Message + Clone>(app: &App) -> Vec<M> {
 }
 
 /// Update until `done` holds (work runs on other threads meanwhile).
-fn pump(app: &mut App, done: impl Fn(&mut App) -> bool) {
+fn pump(app: &mut App, mut done: impl FnMut(&mut App) -> bool) {
     for _ in 0..20_000 {
         app.update();
         if done(app) {

@@ -8,21 +8,6 @@ use nerfgrasp::mesh::TriMesh;
 
 use super::*;
 
-/// An ASCII STL of `mesh`.
-fn write_stl(path: &std::path::Path, mesh: &TriMesh) {
-    let mut stl = String::from("solid part\n");
-    for t in &mesh.triangles {
-        stl.push_str("  facet normal 0 0 0\n    outer loop\n");
-        for &i in t {
-            let p = mesh.positions[i as usize];
-            stl.push_str(&format!("      vertex {} {} {}\n", p.x, p.y, p.z));
-        }
-        stl.push_str("    endloop\n  endfacet\n");
-    }
-    stl.push_str("endsolid part\n");
-    std::fs::write(path, stl).unwrap();
-}
-
 /// A box of `half` extents centred at `at`, in its link's frame.
 fn part(half: Vec3, at: Vec3) -> TriMesh {
     let mut mesh = nerfgrasp::mesh::cuboid(half);
@@ -82,8 +67,10 @@ fn write_hand(tag: &str) -> PathBuf {
     // The left finger's pad faces −y, its inner face on the centre line when closed.
     let finger = part(Vec3::new(0.01, 0.006, 0.026), Vec3::new(0.0, 0.006, 0.026));
     for kind in ["visual", "collision"] {
-        write_stl(&package.join(format!("meshes/{kind}/hand.stl")), &hand);
-        write_stl(&package.join(format!("meshes/{kind}/finger.stl")), &finger);
+        for (part, mesh) in [("hand", &hand), ("finger", &finger)] {
+            let path = package.join(format!("meshes/{kind}/{part}.stl"));
+            std::fs::write(path, nerfgrasp::mesh::stl::to_ascii(mesh, part)).unwrap();
+        }
     }
     let urdf = package.join("urdf/hand.urdf");
     std::fs::write(&urdf, HAND_URDF).unwrap();
@@ -105,19 +92,15 @@ fn a_franka_style_hand_with_package_meshes_is_the_plugins_gripper_and_picks_and_
     app.update();
     pick_and_place_cube(&mut app, cube, Vec3::new(0.0, 0.0, 0.03), None);
     let mut links: Vec<String> = Vec::new();
-    for _ in 0..20_000 {
-        app.update();
+    pump(&mut app, |app| {
         let world = app.world_mut();
         for link in world.query::<&physics::GripperLink>().iter(world) {
             if !links.contains(&link.name) {
                 links.push(link.name.clone());
             }
         }
-        if !seen::<GraspExecuted>(&app).is_empty() || !seen::<NerfgraspError>(&app).is_empty() {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(1));
-    }
+        !seen::<GraspExecuted>(app).is_empty() || !seen::<NerfgraspError>(app).is_empty()
+    });
     assert!(
         seen::<NerfgraspError>(&app).is_empty(),
         "{:?}",

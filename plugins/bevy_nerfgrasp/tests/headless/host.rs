@@ -91,15 +91,10 @@ fn an_app_with_its_own_rapier_picks_and_places_a_shoe_and_its_bodies_step_as_wit
     app.update();
     app.world_mut().write_message(request);
     let mut with_plugin = vec![poses(&app, &host_bodies)];
-    for _ in 0..20_000 {
-        app.update();
-        with_plugin.push(poses(&app, &host_bodies));
-        if !seen::<GraspExecuted>(&app).is_empty() || !seen::<NerfgraspError>(&app).is_empty() {
-            break;
-        }
-        // The trial before the run is on the task pool: let it work.
-        std::thread::sleep(Duration::from_millis(1));
-    }
+    pump(&mut app, |app| {
+        with_plugin.push(poses(app, &host_bodies));
+        !seen::<GraspExecuted>(app).is_empty() || !seen::<NerfgraspError>(app).is_empty()
+    });
     assert!(
         seen::<NerfgraspError>(&app).is_empty(),
         "{:?}",
