@@ -5,8 +5,10 @@
 //! along −Y), or a pick and place here and the core's trial of the same grasp part ways. So by
 //! default ([`PhysicsWorld::Own`]) the plugin keeps a second rapier context that bevy_rapier
 //! syncs but never steps: it lacks the clock bevy_rapier's step looks for and is marked
-//! inactive, so bevy_rapier's step and writeback pass it by; the plugin steps it one trial
-//! step per frame, after bevy_rapier's own step, and then runs bevy_rapier's writeback on it.
+//! inactive, so bevy_rapier's step and writeback pass it by; from the first pick and place on,
+//! the plugin steps it one trial step per frame (between runs its objects are fixed bodies,
+//! which cost next to nothing, and a run's end settles as in any world stepped every frame),
+//! after bevy_rapier's own step, and then runs bevy_rapier's writeback on it.
 //! (Merely inactive is not enough: bevy_rapier then still moves its colliders to their
 //! bodies before the step, and a pick and place no longer steps as the core's does: measured,
 //! one step longer.) The host's context, its bodies and its timestep are untouched. [`PhysicsWorld::Host`] puts the plugin's bodies in the host's
@@ -26,6 +28,7 @@ use bevy_rapier3d::prelude::{
 use nerfgrasp::grasp::pick_place::PickPlaceConfig;
 use rapier3d::dynamics::{IntegrationParameters, SpringCoefficients};
 
+use super::{ObjectBody, PickPlaceRun};
 use crate::NerfgraspError;
 
 /// Where the plugin's pick and places are simulated.
@@ -203,6 +206,11 @@ pub(super) fn build(app: &mut App, world: PhysicsWorld) {
                     PostUpdate,
                     (step_own_context, run_own_writeback)
                         .chain()
+                        // Nothing to step until a pick and place brings bodies in.
+                        .run_if(
+                            any_with_component::<PickPlaceRun>
+                                .or_else(any_with_component::<ObjectBody>),
+                        )
                         .after(PhysicsSet::Writeback)
                         .before(bevy::transform::TransformSystems::Propagate),
                 );
