@@ -7,15 +7,16 @@ use std::path::{Path, PathBuf};
 /// Result alias used across the crate.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
-/// Everything that can go wrong, phrased for the person who has to fix the input.
-#[derive(Debug, thiserror::Error)]
+/// Everything that can go wrong, phrased for the person who has to fix the input. Cloned as a
+/// value (an I/O error is shared), so that an app can hand one to every request it fails.
+#[derive(Clone, Debug, thiserror::Error)]
 pub enum Error {
     /// Reading or writing a file failed.
     #[error("{}: {source}", path.display())]
     Io {
         path: PathBuf,
         #[source]
-        source: std::io::Error,
+        source: std::sync::Arc<std::io::Error>,
     },
     /// A JSON (or other text) file could not be parsed into the expected shape.
     #[error("{}:{line}:{column}: {field}{message}", path.display(), field = FieldPrefix(field))]
@@ -82,7 +83,7 @@ impl Error {
     pub fn io(path: impl AsRef<Path>, source: std::io::Error) -> Self {
         Error::Io {
             path: path.as_ref().to_path_buf(),
-            source,
+            source: std::sync::Arc::new(source),
         }
     }
 

@@ -36,8 +36,20 @@ pub const MAX_LENGTH: f64 = 1.0e6;
 /// file, and the line and column or the field.
 pub fn read(path: &Path) -> Result<Robot> {
     let bytes = crate::io::read_limited(path, MAX_URDF_BYTES)?;
-    let text = std::str::from_utf8(&bytes).map_err(|e| {
-        let (line, column) = line_column(&bytes, e.valid_up_to());
+    parse(path, &bytes)
+}
+
+/// [`read`] for a URDF already in memory (at most [`MAX_URDF_BYTES`]); errors name `path`.
+pub fn parse(path: &Path, bytes: &[u8]) -> Result<Robot> {
+    if bytes.len() as u64 > MAX_URDF_BYTES {
+        return Err(Error::invalid(
+            "",
+            format!("more than {MAX_URDF_BYTES} bytes, the most a URDF may have"),
+        )
+        .in_file(path));
+    }
+    let text = std::str::from_utf8(bytes).map_err(|e| {
+        let (line, column) = line_column(bytes, e.valid_up_to());
         Error::Parse {
             path: path.to_path_buf(),
             line,
@@ -590,10 +602,11 @@ pub fn pose(origin: &urdf_rs::Pose) -> Result<crate::pose::Pose> {
     )
 }
 
-/// Resolve a URDF mesh reference (`package://pkg/path`, `file://path`, or relative to the
-/// URDF) to a regular file. A `package://` path is looked for beside the URDF and up to three
-/// folders above it, with and without its package name, as ROS workspaces lay them out.
-pub fn resolve_mesh(urdf: &Path, filename: &str) -> Option<std::path::PathBuf> {
+/// Where a URDF mesh reference (`package://pkg/path`, `file://path`, or relative to the URDF)
+/// may be, most likely first: a `package://` path beside the URDF and up to three folders
+/// above it, with and without its package name, as ROS workspaces lay them out. Lexical only,
+/// so that the file system and a Bevy asset reader can both try them.
+pub fn mesh_candidates(urdf: &Path, filename: &str) -> Vec<std::path::PathBuf> {
     let dir = urdf.parent().unwrap_or(Path::new(""));
     let mut candidates = Vec::new();
     if let Some(rest) = filename.strip_prefix("package://") {
@@ -607,18 +620,69 @@ pub fn resolve_mesh(urdf: &Path, filename: &str) -> Option<std::path::PathBuf> {
     } else {
         candidates.push(dir.join(filename));
     }
-    candidates.into_iter().find(|c| c.is_file())
+    candidates
+}
+
+/// The first of [`mesh_candidates`] that is a regular file.
+pub fn resolve_mesh(urdf: &Path, filename: &str) -> Option<std::path::PathBuf> {
+    mesh_candidates(urdf, filename)
+        .into_iter()
+        .find(|c| c.is_file())
+}
+
+/// Every mesh file a URDF names (visual and collision), once each, as written.
+pub fn mesh_filenames(robot: &Robot) -> std::collections::BTreeSet<String> {
+    robot
+        .links
+        .iter()
+        .flat_map(|l| {
+            let visual = l.visual.iter().map(|v| &v.geometry);
+            visual.chain(l.collision.iter().map(|c| &c.geometry))
+        })
+        .filter_map(|g| match g {
+            Geometry::Mesh { filename, .. } => Some(filename.clone()),
+            _ => None,
+        })
+        .collect()
+}
+
+/// Where a URDF's mesh files come from: the file system beside it ([`BesideUrdf`]), or meshes
+/// read beforehand by whoever had the bytes (a Bevy asset loader), by the name the URDF gives.
+pub trait MeshSource {
+    /// The mesh `filename` (as the URDF writes it) names, unscaled, in its own frame.
+    fn mesh(&self, filename: &str) -> Result<crate::mesh::TriMesh>;
+}
+
+/// Mesh files on disk, resolved against the URDF at this path ([`resolve_mesh`]).
+pub struct BesideUrdf<'a>(pub &'a Path);
+
+impl MeshSource for BesideUrdf<'_> {
+    fn mesh(&self, filename: &str) -> Result<crate::mesh::TriMesh> {
+        let file = resolve_mesh(self.0, filename).ok_or_else(|| {
+            Error::invalid("", format!("mesh {filename:?} not found next to the URDF"))
+        })?;
+        crate::mesh::load_file(&file)
+    }
+}
+
+impl MeshSource for HashMap<String, std::sync::Arc<crate::mesh::TriMesh>> {
+    fn mesh(&self, filename: &str) -> Result<crate::mesh::TriMesh> {
+        self.get(filename)
+            .map(|m| m.as_ref().clone())
+            .ok_or_else(|| Error::invalid("", format!("mesh {filename:?} was not loaded")))
+    }
 }
 
 /// A visual or collision element's geometry as a mesh in its own frame (the caller applies the
-/// element's origin), with `segments` around round shapes' axes. Sizes were checked by [`read`];
-/// a mesh file must be OBJ or STL ([`crate::mesh::load_file`]), so a URDF naming a URDF cannot
-/// recurse. The gripper and the dataset importer both build their meshes here.
+/// element's origin and names the file), with `segments` around round shapes' axes. Sizes were
+/// checked by [`read`]; a mesh file must be OBJ or STL ([`crate::mesh::load_file`]), so a URDF
+/// naming a URDF cannot recurse. The gripper and the dataset importer both build their meshes
+/// here.
 pub fn geometry_mesh(
-    urdf: &Path,
     field: &str,
     geometry: &Geometry,
     segments: usize,
+    meshes: &dyn MeshSource,
 ) -> Result<crate::mesh::TriMesh> {
     use crate::mesh::primitives::{cylinder, uv_sphere};
     use glam::Vec3;
@@ -632,15 +696,7 @@ pub fn geometry_mesh(
         }
         Geometry::Mesh { filename, scale } => {
             let field = format!("{field}.geometry.mesh.filename");
-            let file = resolve_mesh(urdf, filename).ok_or_else(|| {
-                Error::invalid(
-                    field.clone(),
-                    format!("mesh {filename:?} not found next to the URDF"),
-                )
-                .in_file(urdf)
-            })?;
-            let mut mesh =
-                crate::mesh::load_file(&file).map_err(|e| e.within(&field).in_file(urdf))?;
+            let mut mesh = meshes.mesh(filename).map_err(|e| e.within(&field))?;
             let s = scale
                 .as_ref()
                 .map_or(Vec3::ONE, |s| Vec3::from_array(s.0.map(|v| v as f32)));

@@ -9,9 +9,7 @@ use bevy::prelude::*;
 use bevy::render::view::screenshot::{Screenshot, ScreenshotCaptured};
 use bevy_nerfgrasp::coords::{object_transform, volume_from_core};
 use bevy_nerfgrasp::viewer::{NerfgraspViewerPlugin, PipelinesReady, display, window_plugins};
-use bevy_nerfgrasp::{
-    Latent, ModelPaths, NerfgraspModel, NerfgraspPlugin, NeuralObject, ObjectVolume,
-};
+use bevy_nerfgrasp::{Latent, NerfgraspAssets, NerfgraspPlugin, NeuralObject, ObjectVolume};
 use clap::Args;
 use nerfgrasp::scene::Scene;
 use nerfgrasp::{Error, Result};
@@ -38,14 +36,15 @@ pub fn run(args: ViewArgs) -> Result<()> {
     let scene = Scene::load(&args.scene)?;
     bevy_nerfgrasp::gpu::adapter().map_err(|e| Error::invalid("view", e))?;
     display().map_err(|e| Error::invalid("view", e))?;
+    // A window with nothing in it would be no way to say that the model is missing: it is
+    // read once here, then loaded by the plugin through the asset server.
+    nerfgrasp::train::model::Model::load(&args.model, None)?;
     let mut app = App::new();
+    bevy_nerfgrasp::assets::register_file_source(&mut app);
     app.add_plugins((
         window_plugins("nerfgrasp", args.size),
         NerfgraspPlugin {
-            paths: ModelPaths {
-                model: args.model.clone(),
-                ..ModelPaths::default()
-            },
+            assets: NerfgraspAssets::default().with_model_folder(&args.model.clone()),
             ..default()
         },
         NerfgraspViewerPlugin {
@@ -54,10 +53,6 @@ pub fn run(args: ViewArgs) -> Result<()> {
             distance: 1.2,
         },
     ));
-    // A window with nothing in it would be no way to say that the model is missing.
-    if let Err(e) = &app.world().resource::<NerfgraspModel>().0 {
-        return Err(Error::invalid("view", e.clone()));
-    }
     for object in &scene.objects {
         app.world_mut().spawn((
             NeuralObject {

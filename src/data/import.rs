@@ -173,7 +173,13 @@ pub fn load_urdf(path: &Path) -> Result<TriMesh> {
     for link in &robot.links {
         for (i, visual) in link.visual.iter().enumerate() {
             let field = format!("link[{}].visual[{i}]", link.name);
-            let mut part = urdf::geometry_mesh(path, &field, &visual.geometry, VISUAL_SEGMENTS)?;
+            let mut part = urdf::geometry_mesh(
+                &field,
+                &visual.geometry,
+                VISUAL_SEGMENTS,
+                &urdf::BesideUrdf(path),
+            )
+            .map_err(|e| e.in_file(path))?;
             let color = visual.material.as_ref().and_then(|m| {
                 m.color
                     .as_ref()

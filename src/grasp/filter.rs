@@ -76,16 +76,26 @@ impl FilterConfig {
     /// The thresholds calibrated for a model (`<model>/filter.json`), or the defaults. The
     /// file's settings are validated here, so that errors name it.
     pub fn for_model(dir: &Path) -> Result<FilterConfig> {
-        let path = crate::train::model::locate(dir).join("filter.json");
-        if path.exists() {
-            let config = crate::io::load_json::<FilterCalibration>(&path)?.config;
-            config
-                .validate()
-                .map_err(|e| e.within("config").in_file(&path))?;
-            Ok(config)
+        use crate::train::model::{FILTER_FILE, is_embedded, shipped};
+        let path = dir.join(FILTER_FILE);
+        if is_embedded(dir) {
+            Self::from_calibration(&path, shipped::FILTER)
+        } else if path.exists() {
+            Self::from_calibration(&path, &crate::io::read(&path)?)
         } else {
             Ok(FilterConfig::default())
         }
+    }
+
+    /// The thresholds in a `filter.json`'s bytes, validated; errors name `path`.
+    pub fn from_calibration(path: &Path, bytes: &[u8]) -> Result<FilterConfig> {
+        let text = std::str::from_utf8(bytes)
+            .map_err(|_| Error::invalid("", "not UTF-8 text").in_file(path))?;
+        let config = crate::io::parse_json::<FilterCalibration>(path, text)?.config;
+        config
+            .validate()
+            .map_err(|e| e.within("config").in_file(path))?;
+        Ok(config)
     }
 
     /// Where the filter's sums come from for a scene: the grid of `self.grid`, or the field.

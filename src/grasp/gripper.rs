@@ -89,6 +89,9 @@ pub struct Gripper {
     /// Tool-centre frame in the palm frame: x = closing axis, z = approach.
     pub tcp: Pose,
     pub shapes: Vec<LinkShape>,
+    /// The mesh files the URDF names, read once at load and unscaled, by the name it gives:
+    /// nothing is read from disk after loading (a gripper may come from a Bevy asset reader).
+    meshes: HashMap<String, Arc<TriMesh>>,
 }
 
 /// Segments around a sphere's or cylinder's axis in the gripper's shapes (collision queries and
@@ -122,12 +125,32 @@ impl Gripper {
             ));
         }
         let robot = crate::urdf::read(path)?;
-        Self::from_robot(path, robot, spec).map_err(|e| e.in_file(path))
+        Self::from_robot(path, robot, spec, &crate::urdf::BesideUrdf(path))
+            .map_err(|e| e.in_file(path))
+    }
+
+    /// A gripper from a URDF's bytes and the meshes it names, already read (by the name the
+    /// URDF gives them): what a Bevy asset loader, which reads through its own sources, hands
+    /// over. `path` names the URDF in errors and is where rapier looks for nothing.
+    pub fn from_urdf(
+        path: &Path,
+        urdf: &[u8],
+        spec: GripperSpec,
+        meshes: &dyn crate::urdf::MeshSource,
+    ) -> Result<Self> {
+        let robot = crate::urdf::parse(path, urdf)?;
+        Self::from_robot(path, robot, spec, meshes).map_err(|e| e.in_file(path))
     }
 
     /// The gripper from a URDF that [`crate::urdf::read`] has checked (its joints form one
-    /// tree and every number is finite and in range).
-    fn from_robot(path: &Path, robot: urdf_rs::Robot, spec: GripperSpec) -> Result<Self> {
+    /// tree and every number is finite and in range), its meshes from `source`.
+    fn from_robot(
+        path: &Path,
+        robot: urdf_rs::Robot,
+        spec: GripperSpec,
+        source: &dyn crate::urdf::MeshSource,
+    ) -> Result<Self> {
+        let meshes = read_meshes(&robot, source)?;
         let links: Vec<&str> = robot.links.iter().map(|l| l.name.as_str()).collect();
         if !links.contains(&spec.palm_link.as_str()) {
             return Err(Error::invalid(
@@ -256,7 +279,8 @@ impl Gripper {
         for link in &robot.links {
             for (k, c) in link.collision.iter().enumerate() {
                 let field = format!("link[{}].collision[{k}]", link.name);
-                let mesh = crate::urdf::geometry_mesh(path, &field, &c.geometry, SHAPE_SEGMENTS)?;
+                let mesh =
+                    crate::urdf::geometry_mesh(&field, &c.geometry, SHAPE_SEGMENTS, &meshes)?;
                 vertices = within_vertex_cap(&field, vertices, &mesh)?;
                 let shape = SharedShape::convex_hull(&mesh.positions)
                     .ok_or_else(|| Error::invalid(field.clone(), "degenerate geometry"))?;
@@ -277,6 +301,7 @@ impl Gripper {
             fingers,
             tcp,
             shapes,
+            meshes,
         })
     }
 
@@ -465,7 +490,7 @@ impl Gripper {
             for (k, v) in link.visual.iter().enumerate() {
                 let field = format!("link[{}].visual[{k}]", link.name);
                 let mut part =
-                    crate::urdf::geometry_mesh(&self.path, &field, &v.geometry, SHAPE_SEGMENTS)
+                    crate::urdf::geometry_mesh(&field, &v.geometry, SHAPE_SEGMENTS, &self.meshes)
                         .map_err(|e| e.in_file(&self.path))?;
                 vertices = within_vertex_cap(&field, vertices, &part)
                     .map_err(|e| e.in_file(&self.path))?;
@@ -494,6 +519,38 @@ impl Gripper {
     }
 }
 
+/// Each mesh file the URDF names, read once from `source` and counted against
+/// [`MAX_VERTICES`]; an error names the first element that names the file.
+fn read_meshes(
+    robot: &urdf_rs::Robot,
+    source: &dyn crate::urdf::MeshSource,
+) -> Result<HashMap<String, Arc<TriMesh>>> {
+    let mut meshes = HashMap::new();
+    let mut vertices = 0;
+    for link in &robot.links {
+        let visual = link
+            .visual
+            .iter()
+            .enumerate()
+            .map(|(k, v)| ("visual", k, &v.geometry));
+        let collision = link.collision.iter().enumerate();
+        let elements = visual.chain(collision.map(|(k, c)| ("collision", k, &c.geometry)));
+        for (kind, k, geometry) in elements {
+            let urdf_rs::Geometry::Mesh { filename, .. } = geometry else {
+                continue;
+            };
+            if meshes.contains_key(filename) {
+                continue;
+            }
+            let field = format!("link[{}].{kind}[{k}].geometry.mesh.filename", link.name);
+            let mesh = source.mesh(filename).map_err(|e| e.within(&field))?;
+            vertices = within_vertex_cap(&field, vertices, &mesh)?;
+            meshes.insert(filename.clone(), Arc::new(mesh));
+        }
+    }
+    Ok(meshes)
+}
+
 /// The running vertex count with `mesh` added, refused past [`MAX_VERTICES`]: every element
 /// may name the same large mesh file.
 fn within_vertex_cap(field: &str, so_far: usize, mesh: &TriMesh) -> Result<usize> {
@@ -507,7 +564,20 @@ fn within_vertex_cap(field: &str, so_far: usize, mesh: &TriMesh) -> Result<usize
     Ok(total)
 }
 
-/// The project's grippers, by opening.
+/// The project's grippers' URDFs (8 cm and 6 cm opening), compiled in, by file name: they name
+/// no mesh files, so the bytes are the whole gripper ([`Gripper::from_urdf`]).
+pub const SHIPPED_GRIPPERS: [(&str, &[u8]); 2] = [
+    (
+        "parallel_jaw_8cm.urdf",
+        include_bytes!("../../assets/grippers/parallel_jaw_8cm.urdf"),
+    ),
+    (
+        "parallel_jaw_6cm.urdf",
+        include_bytes!("../../assets/grippers/parallel_jaw_6cm.urdf"),
+    ),
+];
+
+/// The project's grippers in the source tree, by opening (tests and the data tools).
 pub fn project_gripper_path(opening_cm: u32) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join(format!("assets/grippers/parallel_jaw_{opening_cm}cm.urdf"))
@@ -539,7 +609,61 @@ mod tests {
             assert!((poses["right_finger"].translation().x + 0.03).abs() < 1e-6);
             assert!((poses["tcp"].translation().z - 0.105).abs() < 1e-6);
             assert_eq!(g.link_meshes().unwrap().len(), 3);
+            // The compiled-in copy is the same gripper, read from bytes alone.
+            let file = format!("parallel_jaw_{cm}cm.urdf");
+            let (_, bytes) = SHIPPED_GRIPPERS.iter().find(|(n, _)| *n == file).unwrap();
+            let none = HashMap::<String, Arc<TriMesh>>::new();
+            let shipped =
+                Gripper::from_urdf(Path::new(&file), bytes, GripperSpec::default(), &none).unwrap();
+            assert_eq!((shipped.fingers, shipped.tcp), (g.fingers.clone(), g.tcp));
+            assert_eq!(shipped.shapes.len(), g.shapes.len());
         }
+    }
+
+    /// A URDF's meshes handed over as bytes (as a Bevy asset loader does) make the same
+    /// gripper as the files beside it; one missing is an error naming the element.
+    #[test]
+    fn meshes_from_a_source_other_than_the_disk() {
+        let dir = temp("source");
+        let text = std::fs::read_to_string(project_gripper_path(8))
+            .unwrap()
+            .replacen(
+                "<box size=\"0.012 0.02 0.052\"/>",
+                "<mesh filename=\"package://hand/meshes/pad.stl\"/>",
+                2,
+            );
+        assert!(
+            text.contains("pad.stl"),
+            "the URDF changed: update this test"
+        );
+        let pad = crate::mesh::cuboid(Vec3::new(0.006, 0.01, 0.026));
+        std::fs::create_dir_all(dir.join("meshes")).unwrap();
+        let stl = crate::mesh::stl::to_ascii(&pad, "pad");
+        std::fs::write(dir.join("meshes/pad.stl"), &stl).unwrap();
+        std::fs::write(dir.join("hand.urdf"), &text).unwrap();
+        let from_disk = Gripper::load(dir.join("hand.urdf")).unwrap();
+        let parsed = crate::mesh::parse_file(Path::new("pad.stl"), stl.as_bytes()).unwrap();
+        let meshes = HashMap::from([(
+            "package://hand/meshes/pad.stl".to_string(),
+            Arc::new(parsed),
+        )]);
+        let path = Path::new("hand.urdf");
+        let given =
+            Gripper::from_urdf(path, text.as_bytes(), GripperSpec::default(), &meshes).unwrap();
+        assert_eq!(given.fingers, from_disk.fingers);
+        let volume = |g: &Gripper| g.shapes.iter().map(|s| s.mesh.volume()).sum::<f32>();
+        assert!((volume(&given) - volume(&from_disk)).abs() < 1e-9);
+        let none = HashMap::<String, Arc<TriMesh>>::new();
+        let err = Gripper::from_urdf(path, text.as_bytes(), GripperSpec::default(), &none)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.starts_with("hand.urdf: link[")
+                && err.contains("geometry.mesh.filename")
+                && err.contains("pad.stl"),
+            "{err}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

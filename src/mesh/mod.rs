@@ -365,14 +365,35 @@ pub fn cuboid(half_extents: Vec3) -> TriMesh {
 /// (a URDF's meshes) can never be a URDF again and recurse. Callers attach the naming file and
 /// field to the error.
 pub fn load_file(path: &std::path::Path) -> crate::error::Result<TriMesh> {
+    match mesh_format(path)? {
+        MeshFormat::Obj => obj::load(path),
+        MeshFormat::Stl => stl::load(path),
+    }
+}
+
+/// Parse a mesh file's bytes by `path`'s extension, OBJ (geometry only: its MTL is not read)
+/// or STL: a mesh handed over by something other than the file system (a Bevy asset reader).
+pub fn parse_file(path: &std::path::Path, bytes: &[u8]) -> crate::error::Result<TriMesh> {
+    match mesh_format(path)? {
+        MeshFormat::Obj => obj::parse_geometry(path, &String::from_utf8_lossy(bytes)),
+        MeshFormat::Stl => stl::parse(path, bytes),
+    }
+}
+
+enum MeshFormat {
+    Obj,
+    Stl,
+}
+
+fn mesh_format(path: &std::path::Path) -> crate::error::Result<MeshFormat> {
     let extension = path
         .extension()
         .and_then(|e| e.to_str())
         .unwrap_or("")
         .to_ascii_lowercase();
     match extension.as_str() {
-        "obj" => obj::load(path),
-        "stl" => stl::load(path),
+        "obj" => Ok(MeshFormat::Obj),
+        "stl" => Ok(MeshFormat::Stl),
         other => Err(crate::error::Error::invalid(
             "",
             format!(

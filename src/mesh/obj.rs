@@ -142,8 +142,18 @@ pub fn parse(
     text: &str,
     load_materials: impl FnMut(&str) -> Result<Vec<Material>>,
 ) -> Result<TriMesh> {
-    parse_within(path, text, Caps::FILE, load_materials)
+    let mut load_materials = load_materials;
+    parse_within(path, text, Caps::FILE, Some(&mut load_materials))
 }
+
+/// Parse OBJ text for its geometry alone: `mtllib` and `usemtl` are skipped, so nothing but
+/// the text is read (a mesh handed over as bytes, whose colours come from elsewhere).
+pub fn parse_geometry(path: &Path, text: &str) -> Result<TriMesh> {
+    parse_within(path, text, Caps::FILE, None)
+}
+
+/// Reads an `mtllib` by name; `None` where materials are not read at all.
+type LoadMaterials<'a> = dyn FnMut(&str) -> Result<Vec<Material>> + 'a;
 
 /// How much one OBJ may define (smaller in tests).
 #[derive(Clone, Copy)]
@@ -163,7 +173,7 @@ fn parse_within(
     path: &Path,
     text: &str,
     caps: Caps,
-    mut load_materials: impl FnMut(&str) -> Result<Vec<Material>>,
+    mut load_materials: Option<&mut LoadMaterials>,
 ) -> Result<TriMesh> {
     let mut positions = Vec::new();
     let mut colors: Vec<Option<[f32; 3]>> = Vec::new();
@@ -293,9 +303,12 @@ fn parse_within(
                     material_of_face.push(material);
                 }
             }
+            "mtllib" | "usemtl" if load_materials.is_none() => {}
             "mtllib" => {
                 let name = rest.join(" ");
-                if libraries_loaded.insert(name.clone()) {
+                if let Some(load_materials) = load_materials.as_mut()
+                    && libraries_loaded.insert(name.clone())
+                {
                     for m in load_materials(&name)? {
                         library.insert(m.name.clone(), m);
                     }
@@ -837,9 +850,9 @@ mod tests {
             vertices: 3,
             triangles: 1,
         };
-        let no_mtl = |_: &str| Ok(vec![]);
+        let mut no_mtl = |_: &str| -> Result<Vec<Material>> { Ok(vec![]) };
         let quad = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3\n";
-        let err = parse_within(Path::new("big.obj"), quad, caps, no_mtl)
+        let err = parse_within(Path::new("big.obj"), quad, caps, Some(&mut no_mtl))
             .unwrap_err()
             .to_string();
         assert!(
@@ -847,7 +860,7 @@ mod tests {
             "{err}"
         );
         let two = "v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\nf 1 3 2\n";
-        let err = parse_within(Path::new("big.obj"), two, caps, no_mtl)
+        let err = parse_within(Path::new("big.obj"), two, caps, Some(&mut no_mtl))
             .unwrap_err()
             .to_string();
         assert!(
@@ -855,7 +868,7 @@ mod tests {
             "{err}"
         );
         let one = "v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\n";
-        assert!(parse_within(Path::new("ok.obj"), one, caps, no_mtl).is_ok());
+        assert!(parse_within(Path::new("ok.obj"), one, caps, Some(&mut no_mtl)).is_ok());
     }
 
     #[test]

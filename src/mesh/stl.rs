@@ -46,10 +46,15 @@ pub fn to_ascii(mesh: &TriMesh, name: &str) -> String {
 pub fn load(path: impl AsRef<Path>) -> Result<TriMesh> {
     let path = path.as_ref();
     let bytes = crate::io::read_limited(path, MAX_MESH_FILE_BYTES)?;
-    let corners = match binary_count(&bytes) {
-        Some(count) if fits_exactly(&bytes, count) => binary(path, &bytes, count)?,
-        _ if is_ascii(&bytes) => ascii(path, &bytes)?,
-        Some(count) => return Err(wrong_size(path, &bytes, count)),
+    parse(path, &bytes)
+}
+
+/// Parse STL bytes, binary or ASCII; errors name `path`.
+pub fn parse(path: &Path, bytes: &[u8]) -> Result<TriMesh> {
+    let corners = match binary_count(bytes) {
+        Some(count) if fits_exactly(bytes, count) => binary(path, bytes, count)?,
+        _ if is_ascii(bytes) => ascii(path, bytes)?,
+        Some(count) => return Err(wrong_size(path, bytes, count)),
         None => {
             return Err(bad(
                 path,

@@ -152,8 +152,8 @@ impl GraspHeadJob {
     pub fn run(&self, on_step: &dyn Fn(&HeadStep)) -> Result<HeadStep> {
         let c = &self.config;
         c.validate()?;
-        let source = super::model::locate(&self.model);
-        let mut model = Model::load(&source, None)?;
+        let source = &self.model;
+        let mut model = Model::load(source, None)?;
         let mut labelled = self.load_labels(&model)?;
         labelled.truncate(c.max_objects.unwrap_or(usize::MAX));
         let held = c.validation_objects.min(labelled.len().saturating_sub(1));
@@ -231,7 +231,7 @@ impl GraspHeadJob {
         record.command = format!("{} && {}", record.command, self.command);
         model.save(&self.out, &record)?;
         // Φ reads the same density as before, so the filter's thresholds still hold.
-        if source != self.out {
+        if *source != self.out {
             for name in ["filter.json", "pretrain_config.json"] {
                 let from = source.join(name);
                 if from.exists() {

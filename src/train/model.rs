@@ -95,14 +95,26 @@ pub struct Model {
 /// Where the model the project ships lives, relative to the repository root.
 pub const SHIPPED_MODEL: &str = "assets/models/shoes";
 
-/// Where a model folder is. The shipped model's relative path is also looked for in the source
-/// tree the binary was built from, so the default works from any working directory.
-pub fn locate(dir: &Path) -> std::path::PathBuf {
-    if dir == Path::new(SHIPPED_MODEL) && !dir.is_dir() {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join(SHIPPED_MODEL)
-    } else {
-        dir.to_path_buf()
-    }
+/// A model folder's files: the decoders, the latent table, the record of how it was made and
+/// (optional) the grasp filter's calibrated thresholds.
+pub const DECODERS_FILE: &str = "decoders.safetensors";
+pub const LATENTS_FILE: &str = "latents.safetensors";
+pub const RECORD_FILE: &str = "model.json";
+pub const FILTER_FILE: &str = "filter.json";
+
+/// The shipped model's files, compiled in: the default works from any folder, and from the
+/// crate as published (nothing read relative to the source tree).
+pub mod shipped {
+    pub const DECODERS: &[u8] = include_bytes!("../../assets/models/shoes/decoders.safetensors");
+    pub const LATENTS: &[u8] = include_bytes!("../../assets/models/shoes/latents.safetensors");
+    pub const RECORD: &[u8] = include_bytes!("../../assets/models/shoes/model.json");
+    pub const FILTER: &[u8] = include_bytes!("../../assets/models/shoes/filter.json");
+}
+
+/// Whether `dir` names the shipped model and no folder of that name is here (a binary run
+/// away from the source tree, or the crate as published): then its compiled-in copy is used.
+pub fn is_embedded(dir: &Path) -> bool {
+    dir == Path::new(SHIPPED_MODEL) && !dir.is_dir()
 }
 
 /// FNV-1a over the bits of some f32 arrays, as 16 hex digits.
@@ -162,34 +174,91 @@ impl Model {
     }
 
     /// Load a model folder; with `expected`, refuse one made for another decoder config.
+    /// The shipped model's relative path loads its compiled-in copy where no such folder is.
     pub fn load(dir: impl AsRef<Path>, expected: Option<&FieldConfig>) -> Result<Self> {
-        let dir = &locate(dir.as_ref());
+        let dir = dir.as_ref();
+        if is_embedded(dir) {
+            return Self::shipped(expected);
+        }
         if !dir.is_dir() {
             return Err(Error::io(
                 dir,
                 std::io::Error::new(std::io::ErrorKind::NotFound, "model folder not found"),
             ));
         }
-        let params = weights::load(dir.join("decoders.safetensors"), expected)?;
-        let path = dir.join("latents.safetensors");
-        let file = TensorFile::load(&path, LATENTS_FORMAT, LATENTS_VERSION)?;
-        let latents =
-            LatentTable::from_tensor_file(&file, params.config.latent_dim).map_err(|message| {
-                Error::Weights {
-                    path: path.clone(),
-                    message,
-                }
-            })?;
+        let decoders = dir.join(DECODERS_FILE);
+        let latents = dir.join(LATENTS_FILE);
+        Self::from_bytes(
+            (&decoders, &crate::io::read(&decoders)?),
+            (&latents, &crate::io::read(&latents)?),
+            expected,
+        )
+    }
+
+    /// A model from its two files' bytes, each beside the path that names it in errors: what
+    /// a reader other than the file system (a Bevy asset loader, the embedded model) hands over.
+    pub fn from_bytes(
+        (decoders_path, decoders): (&Path, &[u8]),
+        (latents_path, latents): (&Path, &[u8]),
+        expected: Option<&FieldConfig>,
+    ) -> Result<Self> {
+        let params = weights::from_bytes(decoders, expected).map_err(|message| Error::Weights {
+            path: decoders_path.to_path_buf(),
+            message,
+        })?;
+        let weights_error = |message| Error::Weights {
+            path: latents_path.to_path_buf(),
+            message,
+        };
+        let file = TensorFile::from_bytes(latents, LATENTS_FORMAT, LATENTS_VERSION)
+            .map_err(weights_error)?;
+        let latents = LatentTable::from_tensor_file(&file, params.config.latent_dim)
+            .map_err(weights_error)?;
         Ok(Model { params, latents })
+    }
+
+    /// The model the project ships, from the copy compiled into the library.
+    pub fn shipped(expected: Option<&FieldConfig>) -> Result<Self> {
+        let dir = Path::new(SHIPPED_MODEL);
+        Self::from_bytes(
+            (&dir.join(DECODERS_FILE), shipped::DECODERS),
+            (&dir.join(LATENTS_FILE), shipped::LATENTS),
+            expected,
+        )
     }
 
     /// Write the model files (atomically each) and its record.
     pub fn save(&self, dir: impl AsRef<Path>, record: &ModelRecord) -> Result<()> {
         let dir = dir.as_ref();
-        weights::save(dir.join("decoders.safetensors"), &self.params)?;
-        self.latents
-            .to_tensor_file()
-            .save(dir.join("latents.safetensors"))?;
-        crate::io::save_json(dir.join("model.json"), record)
+        weights::save(dir.join(DECODERS_FILE), &self.params)?;
+        self.latents.to_tensor_file().save(dir.join(LATENTS_FILE))?;
+        crate::io::save_json(dir.join(RECORD_FILE), record)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The compiled-in model is the shipped folder, byte for byte, and loads without it.
+    #[test]
+    fn the_embedded_model_is_the_shipped_folder() {
+        let folder = Path::new(env!("CARGO_MANIFEST_DIR")).join(SHIPPED_MODEL);
+        for (name, bytes) in [
+            (DECODERS_FILE, shipped::DECODERS),
+            (LATENTS_FILE, shipped::LATENTS),
+            (RECORD_FILE, shipped::RECORD),
+            (FILTER_FILE, shipped::FILTER),
+        ] {
+            assert_eq!(std::fs::read(folder.join(name)).unwrap(), bytes, "{name}");
+        }
+        assert_eq!(
+            Model::shipped(None).unwrap(),
+            Model::load(&folder, None).unwrap()
+        );
+        let mut other = Model::shipped(None).unwrap().params.config;
+        other.latent_dim += 1;
+        let err = Model::shipped(Some(&other)).unwrap_err().to_string();
+        assert!(err.contains("decoders.safetensors") && err.contains("another decoder config"));
     }
 }

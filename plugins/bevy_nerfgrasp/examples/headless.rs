@@ -135,7 +135,7 @@ fn finish(
     mut exit: MessageWriter<AppExit>,
 ) {
     for e in errors.read() {
-        eprintln!("{}: {}", e.request, e.message);
+        eprintln!("{e}");
         exit.write(AppExit::error());
     }
     for e in executed.read() {

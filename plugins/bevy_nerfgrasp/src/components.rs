@@ -60,8 +60,42 @@ pub struct ProposedGrasp {
     /// The grasp in the core's world frame (what `ExecuteGrasp` takes back).
     #[reflect(remote = GraspReflect)]
     pub core: Grasp,
-    // Not reflected: bevy_reflect mirrors no `Option` of a foreign type; the verdict is
-    // diagnostic data of the proposal, not its description.
-    #[reflect(ignore)]
-    pub filter: Option<FilterVerdict>,
+    /// What the collision filter measured, where it ran.
+    pub filter: Option<GraspVerdict>,
+}
+
+/// The collision filter's verdict on a proposal (the core's `FilterVerdict`, as a type of the
+/// plugin so that it reflects inside an `Option`).
+#[derive(Clone, Copy, Debug, PartialEq, Reflect)]
+#[reflect(Debug, PartialEq)]
+pub struct GraspVerdict {
+    /// Density summed over the open gripper's points; `None` where it was not needed.
+    pub open_density: Option<f32>,
+    /// Density summed between the closed fingers.
+    pub closed_density: Option<f32>,
+    pub below_ground: bool,
+    /// Whether the filter kept the grasp.
+    pub keep: bool,
+}
+
+impl From<FilterVerdict> for GraspVerdict {
+    fn from(v: FilterVerdict) -> Self {
+        GraspVerdict {
+            open_density: v.open_density,
+            closed_density: v.closed_density,
+            below_ground: v.below_ground,
+            keep: v.keep,
+        }
+    }
+}
+
+impl From<GraspVerdict> for FilterVerdict {
+    fn from(v: GraspVerdict) -> Self {
+        FilterVerdict {
+            open_density: v.open_density,
+            closed_density: v.closed_density,
+            below_ground: v.below_ground,
+            keep: v.keep,
+        }
+    }
 }

@@ -107,7 +107,7 @@ fn start_renders(
         in_flight.stale.retain(|&e| e != entity);
         let seen = now
             .get_or_insert_with(|| {
-                Ok::<_, String>((snapshot(&objects, loaded)?.1, scenery.boxes()?))
+                Ok::<_, nerfgrasp::Error>((snapshot(&objects, loaded)?.1, scenery.boxes()?))
             })
             .clone();
         let prepared =
@@ -119,23 +119,23 @@ fn start_renders(
         );
         in_flight.rendering.push(entity);
         in_flight.tasks.spawn(move || {
-            let failed = |message: String| {
+            let failed = |error| {
                 (
                     entity,
                     Err(NerfgraspError {
                         request: "render",
-                        message,
+                        error,
                     }),
                 )
             };
             let (core, scene, scenery) = match prepared {
                 Ok(p) => p,
-                Err(message) => return failed(message),
+                Err(error) => return failed(error),
             };
             let decoder = CpuDecoder::new(&params.params);
             let field = match decoder.for_scene(&scene) {
                 Ok(f) => f,
-                Err(e) => return failed(e.to_string()),
+                Err(e) => return failed(e),
             };
             let options = RenderOptions {
                 samples_per_ray: samples,

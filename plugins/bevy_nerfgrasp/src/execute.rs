@@ -11,8 +11,9 @@ use nerfgrasp::pose::Pose;
 use rapier3d::geometry::SharedShape;
 
 use crate::coords::{object_frame_to_core, object_pose};
-use crate::model::{Loaded, NerfgraspModel};
+use crate::model::{Loaded, NerfgraspModel, held_requests};
 use crate::physics::{ObjectBody, PickPlaceQueue, PreparedRun};
+use crate::snapshot::not_a;
 use crate::tasks::{TaskList, none_in};
 use crate::{
     ExecuteGrasp, GraspExecuted, NerfgraspError, NerfgraspSystems, NeuralObject, SimulationMesh,
@@ -27,10 +28,10 @@ enum Executed {
     Failed(NerfgraspError),
 }
 
-fn failed(message: String) -> Executed {
+fn failed(error: nerfgrasp::Error) -> Executed {
     Executed::Failed(NerfgraspError {
         request: "execute grasp",
-        message,
+        error,
     })
 }
 
@@ -130,28 +131,28 @@ type ExecutableObjects<'w, 's> = Query<
 
 fn start_executions(
     mut requests: MessageReader<ExecuteGrasp>,
+    mut held: Local<Vec<ExecuteGrasp>>,
     objects: ExecutableObjects,
     model: Res<NerfgraspModel>,
     mut tasks: ResMut<TaskList<Executed>>,
 ) {
-    for request in requests.read() {
-        let request = request.clone();
+    for request in held_requests(&mut requests, &mut held, &model) {
         let prepared = (|| {
             let loaded = model.get()?.clone();
             let (_, global, mesh, body) = objects
                 .get(request.object)
-                .map_err(|_| format!("{} is not a neural object", request.object))?;
+                .map_err(|_| not_a("neural object", request.object))?;
             let picked = match (body, mesh) {
                 (Some(body), _) => PickedShape::Made(body.shape.clone()),
                 (None, Some(mesh)) => PickedShape::FromMesh(mesh.0.clone()),
                 (None, None) => {
-                    return Err(format!(
-                        "{} has no SimulationMesh to execute a grasp on",
-                        request.object
+                    return Err(nerfgrasp::Error::invalid(
+                        format!("{}", request.object),
+                        "has no SimulationMesh to execute a grasp on",
                     ));
                 }
             };
-            let pose = object_pose(global).map_err(|e| e.to_string())?;
+            let pose = object_pose(global)?;
             let new_bodies = match request.place {
                 None => Vec::new(),
                 Some(_) => objects
@@ -163,7 +164,7 @@ fn start_executions(
                     })
                     .collect(),
             };
-            Ok::<_, String>(Execution {
+            Ok::<_, nerfgrasp::Error>(Execution {
                 loaded,
                 picked,
                 pose,
@@ -173,12 +174,9 @@ fn start_executions(
         tasks.spawn(move || {
             let execution = match prepared {
                 Ok(p) => p,
-                Err(message) => return failed(message),
+                Err(error) => return failed(error),
             };
-            match execute(request, execution) {
-                Ok(done) => done,
-                Err(e) => failed(e.to_string()),
-            }
+            execute(request, execution).unwrap_or_else(failed)
         });
     }
 }

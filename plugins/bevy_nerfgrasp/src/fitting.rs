@@ -6,9 +6,9 @@ use nerfgrasp::raytrace::PlacedVolume;
 use nerfgrasp::train::fit::{FitConfig, FitMode, FitView, fit};
 
 use crate::coords::{object_pose, object_volume};
-use crate::model::NerfgraspModel;
+use crate::model::{NerfgraspModel, held_requests};
 use crate::render::NeuralCamera;
-use crate::snapshot::{ObjectQuery, core_camera, latent_or_mean};
+use crate::snapshot::{ObjectQuery, core_camera, latent_or_mean, not_a, object_field};
 use crate::tasks::{TaskList, none_in};
 use crate::{FitLatents, Latent, LatentsFitted, NerfgraspError, NerfgraspSystems};
 
@@ -38,22 +38,22 @@ pub(crate) fn is_idle(world: &World) -> bool {
     none_in::<Fitted>(world)
 }
 
-fn failed(message: String) -> Fitted {
+fn failed(error: nerfgrasp::Error) -> Fitted {
     Err(NerfgraspError {
         request: "fit latents",
-        message,
+        error,
     })
 }
 
 fn start_fits(
     mut requests: MessageReader<FitLatents>,
+    mut held: Local<Vec<FitLatents>>,
     objects: ObjectQuery,
     cameras: Query<(&NeuralCamera, &GlobalTransform)>,
     model: Res<NerfgraspModel>,
     mut tasks: ResMut<TaskList<Fitted>>,
 ) {
-    for request in requests.read() {
-        let request = request.clone();
+    for request in held_requests(&mut requests, &mut held, &model) {
         let prepared = (|| {
             let loaded = model.get()?.clone();
             let mut volumes = Vec::new();
@@ -61,8 +61,8 @@ fn start_fits(
             for &entity in &request.objects {
                 let (_, object, global, volume, latent) = objects
                     .get(entity)
-                    .map_err(|_| format!("{entity} is not a neural object"))?;
-                let pose = object_pose(global).map_err(|e| format!("{}: {e}", object.name))?;
+                    .map_err(|_| not_a("neural object", entity))?;
+                let pose = object_pose(global).map_err(|e| e.within(&object_field(object)))?;
                 volumes.push(PlacedVolume::new(pose, object_volume(&volume.0)));
                 start.push(latent_or_mean(latent, &loaded));
             }
@@ -70,19 +70,19 @@ fn start_fits(
             for image in &request.images {
                 let (camera, global) = cameras
                     .get(image.camera)
-                    .map_err(|_| format!("{} is not a neural camera", image.camera))?;
+                    .map_err(|_| not_a("neural camera", image.camera))?;
                 views.push(FitView {
                     camera: core_camera(camera, global)?,
                     image: image.image.clone(),
                     mask: image.mask.clone(),
                 });
             }
-            Ok::<_, String>((loaded, volumes, start, views))
+            Ok::<_, nerfgrasp::Error>((loaded, volumes, start, views))
         })();
         tasks.spawn(move || {
             let (loaded, volumes, start, views) = match prepared {
                 Ok(p) => p,
-                Err(message) => return failed(message),
+                Err(error) => return failed(error),
             };
             let config = FitConfig {
                 mode: FitMode::Latent,
@@ -93,7 +93,7 @@ fn start_fits(
                 true
             }) {
                 Ok(outcome) => outcome,
-                Err(e) => return failed(e.to_string()),
+                Err(e) => return failed(e),
             };
             Ok((
                 LatentsFitted {

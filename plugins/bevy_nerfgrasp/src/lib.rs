@@ -23,6 +23,7 @@
 //! The GPU path ([`gpu`], default feature `gpu`) adds a render-graph raymarching pass and needs
 //! Bevy's renderer.
 
+pub mod assets;
 mod components;
 pub mod coords;
 mod cpu_render;
@@ -46,8 +47,9 @@ pub mod viewer;
 use bevy::prelude::*;
 use bevy::transform::TransformSystems;
 
+pub use assets::{GripperAsset, ModelAsset, NerfgraspAssets};
 pub use components::{
-    GraspProposals, Latent, NeuralObject, ObjectVolume, ProposedGrasp, SimulationMesh,
+    GraspProposals, GraspVerdict, Latent, NeuralObject, ObjectVolume, ProposedGrasp, SimulationMesh,
 };
 pub use cpu_render::CpuRenderPlugin;
 pub use execute::ExecutionPlugin;
@@ -56,31 +58,43 @@ pub use messages::{
     BinWalls, CameraImage, ExecuteGrasp, FitLatents, GraspExecuted, GraspsProposed, LatentsFitted,
     NerfgraspError, PlaceTarget, Placed, ProposeGrasps, TrajectorySample,
 };
-pub use model::{Loaded, ModelPaths, NerfgraspModel};
+pub use model::{Loaded, ModelHandles, NerfgraspModel, wait_for_model};
 pub use physics::PhysicsWorld;
 pub use proposing::ProposingPlugin;
 pub use render::{CameraShadows, NeuralCamera, NeuralFrame};
 pub use sets::NerfgraspSystems;
 
-/// Loads the model and gripper, and answers the requests through its sub-plugins: fitting
+/// Loads the model and gripper as assets ([`NerfgraspAssets`]), and answers the requests through its sub-plugins: fitting
 /// ([`FittingPlugin`]), proposing ([`ProposingPlugin`]), executing ([`ExecutionPlugin`]), CPU
 /// rendering ([`CpuRenderPlugin`]) and pick-and-place physics
 /// ([`physics::NerfgraspPhysicsPlugin`]), each owning its systems and its tasks.
 ///
 /// In an app that already has bevy_rapier, add it after `RapierPhysicsPlugin`: it then adds no
 /// second one, and by default ([`PhysicsWorld::Own`]) simulates its pick and places in a rapier
-/// context of its own, leaving the host's world and timestep as they were.
+/// context of its own, leaving the host's world and timestep as they were. Likewise it adds
+/// `AssetPlugin` only to an app that has none: add it after `DefaultPlugins`.
 #[derive(Default)]
 pub struct NerfgraspPlugin {
-    pub paths: ModelPaths,
+    /// Which model and gripper to load.
+    pub assets: NerfgraspAssets,
     /// Which rapier context pick and places run in.
     pub physics: PhysicsWorld,
 }
 
 impl Plugin for NerfgraspPlugin {
     fn build(&self, app: &mut App) {
-        let model = NerfgraspModel::load(&self.paths);
-        app.insert_resource(model)
+        if !app.is_plugin_added::<AssetPlugin>() {
+            assets::register_file_source(app);
+            app.add_plugins(AssetPlugin::default());
+        }
+        app.init_asset::<ModelAsset>()
+            .init_asset::<GripperAsset>()
+            .init_asset_loader::<assets::ModelLoader>()
+            .init_asset_loader::<assets::GripperLoader>();
+        assets::embed_shipped(app);
+        let handles = ModelHandles::load(app.world().resource::<AssetServer>(), &self.assets);
+        app.insert_resource(handles)
+            .insert_resource(NerfgraspModel::Loading)
             .add_message::<NerfgraspError>()
             .register_type::<NeuralObject>()
             .register_type::<ObjectVolume>()
@@ -88,19 +102,28 @@ impl Plugin for NerfgraspPlugin {
             .register_type::<NeuralCamera>()
             .register_type::<CameraShadows>()
             .register_type::<GraspProposals>()
+            .register_type::<GraspVerdict>()
             .register_type::<FitLatents>()
             .register_type::<LatentsFitted>()
+            .register_type::<ProposeGrasps>()
             .register_type::<GraspsProposed>()
             .register_type::<ExecuteGrasp>()
             .register_type::<GraspExecuted>()
             .register_type::<NerfgraspError>()
             .configure_sets(
                 PostUpdate,
-                (NerfgraspSystems::Start, NerfgraspSystems::Finish)
+                (
+                    NerfgraspSystems::Load,
+                    NerfgraspSystems::Start,
+                    NerfgraspSystems::Finish,
+                )
                     .chain()
                     .after(TransformSystems::Propagate),
             )
-            .add_systems(Startup, report_load_error)
+            .add_systems(
+                PostUpdate,
+                model::settle_model.in_set(NerfgraspSystems::Load),
+            )
             .add_plugins((
                 FittingPlugin,
                 ProposingPlugin,
@@ -115,11 +138,14 @@ impl Plugin for NerfgraspPlugin {
     }
 }
 
-/// Nothing in flight: no fit, proposal, grasp execution or CPU render running, no camera
+/// Nothing in flight: the model loaded (or failed), no fit, proposal, grasp execution or CPU render running, no camera
 /// waiting to be rendered again, and no pick and place waiting or under way. Asked of each
 /// sub-plugin's own state.
 pub fn is_idle(world: &World) -> bool {
-    fitting::is_idle(world)
+    !world
+        .get_resource::<NerfgraspModel>()
+        .is_some_and(NerfgraspModel::is_loading)
+        && fitting::is_idle(world)
         && proposing::is_idle(world)
         && execute::is_idle(world)
         && cpu_render::is_idle(world)
@@ -134,15 +160,5 @@ pub fn single_threaded_schedules(app: &mut App) {
     let mut schedules = app.world_mut().resource_mut::<Schedules>();
     for (_, schedule) in schedules.iter_mut() {
         schedule.set_executor(bevy::ecs::schedule::SingleThreadedExecutor::new());
-    }
-}
-
-/// A model that failed to load is reported once, as a message; the app runs on.
-fn report_load_error(model: Res<NerfgraspModel>, mut errors: MessageWriter<NerfgraspError>) {
-    if let Err(message) = &model.0 {
-        errors.write(NerfgraspError {
-            request: "load model",
-            message: message.clone(),
-        });
     }
 }

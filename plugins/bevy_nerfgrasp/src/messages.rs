@@ -5,7 +5,7 @@ use bevy::prelude::*;
 use nerfgrasp::grasp::Grasp;
 use nerfgrasp::train::data::TargetImage;
 
-use crate::reflect_core::{GraspReflect, PhaseReflect, TargetImageReflect};
+use crate::reflect_core::{GraspReflect, PhaseReflect, ProposalMethodReflect, TargetImageReflect};
 
 /// Fit the latents of `objects` jointly from camera images (decoders frozen).
 #[derive(Message, Clone, Debug, Reflect)]
@@ -38,7 +38,8 @@ pub struct LatentsFitted {
 }
 
 /// Propose grasps over every neural object; each gets its `GraspProposals`.
-#[derive(Message, Clone, Debug)]
+#[derive(Message, Clone, Debug, Reflect)]
+#[reflect(Debug, Default)]
 pub struct ProposeGrasps {
     pub top_k: usize,
     /// Run the collision filter (density summed over all objects).
@@ -52,6 +53,7 @@ pub struct ProposeGrasps {
     pub min_separation: f32,
     /// Where proposals come from: the grid (the paper's, and the default), surface
     /// candidates, or those rehearsed on the fitted shape (see `nerfgrasp::grasp::planner`).
+    #[reflect(remote = ProposalMethodReflect)]
     pub method: nerfgrasp::grasp::planner::ProposalMethod,
     /// Grasps only on these objects (every object when empty); all of them stay obstacles, as
     /// objects already in a bin are to a clearing.
@@ -173,10 +175,32 @@ pub struct TrajectorySample {
     pub object: Transform,
 }
 
-/// A request that could not be done, and why.
-#[derive(Message, Clone, Debug, PartialEq, Reflect)]
-#[reflect(Debug, PartialEq)]
+/// A request that could not be done, and why: the core's typed error (the file, line and
+/// field where it is one of them). Reflected as an opaque value.
+#[derive(Message, Clone, Debug, Reflect)]
+#[reflect(opaque, Debug, Clone)]
 pub struct NerfgraspError {
     pub request: &'static str,
-    pub message: String,
+    pub error: nerfgrasp::Error,
+}
+
+impl NerfgraspError {
+    /// A request that could not be done for a reason the plugin finds (no such entity, a
+    /// camera that cannot image), not in a file.
+    pub fn invalid(
+        request: &'static str,
+        field: impl Into<String>,
+        message: impl Into<String>,
+    ) -> Self {
+        NerfgraspError {
+            request,
+            error: nerfgrasp::Error::invalid(field, message),
+        }
+    }
+}
+
+impl std::fmt::Display for NerfgraspError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}: {}", self.request, self.error)
+    }
 }

@@ -9,8 +9,8 @@ use nerfgrasp::grasp::planner::propose_on;
 use nerfgrasp::grasp::propose::ProposalConfig;
 
 use crate::coords::{from_core_point, from_core_rotation};
-use crate::model::NerfgraspModel;
-use crate::snapshot::{ObjectQuery, snapshot};
+use crate::model::{NerfgraspModel, held_requests};
+use crate::snapshot::{ObjectQuery, not_a, snapshot};
 use crate::tasks::{TaskList, none_in};
 use crate::{
     GraspProposals, GraspsProposed, NerfgraspError, NerfgraspSystems, ProposeGrasps, ProposedGrasp,
@@ -43,10 +43,10 @@ pub(crate) fn is_idle(world: &World) -> bool {
     none_in::<Proposed>(world)
 }
 
-fn failed(message: String) -> Proposed {
+fn failed(error: nerfgrasp::Error) -> Proposed {
     Err(NerfgraspError {
         request: "propose grasps",
-        message,
+        error,
     })
 }
 
@@ -63,25 +63,25 @@ pub(crate) fn proposed(
         },
         score: core.score,
         core,
-        filter,
+        filter: filter.map(Into::into),
     }
 }
 
 fn start_proposals(
     mut requests: MessageReader<ProposeGrasps>,
+    mut held: Local<Vec<ProposeGrasps>>,
     objects: ObjectQuery,
     model: Res<NerfgraspModel>,
     mut tasks: ResMut<TaskList<Proposed>>,
 ) {
-    for request in requests.read() {
-        let request = request.clone();
+    for request in held_requests(&mut requests, &mut held, &model) {
         let prepared = model
             .get()
             .and_then(|loaded| Ok((loaded.clone(), snapshot(&objects, loaded)?)));
         tasks.spawn(move || {
             let (loaded, (entities, scene)) = match prepared {
                 Ok(p) => p,
-                Err(message) => return failed(message),
+                Err(error) => return failed(error),
             };
             let filter = nerfgrasp::grasp::filter::FilterConfig {
                 // Bevy's Y is the core's Z.
@@ -102,11 +102,11 @@ fn start_proposals(
                     entities
                         .iter()
                         .position(|x| x == e)
-                        .ok_or_else(|| format!("{e} is not a neural object"))
+                        .ok_or_else(|| not_a("neural object", *e))
                 };
                 match request.objects.iter().map(index).collect() {
                     Ok(on) => on,
-                    Err(message) => return failed(message),
+                    Err(error) => return failed(error),
                 }
             };
             match propose_on(
@@ -125,7 +125,7 @@ fn start_proposals(
                         .collect(),
                     entities,
                 )),
-                Err(e) => failed(e.to_string()),
+                Err(e) => failed(e),
             }
         });
     }

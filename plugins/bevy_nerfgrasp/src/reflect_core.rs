@@ -6,6 +6,8 @@ use bevy::reflect::reflect_remote;
 use nerfgrasp::camera::Intrinsics;
 use nerfgrasp::grasp::Grasp;
 use nerfgrasp::grasp::pick_place::Phase;
+use nerfgrasp::grasp::planner::ProposalMethod;
+use nerfgrasp::grasp::rehearsal::RehearsalConfig;
 use nerfgrasp::scene::Volume;
 use nerfgrasp::train::data::TargetImage;
 
@@ -50,4 +52,28 @@ pub struct TargetImageReflect {
     pub width: u32,
     pub height: u32,
     pub rgba: Vec<[u8; 4]>,
+}
+
+#[reflect_remote(RehearsalConfig)]
+pub struct RehearsalConfigReflect {
+    pub proposals: usize,
+    pub trials: usize,
+    pub per_region: usize,
+    pub region: f32,
+    pub margin: f32,
+    pub min_score: f32,
+    pub extra: usize,
+}
+
+#[reflect_remote(ProposalMethod)]
+pub enum ProposalMethodReflect {
+    Grid,
+    Surface {
+        candidates: usize,
+    },
+    Rehearsed {
+        candidates: usize,
+        #[reflect(remote = RehearsalConfigReflect)]
+        rehearsal: RehearsalConfig,
+    },
 }

@@ -97,13 +97,13 @@ impl Scenery<'_, '_> {
     }
 
     /// The walls as the core's boxes, in its frame.
-    pub(crate) fn boxes(&self) -> Result<Vec<SolidBox>, String> {
+    pub(crate) fn boxes(&self) -> nerfgrasp::Result<Vec<SolidBox>> {
         self.walls
             .iter()
             .map(|(global, wall)| {
                 let (_, rotation, translation) = global.to_scale_rotation_translation();
                 Ok(SolidBox {
-                    pose: body_pose(rotation, translation).map_err(|e| e.to_string())?,
+                    pose: body_pose(rotation, translation)?,
                     half_extents: wall.half_extents,
                     color: nerfgrasp::data::truth::BIN_COLOR,
                 })

@@ -6,6 +6,8 @@ use bevy::prelude::*;
 /// this frame's poses: requests start work, then finished work lands.
 #[derive(SystemSet, Debug, Clone, PartialEq, Eq, Hash)]
 pub enum NerfgraspSystems {
+    /// Settle the model's loading.
+    Load,
     /// Read requests and start tasks.
     Start,
     /// Collect finished tasks into components and messages.

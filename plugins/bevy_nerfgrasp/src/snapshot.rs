@@ -36,32 +36,41 @@ pub(crate) fn latent_or_mean(latent: &Latent, loaded: &Loaded) -> Vec<f32> {
 pub(crate) fn snapshot(
     objects: &ObjectQuery,
     loaded: &Loaded,
-) -> Result<(Vec<Entity>, Scene), String> {
+) -> nerfgrasp::Result<(Vec<Entity>, Scene)> {
     let mut entities = Vec::new();
     let mut core = Vec::new();
     for (entity, object, global, volume, latent) in objects {
         let latent = latent_or_mean(latent, loaded);
-        let pose = object_pose(global).map_err(|e| e.to_string())?;
+        let field = object_field(object);
+        let pose = object_pose(global).map_err(|e| e.within(&field))?;
         core.push(
             CoreObject::new(object.name.clone(), pose, object_volume(&volume.0), latent)
-                .map_err(|e| format!("{}: {e}", object.name))?,
+                .map_err(|e| e.within(&field))?,
         );
         entities.push(entity);
     }
-    let scene = Scene::new([1.0; 3], core).map_err(|e| e.to_string())?;
-    scene
-        .check_latent_dim(loaded.model.config().latent_dim)
-        .map_err(|e| e.to_string())?;
+    let scene = Scene::new([1.0; 3], core)?;
+    scene.check_latent_dim(loaded.model.config().latent_dim)?;
     Ok((entities, scene))
+}
+
+/// How an object is named in errors: by its name, as the scene scripts name it.
+pub(crate) fn object_field(object: &NeuralObject) -> String {
+    format!("object[{}]", object.name)
+}
+
+/// An entity a request named that is not what the request needs, as an error.
+pub(crate) fn not_a(kind: &str, entity: Entity) -> nerfgrasp::Error {
+    nerfgrasp::Error::invalid(format!("{entity}"), format!("is not a {kind}"))
 }
 
 /// A `NeuralCamera` entity as a core camera.
 pub(crate) fn core_camera(
     camera: &NeuralCamera,
     global: &GlobalTransform,
-) -> Result<Camera, String> {
+) -> nerfgrasp::Result<Camera> {
     Ok(Camera {
         intrinsics: camera.intrinsics,
-        camera_to_world: camera_pose(global).map_err(|e| e.to_string())?,
+        camera_to_world: camera_pose(global)?,
     })
 }

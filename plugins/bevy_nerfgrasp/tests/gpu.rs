@@ -35,6 +35,7 @@ fn gpu_app(test: &str) -> Option<App> {
     ));
     app.finish();
     app.cleanup();
+    wait_for_model(&mut app).expect("the shipped model loads");
     Some(app)
 }
 
@@ -390,9 +391,10 @@ fn more_objects_than_the_pass_traces_is_an_error_message_and_the_app_runs_on() {
     assert_eq!(errors.len(), 1, "{errors:?}");
     assert!(
         errors[0]
-            .message
+            .error
+            .to_string()
             .contains("at most 16 objects, the scene has 17"),
         "{}",
-        errors[0].message
+        errors[0].error.to_string()
     );
 }

@@ -1,7 +1,7 @@
 //! Headless ECS tests: neural objects spawned as entities, rendered, fitted, grasped and the
 //! grasps executed, all through messages, with `MinimalPlugins` and no window or GPU.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -37,18 +37,18 @@ fn collect<M: Message + Clone>(mut reader: MessageReader<M>, mut seen: ResMut<Se
 }
 
 fn app(model: PathBuf) -> App {
-    app_with(ModelPaths {
-        model,
-        ..ModelPaths::default()
-    })
+    app_with(NerfgraspAssets::default().with_model_folder(&model))
 }
 
-fn app_with(paths: ModelPaths) -> App {
+fn app_with(assets: NerfgraspAssets) -> App {
     let mut app = App::new();
     app.add_plugins((
         MinimalPlugins,
         TransformPlugin,
-        NerfgraspPlugin { paths, ..default() },
+        NerfgraspPlugin {
+            assets,
+            ..default()
+        },
     ));
     watch::<LatentsFitted>(&mut app);
     watch::<GraspsProposed>(&mut app);
@@ -381,8 +381,8 @@ fn a_box_on_the_table_is_picked_and_placed_and_its_entity_moves_there() {
 fn load_error_then_request_error(app: &mut App, missing: &str, request: &str) {
     pump(app, |app| seen::<NerfgraspError>(app).len() >= 2);
     let errors = seen::<NerfgraspError>(app);
-    assert_eq!(errors[0].request, "load model");
-    assert!(errors[0].message.contains(missing), "{errors:?}");
+    assert!(errors[0].request.starts_with("load "), "{errors:?}");
+    assert!(errors[0].error.to_string().contains(missing), "{errors:?}");
     assert_eq!(errors[1].request, request);
     for _ in 0..5 {
         app.update();
@@ -460,7 +460,10 @@ fn a_pick_and_place_runs_in_bevy_rapier_with_the_urdf_gripper_as_entities() {
     );
     // The gripper was spawned from its URDF: a body per link, a joint per URDF joint; it is
     // gone once the run is over, and the bin's four walls stay.
-    let gripper = nerfgrasp::grasp::gripper::Gripper::load(ModelPaths::default().gripper).unwrap();
+    let gripper = nerfgrasp::grasp::gripper::Gripper::load(
+        nerfgrasp::grasp::gripper::project_gripper_path(8),
+    )
+    .unwrap();
     assert_eq!(links, gripper.robot.links.len());
     assert_eq!(joints, gripper.robot.joints.len());
     assert_eq!(count::<With<physics::GripperLink>>(&mut app), 0);
@@ -535,11 +538,11 @@ fn assert_cameras_with_shadows_draw_the_walls(app: &mut App) {
 
 #[test]
 fn a_missing_gripper_urdf_is_an_error_message_and_the_app_runs_on() {
-    let mut app = app_with(ModelPaths {
-        model: model_dir("no-urdf"),
-        gripper: PathBuf::from("/nonexistent/gripper.urdf"),
-        ..ModelPaths::default()
-    });
+    let mut app = app_with(
+        NerfgraspAssets::default()
+            .with_model_folder(&model_dir("no-urdf"))
+            .with_gripper_file(Path::new("/nonexistent/gripper.urdf"), default()),
+    );
     let cube = spawn_cube(&mut app, "cube", Vec3::new(0.0, 0.025, 0.0));
     app.update();
     pick_and_place_cube(&mut app, cube, Vec3::new(0.0, 0.0, 0.03), None);
@@ -584,7 +587,7 @@ fn clear_three_boxes(
         Drop(),
         Photograph(camera: "input", file: "input.png"),
         Fit(camera: "input", objects: ["left", "right", "top"], epochs: Some(2)),
-        ClearTable(camera: "input", epochs: 2, photos: Some("photos")),
+        ClearTable(camera: "input", epochs: 2, photos: Some("photos"), rehearse: true),
     ],
 )"#,
         model.display()
@@ -633,6 +636,8 @@ fn a_scripted_pile_of_three_boxes_is_cleared_into_the_bin_deterministically() {
     assert_eq!(clear_three_boxes(&model, &out.join("b")), (cleared, picks));
 }
 
+#[path = "headless/assets.rs"]
+mod assets;
 #[path = "headless/gripper.rs"]
 mod gripper;
 #[path = "headless/host.rs"]

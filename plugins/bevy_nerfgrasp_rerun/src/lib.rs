@@ -31,6 +31,7 @@ use bevy_nerfgrasp::{
     FitLatents, GraspExecuted, GraspsProposed, LatentsFitted, NerfgraspError, NerfgraspSystems,
     NeuralCamera, NeuralFrame, NeuralObject, ObjectVolume,
 };
+use nerfgrasp::Error;
 use nerfgrasp::pose::Pose;
 use rerun::RecordingStream;
 
@@ -100,23 +101,25 @@ impl Plugin for RerunRecordingPlugin {
             app.add_systems(Startup, move |mut errors: MessageWriter<NerfgraspError>| {
                 errors.write(NerfgraspError {
                     request: "open rerun recording",
-                    message: message.clone(),
+                    error: message.clone(),
                 });
             });
         }
     }
 }
 
-fn open(path: &std::path::Path) -> Result<RecordingStream, String> {
+/// Open the recording; an error names the file.
+fn open(path: &std::path::Path) -> nerfgrasp::Result<RecordingStream> {
+    let failed = |e: &dyn std::fmt::Display| Error::invalid("", e.to_string()).in_file(path);
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
     let stream = rerun::RecordingStreamBuilder::new("nerfgrasp")
         .save(path)
-        .map_err(|e| format!("{}: {e}", path.display()))?;
+        .map_err(|e| failed(&e))?;
     stream
         .log_static("world", &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())
-        .map_err(|e| e.to_string())?;
+        .map_err(|e| failed(&e))?;
     Ok(stream)
 }
 
@@ -467,8 +470,7 @@ fn record_events(
         log(
             stream,
             "log/errors",
-            &rerun::TextLog::new(format!("{}: {}", e.request, e.message))
-                .with_level(rerun::TextLogLevel::ERROR),
+            &rerun::TextLog::new(e.to_string()).with_level(rerun::TextLogLevel::ERROR),
         );
     }
 }

@@ -70,10 +70,7 @@ fn a_recording_holds_objects_cameras_renders_and_grasps() {
         MinimalPlugins,
         TransformPlugin,
         NerfgraspPlugin {
-            paths: ModelPaths {
-                model: model_dir(&dir),
-                ..ModelPaths::default()
-            },
+            assets: NerfgraspAssets::default().with_model_folder(&model_dir(&dir)),
             ..default()
         },
         RerunRecordingPlugin::to_file(&rrd),
@@ -185,10 +182,7 @@ fn an_unwritable_recording_is_an_error_message_and_the_app_runs_on() {
         MinimalPlugins,
         TransformPlugin,
         NerfgraspPlugin {
-            paths: ModelPaths {
-                model: model_dir(&dir),
-                ..ModelPaths::default()
-            },
+            assets: NerfgraspAssets::default().with_model_folder(&model_dir(&dir)),
             ..default()
         },
         RerunRecordingPlugin::to_file(dir.join("blocked/run.rrd")),
@@ -208,9 +202,9 @@ fn an_unwritable_recording_is_an_error_message_and_the_app_runs_on() {
     assert_eq!(errors.len(), 1, "{errors:?}");
     assert_eq!(errors[0].request, "open rerun recording");
     assert!(
-        errors[0].message.contains("blocked"),
+        errors[0].error.to_string().contains("blocked"),
         "{}",
-        errors[0].message
+        errors[0].error.to_string()
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -261,10 +255,7 @@ fn a_recorded_depth_image_unprojects_onto_the_scene() {
         MinimalPlugins,
         TransformPlugin,
         NerfgraspPlugin {
-            paths: ModelPaths {
-                model,
-                ..ModelPaths::default()
-            },
+            assets: NerfgraspAssets::default().with_model_folder(&model),
             ..default()
         },
         RerunRecordingPlugin::to_file(&rrd),

@@ -11,7 +11,7 @@ use crate::metrics::{RgbImage, psnr};
 use crate::pose::Pose;
 use crate::render::{RayColor, RenderOptions, Skipping, march_rays, render_rays_skipping};
 use crate::rng::Rng;
-use crate::train::model::{Model, SHIPPED_MODEL, locate};
+use crate::train::model::Model;
 
 /// A typical dataset shoe's box (shoe_0000).
 fn shoe_box() -> Volume {
@@ -19,7 +19,7 @@ fn shoe_box() -> Volume {
 }
 
 fn shipped() -> Model {
-    Model::load(locate(std::path::Path::new(SHIPPED_MODEL)), None).unwrap()
+    Model::shipped(None).unwrap()
 }
 
 /// A random training latent of the shipped model, nudged so that it is none of them.

@@ -14,7 +14,7 @@ use serde::Serialize;
 
 use super::{GpuNeuralCamera, MarchedFrames, NerfgraspGpuPlugin, adapter, headless_render_plugins};
 use crate::coords::{camera_transform, object_transform, volume_from_core};
-use crate::{Latent, ModelPaths, NerfgraspPlugin, NeuralCamera, NeuralObject, ObjectVolume};
+use crate::{Latent, NerfgraspAssets, NerfgraspPlugin, NeuralCamera, NeuralObject, ObjectVolume};
 
 /// Figures of `bench gpu`.
 #[derive(Clone, Debug, Serialize)]
@@ -39,20 +39,29 @@ fn median(mut xs: Vec<f64>) -> f64 {
     xs[xs.len() / 2]
 }
 
-/// Time the pass at `size`² with the decoders of `paths` (their sizes are what count).
-pub fn gpu(size: u32, paths: ModelPaths) -> Result<GpuBench, String> {
+/// Time the pass at `size`² with the decoders of `assets` (their sizes are what count).
+pub fn gpu(size: u32, assets: NerfgraspAssets) -> Result<GpuBench, String> {
     let adapter = adapter()?;
     let mut app = App::new();
     app.add_plugins((
         headless_render_plugins(),
-        NerfgraspPlugin { paths, ..default() },
+        NerfgraspPlugin {
+            assets,
+            ..default()
+        },
         NerfgraspGpuPlugin,
     ));
     app.finish();
     app.cleanup();
+    crate::wait_for_model(&mut app).map_err(|e| e.to_string())?;
     let latent_dim = {
         let model = app.world().resource::<crate::NerfgraspModel>();
-        model.get()?.model.config().latent_dim
+        model
+            .get()
+            .map_err(|e| e.to_string())?
+            .model
+            .config()
+            .latent_dim
     };
     let mut rng = Rng::new(0);
     let latent = (0..latent_dim).map(|_| rng.normal() * 0.01).collect();

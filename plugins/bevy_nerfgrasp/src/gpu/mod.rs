@@ -168,12 +168,11 @@ fn refuse_too_many_objects(
     let count = objects.iter().count();
     let now_over = count > MAX_OBJECTS && !cameras.is_empty();
     if now_over && !*over {
-        errors.write(crate::NerfgraspError {
-            request: "gpu render",
-            message: format!(
-                "the GPU pass traces at most {MAX_OBJECTS} objects, the scene has {count}"
-            ),
-        });
+        errors.write(crate::NerfgraspError::invalid(
+            "gpu render",
+            "objects",
+            format!("the GPU pass traces at most {MAX_OBJECTS} objects, the scene has {count}"),
+        ));
     }
     *over = now_over;
 }

@@ -12,7 +12,7 @@ use serde::Serialize;
 use super::PickPlaceRun;
 use crate::coords::{from_core_point, object_frame_to_core, object_transform};
 use crate::{
-    ExecuteGrasp, GraspExecuted, ModelPaths, NerfgraspError, NerfgraspPlugin, NeuralObject,
+    ExecuteGrasp, GraspExecuted, NerfgraspAssets, NerfgraspError, NerfgraspPlugin, NeuralObject,
     PlaceTarget, SimulationMesh,
 };
 
@@ -75,14 +75,17 @@ pub fn spawn_workload(app: &mut App, workload: &PlaceWorkload) -> Result<Execute
 /// Bevy's multi-threaded executor.
 pub fn place(
     workload: &PlaceWorkload,
-    paths: ModelPaths,
+    assets: NerfgraspAssets,
     single_threaded: bool,
 ) -> Result<EcsPlaceBench, String> {
     let mut app = App::new();
     app.add_plugins((
         MinimalPlugins,
         TransformPlugin,
-        NerfgraspPlugin { paths, ..default() },
+        NerfgraspPlugin {
+            assets,
+            ..default()
+        },
     ));
     if single_threaded {
         crate::single_threaded_schedules(&mut app);
@@ -113,7 +116,7 @@ pub fn place(
             .read(world.resource::<Messages<NerfgraspError>>())
             .next()
         {
-            return Err(error.message.clone());
+            return Err(error.to_string());
         }
         if let Some(done) = executed
             .read(world.resource::<Messages<GraspExecuted>>())

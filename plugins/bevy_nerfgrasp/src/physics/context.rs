@@ -290,12 +290,11 @@ fn mark_host_context(
             commands.entity(context).insert(GraspContext);
         }
         Err(_) => {
-            errors.write(NerfgraspError {
-                request: "physics",
-                message: "PhysicsWorld::Host needs one DefaultRapierContext, and the app has \
-                          none or several"
-                    .into(),
-            });
+            errors.write(NerfgraspError::invalid(
+                "physics",
+                "PhysicsWorld::Host",
+                "needs one DefaultRapierContext, and the app has none or several",
+            ));
         }
     }
 }

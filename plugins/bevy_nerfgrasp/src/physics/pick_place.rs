@@ -8,6 +8,7 @@ use bevy_rapier3d::prelude::{
     Collider, ColliderMassProperties, Friction, ImpulseJoint, MassProperties, RapierConfiguration,
     RapierContextSimulation, ReadRapierContext, RigidBody, Sleeping, TimestepMode,
 };
+use nerfgrasp::Error;
 use nerfgrasp::grasp::pick_place::{
     Observation, PickPlaceConfig, PickPlaceController, PickPlaceOutcome, Place,
 };
@@ -114,18 +115,21 @@ pub(crate) fn start_runs(
     let Some(target) = run.request.place else {
         return;
     };
-    let started = (|| -> Result<Option<PickPlaceRun>, String> {
+    let started = (|| -> nerfgrasp::Result<Option<PickPlaceRun>> {
         let loaded = model.get()?;
         let gripper = loaded.gripper.as_ref();
         let Ok((context, configuration, simulation)) = contexts.single() else {
-            return Err("the plugin has no rapier context to run in".into());
+            return Err(Error::invalid(
+                "physics",
+                "the plugin has no rapier context to run in",
+            ));
         };
         if physics.world == PhysicsWorld::Host {
             let timestep = timestep.as_deref().copied().unwrap_or_default();
             if let Some(problem) =
                 TrialPhysics::new().mismatch(&timestep, configuration, simulation)
             {
-                return Err(problem);
+                return Err(Error::invalid("PhysicsWorld::Host", problem));
             }
         }
         let config = PickPlaceConfig::default();
@@ -139,19 +143,17 @@ pub(crate) fn start_runs(
                 (None, Some((_, shape))) => shape.clone(),
                 (None, None) => continue,
             };
-            bodies.push((
-                entity,
-                shape,
-                object_pose(global).map_err(|e| e.to_string())?,
-            ));
+            bodies.push((entity, shape, object_pose(global)?));
         }
         let Some((_, _, object_pose0)) = bodies.iter().find(|(e, ..)| *e == run.request.object)
         else {
-            return Err(format!("{} has no body to pick", run.request.object));
+            return Err(Error::invalid(
+                format!("{}", run.request.object),
+                "has no body to pick",
+            ));
         };
         let controller =
-            PickPlaceController::new(gripper, &run.request.grasp, &place, *object_pose0, &config)
-                .map_err(|e| e.to_string())?;
+            PickPlaceController::new(gripper, &run.request.grasp, &place, *object_pose0, &config)?;
         let posed: Vec<(&dyn Shape, Pose)> = bodies
             .iter()
             .map(|(_, shape, pose)| (shape.as_ref(), *pose))
@@ -198,10 +200,10 @@ pub(crate) fn start_runs(
             );
         }
         Ok(None) => {}
-        Err(message) => {
+        Err(error) => {
             errors.write(NerfgraspError {
                 request: "execute grasp",
-                message,
+                error,
             });
         }
     }
@@ -253,7 +255,7 @@ fn bring_into_physics(
     objects: &Query<(Entity, &GlobalTransform, Option<&ObjectBody>), With<NeuralObject>>,
     run: &PreparedRun,
     config: &PickPlaceConfig,
-) -> Result<Entity, String> {
+) -> nerfgrasp::Result<Entity> {
     let mut picked = None;
     for (entity, _, body) in objects {
         if let Some(body) = body {
@@ -292,7 +294,7 @@ fn bring_into_physics(
             picked = Some(collider);
         }
     }
-    picked.ok_or_else(|| format!("{} has no collider", run.request.object))
+    picked.ok_or_else(|| Error::invalid(format!("{}", run.request.object), "has no collider"))
 }
 
 /// Observe the last step, and apply the controller's command for the next one; finish a run
@@ -318,31 +320,32 @@ pub(crate) fn drive_runs(
             run.started = true;
             continue;
         }
-        let seen = (|| -> Result<(Observation, [f32; 2]), String> {
+        let seen = (|| -> nerfgrasp::Result<(Observation, [f32; 2])> {
+            let gone = |what: &str| Error::invalid(what, "is gone from the physics world");
             let palm = links
                 .get(run.hand.palm)
-                .map_err(|_| "the gripper's palm is gone".to_string())?;
+                .map_err(|_| gone("the gripper's palm"))?;
             let q = run
                 .hand
                 .q(&links, &joints)
-                .ok_or("the gripper's fingers are gone")?;
+                .ok_or_else(|| gone("the gripper's fingers"))?;
             let (_, object) = objects
                 .get(run.request.object)
-                .map_err(|_| format!("{} left the physics world", run.request.object))?;
+                .map_err(|_| gone(&format!("{}", run.request.object)))?;
             let seen = Observation {
-                palm: body_pose(palm.rotation, palm.translation).map_err(|e| e.to_string())?,
+                palm: body_pose(palm.rotation, palm.translation)?,
                 q,
                 touching: run.hand.touching(&context, run.object_collider),
-                object: object_pose(object).map_err(|e| e.to_string())?,
+                object: object_pose(object)?,
             };
             Ok((seen, q))
         })();
         let (seen, q) = match seen {
             Ok(s) => s,
-            Err(message) => {
+            Err(error) => {
                 errors.write(NerfgraspError {
                     request: "execute grasp",
-                    message,
+                    error,
                 });
                 end_run(&mut commands, entity, &run, &objects, &mut queue);
                 continue;

@@ -307,6 +307,10 @@ pub enum Command {
         /// A folder for the photographs taken after each pick (`after_pick_<k>.png`).
         #[serde(default)]
         photos: Option<String>,
+        /// Rehearse the best candidates on the fitted shapes before picking (the `grasp`
+        /// command's default method) instead of taking Φ's best that passes the filter.
+        #[serde(default)]
+        rehearse: bool,
     },
     /// Write the scene (objects with poses, volumes, latents) as a scene file that `Saved`
     /// objects, `nerfgrasp render` and `nerfgrasp grasp` load.

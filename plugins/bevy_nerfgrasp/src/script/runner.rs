@@ -117,23 +117,21 @@ pub fn run(
 ) -> Result<Summary> {
     let clock = Instant::now();
     let script_dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
-    let paths = crate::ModelPaths {
-        model: match (&overrides.model, &script.model) {
-            (Some(m), _) => m.clone(),
-            (None, Some(m)) => input_path(&script_dir, m),
-            (None, None) => crate::ModelPaths::default().model,
-        },
-        ..crate::ModelPaths::default()
+    let assets = match (&overrides.model, &script.model) {
+        (Some(m), _) => crate::NerfgraspAssets::default().with_model_folder(m),
+        (None, Some(m)) => {
+            crate::NerfgraspAssets::default().with_model_folder(&input_path(&script_dir, m))
+        }
+        (None, None) => crate::NerfgraspAssets::default(),
     };
-    let mut session = Session::new(paths)?;
+    let mut session = Session::new(assets)?;
     plugins(&mut session.app);
     // The plugin has loaded the model (`Session::new` refused a broken one): its latent table.
     let model = session
         .app
         .world()
         .resource::<crate::NerfgraspModel>()
-        .get()
-        .map_err(|m| Error::invalid("model", m))?
+        .get()?
         .model
         .clone();
     let latent_table = &model.latents;
@@ -338,7 +336,14 @@ impl Runner {
                 epochs,
                 failures,
                 photos,
-            } => self.clear_table(camera, objects, *epochs, *failures, photos.as_deref()),
+                rehearse,
+            } => self.clear_table(
+                camera,
+                objects,
+                (*epochs, *failures),
+                photos.as_deref(),
+                *rehearse,
+            ),
             Command::Save { file } => self.save(file),
         }
     }

@@ -67,14 +67,17 @@ pub fn table() -> Ground {
 }
 
 impl Session {
-    /// A headless app with the plugin loaded from `paths`; a model that fails to load is an
-    /// error here, before any work.
-    pub fn new(paths: crate::ModelPaths) -> Result<Self> {
+    /// A headless app with the plugin and its model loaded from `assets`; a model that fails
+    /// to load is an error here, before any work.
+    pub fn new(assets: crate::NerfgraspAssets) -> Result<Self> {
         let mut app = App::new();
         app.add_plugins((
             MinimalPlugins,
             TransformPlugin,
-            crate::NerfgraspPlugin { paths, ..default() },
+            crate::NerfgraspPlugin {
+                assets,
+                ..default()
+            },
         ));
         // A pick and place steps physics once a frame: one thread runs a frame fastest.
         crate::single_threaded_schedules(&mut app);
@@ -82,10 +85,7 @@ impl Session {
         watch::<GraspsProposed>(&mut app);
         watch::<GraspExecuted>(&mut app);
         watch::<NerfgraspError>(&mut app);
-        if let Err(message) = &app.world().resource::<NerfgraspModel>().0 {
-            return Err(Error::invalid("model", message.clone()));
-        }
-        app.update();
+        crate::wait_for_model(&mut app)?;
         Ok(Session {
             app,
             photographs: Vec::new(),
@@ -112,7 +112,7 @@ impl Session {
             if let Some(error) =
                 self.app.world().resource::<Seen<NerfgraspError>>().0[errors_before..].first()
             {
-                return Err(Error::invalid(error.request, error.message.clone()));
+                return Err(error.error.clone());
             }
             if let Some(result) = done(&mut self.app) {
                 return Ok(result);
@@ -226,7 +226,7 @@ impl Session {
                 snapshot(&objects, loaded)
             })
             .map_err(|e| Error::invalid("scene", e.to_string()))?;
-        let (mut entities, scene) = snapshot.map_err(|m| Error::invalid("scene", m))?;
+        let (mut entities, scene) = snapshot?;
         // Query order is not spawn order; entities sort by index, which is.
         let mut order: Vec<usize> = (0..entities.len()).collect();
         order.sort_by_key(|&i| entities[i]);

@@ -57,7 +57,7 @@ const HAND_URDF: &str = r#"<?xml version="1.0"?>
 "#;
 
 /// The hand's package in a folder of its own: `franka_description/{urdf,meshes/...}`.
-fn write_hand(tag: &str) -> PathBuf {
+pub(super) fn write_hand(tag: &str) -> PathBuf {
     let root = std::env::temp_dir().join(format!("bevy-nerfgrasp-{tag}-{}", std::process::id()));
     let package = root.join("franka_description");
     for sub in ["urdf", "meshes/visual", "meshes/collision"] {
@@ -77,17 +77,23 @@ fn write_hand(tag: &str) -> PathBuf {
     urdf
 }
 
+/// The hand's parts by their Franka names.
+pub(super) fn franka_spec() -> GripperSpec {
+    GripperSpec {
+        palm_link: "panda_hand".into(),
+        finger_joints: ["panda_finger_joint1".into(), "panda_finger_joint2".into()],
+        tcp_link: "panda_hand_tcp".into(),
+    }
+}
+
 #[test]
 fn a_franka_style_hand_with_package_meshes_is_the_plugins_gripper_and_picks_and_places_a_cube() {
-    let mut app = app_with(ModelPaths {
-        model: model_dir("franka-model"),
-        gripper: write_hand("franka-hand"),
-        gripper_spec: GripperSpec {
-            palm_link: "panda_hand".into(),
-            finger_joints: ["panda_finger_joint1".into(), "panda_finger_joint2".into()],
-            tcp_link: "panda_hand_tcp".into(),
-        },
-    });
+    let spec = franka_spec();
+    let mut app = app_with(
+        NerfgraspAssets::default()
+            .with_model_folder(&model_dir("franka-model"))
+            .with_gripper_file(&write_hand("franka-hand"), spec),
+    );
     let cube = spawn_cube(&mut app, "cube", Vec3::new(0.0, 0.025, 0.0));
     app.update();
     pick_and_place_cube(&mut app, cube, Vec3::new(0.0, 0.0, 0.03), None);

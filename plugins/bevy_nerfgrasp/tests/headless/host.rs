@@ -28,10 +28,7 @@ fn host_app(plugin: Option<(PathBuf, PhysicsWorld)>) -> App {
     .insert_resource(HOST_STEP);
     if let Some((model, physics)) = plugin {
         app.add_plugins(NerfgraspPlugin {
-            paths: ModelPaths {
-                model,
-                ..ModelPaths::default()
-            },
+            assets: NerfgraspAssets::default().with_model_folder(&model),
             physics,
         });
         watch::<GraspExecuted>(&mut app);
@@ -163,10 +160,7 @@ fn a_host_world_stepped_as_the_trials_need_runs_the_pick_and_place_with_its_own_
     ))
     .insert_resource(trial.timestep())
     .add_plugins(NerfgraspPlugin {
-        paths: ModelPaths {
-            model: model_dir("host-shared"),
-            ..ModelPaths::default()
-        },
+        assets: NerfgraspAssets::default().with_model_folder(&model_dir("host-shared")),
         physics: PhysicsWorld::Host,
     });
     watch::<GraspExecuted>(&mut app);
@@ -222,7 +216,11 @@ fn the_host_world_stepped_otherwise_than_a_pick_and_place_needs_is_an_error_that
     let error = &seen::<NerfgraspError>(&app)[0];
     assert_eq!(error.request, "execute grasp");
     for needed in ["TimestepMode::Fixed", "dt: 0.004166", "PhysicsWorld::Own"] {
-        assert!(error.message.contains(needed), "{}", error.message);
+        assert!(
+            error.error.to_string().contains(needed),
+            "{}",
+            error.error.to_string()
+        );
     }
     assert!(seen::<GraspExecuted>(&app).is_empty());
     // The host's context is marked as the plugin's, and no second one was made.

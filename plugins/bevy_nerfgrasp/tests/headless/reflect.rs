@@ -56,6 +56,7 @@ fn neural_objects_cameras_and_messages_reflect_and_round_trip_through_ron() {
     for name in [
         "FitLatents",
         "LatentsFitted",
+        "ProposeGrasps",
         "GraspsProposed",
         "ExecuteGrasp",
         "GraspExecuted",
@@ -101,6 +102,36 @@ fn neural_objects_cameras_and_messages_reflect_and_round_trip_through_ron() {
         }),
     };
     assert_eq!(round_trip(&outcome, &registry), outcome);
+    // A proposal request with the rehearsal's whole configuration, and a proposal with the
+    // filter's verdict.
+    let propose = ProposeGrasps {
+        top_k: 3,
+        ground: Some(0.0),
+        method: nerfgrasp::grasp::planner::ProposalMethod::Rehearsed {
+            candidates: 64,
+            rehearsal: nerfgrasp::grasp::rehearsal::RehearsalConfig {
+                trials: 9,
+                ..default()
+            },
+        },
+        objects: vec![request.object],
+        ..default()
+    };
+    let back = round_trip(&propose, &registry);
+    assert_eq!(format!("{back:?}"), format!("{propose:?}"));
+    let proposal = ProposedGrasp {
+        transform: Transform::from_xyz(0.0, 0.1, 0.0),
+        score: 0.6,
+        core: top_down(Vec3::ZERO),
+        filter: Some(GraspVerdict {
+            open_density: Some(0.25),
+            closed_density: None,
+            below_ground: false,
+            keep: true,
+        }),
+    };
+    let back = round_trip(&GraspProposals(vec![proposal]), &registry);
+    assert_eq!(format!("{:?}", back.0), format!("{:?}", [proposal]));
 }
 
 /// Neural scenes hold no asset handles: a handle met while loading one is a bug.

@@ -7,6 +7,7 @@ use std::time::Instant;
 use bevy::prelude::*;
 use nerfgrasp::eval::clear::{Progress, StopRule, picks_per_cleared, verdict};
 use nerfgrasp::grasp::planner::{ProposalMethod, SURFACE_CANDIDATES};
+use nerfgrasp::grasp::rehearsal::RehearsalConfig;
 use nerfgrasp::{Error, Result};
 use serde::Serialize;
 
@@ -86,9 +87,9 @@ impl Runner {
         &mut self,
         camera: &str,
         objects: &[String],
-        epochs: usize,
-        failures_in_a_row: usize,
+        (epochs, failures_in_a_row): (usize, usize),
         photos: Option<&str>,
+        rehearse: bool,
     ) -> Result<Step> {
         let camera = self.names.camera(camera)?;
         let bin = self
@@ -119,7 +120,7 @@ impl Runner {
         let mut progress = Progress::default();
         while rule.goes_on(remaining.len(), progress) {
             let start = Instant::now();
-            let Some((object, grasp)) = self.best_grasp_on(&remaining)? else {
+            let Some((object, grasp)) = self.best_grasp_on(&remaining, rehearse)? else {
                 // The same table would plan the same again.
                 picks.push(Pick {
                     object: None,
@@ -208,20 +209,28 @@ impl Runner {
     }
 
     /// The best grasp over `objects` (surface candidates ranked by Φ, filtered against every
-    /// object and the table), or none.
+    /// object and the table, and with `rehearse` tried on the fitted shapes first), or none.
     fn best_grasp_on(
         &mut self,
         objects: &[Entity],
+        rehearse: bool,
     ) -> Result<Option<(Entity, crate::ProposedGrasp)>> {
+        let candidates = SURFACE_CANDIDATES;
+        let method = if rehearse {
+            ProposalMethod::Rehearsed {
+                candidates,
+                rehearsal: RehearsalConfig::default(),
+            }
+        } else {
+            ProposalMethod::Surface { candidates }
+        };
         let k = self.session.seen::<GraspsProposed>();
         self.session.world().write_message(crate::ProposeGrasps {
             top_k: 1,
             filter: true,
             // The table is Bevy's y = 0.
             ground: Some(0.0),
-            method: ProposalMethod::Surface {
-                candidates: SURFACE_CANDIDATES,
-            },
+            method,
             objects: objects.to_vec(),
             ..crate::ProposeGrasps::default()
         });

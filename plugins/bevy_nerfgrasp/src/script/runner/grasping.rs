@@ -42,7 +42,7 @@ impl Runner {
                 .map(|(e, g)| ListedGrasp {
                     object: self.names.name_of(*e),
                     grasp: g.core,
-                    filter: g.filter,
+                    filter: g.filter.map(Into::into),
                 })
                 .collect();
             nerfgrasp::io::save_json(self.out.join(file), &listed)?;

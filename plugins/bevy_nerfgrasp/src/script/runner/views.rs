@@ -217,8 +217,7 @@ impl Runner {
             .app
             .world()
             .resource::<crate::NerfgraspModel>()
-            .get()
-            .map_err(|m| Error::invalid("model", m))?
+            .get()?
             .model
             .clone();
         let decoder = CpuDecoder::new(&model.params);
