@@ -219,7 +219,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
             let workload = bench::PlaceWorkload::new()?;
             let core = bench::place(&workload)?;
             let ecs = |single_threaded| {
-                bevy_nerfgrasp::physics::bench::place(
+                bevy_nerfgrasp_app::bench::physics::place(
                     &workload,
                     Default::default(),
                     single_threaded,
@@ -232,7 +232,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
             print_value(line)
         }
         BenchCommand::Gpu(args) => print_line(
-            &bevy_nerfgrasp::gpu::bench::gpu(args.size, Default::default())
+            &bevy_nerfgrasp_app::bench::gpu::gpu(args.size, Default::default())
                 .map_err(|e| Error::invalid("bench gpu", e))?,
         ),
         BenchCommand::Groundtruth(args) => print_line(&bench::groundtruth(args.size, args.spp)?),

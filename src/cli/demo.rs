@@ -61,12 +61,12 @@ mod tests {
         );
         assert_eq!(std::fs::read_to_string(shipped).unwrap(), PICK_AND_PLACE);
         let path = Path::new("pick_and_place.ron");
-        let script = bevy_nerfgrasp::script::Script::parse(path, PICK_AND_PLACE).unwrap();
-        bevy_nerfgrasp::script::check(path, PICK_AND_PLACE, &script).unwrap();
+        let script = bevy_nerfgrasp_app::script::Script::parse(path, PICK_AND_PLACE).unwrap();
+        bevy_nerfgrasp_app::script::check(path, PICK_AND_PLACE, &script).unwrap();
         // Its outputs stay clear of the default recording.
         let out = Path::new("out");
         let rrd = out.join("recording.rrd");
-        bevy_nerfgrasp::script::check_outputs(
+        bevy_nerfgrasp_app::script::check_outputs(
             path,
             PICK_AND_PLACE,
             &script,

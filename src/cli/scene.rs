@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use bevy_nerfgrasp::script::{Overrides, Summary, run_text};
+use bevy_nerfgrasp_app::script::{Overrides, Summary, run_text};
 use bevy_nerfgrasp_rerun::RerunRecordingPlugin;
 use clap::{Args, Subcommand};
 use nerfgrasp::Result;

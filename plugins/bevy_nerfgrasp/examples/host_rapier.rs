@@ -7,7 +7,7 @@
 //! `cargo run --release -p bevy_nerfgrasp --example host_rapier`
 
 use bevy::prelude::*;
-use bevy_nerfgrasp::physics::bench::spawn_workload;
+use bevy_nerfgrasp::physics::spawn_workload;
 use bevy_nerfgrasp::{GraspExecuted, NerfgraspError, NerfgraspPlugin, PhysicsWorld};
 use bevy_rapier3d::prelude::*;
 use nerfgrasp::bench::PlaceWorkload;

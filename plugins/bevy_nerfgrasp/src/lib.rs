@@ -37,12 +37,9 @@ pub mod physics;
 mod proposing;
 mod reflect_core;
 mod render;
-pub mod script;
 mod sets;
-mod snapshot;
+pub mod snapshot;
 mod tasks;
-#[cfg(feature = "viewer")]
-pub mod viewer;
 
 use bevy::prelude::*;
 use bevy::transform::TransformSystems;
@@ -96,6 +93,7 @@ impl Plugin for NerfgraspPlugin {
         app.insert_resource(handles)
             .insert_resource(NerfgraspModel::Loading)
             .add_message::<NerfgraspError>()
+            .register_type::<ModelHandles>()
             .register_type::<NeuralObject>()
             .register_type::<ObjectVolume>()
             .register_type::<Latent>()

@@ -25,7 +25,8 @@ pub struct Loaded {
     pub mean_latent: Arc<Vec<f32>>,
 }
 
-/// The model: still loading, loaded, or why there is none.
+/// The model: still loading, loaded, or why there is none. Not reflected: it holds the loaded
+/// decoders themselves (their assets are [`ModelHandles`]).
 #[derive(Resource, Clone)]
 pub enum NerfgraspModel {
     Loading,
@@ -49,7 +50,8 @@ impl NerfgraspModel {
 }
 
 /// The model's and the gripper's handles, kept so that both stay loaded.
-#[derive(Resource)]
+#[derive(Resource, Reflect)]
+#[reflect(Resource)]
 pub struct ModelHandles {
     pub model: Handle<ModelAsset>,
     pub gripper: Handle<GripperAsset>,

@@ -11,7 +11,8 @@ use crate::model::Loaded;
 use crate::render::NeuralCamera;
 use crate::{Latent, NeuralObject, ObjectVolume};
 
-pub(crate) type ObjectQuery<'w, 's> = Query<
+/// The neural objects with what a snapshot reads of them.
+pub type ObjectQuery<'w, 's> = Query<
     'w,
     's,
     (
@@ -32,11 +33,8 @@ pub(crate) fn latent_or_mean(latent: &Latent, loaded: &Loaded) -> Vec<f32> {
     }
 }
 
-/// The objects as a core scene (white background), in query order.
-pub(crate) fn snapshot(
-    objects: &ObjectQuery,
-    loaded: &Loaded,
-) -> nerfgrasp::Result<(Vec<Entity>, Scene)> {
+/// The objects as a core scene (white background), in query order, with their entities.
+pub fn snapshot(objects: &ObjectQuery, loaded: &Loaded) -> nerfgrasp::Result<(Vec<Entity>, Scene)> {
     let mut entities = Vec::new();
     let mut core = Vec::new();
     for (entity, object, global, volume, latent) in objects {

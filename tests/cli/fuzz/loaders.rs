@@ -75,11 +75,11 @@ pub const SCRIPT: Probes = &[("Script::parse + check + check_outputs", script_ch
 fn script_check(p: &Path) -> Result<(), String> {
     let bytes = nerfgrasp::io::read(p).map_err(|e| e.to_string())?;
     let text = String::from_utf8_lossy(&bytes);
-    let script = bevy_nerfgrasp::script::Script::parse(p, &text).map_err(|e| e.to_string())?;
-    bevy_nerfgrasp::script::check(p, &text, &script).map_err(|e| e.to_string())?;
+    let script = bevy_nerfgrasp_app::script::Script::parse(p, &text).map_err(|e| e.to_string())?;
+    bevy_nerfgrasp_app::script::check(p, &text, &script).map_err(|e| e.to_string())?;
     let out = folder(p).join("out");
     let recording = out.join("recording.rrd");
-    done(bevy_nerfgrasp::script::check_outputs(
+    done(bevy_nerfgrasp_app::script::check_outputs(
         p,
         &text,
         &script,

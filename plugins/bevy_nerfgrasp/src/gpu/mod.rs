@@ -9,7 +9,6 @@
 //!   compute pipelines of the shader's stages and their pass before the cameras' graphs.
 //! - [`composite`]: the depth-tested fullscreen pass in `Core3d`.
 //! - [`readback`]: a frame's images back on the CPU, for headless apps and tests.
-//! - [`bench`]: `nerfgrasp bench gpu`.
 //!
 //! At most [`MAX_OBJECTS`] objects are traced; with more, GPU cameras keep their last frame and a
 //! `NerfgraspError` says why.
@@ -17,7 +16,6 @@
 //! Where no adapter exists Bevy's renderer cannot start; [`adapter`] says so beforehand, and
 //! the CPU path ([`crate::NeuralCamera`] with [`crate::NeuralFrame`]) serves instead.
 
-pub mod bench;
 mod composite;
 mod extract;
 mod raymarch;
@@ -193,12 +191,12 @@ pub fn adapter() -> Result<String, String> {
 /// `DefaultPlugins` for a windowless app that renders: no primary window, never exiting on
 /// its own, pipelines compiled at once (so the first frames render), and the render world
 /// stepped in the same thread as `App::update` (so a frame is done when `update` returns).
-/// With the `viewer` feature, winit is left out too: it wants a display and the main thread.
+/// With the `winit` feature, winit is left out too: it wants a display and the main thread.
 pub fn headless_render_plugins() -> bevy::app::PluginGroupBuilder {
     use bevy::render::RenderPlugin;
     use bevy::window::{ExitCondition, WindowPlugin};
     let plugins = DefaultPlugins.build();
-    #[cfg(feature = "viewer")]
+    #[cfg(feature = "winit")]
     let plugins = plugins.disable::<bevy::winit::WinitPlugin>();
     plugins
         .set(WindowPlugin {

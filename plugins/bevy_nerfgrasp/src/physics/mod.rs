@@ -10,10 +10,10 @@
 //! where physics left them (resting bodies would rewrite their transforms every frame, and
 //! every neural camera would render again), and the next run wakes them.
 
-pub mod bench;
 mod context;
 mod hand;
 mod pick_place;
+mod workload;
 
 use bevy::prelude::*;
 use bevy_rapier3d::prelude::PhysicsSet;
@@ -22,6 +22,7 @@ pub use context::{GraspContext, GraspPhysics, PhysicsWorld, TrialPhysics};
 pub use hand::{GripperCollider, GripperLink};
 pub use pick_place::{BinWall, ObjectBody, ObjectCollider, PhysicsTable, PickPlaceRun};
 pub(crate) use pick_place::{PickPlaceQueue, PreparedRun};
+pub use workload::spawn_workload;
 
 /// No pick and place waiting or under way.
 pub(crate) fn is_idle(world: &World) -> bool {
@@ -31,7 +32,7 @@ pub(crate) fn is_idle(world: &World) -> bool {
 }
 
 /// A pick and place under way: its work is the frames themselves.
-pub(crate) fn is_running(world: &World) -> bool {
+pub fn is_running(world: &World) -> bool {
     world
         .get_resource::<PickPlaceQueue>()
         .is_some_and(PickPlaceQueue::is_running)

@@ -1,7 +1,7 @@
 //! The plugin in an app that already simulates something with bevy_rapier: its own
 //! `RapierPhysicsPlugin`, its own timestep and its own bodies.
 
-use bevy_nerfgrasp::physics::{GraspContext, TrialPhysics, bench::spawn_workload};
+use bevy_nerfgrasp::physics::{GraspContext, TrialPhysics, spawn_workload};
 use bevy_rapier3d::prelude::{
     Collider, DefaultRapierContext, NoUserData, RapierPhysicsPlugin, RigidBody, TimestepMode,
     Velocity,

@@ -19,10 +19,10 @@ use nerfgrasp::scene::Scene;
 use nerfgrasp::train::data::TargetImage;
 use nerfgrasp::{Error, Result};
 
-use crate::coords::{camera_pose, camera_transform, object_pose, object_transform};
-use crate::model::NerfgraspModel;
-use crate::snapshot::{ObjectQuery, snapshot};
-use crate::{
+use bevy_nerfgrasp::NerfgraspModel;
+use bevy_nerfgrasp::coords::{camera_pose, camera_transform, object_pose, object_transform};
+use bevy_nerfgrasp::snapshot::{ObjectQuery, snapshot};
+use bevy_nerfgrasp::{
     CameraImage, GraspExecuted, GraspsProposed, LatentsFitted, NerfgraspError, NeuralCamera,
     NeuralFrame, NeuralObject, ProposedGrasp,
 };
@@ -69,23 +69,23 @@ pub fn table() -> Ground {
 impl Session {
     /// A headless app with the plugin and its model loaded from `assets`; a model that fails
     /// to load is an error here, before any work.
-    pub fn new(assets: crate::NerfgraspAssets) -> Result<Self> {
+    pub fn new(assets: bevy_nerfgrasp::NerfgraspAssets) -> Result<Self> {
         let mut app = App::new();
         app.add_plugins((
             MinimalPlugins,
             TransformPlugin,
-            crate::NerfgraspPlugin {
+            bevy_nerfgrasp::NerfgraspPlugin {
                 assets,
                 ..default()
             },
         ));
         // A pick and place steps physics once a frame: one thread runs a frame fastest.
-        crate::single_threaded_schedules(&mut app);
+        bevy_nerfgrasp::single_threaded_schedules(&mut app);
         watch::<LatentsFitted>(&mut app);
         watch::<GraspsProposed>(&mut app);
         watch::<GraspExecuted>(&mut app);
         watch::<NerfgraspError>(&mut app);
-        crate::wait_for_model(&mut app)?;
+        bevy_nerfgrasp::wait_for_model(&mut app)?;
         Ok(Session {
             app,
             photographs: Vec::new(),
@@ -122,7 +122,7 @@ impl Session {
             }
             // Waiting on the task pools, let them have the cores; a pick and place, whose
             // work is the frames themselves, runs flat out.
-            if !crate::physics::is_running(self.app.world()) {
+            if !bevy_nerfgrasp::physics::is_running(self.app.world()) {
                 std::thread::sleep(Duration::from_millis(1));
             }
         }
@@ -142,7 +142,9 @@ impl Session {
 
     /// Wait until no work is in flight.
     pub fn settle(&mut self) -> Result<()> {
-        self.pump("settle", |app| crate::is_idle(app.world()).then_some(()))
+        self.pump("settle", |app| {
+            bevy_nerfgrasp::is_idle(app.world()).then_some(())
+        })
     }
 
     /// Spawn a neural object at a core pose, with its true shape where it has one.
@@ -157,13 +159,19 @@ impl Session {
         let mut entity = self.app.world_mut().spawn((
             NeuralObject { name: name.into() },
             object_transform(pose),
-            crate::ObjectVolume(crate::coords::volume_from_core(volume)),
-            crate::Latent(latent),
+            bevy_nerfgrasp::ObjectVolume(bevy_nerfgrasp::coords::volume_from_core(volume)),
+            bevy_nerfgrasp::Latent(latent),
         ));
         if let Some(truth) = truth {
             let mut mesh = truth.mesh.as_ref().clone();
-            mesh.transform(&crate::coords::object_frame_to_core()?.inverse(), Vec3::ONE);
-            entity.insert((crate::SimulationMesh(Arc::new(mesh)), TrueShape(truth)));
+            mesh.transform(
+                &bevy_nerfgrasp::coords::object_frame_to_core()?.inverse(),
+                Vec3::ONE,
+            );
+            entity.insert((
+                bevy_nerfgrasp::SimulationMesh(Arc::new(mesh)),
+                TrueShape(truth),
+            ));
         }
         Ok(entity.id())
     }
@@ -282,7 +290,7 @@ impl Session {
     pub fn render(
         &mut self,
         camera: Entity,
-        shadows: Option<crate::CameraShadows>,
+        shadows: Option<bevy_nerfgrasp::CameraShadows>,
     ) -> Result<nerfgrasp::render::RenderedImage> {
         // Renders started before the last edit may still land; wait for them, then ask anew.
         self.settle()?;
@@ -306,7 +314,7 @@ impl Session {
         epochs: usize,
     ) -> Result<f64> {
         let k = self.seen::<LatentsFitted>();
-        self.world().write_message(crate::FitLatents {
+        self.world().write_message(bevy_nerfgrasp::FitLatents {
             objects,
             images,
             epochs,

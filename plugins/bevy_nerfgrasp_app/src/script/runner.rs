@@ -118,11 +118,10 @@ pub fn run(
     let clock = Instant::now();
     let script_dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
     let assets = match (&overrides.model, &script.model) {
-        (Some(m), _) => crate::NerfgraspAssets::default().with_model_folder(m),
-        (None, Some(m)) => {
-            crate::NerfgraspAssets::default().with_model_folder(&input_path(&script_dir, m))
-        }
-        (None, None) => crate::NerfgraspAssets::default(),
+        (Some(m), _) => bevy_nerfgrasp::NerfgraspAssets::default().with_model_folder(m),
+        (None, Some(m)) => bevy_nerfgrasp::NerfgraspAssets::default()
+            .with_model_folder(&input_path(&script_dir, m)),
+        (None, None) => bevy_nerfgrasp::NerfgraspAssets::default(),
     };
     let mut session = Session::new(assets)?;
     plugins(&mut session.app);
@@ -130,7 +129,7 @@ pub fn run(
     let model = session
         .app
         .world()
-        .resource::<crate::NerfgraspModel>()
+        .resource::<bevy_nerfgrasp::NerfgraspModel>()
         .get()?
         .model
         .clone();

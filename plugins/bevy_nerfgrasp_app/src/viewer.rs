@@ -14,9 +14,9 @@ use bevy::render::{Render, RenderApp, RenderSystems};
 use bevy::window::{WindowPlugin, WindowResolution};
 use bevy_rapier3d::prelude::Collider;
 
-use crate::NeuralCamera;
-use crate::gpu::{GpuNeuralCamera, NerfgraspGpuPlugin};
-use crate::physics::{BinWall, GripperCollider};
+use bevy_nerfgrasp::NeuralCamera;
+use bevy_nerfgrasp::gpu::{GpuNeuralCamera, NerfgraspGpuPlugin};
+use bevy_nerfgrasp::physics::{BinWall, GripperCollider};
 
 /// The X11 display the window would open on, or why there is none. Winit panics when built
 /// without one, so ask this first.
@@ -48,7 +48,7 @@ pub fn window_plugins(title: &str, size: u32) -> bevy::app::PluginGroupBuilder {
 }
 
 /// The viewer's camera, table, light and meshes for the physics world's entities. Add it after
-/// [`window_plugins`] and [`crate::NerfgraspPlugin`]; it adds the GPU pass.
+/// [`window_plugins`] and [`bevy_nerfgrasp::NerfgraspPlugin`]; it adds the GPU pass.
 pub struct NerfgraspViewerPlugin {
     /// The window's (and the neural camera's) width and height, pixels.
     pub size: u32,

@@ -5,8 +5,8 @@
 //! `cargo run --release -p bevy_nerfgrasp --features viewer --example viewer`
 
 use bevy::prelude::*;
-use bevy_nerfgrasp::viewer::{NerfgraspViewerPlugin, display, window_plugins};
 use bevy_nerfgrasp::{NerfgraspPlugin, NeuralObject};
+use bevy_nerfgrasp_app::viewer::{NerfgraspViewerPlugin, display, window_plugins};
 
 fn main() -> AppExit {
     // Bevy's renderer panics without a display or an adapter: ask first.

@@ -1,20 +1,13 @@
 //! `bench place`, in the ECS: the core's [`PlaceWorkload`] as entities in a headless app,
 //! stepped by Bevy's schedule through bevy_rapier3d, one physics step per frame.
 
-use std::sync::Arc;
 use std::time::Instant;
 
 use bevy::prelude::*;
+use bevy_nerfgrasp::physics::{PickPlaceRun, spawn_workload};
+use bevy_nerfgrasp::{GraspExecuted, NerfgraspAssets, NerfgraspError, NerfgraspPlugin};
 use nerfgrasp::bench::PlaceWorkload;
-use nerfgrasp::grasp::pick_place::Place;
 use serde::Serialize;
-
-use super::PickPlaceRun;
-use crate::coords::{from_core_point, object_frame_to_core, object_transform};
-use crate::{
-    ExecuteGrasp, GraspExecuted, NerfgraspAssets, NerfgraspError, NerfgraspPlugin, NeuralObject,
-    PlaceTarget, SimulationMesh,
-};
 
 /// Figures of the ECS half of `bench place`.
 #[derive(Clone, Debug, Serialize)]
@@ -30,45 +23,6 @@ pub struct EcsPlaceBench {
     pub realtime_factor: f64,
     pub carried: bool,
     pub placed: bool,
-}
-
-/// Spawn the workload's shoes as neural objects with their simulation meshes, and return the
-/// request that picks the first and puts it down on the workload's spot.
-pub fn spawn_workload(app: &mut App, workload: &PlaceWorkload) -> Result<ExecuteGrasp, String> {
-    let mut mesh = workload.shoe.mesh.as_ref().clone();
-    mesh.transform(
-        &object_frame_to_core().map_err(|e| e.to_string())?.inverse(),
-        Vec3::ONE,
-    );
-    let mesh = Arc::new(mesh);
-    let shoes: Vec<Entity> = workload
-        .poses
-        .iter()
-        .enumerate()
-        .map(|(k, pose)| {
-            app.world_mut()
-                .spawn((
-                    NeuralObject {
-                        name: format!("shoe_{k}"),
-                    },
-                    object_transform(pose),
-                    SimulationMesh(mesh.clone()),
-                ))
-                .id()
-        })
-        .collect();
-    let Place::Spot([x, y]) = workload.place else {
-        return Err("the workload places on a spot".into());
-    };
-    Ok(ExecuteGrasp {
-        object: shoes[0],
-        grasp: workload.grasp,
-        trials: 0,
-        place: Some(PlaceTarget {
-            at: from_core_point(Vec3::new(x, y, 0.0)),
-            bin: None,
-        }),
-    })
 }
 
 /// Run the workload's pick and place in a headless app, its schedules on one thread or on
@@ -88,7 +42,7 @@ pub fn place(
         },
     ));
     if single_threaded {
-        crate::single_threaded_schedules(&mut app);
+        bevy_nerfgrasp::single_threaded_schedules(&mut app);
     }
     let request = spawn_workload(&mut app, workload)?;
     app.update();

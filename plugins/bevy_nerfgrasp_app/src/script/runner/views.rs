@@ -16,7 +16,7 @@ use nerfgrasp::{Error, Result};
 use super::super::format::ExportKind;
 use super::super::session::{Photograph, input_path, over_white};
 use super::{PHOTO_SPP, Runner, Step, step};
-use crate::CameraImage;
+use bevy_nerfgrasp::CameraImage;
 
 impl Runner {
     pub(super) fn take_photograph(&mut self, camera: &str, file: &str) -> Result<Step> {
@@ -149,7 +149,7 @@ impl Runner {
         depth: Option<&str>,
         shadows: bool,
     ) -> Result<Step> {
-        let shadows = shadows.then(crate::CameraShadows::default);
+        let shadows = shadows.then(bevy_nerfgrasp::CameraShadows::default);
         let image = self.session.render(self.names.camera(camera)?, shadows)?;
         // The colour and depth of one view, or neither.
         let mut outputs = nerfgrasp::io::OutputSet::new();
@@ -216,7 +216,7 @@ impl Runner {
             .session
             .app
             .world()
-            .resource::<crate::NerfgraspModel>()
+            .resource::<bevy_nerfgrasp::NerfgraspModel>()
             .get()?
             .model
             .clone();

@@ -13,7 +13,7 @@ use serde::Serialize;
 
 use super::grasping::bin_target;
 use super::{Runner, Step, step};
-use crate::{GraspExecuted, GraspsProposed};
+use bevy_nerfgrasp::{GraspExecuted, GraspsProposed};
 
 /// How one `ClearTable` went.
 #[derive(Clone, Debug, Serialize, PartialEq)]
@@ -138,12 +138,14 @@ impl Runner {
             };
             let plan_seconds = start.elapsed().as_secs_f64();
             let k = self.session.seen::<GraspExecuted>();
-            self.session.world().write_message(crate::ExecuteGrasp {
-                object,
-                grasp: grasp.core,
-                trials: 0,
-                place: Some(place),
-            });
+            self.session
+                .world()
+                .write_message(bevy_nerfgrasp::ExecuteGrasp {
+                    object,
+                    grasp: grasp.core,
+                    trials: 0,
+                    place: Some(place),
+                });
             let executed = self.session.wait_for::<GraspExecuted>("execute grasp", k)?;
             let physics_seconds = start.elapsed().as_secs_f64() - plan_seconds;
             let (held, placed, refused) =
@@ -214,7 +216,7 @@ impl Runner {
         &mut self,
         objects: &[Entity],
         rehearse: bool,
-    ) -> Result<Option<(Entity, crate::ProposedGrasp)>> {
+    ) -> Result<Option<(Entity, bevy_nerfgrasp::ProposedGrasp)>> {
         let candidates = SURFACE_CANDIDATES;
         let method = if rehearse {
             ProposalMethod::Rehearsed {
@@ -225,15 +227,17 @@ impl Runner {
             ProposalMethod::Surface { candidates }
         };
         let k = self.session.seen::<GraspsProposed>();
-        self.session.world().write_message(crate::ProposeGrasps {
-            top_k: 1,
-            filter: true,
-            // The table is Bevy's y = 0.
-            ground: Some(0.0),
-            method,
-            objects: objects.to_vec(),
-            ..crate::ProposeGrasps::default()
-        });
+        self.session
+            .world()
+            .write_message(bevy_nerfgrasp::ProposeGrasps {
+                top_k: 1,
+                filter: true,
+                // The table is Bevy's y = 0.
+                ground: Some(0.0),
+                method,
+                objects: objects.to_vec(),
+                ..bevy_nerfgrasp::ProposeGrasps::default()
+            });
         let proposed = self
             .session
             .wait_for::<GraspsProposed>("propose grasps", k)?;

@@ -9,8 +9,8 @@ use nerfgrasp::{Error, Result};
 
 use super::super::session::{TrueShape, upright};
 use super::{Runner, Step, step};
-use crate::coords::object_volume;
-use crate::{Latent, ObjectVolume};
+use bevy_nerfgrasp::coords::object_volume;
+use bevy_nerfgrasp::{Latent, ObjectVolume};
 
 impl Runner {
     pub(super) fn drop_objects(&mut self, names: &[String]) -> Result<Step> {

@@ -12,9 +12,13 @@ use nerfgrasp::rng::Rng;
 use nerfgrasp::scene::Volume;
 use serde::Serialize;
 
-use super::{GpuNeuralCamera, MarchedFrames, NerfgraspGpuPlugin, adapter, headless_render_plugins};
-use crate::coords::{camera_transform, object_transform, volume_from_core};
-use crate::{Latent, NerfgraspAssets, NerfgraspPlugin, NeuralCamera, NeuralObject, ObjectVolume};
+use bevy_nerfgrasp::coords::{camera_transform, object_transform, volume_from_core};
+use bevy_nerfgrasp::gpu::{
+    GpuNeuralCamera, MarchedFrames, NerfgraspGpuPlugin, adapter, headless_render_plugins,
+};
+use bevy_nerfgrasp::{
+    Latent, NerfgraspAssets, NerfgraspPlugin, NeuralCamera, NeuralObject, ObjectVolume,
+};
 
 /// Figures of `bench gpu`.
 #[derive(Clone, Debug, Serialize)]
@@ -53,9 +57,9 @@ pub fn gpu(size: u32, assets: NerfgraspAssets) -> Result<GpuBench, String> {
     ));
     app.finish();
     app.cleanup();
-    crate::wait_for_model(&mut app).map_err(|e| e.to_string())?;
+    bevy_nerfgrasp::wait_for_model(&mut app).map_err(|e| e.to_string())?;
     let latent_dim = {
-        let model = app.world().resource::<crate::NerfgraspModel>();
+        let model = app.world().resource::<bevy_nerfgrasp::NerfgraspModel>();
         model
             .get()
             .map_err(|e| e.to_string())?
@@ -118,7 +122,7 @@ pub fn gpu(size: u32, assets: NerfgraspAssets) -> Result<GpuBench, String> {
         return Err("the GPU pass did not march every moving frame".into());
     }
     // Check that it rendered something; then time a still frame, and one without the pass.
-    let image = super::read_frame(&app, entity)?;
+    let image = bevy_nerfgrasp::gpu::read_frame(&app, entity)?;
     if !image.opacity.iter().any(|&a| a > 0.5) {
         return Err("the GPU pass rendered nothing".into());
     }

@@ -7,7 +7,7 @@ use serde::Serialize;
 
 use super::super::format::PlaceSpec;
 use super::{GraspOutcome, Runner, Step, step};
-use crate::{GraspExecuted, GraspsProposed};
+use bevy_nerfgrasp::{GraspExecuted, GraspsProposed};
 
 impl Runner {
     pub(super) fn propose(
@@ -20,16 +20,18 @@ impl Runner {
         let resolution = self
             .overrides
             .grasp_grid
-            .unwrap_or(crate::ProposeGrasps::default().resolution);
-        self.session.world().write_message(crate::ProposeGrasps {
-            top_k,
-            filter: true,
-            // The table is Bevy's y = 0.
-            ground: Some(0.0),
-            resolution,
-            min_separation,
-            ..crate::ProposeGrasps::default()
-        });
+            .unwrap_or(bevy_nerfgrasp::ProposeGrasps::default().resolution);
+        self.session
+            .world()
+            .write_message(bevy_nerfgrasp::ProposeGrasps {
+                top_k,
+                filter: true,
+                // The table is Bevy's y = 0.
+                ground: Some(0.0),
+                resolution,
+                min_separation,
+                ..bevy_nerfgrasp::ProposeGrasps::default()
+            });
         let proposed = self
             .session
             .wait_for::<GraspsProposed>("propose grasps", k)?;
@@ -97,9 +99,9 @@ impl Runner {
     }
 
     /// A script's place on the table (Z-up, z = 0) as the plugin takes it.
-    pub(super) fn place_target(&self, place: PlaceSpec) -> Result<crate::PlaceTarget> {
+    pub(super) fn place_target(&self, place: PlaceSpec) -> Result<bevy_nerfgrasp::PlaceTarget> {
         Ok(match place {
-            PlaceSpec::Spot(at) => crate::PlaceTarget {
+            PlaceSpec::Spot(at) => bevy_nerfgrasp::PlaceTarget {
                 at: on_table(at),
                 bin: None,
             },
@@ -117,7 +119,7 @@ impl Runner {
         &mut self,
         rank: usize,
         object: Entity,
-        grasp: crate::ProposedGrasp,
+        grasp: bevy_nerfgrasp::ProposedGrasp,
         trials: usize,
         place: Option<PlaceSpec>,
     ) -> Result<(GraspOutcome, String)> {
@@ -125,7 +127,7 @@ impl Runner {
         if self
             .session
             .world()
-            .get::<crate::SimulationMesh>(object)
+            .get::<bevy_nerfgrasp::SimulationMesh>(object)
             .is_none()
         {
             return Err(Error::invalid(
@@ -135,12 +137,14 @@ impl Runner {
         }
         let k = self.session.seen::<GraspExecuted>();
         let place = place.map(|p| self.place_target(p)).transpose()?;
-        self.session.world().write_message(crate::ExecuteGrasp {
-            object,
-            grasp: grasp.core,
-            trials,
-            place,
-        });
+        self.session
+            .world()
+            .write_message(bevy_nerfgrasp::ExecuteGrasp {
+                object,
+                grasp: grasp.core,
+                trials,
+                place,
+            });
         let executed = self.session.wait_for::<GraspExecuted>("execute grasp", k)?;
         let outcome = GraspOutcome {
             rank,
@@ -181,14 +185,14 @@ struct ListedGrasp {
 
 /// A point of the table (core x, y) in Bevy's world.
 fn on_table([x, y]: [f32; 2]) -> Vec3 {
-    crate::coords::from_core_point(Vec3::new(x, y, 0.0))
+    bevy_nerfgrasp::coords::from_core_point(Vec3::new(x, y, 0.0))
 }
 
 /// The pick-and-place target of putting an object into `bin`.
-pub(super) fn bin_target(bin: &nerfgrasp::grasp::pick_place::Bin) -> crate::PlaceTarget {
-    crate::PlaceTarget {
+pub(super) fn bin_target(bin: &nerfgrasp::grasp::pick_place::Bin) -> bevy_nerfgrasp::PlaceTarget {
+    bevy_nerfgrasp::PlaceTarget {
         at: on_table(bin.centre),
-        bin: Some(crate::BinWalls {
+        bin: Some(bevy_nerfgrasp::BinWalls {
             inner_half: Vec2::from(bin.inner_half),
             height: bin.wall_height,
             thickness: bin.wall_thickness,
