@@ -10,7 +10,6 @@ use nerfgrasp::eval::pick::{PickEvalConfig, evaluate_picks};
 use nerfgrasp::eval::sheet::{SheetConfig, contact_sheet};
 use nerfgrasp::eval::views::{ViewEvalConfig, evaluate_views};
 use nerfgrasp::grasp::filter::FilterConfig;
-use nerfgrasp::grasp::gripper::Gripper;
 use nerfgrasp::train::fit::FitConfig;
 use nerfgrasp::train::model::Model;
 
@@ -246,7 +245,7 @@ fn sheet(args: SheetArgs) -> Result<()> {
 
 fn grasps(args: GraspsArgs) -> Result<()> {
     let model = Model::load(&args.model, None)?;
-    let gripper = Gripper::load(args.gripper.path())?;
+    let gripper = args.gripper.load()?;
     let mut config = GraspEvalConfig::new(FilterConfig::for_model(&args.model)?);
     config.input_view = args.input_view;
     config.fit.epochs = args.epochs;
@@ -271,7 +270,7 @@ fn grasps(args: GraspsArgs) -> Result<()> {
 
 fn pick(args: PickArgs) -> Result<()> {
     let model = Model::load(&args.model, None)?;
-    let gripper = Gripper::load(args.gripper.path())?;
+    let gripper = args.gripper.load()?;
     let mut config = PickEvalConfig::new(FilterConfig::for_model(&args.model)?);
     config.fit.epochs = args.epochs;
     config.fit.seed = args.seed;
@@ -296,7 +295,7 @@ fn pick(args: PickArgs) -> Result<()> {
 fn clear(args: ClearArgs) -> Result<()> {
     use nerfgrasp::grasp::planner::{ProposalMethod, SURFACE_CANDIDATES};
     let model = Model::load(&args.model, None)?;
-    let gripper = Gripper::load(args.gripper.path())?;
+    let gripper = args.gripper.load()?;
     let mut filter = FilterConfig::for_model(&args.model)?;
     if let Some(clearance) = args.clearance {
         filter.clearance = clearance;

@@ -180,7 +180,7 @@ struct GraspOutput {
 pub fn run(args: GraspArgs) -> Result<()> {
     let model = Model::load(&args.model, None)?;
     let scene = Scene::load(&args.scene)?;
-    let gripper = Gripper::load(args.gripper.path())?;
+    let gripper = args.gripper.load()?;
     let proposal = ProposalConfig {
         resolution: args.resolution,
         top_k: args.top_k,

@@ -133,6 +133,15 @@ pub struct GripperArgs {
 }
 
 impl GripperArgs {
+    /// The gripper: the URDF given, or the shipped 8 cm one (compiled in).
+    pub fn load(&self) -> nerfgrasp::Result<Gripper> {
+        match &self.gripper {
+            Some(path) => Gripper::load(path),
+            None => Gripper::shipped(8),
+        }
+    }
+
+    /// The gripper's URDF as a file, for jobs that hand it to their workers by path.
     pub fn path(&self) -> PathBuf {
         self.gripper
             .clone()
@@ -214,7 +223,7 @@ pub fn run(command: GraspsCommand) -> Result<()> {
 }
 
 fn train(args: TrainArgs) -> Result<()> {
-    let gripper = Gripper::load(args.gripper.path())?;
+    let gripper = args.gripper.load()?;
     let job = GraspHeadJob {
         model: args.model,
         dataset: args.dataset,
@@ -268,7 +277,7 @@ fn sensitivity(args: SensitivityArgs) -> Result<()> {
             format!("{} is not a fraction in (0, 1]", args.success),
         ));
     }
-    let gripper = Gripper::load(args.gripper.path())?;
+    let gripper = args.gripper.load()?;
     let manifest = DatasetManifest::load(&args.dataset)?;
     let mut objects = Vec::new();
     for id in manifest.objects().iter().take(args.objects) {
@@ -304,7 +313,7 @@ fn calibrate(args: CalibrateArgs) -> Result<()> {
         ));
     }
     let model = nerfgrasp::train::model::Model::load(&args.model, None)?;
-    let gripper = Gripper::load(args.gripper.path())?;
+    let gripper = args.gripper.load()?;
     let bar = progress::bar(
         "calibrate",
         args.objects.min(model.latents.ids.len()) as u64,
@@ -383,7 +392,7 @@ fn annotate(args: AnnotateArgs) -> Result<()> {
 }
 
 fn verify_command(args: VerifyArgs) -> Result<()> {
-    let gripper = Gripper::load(args.gripper.path())?;
+    let gripper = args.gripper.load()?;
     let (_, object) = object_dir_grasp_object(&args.object)?;
     let grasps = GraspFile::load_grasps(&args.grasps)?;
     let scores = verify(
@@ -418,7 +427,7 @@ fn verify_command(args: VerifyArgs) -> Result<()> {
 }
 
 fn show(args: ShowArgs) -> Result<()> {
-    let gripper = Gripper::load(args.gripper.path())?;
+    let gripper = args.gripper.load()?;
     let (mesh, object) = object_dir_grasp_object(&args.object)?;
     let grasps = GraspFile::load_grasps(&args.grasps)?;
     let index = match args.index {

@@ -110,6 +110,22 @@ impl std::fmt::Debug for Gripper {
 }
 
 impl Gripper {
+    /// One of the project's grippers (8 or 6 cm opening) from its compiled-in URDF.
+    pub fn shipped(opening_cm: u32) -> Result<Self> {
+        let file = format!("parallel_jaw_{opening_cm}cm.urdf");
+        let (_, urdf) = SHIPPED_GRIPPERS
+            .iter()
+            .find(|(name, _)| *name == file)
+            .ok_or_else(|| {
+                Error::invalid(
+                    "opening",
+                    format!("no shipped {opening_cm} cm gripper (8 or 6)"),
+                )
+            })?;
+        let none = HashMap::<String, Arc<TriMesh>>::new();
+        Self::from_urdf(Path::new(&file), urdf, GripperSpec::default(), &none)
+    }
+
     /// Load one of the project's grippers (or any URDF using the same names).
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         Self::load_with(path, GripperSpec::default())
@@ -611,13 +627,17 @@ mod tests {
             assert_eq!(g.link_meshes().unwrap().len(), 3);
             // The compiled-in copy is the same gripper, read from bytes alone.
             let file = format!("parallel_jaw_{cm}cm.urdf");
-            let (_, bytes) = SHIPPED_GRIPPERS.iter().find(|(n, _)| *n == file).unwrap();
-            let none = HashMap::<String, Arc<TriMesh>>::new();
-            let shipped =
-                Gripper::from_urdf(Path::new(&file), bytes, GripperSpec::default(), &none).unwrap();
+            let shipped = Gripper::shipped(cm).unwrap();
             assert_eq!((shipped.fingers, shipped.tcp), (g.fingers.clone(), g.tcp));
             assert_eq!(shipped.shapes.len(), g.shapes.len());
+            assert!(shipped.path.ends_with(&file));
         }
+        assert!(
+            Gripper::shipped(7)
+                .unwrap_err()
+                .to_string()
+                .contains("8 or 6")
+        );
     }
 
     /// A URDF's meshes handed over as bytes (as a Bevy asset loader does) make the same
