@@ -41,6 +41,12 @@ struct Conv {
     bias: Vec<f32>,
 }
 
+/// The environment variable that names the LPIPS weights file.
+pub const WEIGHTS_VARIABLE: &str = "NERFGRASP_LPIPS";
+
+/// Where a checkout keeps the converted weights, from its root.
+pub const WEIGHTS_IN_CHECKOUT: &str = "assets/lpips/alexnet.safetensors";
+
 /// The LPIPS network.
 pub struct Lpips {
     convs: Vec<Conv>,
@@ -57,9 +63,20 @@ struct Features {
 }
 
 impl Lpips {
-    /// Where the converted weights are expected.
+    /// Where the converted weights are expected: `$NERFGRASP_LPIPS` where set, else
+    /// `assets/lpips/alexnet.safetensors` in the working directory or the nearest folder above
+    /// it that has one (a checkout, where `assets/lpips/fetch.py` puts them), else that path
+    /// in the working directory. Nothing is looked for where the crate was built.
     pub fn default_path() -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/lpips/alexnet.safetensors")
+        if let Some(path) = std::env::var_os(WEIGHTS_VARIABLE).filter(|p| !p.is_empty()) {
+            return PathBuf::from(path);
+        }
+        let relative = Path::new(WEIGHTS_IN_CHECKOUT);
+        let cwd = std::env::current_dir().unwrap_or_default();
+        cwd.ancestors()
+            .map(|dir| dir.join(relative))
+            .find(|p| p.is_file())
+            .unwrap_or_else(|| relative.to_path_buf())
     }
 
     /// The network if its weights are present at [`Lpips::default_path`].

@@ -37,10 +37,13 @@ pub fn repo() -> &'static Path {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../.."))
 }
 
-/// Run `nerfgrasp args...` in `dir`.
+/// Run `nerfgrasp args...` in `dir`, with the checkout's LPIPS weights (the binary looks for
+/// them from its working directory up, and `dir` is a scratch folder elsewhere).
 pub fn nerfgrasp(dir: &Path, args: &[&str]) -> Output {
+    use nerfgrasp::metrics::lpips::{Lpips, WEIGHTS_VARIABLE};
     Command::new(env!("CARGO_BIN_EXE_nerfgrasp"))
         .args(args)
+        .env(WEIGHTS_VARIABLE, Lpips::default_path())
         .current_dir(dir)
         .output()
         .expect("the binary runs")
