@@ -132,8 +132,18 @@ impl Gripper {
     }
 
     /// Load a gripper URDF; every way it can be unusable is a clear error naming the file.
+    /// One of the project's grippers by its relative path ([`project_gripper_path`]) where no
+    /// such file is here loads its compiled-in copy, as the shipped model does.
     pub fn load_with(path: impl AsRef<Path>, spec: GripperSpec) -> Result<Self> {
         let path = path.as_ref();
+        if !path.exists()
+            && let Some((_, urdf)) = SHIPPED_GRIPPERS
+                .iter()
+                .find(|(name, _)| Path::new(SHIPPED_GRIPPER_DIR).join(name) == path)
+        {
+            let none = HashMap::<String, Arc<TriMesh>>::new();
+            return Self::from_urdf(path, urdf, spec, &none);
+        }
         if !path.exists() {
             return Err(Error::io(
                 path,
@@ -593,10 +603,14 @@ pub const SHIPPED_GRIPPERS: [(&str, &[u8]); 2] = [
     ),
 ];
 
-/// The project's grippers in the source tree, by opening (tests and the data tools).
+/// Where a checkout keeps the project's grippers, from its root.
+pub const SHIPPED_GRIPPER_DIR: &str = "assets/grippers";
+
+/// One of the project's grippers by opening, as a path relative to a checkout's root: the file
+/// where it is there, else [`Gripper::load`] uses the compiled-in copy (nothing is looked for
+/// where the crate was built).
 pub fn project_gripper_path(opening_cm: u32) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join(format!("assets/grippers/parallel_jaw_{opening_cm}cm.urdf"))
+    Path::new(SHIPPED_GRIPPER_DIR).join(format!("parallel_jaw_{opening_cm}cm.urdf"))
 }
 
 #[cfg(test)]
