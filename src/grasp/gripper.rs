@@ -112,18 +112,24 @@ impl std::fmt::Debug for Gripper {
 impl Gripper {
     /// One of the project's grippers (8 or 6 cm opening) from its compiled-in URDF.
     pub fn shipped(opening_cm: u32) -> Result<Self> {
-        let file = format!("parallel_jaw_{opening_cm}cm.urdf");
-        let (_, urdf) = SHIPPED_GRIPPERS
-            .iter()
-            .find(|(name, _)| *name == file)
-            .ok_or_else(|| {
-                Error::invalid(
+        Self::compiled_in(&project_gripper_path(opening_cm), GripperSpec::default()).unwrap_or_else(
+            || {
+                Err(Error::invalid(
                     "opening",
                     format!("no shipped {opening_cm} cm gripper (8 or 6)"),
-                )
-            })?;
+                ))
+            },
+        )
+    }
+
+    /// The compiled-in copy of the project's gripper that `path` (checkout-relative, as
+    /// [`project_gripper_path`] gives it) names, if it names one.
+    fn compiled_in(path: &Path, spec: GripperSpec) -> Option<Result<Self>> {
+        let (_, urdf) = SHIPPED_GRIPPERS
+            .iter()
+            .find(|(name, _)| Path::new(SHIPPED_GRIPPER_DIR).join(name) == path)?;
         let none = HashMap::<String, Arc<TriMesh>>::new();
-        Self::from_urdf(Path::new(&file), urdf, GripperSpec::default(), &none)
+        Some(Self::from_urdf(path, urdf, spec, &none))
     }
 
     /// Load one of the project's grippers (or any URDF using the same names).
@@ -137,12 +143,9 @@ impl Gripper {
     pub fn load_with(path: impl AsRef<Path>, spec: GripperSpec) -> Result<Self> {
         let path = path.as_ref();
         if !path.exists()
-            && let Some((_, urdf)) = SHIPPED_GRIPPERS
-                .iter()
-                .find(|(name, _)| Path::new(SHIPPED_GRIPPER_DIR).join(name) == path)
+            && let Some(gripper) = Self::compiled_in(path, spec.clone())
         {
-            let none = HashMap::<String, Arc<TriMesh>>::new();
-            return Self::from_urdf(path, urdf, spec, &none);
+            return gripper;
         }
         if !path.exists() {
             return Err(Error::io(
@@ -168,9 +171,10 @@ impl Gripper {
         Self::from_robot(path, robot, spec, meshes).map_err(|e| e.in_file(path))
     }
 
-    /// The gripper from a URDF that [`crate::urdf::read`] has checked (its joints form one
-    /// tree and every number is finite and in range), its meshes from `source`.
-    fn from_robot(
+    /// The gripper from a URDF that [`crate::urdf::read`] or [`crate::urdf::parse`] has
+    /// checked (its joints form one tree and every number is finite and in range), its meshes
+    /// from `source`; errors are not yet tied to the file (`.in_file(path)`).
+    pub fn from_robot(
         path: &Path,
         robot: urdf_rs::Robot,
         spec: GripperSpec,

@@ -109,6 +109,14 @@ pub mod shipped {
     pub const LATENTS: &[u8] = include_bytes!("../../assets/models/shoes/latents.safetensors");
     pub const RECORD: &[u8] = include_bytes!("../../assets/models/shoes/model.json");
     pub const FILTER: &[u8] = include_bytes!("../../assets/models/shoes/filter.json");
+
+    /// Every file above by its name in the model folder.
+    pub const FILES: [(&str, &[u8]); 4] = [
+        (super::RECORD_FILE, RECORD),
+        (super::DECODERS_FILE, DECODERS),
+        (super::LATENTS_FILE, LATENTS),
+        (super::FILTER_FILE, FILTER),
+    ];
 }
 
 /// Whether `dir` names the shipped model and no folder of that name is here (a binary run
@@ -244,12 +252,7 @@ mod tests {
     #[test]
     fn the_embedded_model_is_the_shipped_folder() {
         let folder = Path::new(env!("CARGO_MANIFEST_DIR")).join(SHIPPED_MODEL);
-        for (name, bytes) in [
-            (DECODERS_FILE, shipped::DECODERS),
-            (LATENTS_FILE, shipped::LATENTS),
-            (RECORD_FILE, shipped::RECORD),
-            (FILTER_FILE, shipped::FILTER),
-        ] {
+        for (name, bytes) in shipped::FILES {
             assert_eq!(std::fs::read(folder.join(name)).unwrap(), bytes, "{name}");
         }
         assert_eq!(

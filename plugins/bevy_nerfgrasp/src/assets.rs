@@ -137,12 +137,7 @@ pub(crate) fn embed_shipped(app: &mut App) {
         .world_mut()
         .resource_mut::<bevy::asset::io::embedded::EmbeddedAssetRegistry>();
     let model = Path::new("bevy_nerfgrasp/models/shoes");
-    for (name, bytes) in [
-        (RECORD_FILE, shipped::RECORD),
-        (DECODERS_FILE, shipped::DECODERS),
-        (LATENTS_FILE, shipped::LATENTS),
-        (FILTER_FILE, shipped::FILTER),
-    ] {
+    for (name, bytes) in shipped::FILES {
         let path = model.join(name);
         registry.insert_asset(path.clone(), &path, bytes);
     }
@@ -330,7 +325,8 @@ impl AssetLoader for GripperLoader {
                 meshes.insert(filename, Arc::new(mesh));
             }
         }
-        let gripper = Gripper::from_urdf(&label(&path), &urdf, spec.clone(), &meshes)?;
+        let gripper = Gripper::from_robot(&label(&path), robot, spec.clone(), &meshes)
+            .map_err(|e| e.in_file(label(&path)))?;
         Ok(GripperAsset(Arc::new(gripper)))
     }
 
