@@ -26,12 +26,30 @@ pub enum EvalCommand {
     /// Grasps in clutter from one image: the falling scenes fitted jointly, the top 1 and
     /// top 5 over all shoes executed with every other shoe present.
     Pick(PickArgs),
+    /// Every grasp an `eval grasps` report executed, executed again in this build's trials:
+    /// the report's figures under this build's physics, the planning as it was.
+    Rescore(RescoreArgs),
     /// Clearing the falling scenes' tables into a bin: pick, place, photograph, refit from the
     /// latents before, until the table is empty or two picks in a row fail.
     Clear(ClearArgs),
     /// A contact sheet PNG: every test object's truth beside its one-view fit, from a few
     /// novel views (one row per object, truth then fit for each view).
     Sheet(SheetArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct RescoreArgs {
+    /// The `grasps.json` an `eval grasps` wrote.
+    #[arg(long)]
+    report: PathBuf,
+    /// The dataset whose test objects it executed on.
+    #[arg(long, default_value = "datasets/shoes")]
+    dataset: PathBuf,
+    /// Folder for the rescored `grasps.md` and `grasps.json`.
+    #[arg(long, default_value = "eval/rescore")]
+    out: PathBuf,
+    #[command(flatten)]
+    gripper: GripperArgs,
 }
 
 #[derive(Args, Debug)]
@@ -160,6 +178,11 @@ pub struct ClearArgs {
     /// brush and drag the true shoe on the way in.
     #[arg(long, value_parser = bounds::non_negative)]
     clearance: Option<f32>,
+    /// How far back along each grasp's approach (metres) the filter judges the open gripper
+    /// too (default: the whole approach the pick and place comes in by; 0: the grasp pose
+    /// alone).
+    #[arg(long, value_parser = bounds::non_negative)]
+    approach_check: Option<f32>,
     /// Clear only the first N falling scenes.
     #[arg(long, value_parser = bounds::count(1, 100_000))]
     max_scenes: Option<usize>,
@@ -212,6 +235,7 @@ pub fn run(command: EvalCommand) -> Result<()> {
         EvalCommand::Views(args) => views(args),
         EvalCommand::Grasps(args) => grasps(args),
         EvalCommand::Pick(args) => pick(args),
+        EvalCommand::Rescore(args) => rescore(args),
         EvalCommand::Clear(args) => clear(args),
         EvalCommand::Sheet(args) => sheet(args),
     }
@@ -268,6 +292,14 @@ fn grasps(args: GraspsArgs) -> Result<()> {
     write_report(&args.out, "grasps", &report.markdown(), &report)
 }
 
+fn rescore(args: RescoreArgs) -> Result<()> {
+    let report: nerfgrasp::eval::grasps::GraspEvalReport = nerfgrasp::io::load_json(&args.report)?;
+    let gripper = args.gripper.load()?;
+    let rescored =
+        nerfgrasp::eval::grasps::rescore(&report, &args.dataset, &gripper, &|m| eprintln!("{m}"))?;
+    write_report(&args.out, "grasps", &rescored.markdown(), &rescored)
+}
+
 fn pick(args: PickArgs) -> Result<()> {
     let model = Model::load(&args.model, None)?;
     let gripper = args.gripper.load()?;
@@ -301,6 +333,9 @@ fn clear(args: ClearArgs) -> Result<()> {
         filter.clearance = clearance;
     }
     let mut config = ClearConfig::new(filter);
+    if let Some(approach) = args.approach_check {
+        config.filter.approach = approach;
+    }
     config.fit.epochs = args.epochs;
     config.fit.seed = args.seed;
     config.refit_epochs = args.refit_epochs;

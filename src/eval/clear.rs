@@ -28,14 +28,14 @@ use crate::grasp::Grasp;
 use crate::grasp::annotate::object_dir_parts;
 use crate::grasp::filter::{FilterConfig, GripperClouds};
 use crate::grasp::gripper::Gripper;
-use crate::grasp::pick_place::{Bin, PickPlaceConfig, Place, pick_and_place};
+use crate::grasp::pick_place::{Bin, Diagnosis, PickPlaceConfig, Place, pick_and_place};
 use crate::grasp::planner::{ProposalMethod, SURFACE_CANDIDATES, propose_in_scene};
 use crate::grasp::propose::ProposalConfig;
 use crate::grasp::trial::GraspObject;
 use crate::pose::Pose;
 use crate::raytrace::PlacedVolume;
 use crate::scene::{NeuralObject, Scene};
-use crate::train::data::TargetImage;
+use crate::train::data::{TargetImage, pixels_hitting};
 use crate::train::fit::{FitConfig, FitMode, FitView, fit};
 use crate::train::model::Model;
 
@@ -60,11 +60,14 @@ pub struct ClearConfig {
 
 impl ClearConfig {
     pub fn new(filter: FilterConfig) -> Self {
+        let pick = PickPlaceConfig::default();
         ClearConfig {
             fit: FitConfig::default(),
             refit_epochs: 10,
+            // The best five: a pick goes down them past those refused on the way in.
             proposal: ProposalConfig {
-                top_k: 1,
+                top_k: 5,
+                min_separation: crate::eval::grasps::EVAL_MIN_SEPARATION,
                 ..ProposalConfig::default()
             },
             // Φ's ranking of the surface candidates: on the first falling scenes it picked as
@@ -73,8 +76,13 @@ impl ClearConfig {
             method: ProposalMethod::Surface {
                 candidates: SURFACE_CANDIDATES,
             },
-            filter,
-            pick: PickPlaceConfig::default(),
+            // The open gripper judged along the whole way in, not only at the grasp: a pick
+            // whose fingers sweep through a shoe on the approach pushes it out of the grip.
+            filter: FilterConfig {
+                approach: pick.approach_distance,
+                ..filter
+            },
+            pick,
             // Beside the scenes' 0.8 m square, out of view 0; 60 cm square inside, so that a
             // 34 cm shoe lands in it however it hangs (40 × 30 cm placed 3 of the first
             // scenes' 17 shoes, this 4, on the same grasps).
@@ -152,6 +160,20 @@ pub fn verdict(refused: bool, held: bool, placed: bool, held_in_trial: bool) -> 
     }
 }
 
+/// A pick in words for summaries: its verdict, where it went wrong when it did, and how many
+/// grasps were refused before it: "dropped: struck on the approach (23 mm), slipped in the
+/// lift (2 refused before)".
+pub fn pick_words(verdict: &str, diagnosis: &Diagnosis, refusals: usize) -> String {
+    let mut words = match diagnosis.describe() {
+        d if d.is_empty() => verdict.to_string(),
+        d => format!("{verdict}: {d}"),
+    };
+    if refusals > 0 {
+        words.push_str(&format!(" ({refusals} refused before)"));
+    }
+    words
+}
+
 /// Picks per cleared object, `None` when none was cleared.
 pub fn picks_per_cleared(picks: usize, cleared: usize) -> Option<f64> {
     (cleared > 0).then(|| picks as f64 / cleared as f64)
@@ -163,6 +185,12 @@ pub struct PickRecord {
     /// Scene index of the shoe picked; `None` when no grasp was proposed.
     pub picked: Option<usize>,
     pub grasp: Option<Grasp>,
+    /// The open gripper met a shoe on its way in (the true shapes), so nothing moved.
+    #[serde(default)]
+    pub refused: bool,
+    /// Grasps further up the ranking refused so before this one was tried.
+    #[serde(default)]
+    pub refusals: usize,
     pub held: bool,
     /// Into the bin, resting, out of the hand.
     pub placed: bool,
@@ -177,6 +205,9 @@ pub struct PickRecord {
     pub refit_seconds: f64,
     /// The refit's PSNR over its input pixels after the pick.
     pub refit_psnr: Option<f64>,
+    /// Where the pick went wrong, if it did.
+    #[serde(default)]
+    pub diagnosis: Diagnosis,
 }
 
 /// One scene's clearing.
@@ -212,12 +243,9 @@ impl Table {
         }
     }
 
-    /// The latents a refit of the remaining shoes starts from: theirs from the last fit.
-    pub fn warm_start(&self) -> Vec<Vec<f32>> {
-        self.remaining
-            .iter()
-            .map(|&i| self.latents[i].clone())
-            .collect()
+    /// The latents a refit of `shoes` (scene indices) starts from: theirs from the last fit.
+    pub fn warm_start(&self, shoes: &[usize]) -> Vec<Vec<f32>> {
+        shoes.iter().map(|&i| self.latents[i].clone()).collect()
     }
 }
 
@@ -325,11 +353,13 @@ fn clear_scene(
             Some((clouds, &filter)),
         )?;
         let plan_seconds = start.elapsed().as_secs_f64();
-        let Some(best) = proposals.first() else {
+        if proposals.is_empty() {
             // Nothing to try: another photograph of the same table would plan the same.
             picks.push(PickRecord {
                 picked: None,
                 grasp: None,
+                refused: false,
+                refusals: 0,
                 held: false,
                 placed: false,
                 seconds: plan_seconds,
@@ -337,24 +367,35 @@ fn clear_scene(
                 physics_seconds: 0.0,
                 refit_seconds: 0.0,
                 refit_psnr: None,
+                diagnosis: Diagnosis::default(),
             });
             break;
-        };
-        let picked = table.remaining[best.object];
+        }
         let present: Vec<(GraspObject, Pose)> = table
             .remaining
             .iter()
             .map(|&i| (truth[i].clone(), table.poses[i]))
             .collect();
-        let outcome = pick_and_place(
-            gripper,
-            &present,
-            best.object,
-            &best.grasp,
-            &Place::Bin(config.bin),
-            scene.ground_height,
-            &config.pick,
-        )?;
+        // Down the ranking past the grasps whose open hand would meet a shoe on the way in
+        // (nothing moves for those), as an arm's planner takes the next grasp it can reach.
+        let mut refusals = 0;
+        let (best, outcome) = loop {
+            let best = &proposals[refusals];
+            let outcome = pick_and_place(
+                gripper,
+                &present,
+                best.object,
+                &best.grasp,
+                &Place::Bin(config.bin),
+                scene.ground_height,
+                &config.pick,
+            )?;
+            if !outcome.collided_open || refusals + 1 == proposals.len() {
+                break (best, outcome);
+            }
+            refusals += 1;
+        };
+        let picked = table.remaining[best.object];
         let physics_seconds = start.elapsed().as_secs_f64() - plan_seconds;
         table.after_pick(picked, outcome.placed, &outcome.final_poses);
         progress.record(outcome.placed);
@@ -375,32 +416,45 @@ fn clear_scene(
                     image.rgba.concat(),
                 )?;
             }
-            let volumes: Vec<PlacedVolume> = table
+            // Those the camera still sees; one knocked out of view keeps its latent.
+            let (seen, volumes): (Vec<usize>, Vec<PlacedVolume>) = table
                 .remaining
                 .iter()
-                .map(|&i| PlacedVolume::new(table.poses[i], scene.objects[i].volume))
-                .collect();
-            let refit = fit(
-                model,
-                &volumes,
-                &table.warm_start(),
-                &[view],
-                &FitConfig {
-                    mode: FitMode::Latent,
-                    epochs: config.refit_epochs,
-                    ..config.fit
-                },
-                &|_, _| true,
-            )?;
-            for (&i, z) in table.remaining.iter().zip(refit.latents) {
-                table.latents[i] = z;
+                .map(|&i| {
+                    (
+                        i,
+                        PlacedVolume::new(table.poses[i], scene.objects[i].volume),
+                    )
+                })
+                .filter(|(_, v)| !pixels_hitting(&camera, std::slice::from_ref(v)).is_empty())
+                .unzip();
+            if seen.is_empty() {
+                None
+            } else {
+                let refit = fit(
+                    model,
+                    &volumes,
+                    &table.warm_start(&seen),
+                    &[view],
+                    &FitConfig {
+                        mode: FitMode::Latent,
+                        epochs: config.refit_epochs,
+                        ..config.fit
+                    },
+                    &|_, _| true,
+                )?;
+                for (&i, z) in seen.iter().zip(refit.latents) {
+                    table.latents[i] = z;
+                }
+                refit.psnr.last().copied()
             }
-            refit.psnr.last().copied()
         };
         let seconds = start.elapsed().as_secs_f64();
         picks.push(PickRecord {
             picked: Some(picked),
             grasp: Some(best.grasp),
+            refused: outcome.collided_open,
+            refusals,
             held: outcome.held,
             placed: outcome.placed,
             seconds,
@@ -408,6 +462,7 @@ fn clear_scene(
             physics_seconds,
             refit_seconds: seconds - plan_seconds - physics_seconds,
             refit_psnr,
+            diagnosis: outcome.diagnosis,
         });
     }
     Ok(SceneClearing {
@@ -440,7 +495,11 @@ pub fn evaluate_clearing(
         .map(|o| crate::job::JobLock::acquire(o, "eval clear"))
         .transpose()?;
     let clouds = GripperClouds::sample(gripper, &config.filter)?;
-    let key = (config.cache_key(), model.fingerprint());
+    let key = (
+        config.cache_key(),
+        model.fingerprint(),
+        crate::physics::PHYSICS_VERSION,
+    );
     let scenes = each_scene(
         dataset,
         config.max_scenes,
@@ -490,7 +549,14 @@ impl ClearReport {
                 .picks
                 .iter()
                 .map(|p| match p.picked {
-                    Some(i) => format!("{i}: {}", verdict(false, p.held, p.placed, false)),
+                    Some(i) => format!(
+                        "{i}: {}",
+                        pick_words(
+                            verdict(p.refused, p.held, p.placed, false),
+                            &p.diagnosis,
+                            p.refusals
+                        )
+                    ),
                     None => "no grasp".into(),
                 })
                 .collect();
@@ -550,6 +616,16 @@ mod tests {
             verdict(false, false, false, true),
             "dropped (held in the trial alone)"
         );
+        let struck = Diagnosis {
+            approach_push: 0.023,
+            close_push: 0.0,
+            lost_after: Some(crate::grasp::pick_place::Phase::Lift),
+        };
+        assert_eq!(
+            pick_words("dropped", &struck, 2),
+            "dropped: struck on the approach (23 mm), slipped in the lift (2 refused before)"
+        );
+        assert_eq!(pick_words("placed", &Diagnosis::default(), 0), "placed");
         assert_eq!(picks_per_cleared(3, 0), None);
         assert_eq!(picks_per_cleared(3, 2), Some(1.5));
     }
@@ -570,6 +646,9 @@ mod tests {
         table.after_pick(1, true, &[pose(0.01), pose(-0.7), pose(0.45)]);
         assert_eq!(table.remaining, vec![0, 2]);
         assert_eq!(table.poses[0], pose(0.01));
-        assert_eq!(table.warm_start(), vec![vec![0.0; 4], vec![2.0; 4]]);
+        assert_eq!(
+            table.warm_start(&table.remaining),
+            vec![vec![0.0; 4], vec![2.0; 4]]
+        );
     }
 }

@@ -283,7 +283,7 @@ pub fn evaluate_grasps(
                     config.cache_key(),
                     latents.clone(),
                     model.fingerprint(),
-                    EVAL_VERSION,
+                    (EVAL_VERSION, crate::physics::PHYSICS_VERSION),
                 ),
                 || {
                     let latent = object_latent(model, dataset, id, config, latents, out, kind)?;
@@ -298,21 +298,6 @@ pub fn evaluate_grasps(
     };
     let objects = eval("objects", &test, &one_view)?;
     let k = config.proposal.top_k;
-    let (filtered, unfiltered) = both_rates(&objects, k, config.success_score);
-    let refined: Vec<&Executed> = objects.iter().filter_map(|o| o.refined.as_ref()).collect();
-    let refined = rates(&refined, k, config.success_score);
-    let surface: Vec<&Executed> = objects.iter().filter_map(|o| o.surface.as_ref()).collect();
-    let surface = rates(&surface, k, config.success_score);
-    let rehearsed: Vec<&Executed> = objects
-        .iter()
-        .filter_map(|o| o.rehearsed.as_ref())
-        .collect();
-    let rehearsed = rates(&rehearsed, k, config.success_score);
-    let rehearsed_unfiltered: Vec<&Executed> = objects
-        .iter()
-        .filter_map(|o| o.rehearsed_unfiltered.as_ref())
-        .collect();
-    let rehearsed_unfiltered = rates(&rehearsed_unfiltered, k, config.success_score);
     let test_ceiling = label_ceiling(dataset, &labels, &test, config.success_score)?;
     let test_ceiling_top_k = label_top_k_ceiling(
         dataset,
@@ -375,19 +360,84 @@ pub fn evaluate_grasps(
             });
         }
     }
-    Ok(GraspEvalReport {
-        config: config.clone(),
-        filtered,
-        unfiltered,
-        refined,
-        surface,
-        rehearsed,
-        rehearsed_unfiltered,
-        label_ceiling: test_ceiling,
-        label_ceiling_top_k: test_ceiling_top_k,
+    Ok(GraspEvalReport::new(
+        config.clone(),
         objects,
+        (test_ceiling, test_ceiling_top_k),
         diagnostics,
-    })
+    ))
+}
+
+impl GraspEvalReport {
+    /// The report of `objects`, every ranking's rates counted from them.
+    fn new(
+        config: GraspEvalConfig,
+        objects: Vec<ObjectGrasps>,
+        (label_ceiling, label_ceiling_top_k): (Option<f64>, Option<f64>),
+        diagnostics: Vec<DiagnosticRow>,
+    ) -> Self {
+        let (k, success) = (config.proposal.top_k, config.success_score);
+        let (filtered, unfiltered) = both_rates(&objects, k, success);
+        let of = |ranking: fn(&ObjectGrasps) -> Option<&Executed>| {
+            let rows: Vec<&Executed> = objects.iter().filter_map(ranking).collect();
+            rates(&rows, k, success)
+        };
+        GraspEvalReport {
+            filtered,
+            unfiltered,
+            refined: of(|o| o.refined.as_ref()),
+            surface: of(|o| o.surface.as_ref()),
+            rehearsed: of(|o| o.rehearsed.as_ref()),
+            rehearsed_unfiltered: of(|o| o.rehearsed_unfiltered.as_ref()),
+            label_ceiling,
+            label_ceiling_top_k,
+            config,
+            objects,
+            diagnostics,
+        }
+    }
+}
+
+/// `eval rescore`: every grasp an `eval grasps` report executed, executed again in this
+/// build's trials on the same true objects (the same trial count and seed): what the report
+/// says under other physics, the planning left as it was. The diagnostic rows are left out
+/// (their grasps are not rescored); the label ceilings are the report's.
+pub fn rescore(
+    report: &GraspEvalReport,
+    dataset: &Path,
+    gripper: &Gripper,
+    progress: &dyn Fn(&str),
+) -> Result<GraspEvalReport> {
+    let config = &report.config;
+    let mut objects = report.objects.clone();
+    let n = objects.len();
+    for (i, o) in objects.iter_mut().enumerate() {
+        progress(&format!("rescore: object {}/{n} {}", i + 1, o.object));
+        let (_, parts) = object_dir_parts(&crate::data::dataset::object_dir(dataset, &o.object))?;
+        let object = GraspObject::new(parts.shape()?);
+        let rankings = [&mut o.filtered, &mut o.unfiltered]
+            .into_iter()
+            .chain(o.refined.as_mut())
+            .chain(o.surface.as_mut())
+            .chain(o.rehearsed.as_mut())
+            .chain(o.rehearsed_unfiltered.as_mut());
+        for executed in rankings {
+            executed.physics_scores = verify(
+                gripper,
+                &object,
+                &executed.grasps,
+                config.trials,
+                config.seed,
+                &TrialConfig::default(),
+            )?;
+        }
+    }
+    Ok(GraspEvalReport::new(
+        config.clone(),
+        objects,
+        (report.label_ceiling, report.label_ceiling_top_k),
+        Vec::new(),
+    ))
 }
 
 fn both_rates(objects: &[ObjectGrasps], k: usize, success: f32) -> (SuccessRates, SuccessRates) {
@@ -433,7 +483,11 @@ fn labelled_grasps(dataset: &Path, labels: &str, ids: &[String]) -> Result<Vec<V
     for id in ids {
         let path = crate::data::dataset::object_dir(dataset, id).join(labels);
         if path.exists() {
-            out.push(GraspFile::load(&path)?.grasps);
+            // Only labels of this build's physics bound what its trials can hold.
+            let file = GraspFile::load(&path)?;
+            if file.settings.current_physics() {
+                out.push(file.grasps);
+            }
         }
     }
     Ok(out)

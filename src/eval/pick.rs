@@ -362,7 +362,11 @@ pub fn evaluate_picks(
         .map(|o| crate::job::JobLock::acquire(o, "eval pick"))
         .transpose()?;
     let clouds = GripperClouds::sample(gripper, &config.filter)?;
-    let key = (config.cache_key(), model.fingerprint());
+    let key = (
+        config.cache_key(),
+        model.fingerprint(),
+        crate::physics::PHYSICS_VERSION,
+    );
     let scenes = each_scene(
         dataset,
         config.max_scenes,

@@ -27,6 +27,21 @@ pub struct AnnotateSettings {
     pub seed: u64,
     pub candidates: CandidateConfig,
     pub trial: TrialConfig,
+    /// The physics the trials ran in ([`crate::physics::PHYSICS_VERSION`]; files without it
+    /// were made with the first).
+    #[serde(default = "first_physics")]
+    pub physics: u32,
+}
+
+fn first_physics() -> u32 {
+    1
+}
+
+impl AnnotateSettings {
+    /// Whether labels made so were simulated in this build's physics.
+    pub fn current_physics(&self) -> bool {
+        self.physics == crate::physics::PHYSICS_VERSION
+    }
 }
 
 /// `objects/<id>/grasps.json`.
@@ -182,6 +197,7 @@ impl AnnotateJob {
             seed: self.seed,
             candidates: self.candidates,
             trial: self.trial,
+            physics: crate::physics::PHYSICS_VERSION,
         }
     }
 
@@ -228,13 +244,21 @@ impl AnnotateJob {
                 if existing.settings == settings {
                     continue;
                 }
-                return Err(Error::invalid(
-                    &file_name,
-                    format!(
-                        "{} was labelled with other settings; delete it to relabel",
-                        final_path.display()
-                    ),
-                ));
+                // Labels of older physics and otherwise the same settings are made again (the
+                // old file stays until the new one is complete).
+                let older_physics = AnnotateSettings {
+                    physics: settings.physics,
+                    ..existing.settings.clone()
+                } == settings;
+                if !older_physics {
+                    return Err(Error::invalid(
+                        &file_name,
+                        format!(
+                            "{} was labelled with other settings; delete it to relabel",
+                            final_path.display()
+                        ),
+                    ));
+                }
             }
             let (mesh, object) = dataset_grasp_object(dataset, id)?;
             let bvh = Bvh::new(&mesh);

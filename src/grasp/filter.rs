@@ -47,10 +47,19 @@ pub struct FilterConfig {
     /// starts inside the real one.
     #[serde(default)]
     pub clearance: f32,
+    /// The open gripper must also be clear this far back along its approach, metres (judged
+    /// every [`APPROACH_STEP`]): the path a pick and place comes in by. 0 judges the grasp
+    /// pose alone, as the grasp trials start there.
+    #[serde(default)]
+    pub approach: f32,
 }
 
 /// The largest clearance accepted (metres).
 pub const MAX_CLEARANCE: f32 = 0.05;
+
+/// The longest approach judged (metres), and the spacing of its poses.
+pub const MAX_APPROACH: f32 = 0.5;
+pub const APPROACH_STEP: f32 = 0.01;
 
 fn default_grid() -> Option<usize> {
     Some(128)
@@ -68,6 +77,7 @@ impl Default for FilterConfig {
             seed: 0,
             grid: default_grid(),
             clearance: 0.0,
+            approach: 0.0,
         }
     }
 }
@@ -151,6 +161,12 @@ impl FilterConfig {
                 format!("must be 0 to {MAX_CLEARANCE} m, got {}", self.clearance),
             ));
         }
+        if !(0.0..=MAX_APPROACH).contains(&self.approach) {
+            return Err(Error::invalid(
+                "approach",
+                format!("must be 0 to {MAX_APPROACH} m, got {}", self.approach),
+            ));
+        }
         if let Some(grid) = self.grid
             && !(2..=MAX_FILTER_GRID).contains(&grid)
         {
@@ -220,6 +236,9 @@ pub struct FilterVerdict {
     pub open_density: Option<f32>,
     pub closed_density: Option<f32>,
     pub below_ground: bool,
+    /// The largest open sum back along the approach (none when it was not judged).
+    #[serde(default)]
+    pub approach_density: Option<f32>,
     pub keep: bool,
 }
 
@@ -232,19 +251,39 @@ pub struct GraspFilter<'a> {
 }
 
 impl GraspFilter<'_> {
+    /// The poses the open gripper passes on its way in to `grasp` at `pose`, nearest first
+    /// (the grasp pose itself not among them).
+    fn approach_poses(&self, grasp: &Grasp, pose: &Pose) -> Vec<Pose> {
+        let steps = (self.config.approach / APPROACH_STEP).ceil() as usize;
+        (1..=steps)
+            .map(|k| {
+                let back = -grasp.approach() * (k as f32 * APPROACH_STEP).min(self.config.approach);
+                Pose::from_translation(back).expect("finite").compose(pose)
+            })
+            .collect()
+    }
+
     /// Judge grasps given in the world frame, cheapest test first: the ground plane (no
-    /// queries), then the closed fingers' sum, then the open gripper's sum for the survivors.
+    /// queries), then the closed fingers' sum, then the open gripper's sum for the survivors,
+    /// then the open gripper back along the approach for those still kept.
     pub fn judge(&self, grasps: &[Grasp]) -> Result<Vec<FilterVerdict>> {
         let poses = grasps.iter().map(Grasp::pose).collect::<Result<Vec<_>>>()?;
         let (open, closed) = (&self.clouds.open, &self.clouds.closed);
-        let below_ground: Vec<bool> = poses
+        let below = |pose: &Pose, cloud: &[Vec3]| {
+            self.config
+                .ground
+                .is_some_and(|z| cloud.iter().any(|&p| pose.transform_point(p).z < z))
+        };
+        let below_ground: Vec<bool> = grasps
             .iter()
-            .map(|pose| {
-                self.config.ground.is_some_and(|z| {
-                    open.iter()
-                        .chain(closed)
-                        .any(|&p| pose.transform_point(p).z < z)
-                })
+            .zip(&poses)
+            .map(|(grasp, pose)| {
+                below(pose, open)
+                    || below(pose, closed)
+                    || self
+                        .approach_poses(grasp, pose)
+                        .iter()
+                        .any(|p| below(p, open))
             })
             .collect();
         let above: Vec<usize> = (0..grasps.len()).filter(|&i| !below_ground[i]).collect();
@@ -261,6 +300,7 @@ impl GraspFilter<'_> {
                 open_density: None,
                 closed_density: None,
                 below_ground: false,
+                approach_density: None,
                 keep: false,
             };
             grasps.len()
@@ -274,6 +314,24 @@ impl GraspFilter<'_> {
         for (&i, &sum) in holding.iter().zip(&open_sums) {
             verdicts[i].open_density = Some(sum);
             verdicts[i].keep = sum < self.config.t_open;
+        }
+        if self.config.approach > 0.0 {
+            let kept: Vec<usize> = (0..grasps.len()).filter(|&i| verdicts[i].keep).collect();
+            let paths: Vec<Vec<Pose>> = kept
+                .iter()
+                .map(|&i| self.approach_poses(&grasps[i], &poses[i]))
+                .collect();
+            let flat: Vec<Pose> = paths.iter().flatten().copied().collect();
+            let sums = self.sums(open, &flat, &(0..flat.len()).collect::<Vec<_>>());
+            let mut at = 0;
+            for (&i, path) in kept.iter().zip(&paths) {
+                let worst = sums[at..at + path.len()]
+                    .iter()
+                    .fold(0f32, |m, &s| m.max(s));
+                at += path.len();
+                verdicts[i].approach_density = Some(worst);
+                verdicts[i].keep = worst < self.config.t_open;
+            }
         }
         Ok(verdicts)
     }

@@ -167,13 +167,26 @@ pub fn gap<'a>(
         .fold(f32::INFINITY, f32::min)
 }
 
+/// Two colliders closer than this touch, metres.
+pub const TOUCH_DISTANCE: f32 = 1e-3;
+
+/// Whether a contact pair's colliders touch: a contact point within [`TOUCH_DISTANCE`].
+/// rapier's `has_any_active_contact` also counts the speculative contacts it keeps up to its
+/// prediction distance (2 cm), so a finger a centimetre short of the object would "touch".
+pub fn pair_touches(pair: &ContactPair) -> bool {
+    pair.manifolds
+        .iter()
+        .flat_map(|m| &m.points)
+        .any(|p| p.dist <= TOUCH_DISTANCE)
+}
+
 /// Whether any of `colliders` is in contact with `object`.
 fn touching(world: &World, colliders: &[ColliderHandle], object: ColliderHandle) -> bool {
     colliders.iter().any(|&c| {
         world
             .narrow_phase
             .contact_pair(c, object)
-            .is_some_and(|pair| pair.has_any_active_contact())
+            .is_some_and(pair_touches)
     })
 }
 

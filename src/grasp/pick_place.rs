@@ -27,8 +27,13 @@ pub struct PickPlaceConfig {
     /// The palm starts this far back along the approach axis, metres.
     pub approach_distance: f32,
     pub approach_time: f32,
+    /// The hand rises at least this far after closing, in `lift_time`; further where the
+    /// object, hanging from the grip, could reach lower than `carry_height` above the table.
     pub lift_height: f32,
     pub lift_time: f32,
+    /// The lowest the carried object may reach above the table, metres: over the bin's walls
+    /// and the shoes left lying, so that the carry strikes neither.
+    pub carry_height: f32,
     /// Mean horizontal speed of the carry, m/s (every motion is eased from rest to rest).
     pub carry_speed: f32,
     /// The object is set down from this high above where it was picked, metres.
@@ -53,6 +58,7 @@ impl Default for PickPlaceConfig {
             approach_time: 0.4,
             lift_height: 0.15,
             lift_time: 0.6,
+            carry_height: 0.15,
             carry_speed: 0.3,
             place_clearance: 0.005,
             open_time: 0.4,
@@ -156,7 +162,49 @@ pub struct PickPlaceOutcome {
     pub final_object: Pose,
     /// Where every object ended up (they may be bumped), in input order.
     pub final_poses: Vec<Pose>,
+    /// Where the pick went wrong, if it did.
+    #[serde(default)]
+    pub diagnosis: Diagnosis,
     pub trajectory: Vec<Sample>,
+}
+
+/// What the controller saw at the ends of the phases that decide a pick: how far the hand
+/// pushed the object before it held it, and the phase after which it no longer held it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Diagnosis {
+    /// How far the object's centre moved over the approach, metres: the open fingers or the
+    /// palm struck it on the way in.
+    pub approach_push: f32,
+    /// How far it moved while the fingers closed (one finger meeting it before the other).
+    pub close_push: f32,
+    /// The first of close, lift and carry at whose end the fingers did not both touch it.
+    pub lost_after: Option<Phase>,
+}
+
+impl Diagnosis {
+    /// Pushed further than this on the way in counts as struck, metres.
+    pub const STRUCK: f32 = 0.01;
+
+    /// In words, for summaries: "struck on the approach (23 mm), lost in the lift".
+    pub fn describe(&self) -> String {
+        let mut parts = Vec::new();
+        if self.approach_push > Self::STRUCK {
+            parts.push(format!(
+                "struck on the approach ({:.0} mm)",
+                1e3 * self.approach_push
+            ));
+        }
+        if self.close_push > Self::STRUCK {
+            parts.push(format!("pushed closing ({:.0} mm)", 1e3 * self.close_push));
+        }
+        match self.lost_after {
+            Some(Phase::Close) => parts.push("not gripped".into()),
+            Some(Phase::Lift) => parts.push("slipped in the lift".into()),
+            Some(Phase::Carry) => parts.push("dropped in the carry".into()),
+            _ => {}
+        }
+        parts.join(", ")
+    }
 }
 
 /// Pick `objects[picked]` with `grasp` (world frame) and set it down at `place` on the table
@@ -178,8 +226,15 @@ pub fn pick_and_place(
         ));
     }
     let trial = &config.trial;
-    let mut controller =
-        PickPlaceController::new(gripper, grasp, place, objects[picked].1, config)?;
+    let (object, pose) = &objects[picked];
+    let mut controller = PickPlaceController::new(
+        gripper,
+        grasp,
+        place,
+        (object.shape.as_ref(), *pose),
+        table,
+        config,
+    )?;
     let shapes: Vec<(&dyn Shape, Pose)> = objects
         .iter()
         .map(|(object, pose)| (object.shape.as_ref(), *pose))

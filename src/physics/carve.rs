@@ -321,15 +321,6 @@ fn carve_cell(
                 });
             }
             if smallest {
-                if std::env::var("CARVE_DEBUG").is_ok() {
-                    eprintln!(
-                        "dropped smallest cell {} .. {}: {} points, hull {}",
-                        cell.lo,
-                        cell.hi,
-                        points.len(),
-                        hull(&points).is_some()
-                    );
-                }
                 return Carved::Empty;
             }
         }

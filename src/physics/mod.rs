@@ -10,6 +10,12 @@ use rapier3d::prelude::*;
 
 use crate::pose::Pose;
 
+/// Which physics a result was simulated with, kept with labels and cached results so that
+/// those of other physics are not mixed in: 1, rapier's contact recycling on (every label and
+/// figure before 2026-12-23); 2, every contact recomputed each step and "touching" within
+/// [`crate::grasp::hand::TOUCH_DISTANCE`].
+pub const PHYSICS_VERSION: u32 = 2;
+
 /// Parameters shared by every simulation in the project, chosen for stable resting contact
 /// and firm grasps (see the README's physics section for why).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -26,6 +32,31 @@ pub struct PhysicsConfig {
     /// every part's mass properties each step, which on a many-part compound costs more than
     /// the step: grasp trials, whose object moves with the hand, turn it off.
     pub ccd: bool,
+}
+
+impl PhysicsConfig {
+    /// rapier's parameters for these settings: what the core's [`World`] and the Bevy
+    /// plugin's rapier context both step with.
+    pub fn integration_parameters(&self) -> IntegrationParameters {
+        let mut params = IntegrationParameters {
+            dt: self.dt,
+            num_solver_iterations: self.solver_iterations,
+            // rapier 0.35 keeps a contact pair's manifold, normal and points frozen until the
+            // bodies have moved 5 cm relative to each other (contact recycling). A finger
+            // sliding down past a box's edge kept the diagonal normal it had at the edge and
+            // pressed the box 7 mm into the table from 15 mm away; fingers closing and pads
+            // sliding are what grasps are judged on, so every pair is recomputed every step.
+            normalized_contact_recycle_distance: 0.0,
+            ..Default::default()
+        };
+        if !self.ccd {
+            params.max_ccd_substeps = 0;
+        }
+        if let Some((hz, damping)) = self.contact {
+            params.contact_softness = SpringCoefficients::new(hz, damping);
+        }
+        params
+    }
 }
 
 impl Default for PhysicsConfig {
@@ -57,17 +88,7 @@ pub struct World {
 
 impl World {
     pub fn new(config: &PhysicsConfig) -> Self {
-        let mut params = IntegrationParameters {
-            dt: config.dt,
-            num_solver_iterations: config.solver_iterations,
-            ..Default::default()
-        };
-        if !config.ccd {
-            params.max_ccd_substeps = 0;
-        }
-        if let Some((hz, damping)) = config.contact {
-            params.contact_softness = SpringCoefficients::new(hz, damping);
-        }
+        let params = config.integration_parameters();
         World {
             bodies: RigidBodySet::new(),
             colliders: ColliderSet::new(),

@@ -264,7 +264,19 @@ impl TrainObject {
                     ),
                 ));
             }
-            GraspFile::load(&path)?.grasps
+            let file = GraspFile::load(&path)?;
+            if !file.settings.current_physics() {
+                return Err(Error::invalid(
+                    "settings.physics",
+                    format!(
+                        "was simulated in physics {}, this build's is {}: label it again (`nerfgrasp grasps annotate`)",
+                        file.settings.physics,
+                        crate::physics::PHYSICS_VERSION
+                    ),
+                )
+                .in_file(&path));
+            }
+            file.grasps
         } else {
             Vec::new()
         };

@@ -263,7 +263,12 @@ impl GraspHeadJob {
             if !path.exists() {
                 continue;
             }
-            let grasps = GraspFile::load(&path)?.grasps;
+            let file = GraspFile::load(&path)?;
+            // Labels simulated in other physics say how grasps held there, not here.
+            if !file.settings.current_physics() {
+                continue;
+            }
+            let grasps = file.grasps;
             if !grasps.is_empty() {
                 out.push(Labelled {
                     id: id.clone(),

@@ -74,6 +74,8 @@ pub struct GraspVerdict {
     /// Density summed between the closed fingers.
     pub closed_density: Option<f32>,
     pub below_ground: bool,
+    /// The largest open sum back along the approach, where that was judged.
+    pub approach_density: Option<f32>,
     /// Whether the filter kept the grasp.
     pub keep: bool,
 }
@@ -84,6 +86,7 @@ impl From<FilterVerdict> for GraspVerdict {
             open_density: v.open_density,
             closed_density: v.closed_density,
             below_ground: v.below_ground,
+            approach_density: v.approach_density,
             keep: v.keep,
         }
     }
@@ -95,6 +98,7 @@ impl From<GraspVerdict> for FilterVerdict {
             open_density: v.open_density,
             closed_density: v.closed_density,
             below_ground: v.below_ground,
+            approach_density: v.approach_density,
             keep: v.keep,
         }
     }

@@ -46,6 +46,9 @@ pub struct ProposeGrasps {
     pub filter: bool,
     /// Height (Bevy world Y) of a ground the gripper may not go below.
     pub ground: Option<f32>,
+    /// The filter also judges the open gripper this far back along each grasp's approach,
+    /// metres: the path a pick and place comes in by (0: the grasp pose alone).
+    pub approach: f32,
     /// Grid points per axis over each object's volume.
     pub resolution: usize,
     /// Skip grasps closer than this (metres) to a better one on the same object (0: plain
@@ -67,6 +70,7 @@ impl Default for ProposeGrasps {
             top_k: 5,
             filter: true,
             ground: None,
+            approach: 0.0,
             resolution: nerfgrasp::grasp::propose::ProposalConfig::default().resolution,
             min_separation: 0.0,
             method: nerfgrasp::grasp::planner::ProposalMethod::Grid,
@@ -160,6 +164,9 @@ pub struct Placed {
     pub placed: bool,
     /// Horizontal distance from the object's centre to the target, metres.
     pub distance: f32,
+    /// Where the pick went wrong, if it did (not reflected: plain numbers and a phase).
+    #[reflect(ignore)]
+    pub diagnosis: nerfgrasp::grasp::pick_place::Diagnosis,
     /// The gripper's tool centre and the object over time, with each sample's phase.
     pub trajectory: Vec<TrajectorySample>,
 }

@@ -86,6 +86,7 @@ fn start_proposals(
             let filter = nerfgrasp::grasp::filter::FilterConfig {
                 // Bevy's Y is the core's Z.
                 ground: request.ground.or(loaded.filter.ground),
+                approach: request.approach,
                 ..loaded.filter.clone()
             };
             let decoder = CpuDecoder::new(&loaded.model.params);

@@ -138,3 +138,40 @@ fn each_gripper_has_its_own_labels_file() {
     assert_eq!(labels_file_name("a/../b c"), "grasps_a____b_c.json");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Labels simulated in an older physics (a file without `physics`, as every label before
+/// version 2) are made again by the same job; labels with other settings are still refused.
+#[test]
+fn labels_of_older_physics_are_made_again() {
+    let dir = temp("physics");
+    tiny_dataset(&dir);
+    let whole = Shard { index: 0, count: 1 };
+    assert!(job(whole).run(&dir, &|_, _, _| true).unwrap());
+    let id = &DatasetManifest::load(&dir).unwrap().objects()[0];
+    let path = object_dir(&dir, id).join("grasps.json");
+    let fresh = GraspFile::load(&path).unwrap();
+    assert!(fresh.settings.current_physics());
+    // As a label of the first physics was written: no `physics` field, other scores.
+    let mut old: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    old["settings"].as_object_mut().unwrap().remove("physics");
+    old["grasps"][0]["score"] = serde_json::json!(0.123);
+    std::fs::write(&path, old.to_string()).unwrap();
+    let stale = GraspFile::load(&path).unwrap();
+    assert_eq!(stale.settings.physics, 1);
+    assert!(!stale.settings.current_physics());
+    assert!(job(whole).run(&dir, &|_, _, _| true).unwrap());
+    assert_eq!(
+        GraspFile::load(&path).unwrap(),
+        fresh,
+        "made again, as before"
+    );
+    // Other settings are not silently replaced.
+    let other = AnnotateJob {
+        trials: 4,
+        ..job(whole)
+    };
+    let e = other.run(&dir, &|_, _, _| true).unwrap_err().to_string();
+    assert!(e.contains("other settings"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

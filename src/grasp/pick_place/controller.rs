@@ -6,9 +6,10 @@
 use glam::Vec3;
 use rapier3d::prelude::Shape;
 
-use super::{Phase, PickPlaceConfig, PickPlaceOutcome, Place, Sample};
+use super::{Diagnosis, Phase, PickPlaceConfig, PickPlaceOutcome, Place, Sample};
 use crate::error::Result;
 use crate::grasp::Grasp;
+use crate::grasp::filter::APPROACH_STEP;
 use crate::grasp::gripper::Gripper;
 use crate::grasp::hand::closing_speed;
 use crate::pose::Pose;
@@ -75,6 +76,21 @@ impl Segment {
     }
 }
 
+/// How far the hand rises after closing, with the tool centre at `tcp` and the object's
+/// origin at `object`: at least the config's lift, and enough that the object, swung to hang
+/// straight below the grip, stays `carry_height` above the table.
+pub(super) fn lift_height(
+    config: &PickPlaceConfig,
+    tcp: Vec3,
+    object: Vec3,
+    reach: f32,
+    table: f32,
+) -> f32 {
+    let hang = (tcp - object).length() + reach;
+    let needed = table + config.carry_height + hang - tcp.z;
+    config.lift_height.max(needed)
+}
+
 /// Approach → close → lift → carry → place → open → retreat → settle, as in
 /// [`super::pick_and_place`].
 #[derive(Clone, Debug)]
@@ -83,6 +99,11 @@ pub struct PickPlaceController {
     /// Tool-centre frame in the palm frame.
     tcp: Pose,
     place: Place,
+    /// The table's height, and how far the picked object reaches from its origin.
+    table: f32,
+    reach: f32,
+    /// How far the hand rose after closing (set when the lift starts).
+    lifted: f32,
     approach: Vec3,
     palm_start: Pose,
     palm_at_grasp: Pose,
@@ -90,6 +111,9 @@ pub struct PickPlaceController {
     segment: Segment,
     speed: f32,
     held: bool,
+    diagnosis: Diagnosis,
+    /// Where the object was when the current phase began.
+    phase_start_object: Pose,
     steps: usize,
     sample_every: usize,
     /// The phase of the step last commanded, and whether it ended its phase: the next
@@ -100,14 +124,18 @@ pub struct PickPlaceController {
 }
 
 impl PickPlaceController {
-    /// Pick the object now at `object` (world) with `grasp` (world) and set it down at `place`.
+    /// Pick the object of `shape` now at `object` (world) with `grasp` (world) off the table
+    /// `z = table` and set it down at `place`.
     pub fn new(
         gripper: &Gripper,
         grasp: &Grasp,
         place: &Place,
-        object: Pose,
+        (shape, object): (&dyn Shape, Pose),
+        table: f32,
         config: &PickPlaceConfig,
     ) -> Result<Self> {
+        let sphere = shape.compute_local_bounding_sphere();
+        let reach = sphere.center().length() + sphere.radius();
         let tcp = grasp.pose()?;
         let approach = grasp.approach();
         let palm_at_grasp = gripper.palm_pose(&tcp);
@@ -118,6 +146,9 @@ impl PickPlaceController {
             config: *config,
             tcp: gripper.tcp,
             place: *place,
+            table,
+            reach,
+            lifted: config.lift_height,
             approach,
             palm_start,
             palm_at_grasp,
@@ -131,6 +162,8 @@ impl PickPlaceController {
             ),
             speed: -config.trial.close_speed,
             held: false,
+            diagnosis: Diagnosis::default(),
+            phase_start_object: object,
             steps: 0,
             sample_every: ((1.0 / config.sample_hz) / dt).round().max(1.0) as usize,
             pending: None,
@@ -144,13 +177,22 @@ impl PickPlaceController {
         self.palm_start
     }
 
-    /// Whether the open gripper, at the grasp or where the approach starts, already
-    /// intersects one of `objects` (shape and world pose): then nothing can be run.
+    /// Whether the open gripper, anywhere on its way in from where the approach starts to
+    /// the grasp (judged every [`APPROACH_STEP`]), intersects one of `objects` (shape and
+    /// world pose): then nothing is run.
     pub fn blocked(&self, gripper: &Gripper, objects: &[(&dyn Shape, Pose)]) -> bool {
         let open = [gripper.fingers[0].upper, gripper.fingers[1].upper];
+        let steps = (self.config.approach_distance / APPROACH_STEP).ceil() as usize;
+        let path: Vec<Pose> = (0..=steps)
+            .map(|k| {
+                let back = (k as f32 * APPROACH_STEP).min(self.config.approach_distance);
+                Pose::from_translation(-self.approach * back)
+                    .expect("finite")
+                    .compose(&self.palm_at_grasp)
+            })
+            .collect();
         objects.iter().any(|(shape, pose)| {
-            [&self.palm_at_grasp, &self.palm_start]
-                .iter()
+            path.iter()
                 .any(|palm| gripper.intersects(palm, open, *shape, pose))
         })
     }
@@ -202,6 +244,7 @@ impl PickPlaceController {
 
     /// The phase after the current one, set up from what is seen at its start.
     fn following(&mut self, seen: &Observation) -> Option<Segment> {
+        self.diagnose(seen);
         let c = &self.config;
         let dt = c.trial.dt;
         let here = self.segment.to;
@@ -214,13 +257,14 @@ impl PickPlaceController {
                     ..Segment::new(Phase::Close, here, here, 0.0, dt)
                 }
             }
-            Phase::Close => Segment::new(
-                Phase::Lift,
-                here,
-                up(c.lift_height).compose(&here),
-                c.lift_time,
-                dt,
-            ),
+            Phase::Close => {
+                let tcp = here.compose(&self.tcp).translation();
+                self.lifted =
+                    lift_height(c, tcp, seen.object.translation(), self.reach, self.table);
+                // As long as it must to keep the lift's peak acceleration.
+                let time = c.lift_time * (self.lifted / c.lift_height).sqrt();
+                Segment::new(Phase::Lift, here, up(self.lifted).compose(&here), time, dt)
+            }
             Phase::Lift => {
                 let target = self.place.centre();
                 let at = seen.object.translation();
@@ -233,8 +277,9 @@ impl PickPlaceController {
             }
             Phase::Carry => {
                 self.held = seen.touching == [true, true];
-                let lowered = up(-(c.lift_height - c.place_clearance)).compose(&here);
-                Segment::new(Phase::Place, here, lowered, c.lift_time, dt)
+                let lowered = up(-(self.lifted - c.place_clearance)).compose(&here);
+                let time = c.lift_time * (self.lifted / c.lift_height).sqrt();
+                Segment::new(Phase::Place, here, lowered, time, dt)
             }
             Phase::Place => {
                 self.speed = -c.trial.close_speed;
@@ -255,6 +300,22 @@ impl PickPlaceController {
             return self.following(seen);
         }
         Some(next)
+    }
+
+    /// Note what the end of the current phase shows.
+    fn diagnose(&mut self, seen: &Observation) {
+        let phase = self.segment.phase;
+        let moved = (seen.object.translation() - self.phase_start_object.translation()).length();
+        self.phase_start_object = seen.object;
+        match phase {
+            Phase::Approach => self.diagnosis.approach_push = moved,
+            Phase::Close => self.diagnosis.close_push = moved,
+            _ => {}
+        }
+        let deciding = matches!(phase, Phase::Close | Phase::Lift | Phase::Carry);
+        if deciding && self.diagnosis.lost_after.is_none() && seen.touching != [true, true] {
+            self.diagnosis.lost_after = Some(phase);
+        }
     }
 
     /// The outcome once [`next`](Self::next) has returned `None`: `last` is the final state
@@ -278,6 +339,7 @@ impl PickPlaceController {
             distance,
             final_object,
             final_poses,
+            diagnosis: self.diagnosis,
             trajectory: self.trajectory,
         }
     }
@@ -291,6 +353,7 @@ impl PickPlaceController {
             distance: (self.start_object.translation().truncate() - self.place.centre()).length(),
             final_object: self.start_object,
             final_poses: poses,
+            diagnosis: Diagnosis::default(),
             trajectory: Vec::new(),
         }
     }

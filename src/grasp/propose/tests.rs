@@ -277,3 +277,57 @@ fn clearance_holds_the_open_cloud_off_the_gripper() {
     // (88 % on the project gripper; pushed inwards it would be none.)
     assert!(far_enough * 4 >= tight.open.len() * 3, "{far_enough}");
 }
+
+/// A small box on the axis just behind the open hand's back at the grasp: the grasp pose is
+/// clear, the way in is not. Judged at the grasp alone it is kept; with the approach judged,
+/// refused, with the sum that refused it.
+#[test]
+fn the_filter_judges_the_way_in_when_asked() {
+    let gripper = Gripper::load(project_gripper_path(8)).unwrap();
+    let clouds = GripperClouds::sample(&gripper, &FilterConfig::default()).unwrap();
+    let back = clouds.open.iter().map(|p| -p.z).fold(f32::MIN, f32::max);
+    let (mut volumes, _) = filter_scene(false);
+    let cube = Volume::cuboid(Vec3::splat(0.01)).unwrap();
+    let above = Pose::from_translation(Vec3::Z * (back + 0.015)).unwrap();
+    volumes.push(PlacedVolume::new(above, cube));
+    let field = SolidField::flat(
+        &[
+            (Volume::cuboid(Vec3::splat(0.025)).unwrap(), [0.5; 3]),
+            (cube, [0.5; 3]),
+        ],
+        50.0,
+    );
+    let judge = |approach: f32| {
+        let config = FilterConfig {
+            t_open: 20.0,
+            t_closed: 20.0,
+            approach,
+            ..FilterConfig::default()
+        };
+        GraspFilter {
+            clouds: &clouds,
+            config: &config,
+            density: &SceneDensity {
+                volumes: &volumes,
+                field: &field,
+            },
+        }
+        .judge(&[top_grasp(Vec3::ZERO)])
+        .unwrap()[0]
+    };
+    let alone = judge(0.0);
+    assert!(alone.keep && alone.approach_density.is_none(), "{alone:?}");
+    let swept = judge(0.08);
+    assert!(
+        !swept.keep && swept.approach_density.is_some_and(|d| d > 20.0),
+        "{swept:?}"
+    );
+    assert!(
+        FilterConfig {
+            approach: 0.6,
+            ..FilterConfig::default()
+        }
+        .validate()
+        .is_err()
+    );
+}

@@ -53,6 +53,7 @@ fn setup(dir: &Path) -> Model {
                 seed: 0,
                 candidates: Default::default(),
                 trial: Default::default(),
+                physics: crate::physics::PHYSICS_VERSION,
             },
             grasps,
         };

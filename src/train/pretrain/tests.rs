@@ -45,6 +45,7 @@ fn tiny_dataset(dir: &Path) {
             seed: 0,
             candidates: Default::default(),
             trial: Default::default(),
+            physics: crate::physics::PHYSICS_VERSION,
         };
         crate::io::save_json(
             object_dir(dir, &id).join("grasps.json"),

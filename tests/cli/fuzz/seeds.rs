@@ -96,6 +96,7 @@ pub fn grasp_file() -> Vec<u8> {
         seed: 3,
         candidates: Default::default(),
         trial: Default::default(),
+        physics: nerfgrasp::physics::PHYSICS_VERSION,
     };
     pretty(&serde_json::json!({
         "object": "shoe_0003",

@@ -66,17 +66,10 @@ pub struct TrialPhysics {
 
 impl TrialPhysics {
     pub fn new() -> Self {
+        // The pick and place's physics (240 Hz, with CCD: it carries objects past others).
         let physics = PickPlaceConfig::default().trial.physics();
         TrialPhysics {
-            integration: IntegrationParameters {
-                dt: physics.dt,
-                num_solver_iterations: physics.solver_iterations,
-                contact_softness: physics.contact.map_or(
-                    IntegrationParameters::default().contact_softness,
-                    |(hz, z)| SpringCoefficients::new(hz, z),
-                ),
-                ..default()
-            },
+            integration: physics.integration_parameters(),
             // The trials switch gravity on after closing; a pick and place has it throughout,
             // as the objects rest on the table.
             gravity: Vec3::NEG_Y * 9.81,
@@ -132,6 +125,13 @@ impl TrialPhysics {
             differences.push(format!(
                 "it has {} solver iterations",
                 have.num_solver_iterations
+            ));
+        }
+        if have.normalized_contact_recycle_distance != need.normalized_contact_recycle_distance {
+            differences.push(format!(
+                "it recycles contacts up to {} (the grasps need every contact recomputed each \
+                 step: normalized_contact_recycle_distance 0)",
+                have.normalized_contact_recycle_distance
             ));
         }
         let softness = |s: &SpringCoefficients<f32>| (s.natural_frequency, s.damping_ratio);

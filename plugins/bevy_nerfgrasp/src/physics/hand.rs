@@ -11,7 +11,8 @@ use bevy_rapier3d::prelude::{
 };
 use nerfgrasp::grasp::gripper::Gripper;
 use nerfgrasp::grasp::hand::{
-    drive_finger, finger_caps, finger_force, gap, gripper_robot, link_index, prismatic_value,
+    drive_finger, finger_caps, finger_force, gap, gripper_robot, link_index, pair_touches,
+    prismatic_value,
 };
 use nerfgrasp::grasp::trial::TrialConfig;
 use nerfgrasp::pose::Pose;
@@ -179,7 +180,7 @@ impl SpawnedHand {
             colliders.iter().any(|&c| {
                 context
                     .contact_pair(c, object)
-                    .is_some_and(|pair| pair.has_any_active_contact())
+                    .is_some_and(|pair| pair_touches(pair.raw))
             })
         })
     }

@@ -145,15 +145,22 @@ pub(crate) fn start_runs(
             };
             bodies.push((entity, shape, object_pose(global)?));
         }
-        let Some((_, _, object_pose0)) = bodies.iter().find(|(e, ..)| *e == run.request.object)
+        let Some((_, shape0, object_pose0)) =
+            bodies.iter().find(|(e, ..)| *e == run.request.object)
         else {
             return Err(Error::invalid(
                 format!("{}", run.request.object),
                 "has no body to pick",
             ));
         };
-        let controller =
-            PickPlaceController::new(gripper, &run.request.grasp, &place, *object_pose0, &config)?;
+        let controller = PickPlaceController::new(
+            gripper,
+            &run.request.grasp,
+            &place,
+            (shape0.as_ref(), *object_pose0),
+            table,
+            &config,
+        )?;
         let posed: Vec<(&dyn Shape, Pose)> = bodies
             .iter()
             .map(|(_, shape, pose)| (shape.as_ref(), *pose))
@@ -411,6 +418,7 @@ fn placed(outcome: &PickPlaceOutcome) -> Placed {
         held: outcome.held,
         placed: outcome.placed,
         distance: outcome.distance,
+        diagnosis: outcome.diagnosis,
         trajectory: outcome
             .trajectory
             .iter()

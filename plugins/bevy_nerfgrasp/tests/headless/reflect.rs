@@ -93,6 +93,8 @@ fn neural_objects_cameras_and_messages_reflect_and_round_trip_through_ron() {
             held: true,
             placed: false,
             distance: 0.04,
+            // Not reflected: comes back as the default.
+            diagnosis: Default::default(),
             trajectory: vec![TrajectorySample {
                 time: 0.5,
                 phase: nerfgrasp::grasp::pick_place::Phase::Carry,
@@ -107,6 +109,7 @@ fn neural_objects_cameras_and_messages_reflect_and_round_trip_through_ron() {
     let propose = ProposeGrasps {
         top_k: 3,
         ground: Some(0.0),
+        approach: 0.08,
         method: nerfgrasp::grasp::planner::ProposalMethod::Rehearsed {
             candidates: 64,
             rehearsal: nerfgrasp::grasp::rehearsal::RehearsalConfig {
@@ -127,6 +130,7 @@ fn neural_objects_cameras_and_messages_reflect_and_round_trip_through_ron() {
             open_density: Some(0.25),
             closed_density: None,
             below_ground: false,
+            approach_density: Some(0.5),
             keep: true,
         }),
     };

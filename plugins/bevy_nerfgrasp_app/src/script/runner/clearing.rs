@@ -5,7 +5,8 @@
 use std::time::Instant;
 
 use bevy::prelude::*;
-use nerfgrasp::eval::clear::{Progress, StopRule, picks_per_cleared, verdict};
+use nerfgrasp::eval::clear::{Progress, StopRule, pick_words, picks_per_cleared, verdict};
+use nerfgrasp::grasp::pick_place::{Diagnosis, PickPlaceConfig};
 use nerfgrasp::grasp::planner::{ProposalMethod, SURFACE_CANDIDATES};
 use nerfgrasp::grasp::rehearsal::RehearsalConfig;
 use nerfgrasp::{Error, Result};
@@ -14,6 +15,9 @@ use serde::Serialize;
 use super::grasping::bin_target;
 use super::{Runner, Step, step};
 use bevy_nerfgrasp::{GraspExecuted, GraspsProposed};
+
+/// Grasps planned for a pick; it goes down them past those refused on the way in.
+const TRIED_PER_PICK: usize = 5;
 
 /// How one `ClearTable` went.
 #[derive(Clone, Debug, Serialize, PartialEq)]
@@ -36,6 +40,8 @@ pub struct Pick {
     /// The open gripper met an object or the table at the grasp or the approach's start, so
     /// the pick and place did not move.
     pub refused: bool,
+    /// Grasps further up the ranking refused so before this one was tried.
+    pub refusals: usize,
     /// Held through the carry; and set down inside the bin, at rest, out of the hand.
     pub held: bool,
     pub placed: bool,
@@ -46,6 +52,8 @@ pub struct Pick {
     /// The refit's PSNR over the pixels of the objects left on the table (none once the table
     /// is empty or none of them is in view).
     pub refit_psnr: Option<f64>,
+    /// Where the pick and place went wrong, if it did.
+    pub diagnosis: Diagnosis,
 }
 
 impl Clearing {
@@ -63,7 +71,11 @@ impl Clearing {
             .map(|p| match &p.object {
                 Some(o) => format!(
                     "{o} {}",
-                    verdict(p.refused, p.held, p.placed, p.held_in_trial)
+                    pick_words(
+                        verdict(p.refused, p.held, p.placed, p.held_in_trial),
+                        &p.diagnosis,
+                        p.refusals
+                    )
                 ),
                 None => "no grasp".into(),
             })
@@ -120,37 +132,56 @@ impl Runner {
         let mut progress = Progress::default();
         while rule.goes_on(remaining.len(), progress) {
             let start = Instant::now();
-            let Some((object, grasp)) = self.best_grasp_on(&remaining, rehearse)? else {
+            let ranked = self.best_grasps_on(&remaining, rehearse)?;
+            if ranked.is_empty() {
                 // The same table would plan the same again.
                 picks.push(Pick {
                     object: None,
                     predicted: None,
                     held_in_trial: false,
                     refused: false,
+                    refusals: 0,
                     held: false,
                     placed: false,
                     plan_seconds: start.elapsed().as_secs_f64(),
                     physics_seconds: 0.0,
                     refit_seconds: 0.0,
                     refit_psnr: None,
+                    diagnosis: Diagnosis::default(),
                 });
                 break;
-            };
+            }
             let plan_seconds = start.elapsed().as_secs_f64();
-            let k = self.session.seen::<GraspExecuted>();
-            self.session
-                .world()
-                .write_message(bevy_nerfgrasp::ExecuteGrasp {
-                    object,
-                    grasp: grasp.core,
-                    trials: 0,
-                    place: Some(place),
-                });
-            let executed = self.session.wait_for::<GraspExecuted>("execute grasp", k)?;
+            // Down the ranking past the grasps whose open hand would meet an object on the
+            // way in (nothing moves for those), as an arm's planner takes the next it can reach.
+            let mut refusals = 0;
+            let (object, grasp, executed) = loop {
+                let (object, grasp) = ranked[refusals];
+                let k = self.session.seen::<GraspExecuted>();
+                self.session
+                    .world()
+                    .write_message(bevy_nerfgrasp::ExecuteGrasp {
+                        object,
+                        grasp: grasp.core,
+                        trials: 0,
+                        place: Some(place),
+                    });
+                let executed = self.session.wait_for::<GraspExecuted>("execute grasp", k)?;
+                let refused = executed
+                    .placed
+                    .as_ref()
+                    .is_none_or(|p| p.trajectory.is_empty());
+                if !refused || refusals + 1 == ranked.len() {
+                    break (object, grasp, executed);
+                }
+                refusals += 1;
+            };
             let physics_seconds = start.elapsed().as_secs_f64() - plan_seconds;
-            let (held, placed, refused) =
-                executed.placed.as_ref().map_or((false, false, true), |p| {
-                    (p.held, p.placed, p.trajectory.is_empty())
+            let (held, placed, refused, diagnosis) = executed
+                .placed
+                .as_ref()
+                .map_or((false, false, true, Diagnosis::default()), |p| {
+                    (p.held, p.placed, p.trajectory.is_empty(), p.diagnosis)
                 });
             progress.record(placed);
             // Off the table is in the bin, whichever pick put it there (a box pushed over the
@@ -182,12 +213,14 @@ impl Runner {
                 predicted: Some(grasp.score),
                 held_in_trial: executed.held,
                 refused,
+                refusals,
                 held,
                 placed,
                 plan_seconds,
                 physics_seconds,
                 refit_seconds: seconds - plan_seconds - physics_seconds,
                 refit_psnr,
+                diagnosis,
             });
         }
         let clearing = Clearing {
@@ -210,13 +243,14 @@ impl Runner {
             .collect()
     }
 
-    /// The best grasp over `objects` (surface candidates ranked by Φ, filtered against every
-    /// object and the table, and with `rehearse` tried on the fitted shapes first), or none.
-    fn best_grasp_on(
+    /// The best grasps over `objects`, at least 3 cm apart (surface candidates ranked by Φ,
+    /// filtered against every object and the table along the whole approach, and with
+    /// `rehearse` tried on the fitted shapes first), best first; none when nothing passes.
+    fn best_grasps_on(
         &mut self,
         objects: &[Entity],
         rehearse: bool,
-    ) -> Result<Option<(Entity, bevy_nerfgrasp::ProposedGrasp)>> {
+    ) -> Result<Vec<(Entity, bevy_nerfgrasp::ProposedGrasp)>> {
         let candidates = SURFACE_CANDIDATES;
         let method = if rehearse {
             ProposalMethod::Rehearsed {
@@ -230,10 +264,13 @@ impl Runner {
         self.session
             .world()
             .write_message(bevy_nerfgrasp::ProposeGrasps {
-                top_k: 1,
+                top_k: TRIED_PER_PICK,
+                min_separation: nerfgrasp::eval::grasps::EVAL_MIN_SEPARATION,
                 filter: true,
                 // The table is Bevy's y = 0.
                 ground: Some(0.0),
+                // The whole way the pick and place comes in, clear of every fitted shape.
+                approach: PickPlaceConfig::default().approach_distance,
                 method,
                 objects: objects.to_vec(),
                 ..bevy_nerfgrasp::ProposeGrasps::default()
@@ -241,6 +278,6 @@ impl Runner {
         let proposed = self
             .session
             .wait_for::<GraspsProposed>("propose grasps", k)?;
-        Ok(proposed.best.first().copied())
+        Ok(proposed.best)
     }
 }

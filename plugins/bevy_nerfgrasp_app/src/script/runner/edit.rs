@@ -3,6 +3,7 @@
 
 use bevy::prelude::*;
 use nerfgrasp::data::falling::{DropConfig, simulate_drop};
+use nerfgrasp::grasp::pick_place::PickPlaceConfig;
 use nerfgrasp::physics::PhysicsConfig;
 use nerfgrasp::pose::Pose;
 use nerfgrasp::{Error, Result};
@@ -27,7 +28,13 @@ impl Runner {
             &shapes,
             &starts,
             &DropConfig::default(),
-            &PhysicsConfig::default(),
+            // The pick and place's contacts (stiff, 240 Hz): a pile settled with softer ones
+            // rests millimetres deep in itself, and the first pick's stiffer contacts push it
+            // apart, flinging a shoe before the hand reaches it.
+            &PhysicsConfig {
+                gravity: PhysicsConfig::default().gravity,
+                ..PickPlaceConfig::default().trial.physics()
+            },
         );
         for ((e, _, _), pose) in chosen.iter().zip(&poses) {
             self.session.set_pose(*e, pose);
