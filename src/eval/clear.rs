@@ -26,7 +26,7 @@ use crate::error::{Error, Result};
 use crate::field::cpu::CpuDecoder;
 use crate::grasp::Grasp;
 use crate::grasp::annotate::object_dir_parts;
-use crate::grasp::filter::{FilterConfig, GripperClouds};
+use crate::grasp::filter::{FilterConfig, GraspFilter, GripperClouds};
 use crate::grasp::gripper::Gripper;
 use crate::grasp::pick_place::{Bin, Diagnosis, PickPlaceConfig, Place, pick_and_place};
 use crate::grasp::planner::{ProposalMethod, SURFACE_CANDIDATES, propose_in_scene};
@@ -208,6 +208,97 @@ pub struct PickRecord {
     /// Where the pick went wrong, if it did.
     #[serde(default)]
     pub diagnosis: Diagnosis,
+    /// When no grasp was proposed, why.
+    #[serde(default)]
+    pub no_grasp: Option<Rejections>,
+}
+
+/// Why no grasp was proposed: each candidate's first failed test in the filter.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Rejections {
+    /// Candidates drawn clear of the table at the grasp.
+    pub candidates: usize,
+    /// Some part of the gripper below the table on its way in.
+    pub below_ground: usize,
+    /// The closed fingers would hold no matter.
+    pub holding_nothing: usize,
+    /// The open gripper starts in a fitted shoe at the grasp.
+    pub open_in_shoe: usize,
+    /// It is clear at the grasp but meets a fitted shoe on the way in.
+    pub approach_in_shoe: usize,
+}
+
+impl Rejections {
+    pub fn describe(&self) -> String {
+        format!(
+            "of {} candidates: {} go below the table on the way in, {} hold nothing, {} start in a shoe, {} meet one on the way in",
+            self.candidates,
+            self.below_ground,
+            self.holding_nothing,
+            self.open_in_shoe,
+            self.approach_in_shoe
+        )
+    }
+}
+
+/// The filter's verdicts on every candidate a proposal would have judged, tallied.
+fn why_no_grasp(
+    decoder: &CpuDecoder,
+    scene: &Scene,
+    gripper: &Gripper,
+    clouds: &GripperClouds,
+    filter: &FilterConfig,
+    method: &ProposalMethod,
+) -> Result<Rejections> {
+    let every = ProposalConfig {
+        top_k: usize::MAX,
+        min_separation: 0.0,
+        ..ProposalConfig::default()
+    };
+    // Drawn as the proposal draws them (clear of the table at the grasp), kept whatever the
+    // density says.
+    let anything = FilterConfig {
+        t_open: f32::MAX,
+        t_closed: f32::MIN,
+        approach: 0.0,
+        ..filter.clone()
+    };
+    let candidates = propose_in_scene(
+        decoder,
+        scene,
+        gripper,
+        &every,
+        method,
+        Some((clouds, &anything)),
+    )?;
+    let volumes = PlacedVolume::of_scene(scene);
+    let field = decoder.for_scene(scene)?;
+    let density = filter.density_source(&volumes, &field)?;
+    let judge = GraspFilter {
+        clouds,
+        config: filter,
+        density: density.as_ref(),
+    };
+    let grasps: Vec<Grasp> = candidates.iter().map(|p| p.grasp).collect();
+    let mut tally = Rejections {
+        candidates: grasps.len(),
+        ..Rejections::default()
+    };
+    for v in judge.judge(&grasps)? {
+        match (
+            v.below_ground,
+            v.closed_density,
+            v.open_density,
+            v.approach_density,
+        ) {
+            (true, ..) => tally.below_ground += 1,
+            (_, Some(c), ..) if c <= filter.t_closed => tally.holding_nothing += 1,
+            (_, _, Some(o), _) if o >= filter.t_open => tally.open_in_shoe += 1,
+            (_, _, _, Some(a)) if a >= filter.t_open => tally.approach_in_shoe += 1,
+            _ => {}
+        }
+    }
+    Ok(tally)
 }
 
 /// One scene's clearing.
@@ -344,9 +435,10 @@ fn clear_scene(
                 )
             })
             .collect::<Result<Vec<_>>>()?;
+        let on_table = Scene::new([1.0; 3], objects)?;
         let proposals = propose_in_scene(
             &decoder,
-            &Scene::new([1.0; 3], objects)?,
+            &on_table,
             gripper,
             &config.proposal,
             &config.method,
@@ -355,7 +447,16 @@ fn clear_scene(
         let plan_seconds = start.elapsed().as_secs_f64();
         if proposals.is_empty() {
             // Nothing to try: another photograph of the same table would plan the same.
+            let why = why_no_grasp(
+                &decoder,
+                &on_table,
+                gripper,
+                clouds,
+                &filter,
+                &config.method,
+            )?;
             picks.push(PickRecord {
+                no_grasp: Some(why),
                 picked: None,
                 grasp: None,
                 refused: false,
@@ -463,6 +564,7 @@ fn clear_scene(
             refit_seconds: seconds - plan_seconds - physics_seconds,
             refit_psnr,
             diagnosis: outcome.diagnosis,
+            no_grasp: None,
         });
     }
     Ok(SceneClearing {
@@ -524,6 +626,8 @@ impl ClearReport {
         let mean = |f: &dyn Fn(&PickRecord) -> f64| {
             picks.iter().map(|p| f(p)).sum::<f64>() / picks.len().max(1) as f64
         };
+        // A record of no grasp proposed is not a pick.
+        let executed = picks.iter().filter(|p| p.picked.is_some()).count();
         let mut md = format!(
             "Clearing {} falling scenes into a bin: the best grasp over the shoes on the table \
              (one photograph, the shoes fitted jointly; refits warm-started, {} epochs) executed \
@@ -537,8 +641,7 @@ impl ClearReport {
             self.config.refit_epochs,
             self.config.failures_in_a_row,
             100.0 * cleared as f64 / present.max(1) as f64,
-            picks_per_cleared(picks.len(), cleared)
-                .map_or("–".to_string(), |x| format!("{x:.2}")),
+            picks_per_cleared(executed, cleared).map_or("–".to_string(), |x| format!("{x:.2}")),
             seconds / picks.len().max(1) as f64,
             mean(&|p| p.plan_seconds),
             mean(&|p| p.physics_seconds),
@@ -557,7 +660,10 @@ impl ClearReport {
                             p.refusals
                         )
                     ),
-                    None => "no grasp".into(),
+                    None => match &p.no_grasp {
+                        Some(why) => format!("no grasp ({})", why.describe()),
+                        None => "no grasp".into(),
+                    },
                 })
                 .collect();
             let _ = writeln!(

@@ -161,7 +161,7 @@ pub fn top_proposals(
         ));
     }
     let Some(filter) = filter else {
-        let mut kept: Vec<Proposal> = Vec::with_capacity(top_k);
+        let mut kept: Vec<Proposal> = Vec::with_capacity(top_k.min(ranked.len()));
         for p in ranked {
             if kept.len() == top_k {
                 break;
@@ -173,7 +173,7 @@ pub fn top_proposals(
         return Ok(kept);
     };
     const BATCH: usize = 64;
-    let mut kept = Vec::with_capacity(top_k);
+    let mut kept = Vec::with_capacity(top_k.min(ranked.len()));
     for batch in ranked.chunks(BATCH) {
         // Only candidates far enough from those kept so far are worth judging.
         let batch: Vec<Proposal> = batch

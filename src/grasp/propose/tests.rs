@@ -70,6 +70,12 @@ fn proposals_are_ranked_top_k_and_deterministic() {
         assert_eq!(a, next);
     }
     assert!(top_proposals(&all, 5, -1.0, None).is_err());
+    // A top K past the candidates (a request's `top_k` is a user's number) is all of them;
+    // it once asked for a vector of that capacity and panicked.
+    assert_eq!(
+        top_proposals(&all, usize::MAX, 0.0, None).unwrap().len(),
+        all.len()
+    );
     for p in &top {
         let r = p.grasp.rotation;
         assert!(

@@ -61,7 +61,9 @@ impl Clearing {
     pub fn line(&self) -> String {
         let n = self.picks.len().max(1) as f64;
         let mean = |f: fn(&Pick) -> f64| self.picks.iter().map(f).sum::<f64>() / n;
-        let per_shoe = picks_per_cleared(self.picks.len(), self.cleared)
+        // A record of no grasp proposed is not a pick.
+        let executed = self.picks.iter().filter(|p| p.object.is_some()).count();
+        let per_shoe = picks_per_cleared(executed, self.cleared)
             .map_or("none cleared".to_string(), |x| {
                 format!("{x:.2} picks a cleared object")
             });
@@ -84,7 +86,7 @@ impl Clearing {
             "{} of {} cleared in {} picks ({per_shoe}), {:.1} s a pick (planning {:.1}, pick and place {:.1}, photograph and refit {:.1}): {}",
             self.cleared,
             self.present,
-            self.picks.len(),
+            executed,
             mean(|p| p.plan_seconds + p.physics_seconds + p.refit_seconds),
             mean(|p| p.plan_seconds),
             mean(|p| p.physics_seconds),
