@@ -183,6 +183,9 @@ pub struct ClearArgs {
     /// alone).
     #[arg(long, value_parser = bounds::non_negative)]
     approach_check: Option<f32>,
+    /// The closed fingers' density sum a grasp needs (default: the model's `filter.json`).
+    #[arg(long, value_parser = bounds::non_negative)]
+    t_closed: Option<f32>,
     /// Clear only the first N falling scenes.
     #[arg(long, value_parser = bounds::count(1, 100_000))]
     max_scenes: Option<usize>,
@@ -335,6 +338,9 @@ fn clear(args: ClearArgs) -> Result<()> {
     let mut config = ClearConfig::new(filter);
     if let Some(approach) = args.approach_check {
         config.filter.approach = approach;
+    }
+    if let Some(t_closed) = args.t_closed {
+        config.filter.t_closed = t_closed;
     }
     config.fit.epochs = args.epochs;
     config.fit.seed = args.seed;

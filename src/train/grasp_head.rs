@@ -163,8 +163,9 @@ impl GraspHeadJob {
             return Err(Error::invalid(
                 "labels",
                 format!(
-                    "no {} labels to train on in {} (label the training split first: `nerfgrasp grasps annotate --split train`)",
+                    "no {} labels of physics version {} to train on in {} (label the training split first: `nerfgrasp grasps annotate --split train`, which also makes older labels again)",
                     self.labels,
+                    crate::physics::PHYSICS_VERSION,
                     self.dataset.display()
                 ),
             ));
