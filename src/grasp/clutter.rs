@@ -133,14 +133,7 @@ pub fn obstacle(
     }
     let open = [gripper.fingers[0].upper, gripper.fingers[1].upper];
     let palm = gripper.palm_pose(tcp);
-    let approach = tcp.rotation() * Vec3::Z;
-    let stops = (approach_distance / 0.01).ceil().max(0.0) as usize;
-    let palms: Vec<Pose> = (0..=stops)
-        .map(|k| {
-            let back = approach_distance * k as f32 / stops.max(1) as f32;
-            Ok(Pose::from_translation(-approach * back)?.compose(&palm))
-        })
-        .collect::<Result<_>>()?;
+    let palms = super::approach_path(&palm, tcp.rotation() * Vec3::Z, approach_distance);
     let (slab, slab_pose) = table_slab(table)?;
     let meets = |shape: &dyn Shape, pose: &Pose| {
         palms

@@ -57,9 +57,9 @@ pub struct FilterConfig {
 /// The largest clearance accepted (metres).
 pub const MAX_CLEARANCE: f32 = 0.05;
 
-/// The longest approach judged (metres), and the spacing of its poses.
+/// The longest approach judged (metres).
 pub const MAX_APPROACH: f32 = 0.5;
-pub const APPROACH_STEP: f32 = 0.01;
+pub use super::APPROACH_STEP;
 
 fn default_grid() -> Option<usize> {
     Some(128)
@@ -254,13 +254,12 @@ impl GraspFilter<'_> {
     /// The poses the open gripper passes on its way in to `grasp` at `pose`, nearest first
     /// (the grasp pose itself not among them).
     fn approach_poses(&self, grasp: &Grasp, pose: &Pose) -> Vec<Pose> {
-        let steps = (self.config.approach / APPROACH_STEP).ceil() as usize;
-        (1..=steps)
-            .map(|k| {
-                let back = -grasp.approach() * (k as f32 * APPROACH_STEP).min(self.config.approach);
-                Pose::from_translation(back).expect("finite").compose(pose)
-            })
-            .collect()
+        if self.config.approach <= 0.0 {
+            return Vec::new();
+        }
+        let mut path = super::approach_path(pose, grasp.approach(), self.config.approach);
+        path.remove(0);
+        path
     }
 
     /// Judge grasps given in the world frame, cheapest test first: the ground plane (no

@@ -146,6 +146,24 @@ pub fn grasp_frame(closing: Vec3, approach: Vec3) -> Mat3 {
     Mat3::from_cols(b, a.cross(b), a)
 }
 
+/// The largest spacing of the poses an approach is judged at, metres.
+pub const APPROACH_STEP: f32 = 0.01;
+
+/// `pose` and the poses it passes on a straight approach along `approach` from `distance`
+/// back, evenly at most [`APPROACH_STEP`] apart, nearest first: where the open gripper is
+/// judged on its way in (the filter, the pick and place's refusal, the clutter trial).
+pub fn approach_path(pose: &Pose, approach: Vec3, distance: f32) -> Vec<Pose> {
+    let stops = (distance / APPROACH_STEP).ceil().max(0.0) as usize;
+    (0..=stops)
+        .map(|k| {
+            let back = distance * k as f32 / stops.max(1) as f32;
+            Pose::from_translation(-approach * back)
+                .expect("a finite approach")
+                .compose(pose)
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

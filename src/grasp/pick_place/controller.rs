@@ -9,7 +9,7 @@ use rapier3d::prelude::Shape;
 use super::{Diagnosis, Phase, PickPlaceConfig, PickPlaceOutcome, Place, Sample};
 use crate::error::Result;
 use crate::grasp::Grasp;
-use crate::grasp::filter::APPROACH_STEP;
+use crate::grasp::approach_path;
 use crate::grasp::gripper::Gripper;
 use crate::grasp::hand::closing_speed;
 use crate::pose::Pose;
@@ -178,19 +178,15 @@ impl PickPlaceController {
     }
 
     /// Whether the open gripper, anywhere on its way in from where the approach starts to
-    /// the grasp (judged every [`APPROACH_STEP`]), intersects one of `objects` (shape and
+    /// the grasp (judged every [`crate::grasp::APPROACH_STEP`]), intersects one of `objects` (shape and
     /// world pose): then nothing is run.
     pub fn blocked(&self, gripper: &Gripper, objects: &[(&dyn Shape, Pose)]) -> bool {
         let open = [gripper.fingers[0].upper, gripper.fingers[1].upper];
-        let steps = (self.config.approach_distance / APPROACH_STEP).ceil() as usize;
-        let path: Vec<Pose> = (0..=steps)
-            .map(|k| {
-                let back = (k as f32 * APPROACH_STEP).min(self.config.approach_distance);
-                Pose::from_translation(-self.approach * back)
-                    .expect("finite")
-                    .compose(&self.palm_at_grasp)
-            })
-            .collect();
+        let path = approach_path(
+            &self.palm_at_grasp,
+            self.approach,
+            self.config.approach_distance,
+        );
         objects.iter().any(|(shape, pose)| {
             path.iter()
                 .any(|palm| gripper.intersects(palm, open, *shape, pose))
