@@ -22,7 +22,8 @@
 //! - [`grasp`]: grippers, physics trials, labels, proposals and the collision filter;
 //! - [`train`] and [`eval`]: pre-training, one-shot fitting and the paper's evaluations;
 //! - [`data::truth`]: true shapes for photographs, drops and grasp execution in scene scripts;
-//! - [`bench`]: the benchmark workloads.
+//! - [`bench`]: the benchmark workloads;
+//! - [`job`] and [`shard`]: one job per output folder, and a job's objects split over machines.
 
 pub mod bench;
 pub mod camera;
@@ -45,6 +46,7 @@ pub mod raytrace;
 pub mod render;
 pub mod rng;
 pub mod scene;
+pub mod shard;
 pub mod tensorfile;
 pub mod train;
 pub mod urdf;

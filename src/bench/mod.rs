@@ -1,4 +1,4 @@
-//! Benchmark workloads (DESIGN.md "Benchmark workloads"); the CLI prints each as one JSON line.
+//! Benchmark workloads (described in docs/benchmarks-method.md); the CLI prints each as one JSON line.
 
 mod grasp;
 mod machine;
@@ -66,6 +66,7 @@ pub fn groundtruth(size: u32, spp: u32) -> Result<GroundTruthBench> {
         spp,
         ..ViewConfig::default()
     };
+    views.validate()?;
     let cameras = views.cameras(Vec3::ZERO, 1)?;
     scene.render(&cameras[0], spp);
     let start = Instant::now();

@@ -10,7 +10,8 @@ use super::bounds;
 
 #[derive(Subcommand, Debug)]
 pub enum BenchCommand {
-    /// Render and latent-fit step of the reference workload (DESIGN.md), optionally beside a peer.
+    /// Render and latent-fit step of the reference workload (`docs/benchmarks-method.md`),
+    /// optionally beside a peer.
     Render(RenderBenchArgs),
     /// Ground-truth ray tracing of a generated shoe (images per second).
     Groundtruth(GroundTruthBenchArgs),
@@ -46,10 +47,11 @@ pub struct GraspBenchArgs {
     /// Model folder (default: the shipped model, with its calibrated filter).
     #[arg(long, default_value = nerfgrasp::train::model::SHIPPED_MODEL)]
     model: PathBuf,
+    /// Cells of the proposal grid along the object's longest side.
     #[arg(long, default_value_t = 32, value_parser = bounds::count(1, nerfgrasp::grasp::MAX_PROPOSAL_GRID))]
     resolution: usize,
     /// Runs of each workload; the best is reported.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 3, value_parser = bounds::count(1, 1000))]
     repeats: usize,
 }
 
@@ -58,8 +60,10 @@ pub struct FitBenchArgs {
     /// Model folder (default: the shipped model); `--fresh` times freshly initialised decoders.
     #[arg(long, default_value = nerfgrasp::train::model::SHIPPED_MODEL)]
     model: PathBuf,
+    /// Time freshly initialised decoders instead of `--model`'s.
     #[arg(long)]
     fresh: bool,
+    /// Width and height of the input view, pixels.
     #[arg(long, default_value_t = 128, value_parser = bounds::image_side)]
     size: u32,
     /// Epochs of the dense fit (the paper's 100 epochs of 1024 rays, every sample).
@@ -112,21 +116,25 @@ impl OccupancyArgs {
 
 #[derive(Args, Debug)]
 pub struct GpuBenchArgs {
+    /// Width and height of the frame, pixels.
     #[arg(long, default_value_t = 128, value_parser = bounds::image_side)]
     size: u32,
 }
 
 #[derive(Args, Debug)]
 pub struct PhysicsBenchArgs {
+    /// Perturbed trials of each workload grasp, per collider.
     #[arg(long, default_value_t = 50, value_parser = bounds::count(1, nerfgrasp::grasp::MAX_TRIALS))]
     trials: usize,
 }
 
 #[derive(Args, Debug)]
 pub struct GroundTruthBenchArgs {
+    /// Width and height of the image, pixels.
     #[arg(long, default_value_t = 128, value_parser = bounds::image_side)]
     size: u32,
-    #[arg(long, default_value_t = 4)]
+    /// Rays per pixel (antialiasing samples).
+    #[arg(long, default_value_t = 4, value_parser = bounds::spp)]
     spp: u32,
 }
 

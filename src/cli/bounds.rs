@@ -19,6 +19,20 @@ pub fn image_side(text: &str) -> Result<u32, String> {
     Ok(side)
 }
 
+/// Antialiasing samples per pixel, within
+/// [`MAX_SPP`](nerfgrasp::data::groundtruth::MAX_SPP).
+pub fn spp(text: &str) -> Result<u32, String> {
+    let spp: u32 = text
+        .parse()
+        .map_err(|e| format!("not a whole number of samples: {e}"))?;
+    let max = nerfgrasp::data::groundtruth::MAX_SPP;
+    if (1..=max).contains(&spp) {
+        Ok(spp)
+    } else {
+        Err(format!("{spp} is not in 1..={max}"))
+    }
+}
+
 /// A fraction in 0..=1 (a score threshold).
 pub fn fraction(text: &str) -> Result<f32, String> {
     let value: f32 = text.parse().map_err(|e| format!("not a number: {e}"))?;

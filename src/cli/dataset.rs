@@ -28,13 +28,13 @@ pub enum DatasetCommand {
 #[derive(Args, Debug, Clone)]
 pub struct ViewArgs {
     /// Views per object.
-    #[arg(long, default_value_t = 400)]
+    #[arg(long, default_value_t = 400, value_parser = bounds::count(1, nerfgrasp::data::views::MAX_VIEWS))]
     views: usize,
     /// Image width and height.
     #[arg(long, default_value_t = 128, value_parser = bounds::image_side)]
     size: u32,
     /// Antialiasing samples per pixel.
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = 4, value_parser = bounds::spp)]
     spp: u32,
     /// Camera distance from the object centre, metres.
     #[arg(long, default_value_t = 1.0)]
@@ -60,11 +60,12 @@ pub struct ShoesArgs {
     #[arg(long, default_value = "datasets/shoes")]
     out: PathBuf,
     /// Number of shoes.
-    #[arg(long, default_value_t = 224)]
+    #[arg(long, default_value_t = 224, value_parser = bounds::count(1, nerfgrasp::data::dataset::MAX_OBJECTS))]
     objects: usize,
     /// Test shoes (default: 16 of 224, at least 5).
     #[arg(long)]
     test: Option<usize>,
+    /// Seed of the generator: the same seed gives the same files.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Marching-cubes cell size of the meshes, metres.
@@ -79,11 +80,13 @@ pub struct MeshesArgs {
     /// Folder searched recursively for .obj and .urdf models.
     #[arg(long)]
     input: PathBuf,
+    /// Dataset folder to write.
     #[arg(long, default_value = "datasets/meshes")]
     out: PathBuf,
     /// Test objects (default: 16 of 224, at least 5, at most all but one).
     #[arg(long)]
     test: Option<usize>,
+    /// Seed of the generator: the same seed gives the same files.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     #[command(flatten)]
@@ -95,13 +98,16 @@ pub struct FallingArgs {
     /// Dataset whose test objects are dropped; scenes go to its `scenes/` folder.
     #[arg(long, default_value = "datasets/shoes")]
     dataset: PathBuf,
-    #[arg(long, default_value_t = 32)]
+    /// Falling scenes to generate.
+    #[arg(long, default_value_t = 32, value_parser = bounds::count(1, nerfgrasp::data::falling::MAX_SCENES))]
     scenes: usize,
     /// Fewest and most objects per scene.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 3, value_parser = bounds::count(1, nerfgrasp::data::falling::MAX_SCENE_OBJECTS))]
     min_objects: usize,
-    #[arg(long, default_value_t = 5)]
+    /// Most objects per scene.
+    #[arg(long, default_value_t = 5, value_parser = bounds::count(1, nerfgrasp::data::falling::MAX_SCENE_OBJECTS))]
     max_objects: usize,
+    /// Seed of the drops: which objects, where, how they fall.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     #[command(flatten)]
@@ -110,8 +116,10 @@ pub struct FallingArgs {
 
 #[derive(Args, Debug)]
 pub struct SheetArgs {
+    /// The dataset whose objects are shown.
     #[arg(long, default_value = "datasets/shoes")]
     dataset: PathBuf,
+    /// The PNG to write.
     #[arg(long)]
     out: PathBuf,
     /// Which view of each object.

@@ -54,8 +54,10 @@ pub struct RescoreArgs {
 
 #[derive(Args, Debug)]
 pub struct SheetArgs {
+    /// The model folder whose fits are shown.
     #[arg(long)]
     model: PathBuf,
+    /// The dataset whose test objects are shown.
     #[arg(long, default_value = "datasets/shoes")]
     dataset: PathBuf,
     /// The PNG to write.
@@ -65,30 +67,38 @@ pub struct SheetArgs {
     /// input view, epochs and seed shares its fits.
     #[arg(long)]
     fits: Option<PathBuf>,
+    /// The view each test object is fitted from.
     #[arg(long, default_value_t = 0)]
     input_view: usize,
     /// The novel views shown, comma-separated.
     #[arg(long, value_delimiter = ',', default_values_t = SheetConfig::default().views)]
     views: Vec<usize>,
+    /// Epochs of each one-shot fit.
     #[arg(long, default_value_t = FitConfig::default().epochs)]
     epochs: usize,
+    /// Show only the first N test objects.
     #[arg(long)]
     max_objects: Option<usize>,
+    /// Seed of the fits.
     #[arg(long, default_value_t = 0)]
     seed: u64,
 }
 
 #[derive(Args, Debug)]
 pub struct GraspsArgs {
+    /// The model folder (decoders, latents, filter thresholds).
     #[arg(long)]
     model: PathBuf,
+    /// The dataset whose test objects are evaluated.
     #[arg(long, default_value = "datasets/shoes")]
     dataset: PathBuf,
     /// Folder for `grasps.md`, `grasps.json` and per-object results (a rerun skips finished ones).
     #[arg(long, default_value = "eval/grasps")]
     out: PathBuf,
+    /// The view each test object is fitted from.
     #[arg(long, default_value_t = 0)]
     input_view: usize,
+    /// Epochs of each one-shot fit.
     #[arg(long, default_value_t = FitConfig::default().epochs)]
     epochs: usize,
     /// Cells of the proposal grid along the object's longest side.
@@ -110,6 +120,7 @@ pub struct GraspsArgs {
     /// Evaluate only the first N test objects.
     #[arg(long)]
     max_objects: Option<usize>,
+    /// Seed of the fits and of the perturbed trials.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     #[command(flatten)]
@@ -198,15 +209,19 @@ pub struct ClearArgs {
 
 #[derive(Args, Debug)]
 pub struct ViewsArgs {
+    /// The model folder (decoders, latents, filter thresholds).
     #[arg(long)]
     model: PathBuf,
+    /// The dataset whose test objects are evaluated.
     #[arg(long, default_value = "datasets/shoes")]
     dataset: PathBuf,
     /// Folder for `views.md`, `views.json` and per-object results (a rerun skips finished ones).
     #[arg(long, default_value = "eval/views")]
     out: PathBuf,
+    /// Candidate input views screened per test object (the best is kept, as the paper does).
     #[arg(long, default_value_t = ViewEvalConfig::default().candidates)]
     candidates: usize,
+    /// Held-out views each final fit is scored on.
     #[arg(long, default_value_t = ViewEvalConfig::default().held_out)]
     held_out: usize,
     /// Epochs of each screening fit of a candidate input view.
@@ -221,6 +236,7 @@ pub struct ViewsArgs {
     /// Input view counts of the few-view rows (comma separated).
     #[arg(long, value_delimiter = ',', default_values_t = ViewEvalConfig::default().few_view)]
     few_view: Vec<usize>,
+    /// Views of each falling scene the joint fit is scored on.
     #[arg(long, default_value_t = ViewEvalConfig::default().falling_views)]
     falling_views: usize,
     /// Evaluate only the first N test objects.
@@ -229,6 +245,7 @@ pub struct ViewsArgs {
     /// Evaluate only the first N falling scenes (0: none).
     #[arg(long)]
     max_scenes: Option<usize>,
+    /// Seed of the fits.
     #[arg(long, default_value_t = 0)]
     seed: u64,
 }
@@ -284,22 +301,25 @@ fn grasps(args: GraspsArgs) -> Result<()> {
     config.trials = args.trials;
     config.seed = args.seed;
     config.max_objects = args.max_objects;
-    let report = evaluate_grasps(
-        &model,
-        &args.dataset,
-        &gripper,
-        &config,
-        Some(&args.out),
-        &|m| eprintln!("{m}"),
-    )?;
+    let report = with_step_bar("eval grasps", |progress| {
+        evaluate_grasps(
+            &model,
+            &args.dataset,
+            &gripper,
+            &config,
+            Some(&args.out),
+            progress,
+        )
+    })?;
     write_report(&args.out, "grasps", &report.markdown(), &report)
 }
 
 fn rescore(args: RescoreArgs) -> Result<()> {
     let report: nerfgrasp::eval::grasps::GraspEvalReport = nerfgrasp::io::load_json(&args.report)?;
     let gripper = args.gripper.load()?;
-    let rescored =
-        nerfgrasp::eval::grasps::rescore(&report, &args.dataset, &gripper, &|m| eprintln!("{m}"))?;
+    let rescored = with_step_bar("eval rescore", |progress| {
+        nerfgrasp::eval::grasps::rescore(&report, &args.dataset, &gripper, progress)
+    })?;
     write_report(&args.out, "grasps", &rescored.markdown(), &rescored)
 }
 
@@ -384,6 +404,34 @@ fn with_scene_bar<T>(
     result
 }
 
+/// Run `job` with a bar over the items of its current stage (objects, scenes), restarted at
+/// each new stage; a line per step on stderr when the bar is hidden.
+fn with_step_bar<T>(
+    what: &str,
+    job: impl FnOnce(&dyn Fn(&nerfgrasp::eval::Step)) -> Result<T>,
+) -> Result<T> {
+    let bar = super::progress::bar(what, 0, "items");
+    let result = job(&|step| {
+        let prefix = format!("{what} {}", step.stage);
+        if bar.prefix() != prefix {
+            bar.set_prefix(prefix);
+            bar.reset();
+        }
+        bar.set_length(step.total as u64);
+        bar.set_position(step.index as u64);
+        bar.set_message(if step.note.is_empty() {
+            step.item.to_string()
+        } else {
+            format!("{} ({})", step.item, step.note)
+        });
+        if bar.is_hidden() {
+            eprintln!("{what}: {step}");
+        }
+    });
+    bar.finish_and_clear();
+    result
+}
+
 /// `<out>/<name>.md` and `<out>/<name>.json`, both or neither (so the two never describe
 /// different runs), and the table on stdout.
 fn write_report(
@@ -419,8 +467,8 @@ fn views(args: ViewsArgs) -> Result<()> {
         max_objects: args.max_objects,
         max_scenes: args.max_scenes,
     };
-    let report = evaluate_views(&model, &args.dataset, &config, Some(&args.out), &|m| {
-        eprintln!("{m}")
+    let report = with_step_bar("eval views", |progress| {
+        evaluate_views(&model, &args.dataset, &config, Some(&args.out), progress)
     })?;
     write_report(&args.out, "views", &report.markdown(), &report)
 }

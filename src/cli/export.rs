@@ -34,11 +34,13 @@ pub enum ExportCommand {
 /// Which fitted scene, through which model.
 #[derive(Args, Debug)]
 pub struct SceneArgs {
+    /// The model folder whose decoders render the latents.
     #[arg(long, default_value = nerfgrasp::train::model::SHIPPED_MODEL)]
     model: PathBuf,
     /// Scene JSON whose objects carry fitted latents.
     #[arg(long)]
     scene: PathBuf,
+    /// The file to write (its kind by the extension).
     #[arg(long)]
     out: PathBuf,
 }
@@ -49,6 +51,7 @@ pub struct ViewExportArgs {
     scene: SceneArgs,
     #[command(flatten)]
     camera: CameraArgs,
+    /// Samples per ray (J+1).
     #[arg(
         long,
         default_value_t = RenderOptions::default().samples_per_ray,

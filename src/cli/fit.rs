@@ -48,17 +48,20 @@ pub struct FitArgs {
     /// Input view(s) of `--object` or `--falling` (default 0).
     #[arg(long)]
     frame: Vec<usize>,
+    /// What the fit tunes: the latent, the decoders, or both.
     #[arg(long, value_enum, default_value_t = FitMode::Latent)]
     mode: FitMode,
     /// Passes over the pixels that see an object.
     #[arg(long, default_value_t = FitConfig::default().epochs, value_parser = super::bounds::count(1, nerfgrasp::train::fit::MAX_EPOCHS))]
     epochs: usize,
+    /// Samples per ray (J+1).
     #[arg(
         long,
         default_value_t = FitConfig::default().samples_per_ray,
         value_parser = bounds::count(1, nerfgrasp::render::MAX_SAMPLES_PER_RAY)
     )]
     samples: usize,
+    /// Seed of the ray batches (and of the random latent of `--mode decoder`).
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// The fitted scene (objects with their latents), renderable with `nerfgrasp render`.

@@ -47,11 +47,13 @@ pub struct TrainArgs {
     /// Model folder to write (may be `--model` itself).
     #[arg(long)]
     out: PathBuf,
+    /// Training steps.
     #[arg(long, default_value_t = GraspHeadConfig::default().steps, value_parser = bounds::count(1, 10_000_000))]
     steps: usize,
     /// Grasp labels per step.
     #[arg(long, default_value_t = GraspHeadConfig::default().grasps_per_step, value_parser = bounds::count(1, 1 << 20))]
     grasps: usize,
+    /// RMSprop learning rate of Φ.
     #[arg(long, default_value_t = GraspHeadConfig::default().lr)]
     lr: f32,
     /// Weight of over-prediction in the score loss (the paper's λ).
@@ -69,8 +71,10 @@ pub struct TrainArgs {
     /// Use only the first this-many labelled training objects.
     #[arg(long, value_parser = bounds::count(1, 10_000_000))]
     max_objects: Option<usize>,
+    /// Steps between scorings of the held-out objects.
     #[arg(long, default_value_t = GraspHeadConfig::default().validate_every, value_parser = bounds::count(1, 10_000_000))]
     validate_every: usize,
+    /// Seed of Φ's initial weights, the held-out split and the batches.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     #[command(flatten)]
@@ -106,6 +110,7 @@ pub struct SensitivityArgs {
 
 #[derive(Args, Debug)]
 pub struct CalibrateArgs {
+    /// The model folder to calibrate (writes its `filter.json`).
     #[arg(long)]
     model: PathBuf,
     /// The dataset the model was trained on (its objects' grasp labels).
@@ -151,6 +156,7 @@ impl GripperArgs {
 
 #[derive(Args, Debug)]
 pub struct AnnotateArgs {
+    /// The dataset to label (`nerfgrasp dataset shoes`); labels go into its object folders.
     #[arg(long, default_value = "datasets/shoes")]
     dataset: PathBuf,
     /// Perturbed trials per grasp (the paper's N).
@@ -163,12 +169,15 @@ pub struct AnnotateArgs {
         value_parser = bounds::count(1, nerfgrasp::grasp::MAX_CANDIDATES)
     )]
     candidates: usize,
-    /// Label only objects i, i+n, i+2n, … (split a dataset over machines).
+    /// Label only objects i, i+n, i+2n, … (split a dataset over machines). `auto/n` takes i
+    /// from the scheduler (Kubernetes' JOB_COMPLETION_INDEX, Slurm's SLURM_ARRAY_TASK_ID);
+    /// `auto` takes n from SLURM_ARRAY_TASK_COUNT too.
     #[arg(long, default_value = "0/1")]
     shard: Shard,
     /// Label only this split's objects (their labels are the same as in a run over all).
     #[arg(long, value_enum, default_value_t = Objects::All)]
     split: Objects,
+    /// Seed of the candidates and the perturbed trials (the same seed gives the same labels).
     #[arg(long, default_value_t = 0)]
     seed: u64,
     #[command(flatten)]
@@ -183,8 +192,10 @@ pub struct VerifyArgs {
     /// Grasps in the object's frame: a `grasps.json` or a JSON array of grasps.
     #[arg(long)]
     grasps: PathBuf,
+    /// Perturbed trials per grasp.
     #[arg(long, default_value_t = 50, value_parser = bounds::count(1, nerfgrasp::grasp::MAX_TRIALS))]
     trials: usize,
+    /// Seed of the perturbed trials.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Write the scored grasps here (JSON array); otherwise they are printed.
@@ -196,15 +207,19 @@ pub struct VerifyArgs {
 
 #[derive(Args, Debug)]
 pub struct ShowArgs {
+    /// Object folder (`<dataset>/objects/<id>`).
     #[arg(long)]
     object: PathBuf,
+    /// Grasps in the object's frame: a `grasps.json` or a JSON array of grasps.
     #[arg(long)]
     grasps: PathBuf,
     /// Which grasp (default: the best scored).
     #[arg(long)]
     index: Option<usize>,
+    /// The PNG to write.
     #[arg(long)]
     out: PathBuf,
+    /// Width and height of each of the two pictures, pixels.
     #[arg(long, default_value_t = 256, value_parser = bounds::image_side)]
     size: u32,
     #[command(flatten)]

@@ -10,11 +10,13 @@ use super::{bounds, progress};
 
 #[derive(Args, Debug)]
 pub struct PretrainArgs {
+    /// The dataset to pre-train on (`nerfgrasp dataset shoes`).
     #[arg(long, default_value = "datasets/shoes")]
     dataset: PathBuf,
     /// Model folder to write (decoders, latents, checkpoint, log).
     #[arg(long)]
     out: PathBuf,
+    /// Training steps in all (with `--resume`, where the run ends).
     #[arg(long, default_value_t = PretrainConfig::default().steps)]
     steps: usize,
     /// Rays per step.
@@ -33,15 +35,19 @@ pub struct PretrainArgs {
         value_parser = bounds::count(1, nerfgrasp::render::MAX_SAMPLES_PER_RAY)
     )]
     samples: usize,
+    /// RMSprop learning rate of the decoders.
     #[arg(long, default_value_t = PretrainConfig::default().lr_decoder)]
     lr_decoder: f32,
+    /// RMSprop learning rate of the latents.
     #[arg(long, default_value_t = PretrainConfig::default().lr_latent)]
     lr_latent: f32,
     /// Weight of the grasp rotation loss (the paper: 1).
     #[arg(long, default_value_t = PretrainConfig::default().rotation_weight)]
     rotation_weight: f32,
+    /// Steps between checkpoints (what `--resume` goes on from).
     #[arg(long, default_value_t = PretrainConfig::default().checkpoint_every)]
     checkpoint_every: usize,
+    /// Seed of the initial weights and of every batch (a resumed run draws the same batches).
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Train without grasp labels (radiance decoder only).

@@ -1,4 +1,4 @@
-//! Centred-object datasets on disk (layout in DESIGN.md):
+//! Centred-object datasets on disk (layout in docs/formats.md):
 //! `dataset.json`, then per object `objects/<id>/{object.json, mesh.obj, transforms.json,
 //! images/, depth/}`. Jobs resume: a finished object (its `transforms.json` exists) is
 //! skipped, a half-finished one continues from its first missing view.
@@ -238,10 +238,16 @@ pub fn shoe_params(seed: u64, i: usize) -> ShoeParams {
     ShoeParams::sample(&mut Rng::stream(seed, i as u64))
 }
 
+/// Most objects a generated dataset holds (its manifest lists every id).
+pub const MAX_OBJECTS: usize = 100_000;
+
 impl ShoesJob {
     pub fn validate(&self) -> Result<()> {
-        if self.objects == 0 {
-            return Err(Error::invalid("--objects", "must be at least 1"));
+        if self.objects == 0 || self.objects > MAX_OBJECTS {
+            return Err(Error::invalid(
+                "--objects",
+                format!("must lie in 1..={MAX_OBJECTS}, got {}", self.objects),
+            ));
         }
         if self.test >= self.objects && self.objects > 1 {
             return Err(Error::invalid(

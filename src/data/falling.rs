@@ -152,6 +152,11 @@ pub fn simulate_drop(
 }
 
 /// Settings of `dataset falling`.
+/// Most falling scenes one job generates.
+pub const MAX_SCENES: usize = 100_000;
+/// Most objects dropped into one scene: the GPU pass traces at most 16 objects a frame.
+pub const MAX_SCENE_OBJECTS: usize = crate::render::packed::MAX_OBJECTS;
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct FallingJob {
     pub scenes: usize,
@@ -195,8 +200,20 @@ struct Prepared {
 
 impl FallingJob {
     pub fn validate(&self) -> Result<()> {
-        if self.scenes == 0 {
-            return Err(Error::invalid("--scenes", "must be at least 1"));
+        if self.scenes == 0 || self.scenes > MAX_SCENES {
+            return Err(Error::invalid(
+                "--scenes",
+                format!("must lie in 1..={MAX_SCENES}, got {}", self.scenes),
+            ));
+        }
+        if self.max_objects > MAX_SCENE_OBJECTS {
+            return Err(Error::invalid(
+                "--max-objects",
+                format!(
+                    "at most {MAX_SCENE_OBJECTS} objects a scene, got {}",
+                    self.max_objects
+                ),
+            ));
         }
         if self.min_objects == 0 || self.min_objects > self.max_objects {
             return Err(Error::invalid(

@@ -251,6 +251,10 @@ impl GtScene {
     }
 }
 
+/// Most antialiasing samples per pixel: a 32×32 grid, past any visible gain; the offsets
+/// and every pixel's accumulation are sized by it.
+pub const MAX_SPP: u32 = 1024;
+
 /// Sample positions inside a pixel (in [0, 1)²). A square count gets an n×n grid whose rows and
 /// columns are shifted so every sample has its own row and column band (a rotated grid for 4);
 /// other counts take the Halton (2, 3) sequence.

@@ -51,12 +51,32 @@ impl Default for ViewConfig {
     }
 }
 
+/// Most views per object a dataset job renders: 250 times the default, far past what a
+/// dataset needs, and small enough that the camera list stays a few megabytes.
+pub const MAX_VIEWS: usize = 100_000;
+
 impl ViewConfig {
     pub fn validate(&self) -> Result<()> {
         if self.width == 0 || self.height == 0 || self.views == 0 || self.spp == 0 {
             return Err(Error::invalid(
                 "views",
                 "views, image size and spp must be at least 1",
+            ));
+        }
+        if self.views > MAX_VIEWS {
+            return Err(Error::invalid(
+                "--views",
+                format!("at most {MAX_VIEWS}, got {}", self.views),
+            ));
+        }
+        if self.spp > crate::data::groundtruth::MAX_SPP {
+            return Err(Error::invalid(
+                "--spp",
+                format!(
+                    "at most {}, got {}",
+                    crate::data::groundtruth::MAX_SPP,
+                    self.spp
+                ),
             ));
         }
         if !(self.radius.is_finite() && self.radius > 0.0) {

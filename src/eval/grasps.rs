@@ -261,7 +261,7 @@ pub fn evaluate_grasps(
     gripper: &Gripper,
     config: &GraspEvalConfig,
     out: Option<&Path>,
-    progress: &dyn Fn(&str),
+    progress: &dyn Fn(&super::Step),
 ) -> Result<GraspEvalReport> {
     config.filter.validate()?;
     config.rehearsal.validate()?;
@@ -274,7 +274,13 @@ pub fn evaluate_grasps(
     let eval = |kind: &str, ids: &[String], latents: &LatentSource| -> Result<Vec<ObjectGrasps>> {
         let mut objects = Vec::new();
         for (n, id) in ids.iter().enumerate() {
-            progress(&format!("{kind}: object {}/{} {id}", n + 1, ids.len()));
+            progress(&super::Step {
+                stage: kind,
+                index: n,
+                total: ids.len(),
+                item: id,
+                note: "",
+            });
             objects.push(cached(
                 out,
                 kind,
@@ -406,13 +412,19 @@ pub fn rescore(
     report: &GraspEvalReport,
     dataset: &Path,
     gripper: &Gripper,
-    progress: &dyn Fn(&str),
+    progress: &dyn Fn(&super::Step),
 ) -> Result<GraspEvalReport> {
     let config = &report.config;
     let mut objects = report.objects.clone();
     let n = objects.len();
     for (i, o) in objects.iter_mut().enumerate() {
-        progress(&format!("rescore: object {}/{n} {}", i + 1, o.object));
+        progress(&super::Step {
+            stage: "rescore",
+            index: i,
+            total: n,
+            item: &o.object,
+            note: "",
+        });
         let (_, parts) = object_dir_parts(&crate::data::dataset::object_dir(dataset, &o.object))?;
         let object = GraspObject::new(parts.shape()?);
         let rankings = [&mut o.filtered, &mut o.unfiltered]

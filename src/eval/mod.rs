@@ -1,5 +1,5 @@
-//! Evaluation with the paper's protocols: novel-view synthesis from one image (Table 1) and,
-//! later, grasp success.
+//! Evaluation with the paper's protocols: novel-view synthesis from one image (Table 1), grasp
+//! success on single objects and in clutter, and clearing a table.
 
 pub mod clear;
 pub mod grasps;
@@ -21,6 +21,34 @@ use crate::raytrace::PlacedVolume;
 use crate::render::image::DEPTH_MIN_OPACITY;
 use crate::render::{RenderOptions, render_rays};
 use crate::train::fit::FitView;
+
+/// Where a long evaluation is, for a progress bar: item `index` (0-based, the one now
+/// starting) of the `total` of `stage`, and what is being done within it.
+#[derive(Clone, Copy, Debug)]
+pub struct Step<'a> {
+    pub stage: &'a str,
+    pub index: usize,
+    pub total: usize,
+    pub item: &'a str,
+    pub note: &'a str,
+}
+
+impl std::fmt::Display for Step<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{}: {}/{} {}",
+            self.stage,
+            self.index + 1,
+            self.total,
+            self.item
+        )?;
+        if !self.note.is_empty() {
+            write!(f, ": {}", self.note)?;
+        }
+        Ok(())
+    }
+}
 
 /// Mean image metrics over a set of views; LPIPS only when its weights are present.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]

@@ -172,7 +172,7 @@ pub fn evaluate_views(
     dataset: &Path,
     config: &ViewEvalConfig,
     out: Option<&Path>,
-    progress: &dyn Fn(&str),
+    progress: &dyn Fn(&super::Step),
 ) -> Result<ViewEvalReport> {
     let _lock = out
         .map(|o| crate::job::JobLock::acquire(o, "eval views"))
@@ -181,17 +181,22 @@ pub fn evaluate_views(
     let test = test_objects(dataset, config.max_objects)?;
     let mut objects = Vec::new();
     for (n, id) in test.iter().enumerate() {
-        let label = format!("object {}/{} {id}", n + 1, test.len());
+        let step = |note: &str| {
+            progress(&super::Step {
+                stage: "objects",
+                index: n,
+                total: test.len(),
+                item: id,
+                note,
+            })
+        };
+        step("");
         objects.push(cached(
             out,
             "objects",
             id,
             &config.cache_key(model),
-            || {
-                evaluate_object(model, dataset, id, config, &scorer, &|m| {
-                    progress(&format!("{label}: {m}"))
-                })
-            },
+            || evaluate_object(model, dataset, id, config, &scorer, &|m| step(m)),
         )?);
     }
     let table = METHODS
@@ -368,7 +373,7 @@ fn evaluate_falling(
     config: &ViewEvalConfig,
     scorer: &Scorer,
     out: Option<&Path>,
-    progress: &dyn Fn(&str),
+    progress: &dyn Fn(&super::Step),
 ) -> Result<Option<FallingEval>> {
     let mut ids: Vec<String> = match std::fs::read_dir(dataset.join("scenes")) {
         Ok(entries) => entries
@@ -387,7 +392,13 @@ fn evaluate_falling(
     }
     let mut rows = Vec::new();
     for (n, id) in ids.iter().enumerate() {
-        progress(&format!("falling scene {}/{} {id}", n + 1, ids.len()));
+        progress(&super::Step {
+            stage: "falling scenes",
+            index: n,
+            total: ids.len(),
+            item: id,
+            note: "",
+        });
         rows.push(cached(out, "scenes", id, &config.cache_key(model), || {
             evaluate_scene(model, dataset, id, config, scorer)
         })?);

@@ -25,7 +25,7 @@ pub struct FieldConfig {
 }
 
 impl Default for FieldConfig {
-    /// The sizes of DESIGN.md: Ψ has 40,132 parameters.
+    /// The sizes of the project's design (docs/ARCHITECTURE.md): Ψ has 40,132 parameters.
     fn default() -> Self {
         FieldConfig {
             latent_dim: 64,

@@ -1,7 +1,8 @@
 //! The annotation job: physics-scored grasp labels for every object of a dataset, written as
 //! `objects/<id>/grasps.json` for the default 8 cm gripper and `grasps_<gripper>.json` for any
-//! other, so that one dataset holds labels for several grippers (as the paper's does). Objects can be split over machines with shards; within an
-//! object, scored candidates are checkpointed so a killed job resumes where it stopped.
+//! other, so that one dataset holds labels for several grippers (as the paper's does). Objects
+//! can be split over machines with shards (`crate::shard`: `--shard auto/n` on a cluster);
+//! within an object, scored candidates are checkpointed so a killed job resumes where it stopped.
 
 use std::path::{Path, PathBuf};
 
@@ -98,27 +99,7 @@ struct GraspList {
     grasps: Vec<Grasp>,
 }
 
-/// A shard `i/n`: this machine labels the objects whose index is `i` modulo `n`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Shard {
-    pub index: usize,
-    pub count: usize,
-}
-
-impl std::str::FromStr for Shard {
-    type Err = String;
-    fn from_str(s: &str) -> std::result::Result<Self, String> {
-        let (i, n) = s.split_once('/').ok_or("expected i/n, e.g. 0/4")?;
-        let (index, count): (usize, usize) = (
-            i.trim().parse().map_err(|_| "i must be a number")?,
-            n.trim().parse().map_err(|_| "n must be a number")?,
-        );
-        if count == 0 || index >= count {
-            return Err(format!("need 0 ≤ i < n, got {index}/{count}"));
-        }
-        Ok(Shard { index, count })
-    }
-}
+pub use crate::shard::Shard;
 
 impl Shard {
     /// The job lock of this shard on `dataset`: the whole folder's for an unsharded run; a
@@ -214,7 +195,7 @@ impl AnnotateJob {
                     Objects::Train => manifest.split.train.contains(id),
                     Objects::Test => manifest.split.test.contains(id),
                 };
-                in_split && i % self.shard.count == self.shard.index
+                in_split && self.shard.contains(*i)
             })
             .collect()
     }

@@ -175,3 +175,26 @@ fn labels_of_older_physics_are_made_again() {
     assert!(e.contains("other settings"), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Shards chosen through a scheduler's variables (here a Kubernetes Indexed Job's, as the
+/// manifest in `docs/cluster/` runs them) label every object once, into the same files a single
+/// machine writes.
+#[test]
+fn scheduler_shards_merge_to_the_single_machine_result() {
+    let whole = temp("merge-whole");
+    tiny_dataset(&whole);
+    assert!(job(Shard::WHOLE).run(&whole, &|_, _, _| true).unwrap());
+    let sharded = temp("merge-shards");
+    tiny_dataset(&sharded);
+    for index in 0..3 {
+        let env = |name: &str| (name == crate::shard::KUBERNETES_INDEX).then(|| index.to_string());
+        let shard = Shard::parse_with("auto/3", env).unwrap();
+        assert!(job(shard).run(&sharded, &|_, _, _| true).unwrap());
+    }
+    for id in DatasetManifest::load(&whole).unwrap().objects() {
+        let file = |dir: &Path| GraspFile::load(object_dir(dir, &id).join("grasps.json")).unwrap();
+        assert_eq!(file(&whole), file(&sharded), "{id}");
+    }
+    std::fs::remove_dir_all(&whole).unwrap();
+    std::fs::remove_dir_all(&sharded).unwrap();
+}

@@ -1,4 +1,4 @@
-//! `bench gpu`: the `bench render` workload (DESIGN.md) through the render-graph pass: one
+//! `bench gpu`: the `bench render` workload (docs/benchmarks-method.md) through the render-graph pass: one
 //! shoe-sized box at the origin seen from (0.35, −0.35, 0.25), the default-sized decoder, 64
 //! samples per ray.
 
