@@ -75,11 +75,19 @@ def flatten(value, prefix=""):
     elif isinstance(value, list):
         if all(not isinstance(v, (dict, list)) for v in value):
             yield prefix, ", ".join(fmt(v) for v in value)
+        elif len(value) > 4:
+            # A curve (e.g. seconds and PSNR per epoch): its ends; the whole is in the JSON.
+            yield f"{prefix} ({len(value)} points): first", describe(value[0])
+            yield f"{prefix}: last", describe(value[-1])
         else:
             for i, v in enumerate(value):
                 yield from flatten(v, f"{prefix}[{i}]")
     else:
         yield prefix, fmt(value)
+
+
+def describe(v):
+    return ", ".join(f"{k} {fmt(x)}" if k else fmt(x) for k, x in flatten(v))
 
 
 def fmt(v):
@@ -104,7 +112,13 @@ def measure(binary, name, args):
         return entry
     if name == "main":
         summary = json.loads((ROOT / "out" / "summary.json").read_text())
-        entry["result"] = {"seconds": summary.get("seconds")}
+        entry["result"] = {
+            "seconds": summary.get("seconds"),
+            "steps": {
+                f"{s['index']:02} {s['command']}": f"{s['seconds']:.1f} s: {s['detail']}"
+                for s in summary.get("steps", [])
+            },
+        }
     else:
         lines = [l for l in proc.stdout.strip().splitlines() if l.startswith("{")]
         entry["result"] = json.loads(lines[-1]) if lines else {"stdout": proc.stdout.strip()[-500:]}

@@ -14,33 +14,52 @@ pub enum Error {
     /// Reading or writing a file failed.
     #[error("{}: {source}", path.display())]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The operating system's error, shared so that the error can be cloned.
         #[source]
         source: std::sync::Arc<std::io::Error>,
     },
     /// A JSON (or other text) file could not be parsed into the expected shape.
     #[error("{}:{line}:{column}: {field}{message}", path.display(), field = FieldPrefix(field))]
     Parse {
+        /// The file.
         path: PathBuf,
+        /// Line of the problem, from 1.
         line: usize,
+        /// Column of the problem, from 1 (0 where not known).
         column: usize,
         /// Dotted path of the field, e.g. `objects[1].volume.box.half_extents`; empty at top level.
         field: String,
+        /// What is wrong.
         message: String,
     },
     /// A value is well-formed but not acceptable (zero extents, NaN, non-rigid pose, ...).
     #[error("{}{field}{message}", FileSuffix(file), field = FieldPrefix(field))]
     Invalid {
+        /// The file the value came from (`None`: not known, or not from a file).
         file: Option<PathBuf>,
+        /// Dotted path of the field, as in `Parse`; empty at top level.
         field: String,
+        /// What is wrong.
         message: String,
     },
     /// An image could not be decoded or encoded.
     #[error("{}: {message}", path.display())]
-    Image { path: PathBuf, message: String },
+    Image {
+        /// The image file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
     /// A weights file is missing, truncated, corrupt or made for another configuration.
     #[error("{}: {message}", path.display())]
-    Weights { path: PathBuf, message: String },
+    Weights {
+        /// The weights file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
     /// A tensor computation failed inside the burn backend.
     #[error("tensor backend: {0}")]
     Backend(String),

@@ -17,7 +17,9 @@ use crate::render::RenderedImage;
 /// frame, metres).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct VoxelGridInfo {
+    /// Centre of voxel `[0, 0, 0]`, world frame, metres.
     pub origin: [f32; 3],
+    /// Distance between neighbouring voxel centres, metres.
     pub spacing: f32,
     /// `[nx, ny, nz]`; the `.npy` array has this shape (Fortran order, so `a[x, y, z]`).
     pub shape: [usize; 3],

@@ -303,6 +303,7 @@ struct Staged {
 }
 
 impl OutputSet {
+    /// An empty set.
     pub fn new() -> Self {
         Self::default()
     }

@@ -22,8 +22,10 @@
 //! - [`grasp`]: grippers, physics trials, labels, proposals and the collision filter;
 //! - [`train`] and [`eval`]: pre-training, one-shot fitting and the paper's evaluations;
 //! - [`data::truth`]: true shapes for photographs, drops and grasp execution in scene scripts;
-//! - [`bench`]: the benchmark workloads;
+//! - [`mod@bench`]: the benchmark workloads;
 //! - [`job`] and [`shard`]: one job per output folder, and a job's objects split over machines.
+
+#![warn(missing_docs)]
 
 pub mod bench;
 pub mod camera;

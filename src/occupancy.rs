@@ -55,12 +55,15 @@ pub fn scene_density(
 /// sampled from it once and interpolated (many queries in a small region, as the grasp
 /// filter makes).
 pub trait DensitySource: Sync {
+    /// The scene's summed density (1/m) at each world point.
     fn density_at(&self, points: &[Vec3]) -> Vec<f32>;
 }
 
 /// Exact densities: the field queried at every point.
 pub struct SceneDensity<'a> {
+    /// The objects' placed volumes; outside them the density is 0.
     pub volumes: &'a [PlacedVolume],
+    /// The field bound to those objects.
     pub field: &'a dyn RadianceField,
 }
 
@@ -119,6 +122,7 @@ pub const MAX_GRID_RESOLUTION: usize = 512;
 /// Scene density sampled on a world-aligned grid over all volumes.
 #[derive(Clone, Debug)]
 pub struct DensityGrid {
+    /// Where the samples sit, world frame, metres.
     pub grid: Grid,
     /// One value per grid point, x fastest.
     pub density: Vec<f32>,

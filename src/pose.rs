@@ -25,6 +25,7 @@ impl Default for Pose {
 }
 
 impl Pose {
+    /// No rotation, no translation.
     pub const IDENTITY: Pose = Pose {
         rotation: Quat::IDENTITY,
         translation: Vec3::ZERO,
@@ -113,22 +114,27 @@ impl Pose {
         Self::new(Quat::from_mat3(&r).normalize(), eye)
     }
 
+    /// The rotation.
     pub fn rotation(&self) -> Quat {
         self.rotation
     }
 
+    /// The translation.
     pub fn translation(&self) -> Vec3 {
         self.translation
     }
 
+    /// The rotation as a 3 × 3 matrix.
     pub fn rotation_matrix(&self) -> Mat3 {
         Mat3::from_quat(self.rotation)
     }
 
+    /// The pose as a 4 × 4 homogeneous matrix.
     pub fn to_matrix(&self) -> Mat4 {
         Mat4::from_rotation_translation(self.rotation, self.translation)
     }
 
+    /// The inverse transform.
     pub fn inverse(&self) -> Pose {
         let inv = self.rotation.conjugate();
         Pose {
@@ -145,10 +151,12 @@ impl Pose {
         }
     }
 
+    /// Transform a point: rotate, then translate.
     pub fn transform_point(&self, p: Vec3) -> Vec3 {
         self.rotation * p + self.translation
     }
 
+    /// Transform a direction: rotate only.
     pub fn transform_vector(&self, v: Vec3) -> Vec3 {
         self.rotation * v
     }

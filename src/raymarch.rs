@@ -28,6 +28,7 @@ impl Placement<'_> {
 /// Samples for N rays, `samples_per_ray` each, row-major (row = ray).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct RaySamples {
+    /// Samples per ray.
     pub samples_per_ray: usize,
     /// Depth along the ray.
     pub t: Vec<f32>,
@@ -38,6 +39,7 @@ pub struct RaySamples {
 }
 
 impl RaySamples {
+    /// The number of rays.
     pub fn num_rays(&self) -> usize {
         self.t.len().checked_div(self.samples_per_ray).unwrap_or(0)
     }

@@ -10,11 +10,14 @@ use crate::scene::{Scene, Volume};
 /// What ray tracing needs of an object: its volume and the transform into its frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PlacedVolume {
+    /// World frame to object frame.
     pub world_to_object: Pose,
+    /// The bounding volume in the object frame.
     pub volume: Volume,
 }
 
 impl PlacedVolume {
+    /// A volume at `object_to_world` (the object's pose).
     pub fn new(object_to_world: Pose, volume: Volume) -> Self {
         PlacedVolume {
             world_to_object: object_to_world.inverse(),
@@ -91,10 +94,16 @@ pub fn ray_sphere(origin: Vec3, direction: Vec3, radius: f32) -> Option<(f32, f3
 /// (row = ray). Where `hit` is false both depths are 0.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct RayHits {
+    /// Rays (rows).
     pub num_rays: usize,
+    /// Volumes (columns).
     pub num_volumes: usize,
+    /// H: whether each ray meets each volume.
     pub hit: Vec<bool>,
+    /// Dmin: depth along the ray where it enters the volume, 0 or more (metres for unit
+    /// directions).
     pub t_min: Vec<f32>,
+    /// Dmax: depth along the ray where it leaves the volume.
     pub t_max: Vec<f32>,
 }
 
@@ -103,6 +112,7 @@ impl RayHits {
         ray * self.num_volumes + volume
     }
 
+    /// Whether `ray` meets `volume`.
     pub fn is_hit(&self, ray: usize, volume: usize) -> bool {
         self.hit[self.index(ray, volume)]
     }

@@ -8,6 +8,7 @@ pub struct Rng {
 }
 
 impl Rng {
+    /// A generator seeded with `seed` (xoshiro256**, its state drawn by SplitMix64).
     pub fn new(seed: u64) -> Self {
         let mut x = seed;
         let mut next = || {
@@ -28,6 +29,7 @@ impl Rng {
         Rng::new(seed ^ index.wrapping_mul(0xD1B5_4A32_D192_ED03).rotate_left(17))
     }
 
+    /// The next 64 random bits.
     pub fn next_u64(&mut self) -> u64 {
         let result = self.s[1].wrapping_mul(5).rotate_left(7).wrapping_mul(9);
         let t = self.s[1] << 17;

@@ -14,9 +14,15 @@ use crate::pose::Pose;
 #[serde(try_from = "VolumeJson", into = "VolumeJson")]
 pub enum Volume {
     /// An oriented box with the given half extents along the object's x, y, z axes.
-    Cuboid { half_extents: Vec3 },
+    Cuboid {
+        /// Half the box's size along x, y and z, metres.
+        half_extents: Vec3,
+    },
     /// A sphere of the given radius.
-    Sphere { radius: f32 },
+    Sphere {
+        /// Radius, metres.
+        radius: f32,
+    },
 }
 
 impl Volume {
@@ -98,6 +104,7 @@ pub struct NeuralObject {
     pub name: String,
     /// Object frame to world.
     pub pose: Pose,
+    /// The bounding volume in the object frame.
     pub volume: Volume,
     /// The latent code; its length must match the decoder's `latent_dim`.
     pub latent: Vec<f32>,
@@ -136,8 +143,10 @@ impl NeuralObject {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Scene {
+    /// Background colour, linear RGB in [0, 1] (default white).
     #[serde(default = "white")]
     pub background: [f32; 3],
+    /// The objects.
     pub objects: Vec<NeuralObject>,
 }
 

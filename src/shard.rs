@@ -7,7 +7,9 @@
 /// A shard `i/n`: this machine takes the objects whose index is `i` modulo `n`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Shard {
+    /// This shard's index, 0 to `count` − 1.
     pub index: usize,
+    /// Shards the job is split into.
     pub count: usize,
 }
 
@@ -18,8 +20,11 @@ pub const MAX_SHARDS: usize = crate::data::dataset::MAX_OBJECTS;
 pub const KUBERNETES_INDEX: &str = "JOB_COMPLETION_INDEX";
 /// Slurm job arrays: the task's id, its array's first id and step, and how many tasks it has.
 pub const SLURM_TASK_ID: &str = "SLURM_ARRAY_TASK_ID";
+/// Slurm job arrays: the array's first task id.
 pub const SLURM_TASK_MIN: &str = "SLURM_ARRAY_TASK_MIN";
+/// Slurm job arrays: the step between task ids.
 pub const SLURM_TASK_STEP: &str = "SLURM_ARRAY_TASK_STEP";
+/// Slurm job arrays: the number of tasks.
 pub const SLURM_TASK_COUNT: &str = "SLURM_ARRAY_TASK_COUNT";
 
 impl Shard {

@@ -20,7 +20,9 @@ struct TensorEntry {
 /// An in-memory tensor file.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct TensorFile {
+    /// String metadata (`__metadata__`): `format`, `version` and any other keys.
     pub metadata: BTreeMap<String, String>,
+    /// Tensors by name: shape and row-major values.
     pub tensors: BTreeMap<String, (Vec<usize>, Vec<f32>)>,
 }
 
@@ -106,6 +108,7 @@ impl TensorFile {
         f
     }
 
+    /// Add or replace tensor `name` of `shape`, its values row-major.
     pub fn insert(&mut self, name: impl Into<String>, shape: Vec<usize>, values: Vec<f32>) {
         debug_assert_eq!(shape.iter().product::<usize>(), values.len());
         self.tensors.insert(name.into(), (shape, values));
@@ -123,6 +126,7 @@ impl TensorFile {
         Ok(v)
     }
 
+    /// Metadata value `key`, or a message naming the missing key.
     pub fn meta(&self, key: &str) -> std::result::Result<&str, String> {
         self.metadata
             .get(key)
@@ -130,6 +134,7 @@ impl TensorFile {
             .ok_or_else(|| format!("__metadata__.{key} is missing"))
     }
 
+    /// The file's bytes in the safetensors layout, with the data's checksum in the metadata.
     pub fn to_bytes(&self) -> Vec<u8> {
         let mut data = Vec::new();
         let mut header = BTreeMap::new();

@@ -4,6 +4,7 @@
 mod cli {
     pub mod common;
     mod dataset;
+    mod docs;
     mod fuzz;
     mod grasps;
     mod learning;

@@ -18,10 +18,15 @@ use crate::train::model::Model;
 /// Figures of `bench grasp` (best of `repeats` runs each).
 #[derive(Clone, Debug, Serialize)]
 pub struct GraspBench {
+    /// The workload's name, `grasp`.
     pub workload: &'static str,
+    /// The model's folder.
     pub model: String,
+    /// Grid points per axis of the proposal grid.
     pub resolution: usize,
+    /// Proposals asked for (K).
     pub top_k: usize,
+    /// Points per gripper cloud of the collision filter.
     pub cloud_points: usize,
     /// Grid points inside the volume, each a candidate.
     pub candidates: usize,
@@ -31,6 +36,7 @@ pub struct GraspBench {
     pub filtered_seconds: f64,
     /// Proposals the filter kept (at most `top_k`).
     pub kept: usize,
+    /// Rayon threads the run used.
     pub threads: usize,
 }
 

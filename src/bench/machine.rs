@@ -5,6 +5,7 @@ use serde::Serialize;
 
 use crate::field::cpu::Isa;
 
+/// The machine a benchmark ran on.
 #[derive(Clone, Debug, Serialize)]
 pub struct Machine {
     /// The CPU's model name (`/proc/cpuinfo`), or the architecture where that is not readable.
@@ -16,6 +17,7 @@ pub struct Machine {
 }
 
 impl Machine {
+    /// Read the CPU's model name, the kernel's instruction set and the thread count here.
     pub fn detect() -> Self {
         Machine {
             cpu: cpu_model().unwrap_or_else(|| std::env::consts::ARCH.to_string()),

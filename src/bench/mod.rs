@@ -31,13 +31,19 @@ use crate::train::{LatentCodes, LatentFit};
 /// Figures of `bench groundtruth`.
 #[derive(Clone, Debug, Serialize)]
 pub struct GroundTruthBench {
+    /// The workload's name, `groundtruth`.
     pub workload: &'static str,
+    /// Image width and height, pixels.
     pub image: u32,
+    /// Samples per pixel.
     pub spp: u32,
+    /// Triangles of the shoe's mesh.
     pub triangles: usize,
     /// Seconds to build the shoe's mesh (signed distance field + marching cubes).
     pub mesh_s: f64,
+    /// Views rendered per second, all 40 timed after a warm-up.
     pub images_per_s: f64,
+    /// Rayon threads the run used.
     pub threads: usize,
 }
 
@@ -87,11 +93,17 @@ pub fn groundtruth(size: u32, spp: u32) -> Result<GroundTruthBench> {
 /// Figures of `bench kernel`: the CPU decoder kernel's throughput, forward and backward.
 #[derive(Clone, Debug, Serialize)]
 pub struct KernelBench {
+    /// The workload's name, `kernel`.
     pub workload: &'static str,
+    /// Rays of the view that meet the box.
     pub rays: usize,
+    /// Decoder samples along those rays (64 per ray).
     pub samples: usize,
+    /// Samples per second through the forward pass (median of 5).
     pub forward_samples_per_s: f64,
+    /// Samples per second through the backward pass for the latent's gradient alone.
     pub latent_backward_samples_per_s: f64,
+    /// Samples per second through the backward pass for the latent's and the decoder's gradients.
     pub full_backward_samples_per_s: f64,
     /// Floating-point operations of one sample's forward pass as the kernel does it (the
     /// latent's share of the first layer is computed once per object, not per sample).
@@ -99,9 +111,13 @@ pub struct KernelBench {
     /// The forward pass's arithmetic rate, and the machine's sgemm rate beside it (burn's CPU
     /// backend, 2048³, on as many threads): the share of the machine's peak the kernel reaches.
     pub forward_gflops: f64,
+    /// GFLOP/s of a 2048³ sgemm on burn's CPU backend (see [`sgemm_gflops`]).
     pub sgemm_gflops: f64,
+    /// `forward_gflops / sgemm_gflops`.
     pub forward_share_of_sgemm: f64,
+    /// The instruction set the kernel dispatched to.
     pub kernel: String,
+    /// Rayon threads the run used.
     pub threads: usize,
 }
 
@@ -256,43 +272,62 @@ pub fn kernel() -> Result<KernelBench> {
 /// Figures of `bench physics`.
 #[derive(Clone, Debug, Serialize)]
 pub struct PhysicsBench {
+    /// The workload's name, `physics`.
     pub workload: &'static str,
+    /// Triangles of the shoe's mesh.
     pub triangles: usize,
     /// Parts of the shoe's two colliders: carved (the default) and V-HACD (the first labels').
     pub parts: usize,
+    /// Parts of the V-HACD collider (resolution 64).
     pub parts_vhacd: usize,
+    /// Trials per score.
     pub trials: usize,
     /// Seconds for one 50-trial score (median of 3), all cores, default trial and collider.
     pub score_s: f64,
+    /// Milliseconds per trial on one core: `score_s` times the threads over `trials`.
     pub trial_ms: f64,
+    /// The timed score: the share of trials that held the shoe, 0 to 1.
     pub score: f32,
+    /// Rayon threads the run used.
     pub threads: usize,
     /// The annotation's mix: 16 antipodal candidates (holding and failing) scored with
     /// `trials` trials each, in the same run, four ways: the reference trial on V-HACD hulls (how
     /// the first labels were made), the default trial on those hulls, the default trial on the
     /// carved collider (how labels are made now), and that never stopped early.
     pub candidates: usize,
+    /// Seconds for the mix: reference trial on V-HACD hulls.
     pub reference_vhacd_s: f64,
+    /// Seconds for the mix: default trial on V-HACD hulls.
     pub default_vhacd_s: f64,
+    /// Seconds for the mix: default trial on the carved collider.
     pub default_s: f64,
+    /// Seconds for the mix: default trial on the carved collider, never stopped early.
     pub default_full_s: f64,
     /// Now over before (`default_s / reference_vhacd_s`), the trial settings alone on one
     /// collider, and stopped early over run in full.
     pub speedup_ratio: f64,
+    /// `default_vhacd_s / reference_vhacd_s`.
     pub trial_settings_ratio: f64,
+    /// `default_s / default_full_s`.
     pub early_stop_ratio: f64,
     /// Mean physics steps per trial in each of the four runs.
     pub steps_reference_vhacd: f64,
+    /// Mean physics steps per trial: default trial on V-HACD hulls.
     pub steps_default_vhacd: f64,
+    /// Mean physics steps per trial: default trial on the carved collider.
     pub steps_default: f64,
+    /// Mean physics steps per trial: default trial on the carved collider, never stopped early.
     pub steps_default_full: f64,
     /// The trial settings' effect on one collider (V-HACD): mean and largest absolute difference
     /// of the candidates' scores, and the candidates whose verdict (score ≥ 0.5) is the same.
     pub settings_score_difference_mean: f64,
+    /// Largest absolute score difference, reference against default trial on V-HACD hulls.
     pub settings_score_difference_max: f64,
+    /// Candidates whose verdict is the same under both trial settings.
     pub settings_verdicts_agree: usize,
     /// The collider's effect under the default trial (carved against V-HACD), the same way.
     pub collider_score_difference_mean: f64,
+    /// Candidates whose verdict is the same on both colliders.
     pub collider_verdicts_agree: usize,
 }
 
@@ -433,17 +468,25 @@ pub fn physics(trials: usize) -> Result<PhysicsBench> {
 /// Figures of `bench collider` for one shoe and one decomposition.
 #[derive(Clone, Debug, Serialize)]
 pub struct ColliderBench {
+    /// The workload's name, `collider`.
     pub workload: &'static str,
+    /// Dataset shoe index (seed 0).
     pub shoe: usize,
+    /// How the mesh was split into convex parts.
     pub decomposition: crate::physics::collider::Decomposition,
+    /// Triangles of the shoe's mesh.
     pub triangles: usize,
+    /// Convex parts of the collider.
     pub parts: usize,
+    /// Seconds to decompose.
     pub seconds: f64,
     /// How far the parts stand proud of the mesh, millimetres (rounding included).
     pub proud_max_mm: f32,
+    /// Mean of the same distance, millimetres.
     pub proud_mean_mm: f32,
     /// The parts' volume over the mesh's.
     pub volume_ratio: f32,
+    /// Rayon threads the run used.
     pub threads: usize,
 }
 
@@ -484,6 +527,7 @@ pub fn collider(shoes: usize) -> Result<Vec<ColliderBench>> {
 /// Figures of `bench place`.
 #[derive(Clone, Debug, Serialize)]
 pub struct PlaceBench {
+    /// The workload's name, `place`.
     pub workload: &'static str,
     /// Simulated seconds of the pick and place (approach to settle).
     pub simulated_s: f64,
@@ -491,24 +535,31 @@ pub struct PlaceBench {
     pub wall_s: f64,
     /// Simulated seconds per wall second.
     pub realtime_factor: f64,
+    /// Physics steps simulated (`simulated_s` over the trial time step).
     pub steps: usize,
+    /// Whether the gripper still held the shoe at the end of the carry.
     pub carried: bool,
+    /// Whether the shoe came to rest at the place.
     pub placed: bool,
 }
 
 /// The `bench place` scene: a generated shoe standing on the table beside another, to be
 /// carried 30 cm with the most top-down of 16 antipodal candidates.
 pub struct PlaceWorkload {
+    /// The project's 8 cm parallel-jaw gripper.
     pub gripper: crate::grasp::gripper::Gripper,
+    /// The generated shoe (dataset shoe 0, seed 0), mesh and collider.
     pub shoe: crate::data::truth::TrueObject,
     /// Where the two shoes stand (world, on the table `z = 0`); the first is picked.
     pub poses: [crate::pose::Pose; 2],
     /// World frame.
     pub grasp: crate::grasp::Grasp,
+    /// Where to set the shoe down: the spot (0.3, 0) on the table, 30 cm from where it stands.
     pub place: crate::grasp::pick_place::Place,
 }
 
 impl PlaceWorkload {
+    /// Build the scene: both shoes standing on the table, and the grasp on the first.
     pub fn new() -> Result<Self> {
         use crate::data::truth::TrueObject;
         use crate::grasp::candidates::{CandidateConfig, sample_candidates};
@@ -584,20 +635,30 @@ pub fn place(w: &PlaceWorkload) -> Result<PlaceBench> {
 /// Figures of `bench render`; field names match `reference_torch.py`.
 #[derive(Clone, Debug, Serialize)]
 pub struct RenderBench {
+    /// The workload's name, `render`.
     pub workload: &'static str,
+    /// Image width and height, pixels.
     pub image: u32,
+    /// Samples per ray (dense rendering).
     pub samples_per_ray: usize,
+    /// Rays that meet the box.
     pub hit_rays: usize,
     /// Median of 5 frames after a warm-up.
     pub render_frame_s: f64,
+    /// Decoder samples per second in the frame: `hit_rays` × `samples_per_ray` over
+    /// `render_frame_s`.
     pub render_samples_per_s: f64,
     /// One latent-only RMSprop step (burn autodiff) on 4096 random pixels.
     pub fit_step_s_4096_rays: f64,
+    /// Rays of the 4096 that met the box and so entered the step.
     pub fit_rays_in_step: usize,
     /// The same step as `fit` runs it: the CPU kernel's hand-written backward, dense.
     pub fit_step_kernel_s_4096_rays: f64,
+    /// Parameters of the radiance decoder Ψ.
     pub decoder_params: usize,
+    /// The instruction set the CPU kernel dispatched to.
     pub kernel: String,
+    /// Rayon threads the run used.
     pub threads: usize,
 }
 
@@ -729,12 +790,17 @@ pub fn render(size: u32) -> Result<RenderBench> {
 /// One fit of `bench fit`.
 #[derive(Clone, Debug, Serialize)]
 pub struct FitRun {
+    /// Epochs of the fit.
     pub epochs: usize,
+    /// The occupancy grid's settings (`None`: no grid, every sample queried).
     pub occupancy: Option<crate::render::OccupancyConfig>,
+    /// Transmittance below which a ray's later samples were left out (0: none).
     pub termination: f32,
+    /// Wall seconds of the fit.
     pub seconds: f64,
     /// PSNR over the fitted pixels during the first and the last epoch (stratified samples).
     pub psnr_first_epoch: f64,
+    /// PSNR over the fitted pixels during the last epoch, dB.
     pub psnr_last_epoch: f64,
     /// PSNR of the whole image rendered after the fit (dense, deterministic samples, over white).
     pub psnr_image: f64,
@@ -746,18 +812,24 @@ pub struct FitRun {
 /// shoe the model never saw, densely and sparsely in the same run.
 #[derive(Clone, Debug, Serialize)]
 pub struct FitBench {
+    /// The workload's name, `fit`.
     pub workload: &'static str,
     /// `shipped`, a model folder, or `fresh init` (timing only; the PSNR then means little).
     pub model: String,
+    /// Image width and height, pixels.
     pub image: u32,
     /// Pixels whose rays meet the object's box (what each epoch fits).
     pub rays: usize,
+    /// The dense fit.
     pub dense: FitRun,
+    /// The sparse fit.
     pub sparse: FitRun,
     /// Seconds until the sparse fit's epoch PSNR came within 0.3 dB of the dense fit's last
     /// epoch (`None`: never), and that over the dense fit's seconds.
     pub sparse_to_dense_psnr_s: Option<f64>,
+    /// `sparse_to_dense_psnr_s` over the dense fit's seconds (`None`: never).
     pub sparse_to_dense_psnr_ratio: Option<f64>,
+    /// Rayon threads the run used.
     pub threads: usize,
 }
 

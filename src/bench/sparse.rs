@@ -24,6 +24,7 @@ use crate::train::model::Model;
 /// One way of rendering the frame.
 #[derive(Clone, Debug, Serialize)]
 pub struct SparseRow {
+    /// Seconds per frame (median of 9).
     pub frame_s: f64,
     /// This frame's time over the dense frame's, in the same run.
     pub ratio: f64,
@@ -36,19 +37,29 @@ pub struct SparseRow {
 /// Figures of the sparse rows.
 #[derive(Clone, Debug, Serialize)]
 pub struct SparseBench {
+    /// The model's folder.
     pub model: String,
     /// The training latent rendered, and its box.
     pub object: String,
+    /// Image width and height, pixels.
     pub image: u32,
+    /// Samples per ray.
     pub samples_per_ray: usize,
+    /// The occupancy grid's settings.
     pub occupancy: OccupancyConfig,
+    /// Transmittance below which a ray stops in the terminating rows.
     pub termination: f32,
     /// Seconds to build the grid (once per latent), and the share of its cells occupied.
     pub grid_s: f64,
+    /// Share of the grid's cells occupied, 0 to 1.
     pub occupied: f64,
+    /// Seconds per dense frame (median of 9).
     pub dense_frame_s: f64,
+    /// With empty-space skipping through the occupancy grid.
     pub skipping: SparseRow,
+    /// With early termination.
     pub terminating: SparseRow,
+    /// With both.
     pub sparse: SparseRow,
 }
 

@@ -43,11 +43,17 @@ pub fn check_image_size(width: u32, height: u32) -> std::result::Result<(), Stri
 /// Pinhole intrinsics in pixels.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Intrinsics {
+    /// Image width, pixels.
     pub width: u32,
+    /// Image height, pixels.
     pub height: u32,
+    /// Horizontal focal length, pixels.
     pub fx: f32,
+    /// Vertical focal length, pixels.
     pub fy: f32,
+    /// Principal point's column, pixels from the image's left edge.
     pub cx: f32,
+    /// Principal point's row, pixels from the image's top edge.
     pub cy: f32,
 }
 
@@ -91,6 +97,7 @@ impl Intrinsics {
         Self::new(width, height, f, f, width as f32 / 2.0, height as f32 / 2.0)
     }
 
+    /// Pixels in the image (width × height).
     pub fn pixel_count(&self) -> usize {
         self.width as usize * self.height as usize
     }
@@ -128,22 +135,28 @@ pub fn focal_from_fov(width: u32, fov_x: f32) -> f32 {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(try_from = "CameraJson", into = "CameraJson")]
 pub struct Camera {
+    /// The pinhole model, in pixels.
     pub intrinsics: Intrinsics,
+    /// The camera's pose in the world frame (NeRF-synthetic convention: it looks along its −Z).
     pub camera_to_world: Pose,
 }
 
 /// Rays in world space, one per pixel in row-major order; directions have unit length.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Rays {
+    /// Ray origins, world frame, metres.
     pub origins: Vec<Vec3>,
+    /// Unit ray directions, world frame.
     pub directions: Vec<Vec3>,
 }
 
 impl Rays {
+    /// The number of rays.
     pub fn len(&self) -> usize {
         self.origins.len()
     }
 
+    /// Whether there are no rays.
     pub fn is_empty(&self) -> bool {
         self.origins.is_empty()
     }
@@ -158,6 +171,7 @@ impl Rays {
 }
 
 impl Camera {
+    /// A camera with these intrinsics at this camera-to-world pose.
     pub fn new(intrinsics: Intrinsics, camera_to_world: Pose) -> Self {
         Camera {
             intrinsics,
@@ -202,6 +216,7 @@ impl Camera {
         crate::io::load_json(path)
     }
 
+    /// Save as a camera JSON file, as [`Camera::load`] reads it.
     pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
         crate::io::save_json(path, self)
     }

@@ -17,6 +17,7 @@ use crate::pose::{Pose, matrix_from_rows, matrix_to_rows};
 pub struct Frame {
     /// As written in the file, relative to the file's folder (NeRF-synthetic omits ".png").
     pub file_path: String,
+    /// The file's intrinsics (the frame's own where it overrides them) at its `transform_matrix`.
     pub camera: Camera,
     /// Other per-frame fields (`mask_path`, `depth_file_path`, ...), kept verbatim.
     pub extra: Map<String, Value>,
@@ -25,6 +26,7 @@ pub struct Frame {
 /// A parsed `transforms.json`.
 #[derive(Clone, Debug, PartialEq, Default)]
 pub struct Transforms {
+    /// The views, in the file's order.
     pub frames: Vec<Frame>,
     /// Other top-level fields (`aabb_scale`, ...), kept verbatim.
     pub extra: Map<String, Value>,

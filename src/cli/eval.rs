@@ -197,6 +197,9 @@ pub struct ClearArgs {
     /// The closed fingers' density sum a grasp needs (default: the model's `filter.json`).
     #[arg(long, value_parser = bounds::non_negative)]
     t_closed: Option<f32>,
+    /// Photographs each fit sees: view 0 and cameras turned evenly about the table from it.
+    #[arg(long, default_value_t = 1, value_parser = bounds::count(1, nerfgrasp::eval::clear::MAX_VIEWS))]
+    views: usize,
     /// Clear only the first N falling scenes.
     #[arg(long, value_parser = bounds::count(1, 100_000))]
     max_scenes: Option<usize>,
@@ -365,6 +368,7 @@ fn clear(args: ClearArgs) -> Result<()> {
     config.fit.epochs = args.epochs;
     config.fit.seed = args.seed;
     config.refit_epochs = args.refit_epochs;
+    config.views = args.views;
     if args.rehearse {
         config.method = ProposalMethod::Rehearsed {
             candidates: SURFACE_CANDIDATES,

@@ -5,6 +5,7 @@ use std::sync::Arc;
 
 use clap::{Args, Subcommand};
 use nerfgrasp::data::dataset::DatasetManifest;
+use nerfgrasp::eval::grasps::CalibrationLatents;
 use nerfgrasp::grasp::annotate::{
     AnnotateJob, GraspFile, Objects, Shard, labels_file_name, object_dir_grasp_object,
 };
@@ -126,6 +127,13 @@ pub struct CalibrateArgs {
     /// `clearance`, stored with the thresholds).
     #[arg(long, default_value_t = 0.0)]
     clearance: f32,
+    /// Measure the sums on latents fitted from each object's view 0 (the default fit), as the
+    /// filter meets shapes at test time, instead of the training latents.
+    #[arg(long)]
+    fitted: bool,
+    /// Keep the `--fitted` fits here and reuse them.
+    #[arg(long, requires = "fitted")]
+    fits: Option<PathBuf>,
     #[command(flatten)]
     gripper: GripperArgs,
 }
@@ -341,6 +349,14 @@ fn calibrate(args: CalibrateArgs) -> Result<()> {
         args.objects,
         args.keep,
         args.clearance,
+        &if args.fitted {
+            CalibrationLatents::Fitted {
+                fit: nerfgrasp::train::fit::FitConfig::default(),
+                out: args.fits.clone(),
+            }
+        } else {
+            CalibrationLatents::Trained
+        },
         &|done, _| bar.set_position(done as u64),
     )?;
     bar.finish_and_clear();

@@ -27,7 +27,9 @@ use crate::scene::Volume;
 pub struct PlacedObject {
     /// Dataset object id.
     pub object: String,
+    /// Where it settled: object frame to world frame.
     pub pose: Pose,
+    /// Its bounding volume, as in its `object.json`.
     pub volume: Volume,
 }
 
@@ -35,15 +37,20 @@ pub struct PlacedObject {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FallingScene {
+    /// The scene's id, its folder's name (`scene_0000`).
     pub id: String,
+    /// Height of the ground plane, metres (0 for generated scenes).
     pub ground_height: f32,
+    /// Colour of the ground plane in renders, RGB in [0, 1].
     pub ground_color: [f32; 3],
     /// Simulated seconds until everything came to rest.
     pub settle_time: f32,
+    /// The objects, as they settled.
     pub objects: Vec<PlacedObject>,
 }
 
 impl FallingScene {
+    /// Load `scenes/<id>/scene.json` from a dataset folder.
     pub fn load(dataset: &Path, id: &str) -> Result<Self> {
         crate::io::load_json(scene_dir(dataset, id).join("scene.json"))
     }
@@ -64,14 +71,18 @@ pub fn scene_id(k: usize) -> String {
 pub struct DropConfig {
     /// kg/m³ of the enclosed volume: a 30 cm shoe of about 1.5 L weighs about 0.3 kg.
     pub density: f32,
+    /// Coulomb friction coefficient of the objects and the ground.
     pub friction: f32,
+    /// Restitution (bounciness) of the objects, 0 to 1.
     pub restitution: f32,
     /// Simulated-time limit, seconds.
     pub max_time: f32,
     /// Bodies are at rest when over `rest_time` seconds no one moves more than these
     /// (metres, radians).
     pub rest_translation: f32,
+    /// Rotation tolerance for rest, radians (see `rest_translation`).
     pub rest_rotation: f32,
+    /// Seconds the bodies must stay within the tolerances to be at rest.
     pub rest_time: f32,
     /// Linear and angular damping: air drag and rolling resistance, so piles stop rocking.
     pub damping: (f32, f32),
@@ -151,20 +162,27 @@ pub fn simulate_drop(
     (handles.iter().map(|&h| world.pose(h)).collect(), time)
 }
 
-/// Settings of `dataset falling`.
 /// Most falling scenes one job generates.
 pub const MAX_SCENES: usize = 100_000;
 /// Most objects dropped into one scene: the GPU pass traces at most 16 objects a frame.
 pub const MAX_SCENE_OBJECTS: usize = crate::render::packed::MAX_OBJECTS;
 
+/// Settings of `dataset falling`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FallingJob {
+    /// Scenes to generate.
     pub scenes: usize,
+    /// Fewest objects dropped into a scene.
     pub min_objects: usize,
+    /// Most objects dropped into a scene (at most [`MAX_SCENE_OBJECTS`]).
     pub max_objects: usize,
+    /// The job's seed: which test objects fall, from where, and the views.
     pub seed: u64,
+    /// How every scene's views are rendered.
     pub views: ViewConfig,
+    /// The dropped objects' physical properties.
     pub drop: DropConfig,
+    /// The simulation's settings.
     pub physics: PhysicsConfig,
 }
 
@@ -199,6 +217,8 @@ struct Prepared {
 }
 
 impl FallingJob {
+    /// Check the settings: 1 to [`MAX_SCENES`] scenes, 1 ≤ min ≤ max ≤ [`MAX_SCENE_OBJECTS`]
+    /// objects, and valid views.
     pub fn validate(&self) -> Result<()> {
         if self.scenes == 0 || self.scenes > MAX_SCENES {
             return Err(Error::invalid(

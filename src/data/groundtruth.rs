@@ -16,14 +16,18 @@ use crate::pose::Pose;
 /// A mesh placed in the world, with what ray casting needs precomputed.
 #[derive(Clone, Debug)]
 pub struct Instance {
+    /// The mesh in its object frame, metres.
     pub mesh: Arc<TriMesh>,
+    /// Bounding volume hierarchy over the mesh's triangles.
     pub bvh: Arc<Bvh>,
+    /// The mesh's vertex normals, for shading.
     pub normals: Arc<Vec<Vec3>>,
     /// Object frame to world.
     pub pose: Pose,
 }
 
 impl Instance {
+    /// The mesh at `pose`, with its hierarchy and normals built.
     pub fn new(mesh: Arc<TriMesh>, pose: Pose) -> Self {
         Instance {
             bvh: Arc::new(Bvh::new(&mesh)),
@@ -45,7 +49,9 @@ impl Instance {
 /// A horizontal plane `z = height` that receives light and shadows.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Ground {
+    /// Height of the plane, metres (world frame).
     pub height: f32,
+    /// Colour of the plane, RGB in [0, 1].
     pub color: [f32; 3],
 }
 
@@ -71,15 +77,20 @@ impl Default for Lighting {
 /// What the ground-truth renderer draws.
 #[derive(Clone, Debug, Default)]
 pub struct GtScene {
+    /// The meshes drawn.
     pub instances: Vec<Instance>,
+    /// The ground plane (`None`: none).
     pub ground: Option<Ground>,
+    /// The light.
     pub lighting: Lighting,
 }
 
 /// A rendered view.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GtImage {
+    /// Image width, pixels.
     pub width: u32,
+    /// Image height, pixels.
     pub height: u32,
     /// Colour of what was hit (not premultiplied) and coverage over the pixel's samples.
     pub rgba: Vec<[f32; 4]>,

@@ -240,9 +240,13 @@ fn check_placed(out: &TriMesh, part: &TriMesh) -> Result<()> {
 /// Settings of `dataset meshes`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MeshesJob {
+    /// The folder searched (recursively) for OBJ and URDF models.
     pub input: PathBuf,
+    /// Of the models, how many go to the test split.
     pub test: usize,
+    /// The job's seed: views and split.
     pub seed: u64,
+    /// How every model's views are rendered.
     pub views: ViewConfig,
 }
 

@@ -22,6 +22,7 @@ pub struct ShoeParams {
     pub height_ratio: f32,
     /// Toe box height / collar height.
     pub toe_ratio: f32,
+    /// Sole thickness, metres (0.014–0.032).
     pub sole_thickness: f32,
     /// Extra sole thickness under the heel.
     pub heel_lift: f32,
@@ -29,15 +30,23 @@ pub struct ShoeParams {
     pub bend: f32,
     /// Collar opening length / shoe length and width / ball width.
     pub opening_length: f32,
+    /// Opening width over ball width (see `opening_length`).
     pub opening_width: f32,
+    /// Colour of the upper, RGB in [0, 1].
     pub upper_color: [f32; 3],
+    /// Colour of the sole, RGB in [0, 1].
     pub sole_color: [f32; 3],
+    /// Colour of the side stripes, heel counter and toe cap, RGB in [0, 1].
     pub accent_color: [f32; 3],
+    /// Colour of the laces, RGB in [0, 1].
     pub lace_color: [f32; 3],
     /// Number of side stripes (0–3).
     pub stripes: u32,
+    /// Whether the shoe has laces.
     pub laces: bool,
+    /// Whether the shoe has a heel counter (in the accent colour).
     pub heel_counter: bool,
+    /// Whether the shoe has a toe cap (in the accent colour).
     pub toe_cap: bool,
 }
 
@@ -127,10 +136,12 @@ fn smoothstep(e0: f32, e1: f32, x: f32) -> f32 {
 
 /// The shoe's shape, in a frame with the heel at x = −L/2, the toe at +L/2 and the ground at z = 0.
 pub struct Shoe {
+    /// What shapes and colours this shoe.
     pub params: ShoeParams,
 }
 
 impl Shoe {
+    /// The shoe of these parameters.
     pub fn new(params: ShoeParams) -> Self {
         Shoe { params }
     }

@@ -21,6 +21,7 @@ use crate::scene::Volume;
 /// A true object in its own frame (Z-up, centred on its bounding box).
 #[derive(Clone)]
 pub struct TrueObject {
+    /// The mesh in the object frame, metres.
     pub mesh: Arc<TriMesh>,
     /// The bounding box with the datasets' margin: the volume its neural field fills.
     pub volume: Volume,

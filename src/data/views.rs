@@ -18,8 +18,11 @@ use crate::rng::Rng;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ViewConfig {
+    /// Views to take.
     pub views: usize,
+    /// Image width, pixels.
     pub width: u32,
+    /// Image height, pixels.
     pub height: u32,
     /// Horizontal field of view, radians.
     pub fov_x: f32,
@@ -56,6 +59,8 @@ impl Default for ViewConfig {
 pub const MAX_VIEWS: usize = 100_000;
 
 impl ViewConfig {
+    /// Check the settings: 1 to [`MAX_VIEWS`] views, 1 to `MAX_SPP` samples per pixel, a positive
+    /// radius, and an image size and field of view [`Intrinsics::from_fov_x`] accepts.
     pub fn validate(&self) -> Result<()> {
         if self.width == 0 || self.height == 0 || self.views == 0 || self.spp == 0 {
             return Err(Error::invalid(

@@ -1,9 +1,10 @@
 //! `eval clear`: clearing a falling scene's table into a bin, pick after pick, from one
-//! photograph each time. The best grasp over the shoes still on the table is executed as a
-//! pick and place into the bin with every shoe present; then the table is photographed again
-//! (the ground-truth renderer, from the scene's view 0), the remaining shoes are fitted again
-//! from their previous latents, and the next pick is planned, until the table is empty or two
-//! picks in a row fail.
+//! photograph each time (or [`ClearConfig::views`] photographs, from cameras turned about the
+//! table). The best grasp over the shoes still on the table is executed as a pick and place
+//! into the bin with every shoe present; then the table is photographed again (the
+//! ground-truth renderer, from the scene's view 0, or cameras around the shoes), the
+//! remaining shoes are fitted again from their previous latents, and the next pick is
+//! planned, until the table is empty or two picks in a row fail.
 //!
 //! With an output folder, each photograph is kept as `photos/<scene>/after_pick_<k>.png`.
 //!
@@ -46,19 +47,39 @@ pub struct ClearConfig {
     pub fit: FitConfig,
     /// Epochs of each refit after a pick, warm-started from the latents before it.
     pub refit_epochs: usize,
+    /// How grasps are proposed over the shoes on the table (the best five by default).
     pub proposal: ProposalConfig,
+    /// How the proposals are ranked.
     pub method: ProposalMethod,
+    /// The collision filter on the fitted shapes, along the whole way in.
     pub filter: FilterConfig,
+    /// How each pick and place is executed.
     pub pick: PickPlaceConfig,
+    /// The bin the shoes are placed in.
     pub bin: Bin,
     /// Stop after this many failed picks in a row.
     pub failures_in_a_row: usize,
     /// Samples per pixel of the photographs after a pick.
     pub spp: u32,
+    /// Photographs every fit sees: the scene's view 0 and `views − 1` more from the same
+    /// camera turned about the vertical through the point it looks at (a second camera over
+    /// the table, as a robot cell has). With more than one, the first fit is made from such
+    /// photographs too instead of the dataset's view 0 (which `eval pick` shares).
+    #[serde(default = "one_view")]
+    pub views: usize,
+    /// Clear only the first this-many scenes.
     pub max_scenes: Option<usize>,
 }
 
+fn one_view() -> usize {
+    1
+}
+
+/// Most photographs a fit of `eval clear` takes.
+pub const MAX_VIEWS: usize = 8;
+
 impl ClearConfig {
+    /// The defaults, with `filter` (the model's calibrated filter) judging along the approach.
     pub fn new(filter: FilterConfig) -> Self {
         let pick = PickPlaceConfig::default();
         ClearConfig {
@@ -94,6 +115,7 @@ impl ClearConfig {
             },
             failures_in_a_row: 2,
             spp: 4,
+            views: 1,
             max_scenes: None,
         }
     }
@@ -105,6 +127,12 @@ impl ClearConfig {
             return Err(Error::invalid(
                 "clear",
                 "refit epochs, failures in a row and samples per pixel must be at least 1",
+            ));
+        }
+        if !(1..=MAX_VIEWS).contains(&self.views) {
+            return Err(Error::invalid(
+                "--views",
+                format!("must lie in 1..={MAX_VIEWS}, got {}", self.views),
             ));
         }
         Ok(())
@@ -123,6 +151,7 @@ impl ClearConfig {
 /// picks as objects were made (a clearing that keeps moving shoes about must end).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct StopRule {
+    /// Picks in a row that did not place their object after which the clearing stops.
     pub failures_in_a_row: usize,
     /// Objects on the table at the start.
     pub present: usize,
@@ -131,7 +160,9 @@ pub struct StopRule {
 /// Picks made so far, and how many of the last ones failed in a row.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Progress {
+    /// Picks made.
     pub picks: usize,
+    /// The last picks, in a row, that did not place their object.
     pub failures: usize,
 }
 
@@ -143,6 +174,7 @@ impl StopRule {
 }
 
 impl Progress {
+    /// Count a pick that placed its object or did not.
     pub fn record(&mut self, placed: bool) {
         self.picks += 1;
         self.failures = if placed { 0 } else { self.failures + 1 };
@@ -184,6 +216,7 @@ pub fn picks_per_cleared(picks: usize, cleared: usize) -> Option<f64> {
 pub struct PickRecord {
     /// Scene index of the shoe picked; `None` when no grasp was proposed.
     pub picked: Option<usize>,
+    /// The executed grasp, world frame; `None` when no grasp was proposed.
     pub grasp: Option<Grasp>,
     /// The open gripper met a shoe on its way in (the true shapes), so nothing moved.
     #[serde(default)]
@@ -191,16 +224,20 @@ pub struct PickRecord {
     /// Grasps further up the ranking refused so before this one was tried.
     #[serde(default)]
     pub refusals: usize,
+    /// Both fingers still touched the shoe at the end of the carry.
     pub held: bool,
     /// Into the bin, resting, out of the hand.
     pub placed: bool,
     /// Wall time of the pick: planning, physics, photograph and refit; and of the first two and
     /// the last two apart.
     pub seconds: f64,
+    /// Seconds of planning.
     #[serde(default)]
     pub plan_seconds: f64,
+    /// Seconds of physics.
     #[serde(default)]
     pub physics_seconds: f64,
+    /// Seconds of the photographs and the refit.
     #[serde(default)]
     pub refit_seconds: f64,
     /// The refit's PSNR over its input pixels after the pick.
@@ -229,6 +266,7 @@ pub struct Rejections {
 }
 
 impl Rejections {
+    /// The tally in words.
     pub fn describe(&self) -> String {
         format!(
             "of {} candidates: {} go below the table on the way in, {} hold nothing, {} start in a shoe, {} meet one on the way in",
@@ -304,9 +342,13 @@ fn why_no_grasp(
 /// One scene's clearing.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SceneClearing {
+    /// The scene's id.
     pub scene: String,
+    /// Shoes on the table at the start.
     pub present: usize,
+    /// Shoes placed in the bin.
     pub cleared: usize,
+    /// Every pick, in order.
     pub picks: Vec<PickRecord>,
 }
 
@@ -338,6 +380,49 @@ impl Table {
     pub fn warm_start(&self, shoes: &[usize]) -> Vec<Vec<f32>> {
         shoes.iter().map(|&i| self.latents[i].clone()).collect()
     }
+}
+
+/// `n` cameras evenly around `target` (the shoes' centre on the table), each looking at it
+/// from `camera`'s distance and elevation (measured to the point at `target`'s height at the
+/// centre of its image); the first at `camera`'s azimuth. As a robot cell aims its cameras at
+/// where its tracker says the objects are.
+pub fn cameras_around(camera: &Camera, target: glam::Vec3, n: usize) -> Result<Vec<Camera>> {
+    let pose = camera.camera_to_world;
+    let eye = pose.translation();
+    let forward = pose.rotation() * glam::Vec3::NEG_Z;
+    if forward.z > -1e-3 {
+        return Err(Error::invalid(
+            "camera",
+            "the first camera does not look down at the table; cannot turn it about the table",
+        ));
+    }
+    let offset = -forward * ((target.z - eye.z) / forward.z);
+    (0..n)
+        .map(|k| {
+            let turn = glam::Quat::from_rotation_z(std::f32::consts::TAU * k as f32 / n as f32);
+            Camera::look_at(
+                camera.intrinsics,
+                target + turn * offset,
+                target,
+                glam::Vec3::Z,
+            )
+        })
+        .collect()
+}
+
+/// The cameras of a photograph: the scene's own for one view, else `views` around the shoes
+/// still on the table.
+fn table_cameras(camera: &Camera, table: &Table, views: usize) -> Result<Vec<Camera>> {
+    if views == 1 || table.remaining.is_empty() {
+        return Ok(vec![*camera]);
+    }
+    let centre = table
+        .remaining
+        .iter()
+        .map(|&i| table.poses[i].translation())
+        .sum::<glam::Vec3>()
+        / table.remaining.len() as f32;
+    cameras_around(camera, centre, views)
 }
 
 /// A photograph of the shoes on the table from `camera`, with its instance mask.
@@ -402,11 +487,49 @@ fn clear_scene(
             Ok(Arc::new(mesh))
         })
         .collect::<Result<Vec<_>>>()?;
-    let (latents, _) = scene_latents(model, dataset, scene, &config.fit, out)?;
     let mut table = Table {
         remaining: (0..scene.objects.len()).collect(),
         poses: scene.objects.iter().map(|o| o.pose).collect(),
-        latents,
+        latents: Vec::new(),
+    };
+    table.latents = if config.views == 1 {
+        scene_latents(model, dataset, scene, &config.fit, out)?.0
+    } else {
+        let key = (
+            model.radiance_fingerprint(),
+            config.fit,
+            config.views,
+            config.spp,
+        );
+        crate::eval::cached(out, "fits/views", &scene.id, &key, || {
+            let views: Vec<FitView> = table_cameras(&camera, &table, config.views)?
+                .iter()
+                .map(|c| photograph(&meshes, &table, scene, c, config.spp))
+                .collect();
+            let volumes: Vec<PlacedVolume> = scene
+                .objects
+                .iter()
+                .map(|o| PlacedVolume::new(o.pose, o.volume))
+                .collect();
+            let start = crate::train::fit::initial_latents(
+                model,
+                volumes.len(),
+                FitMode::Latent,
+                config.fit.seed,
+            );
+            let fitted = fit(
+                model,
+                &volumes,
+                &start,
+                &views,
+                &FitConfig {
+                    mode: FitMode::Latent,
+                    ..config.fit
+                },
+                &|_, _| true,
+            )?;
+            Ok(fitted.latents)
+        })?
     };
     let filter = FilterConfig {
         ground: Some(scene.ground_height),
@@ -503,21 +626,32 @@ fn clear_scene(
         let refit_psnr = if table.remaining.is_empty() {
             None
         } else {
-            let view = photograph(&meshes, &table, scene, &camera, config.spp);
+            let cameras = table_cameras(&camera, &table, config.views)?;
+            let views: Vec<FitView> = cameras
+                .iter()
+                .map(|c| photograph(&meshes, &table, scene, c, config.spp))
+                .collect();
             if let Some(out) = out {
-                let path = out
-                    .join("photos")
-                    .join(&scene.id)
-                    .join(format!("after_pick_{}.png", picks.len() + 1));
-                let image = &view.image;
-                crate::render::image::save_rgba8(
-                    &path,
-                    image.width,
-                    image.height,
-                    image.rgba.concat(),
-                )?;
+                for (k, view) in views.iter().enumerate() {
+                    let camera = if k == 0 {
+                        String::new()
+                    } else {
+                        format!("_camera_{k}")
+                    };
+                    let path = out
+                        .join("photos")
+                        .join(&scene.id)
+                        .join(format!("after_pick_{}{camera}.png", picks.len() + 1));
+                    let image = &view.image;
+                    crate::render::image::save_rgba8(
+                        &path,
+                        image.width,
+                        image.height,
+                        image.rgba.concat(),
+                    )?;
+                }
             }
-            // Those the camera still sees; one knocked out of view keeps its latent.
+            // Those a camera still sees; one knocked out of every view keeps its latent.
             let (seen, volumes): (Vec<usize>, Vec<PlacedVolume>) = table
                 .remaining
                 .iter()
@@ -527,7 +661,11 @@ fn clear_scene(
                         PlacedVolume::new(table.poses[i], scene.objects[i].volume),
                     )
                 })
-                .filter(|(_, v)| !pixels_hitting(&camera, std::slice::from_ref(v)).is_empty())
+                .filter(|(_, v)| {
+                    cameras
+                        .iter()
+                        .any(|c| !pixels_hitting(c, std::slice::from_ref(v)).is_empty())
+                })
                 .unzip();
             if seen.is_empty() {
                 None
@@ -536,7 +674,7 @@ fn clear_scene(
                     model,
                     &volumes,
                     &table.warm_start(&seen),
-                    &[view],
+                    &views,
                     &FitConfig {
                         mode: FitMode::Latent,
                         epochs: config.refit_epochs,
@@ -578,7 +716,9 @@ fn clear_scene(
 /// Everything `eval clear` measured.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ClearReport {
+    /// The settings it ran with.
     pub config: ClearConfig,
+    /// Every scene's clearing.
     pub scenes: Vec<SceneClearing>,
 }
 
@@ -618,6 +758,7 @@ pub fn evaluate_clearing(
 }
 
 impl ClearReport {
+    /// The report as Markdown: the totals, then a row per scene.
     pub fn markdown(&self) -> String {
         let present: usize = self.scenes.iter().map(|s| s.present).sum();
         let cleared: usize = self.scenes.iter().map(|s| s.cleared).sum();
@@ -630,7 +771,7 @@ impl ClearReport {
         let executed = picks.iter().filter(|p| p.picked.is_some()).count();
         let mut md = format!(
             "Clearing {} falling scenes into a bin: the best grasp over the shoes on the table \
-             (one photograph, the shoes fitted jointly; refits warm-started, {} epochs) executed \
+             ({}, the shoes fitted jointly; refits warm-started, {} epochs) executed \
              as a pick and place with every shoe present, until the table is empty or {} picks \
              in a row fail.\n\n\
              | shoes cleared | picks per cleared shoe | time per pick (planning / physics / \
@@ -638,6 +779,14 @@ impl ClearReport {
              | {cleared} of {present} ({:.1} %) | {} | {:.1} s ({:.1} / {:.1} / {:.1} s) |\n\n\
              | scene | shoes | cleared | picks (shoe: held, placed) |\n|---|---|---|---|\n",
             self.scenes.len(),
+            if self.config.views == 1 {
+                "one photograph".to_string()
+            } else {
+                format!(
+                    "{} photographs from cameras around the table",
+                    self.config.views
+                )
+            },
             self.config.refit_epochs,
             self.config.failures_in_a_row,
             100.0 * cleared as f64 / present.max(1) as f64,
@@ -682,6 +831,33 @@ impl ClearReport {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The cameras around the table stand at the first one's height and distance from the
+    /// target, evenly turned about it, each looking at it.
+    #[test]
+    fn cameras_around_the_table_look_at_the_target() {
+        use glam::Vec3;
+        let k = crate::camera::Intrinsics::from_fov_x(32, 32, 0.7).unwrap();
+        let first = Camera::look_at(k, Vec3::new(0.6, 0.3, 0.8), Vec3::ZERO, Vec3::Z).unwrap();
+        let target = Vec3::new(0.1, -0.05, 0.0);
+        let eye = |c: &Camera| c.camera_to_world.translation();
+        let flat = |v: Vec3| Vec3::new(v.x, v.y, 0.0);
+        let cameras = cameras_around(&first, target, 4).unwrap();
+        for (k, c) in cameras.iter().enumerate() {
+            assert!((eye(c).z - eye(&first).z).abs() < 1e-5);
+            assert!((eye(c).distance(target) - eye(&first).length()).abs() < 1e-5);
+            let forward = c.camera_to_world.rotation() * Vec3::NEG_Z;
+            assert!(
+                forward.cross((target - eye(c)).normalize()).length() < 1e-5,
+                "{k}"
+            );
+            let turned = flat(eye(&first)).angle_between(flat(eye(c) - target));
+            let expected = std::f32::consts::FRAC_PI_2 * k.min(4 - k) as f32;
+            assert!((turned - expected).abs() < 1e-4, "{k}: {turned}");
+        }
+        let level = Camera::look_at(k, Vec3::new(1.0, 0.0, 0.0), Vec3::ZERO, Vec3::Z).unwrap();
+        assert!(cameras_around(&level, Vec3::ZERO, 2).is_err());
+    }
 
     /// A clearing stops on an empty table, after the failures in a row (a placed pick resets
     /// them), and at twice as many picks as objects.

@@ -41,14 +41,19 @@ use crate::train::model::Model;
 pub struct GraspEvalConfig {
     /// The input view of every test object.
     pub input_view: usize,
+    /// How each test object's latent is fitted from its input view.
     pub fit: FitConfig,
+    /// How grasps are proposed on the fitted object.
     pub proposal: ProposalConfig,
+    /// The collision filter on the fitted shape.
     pub filter: FilterConfig,
     /// Perturbed physics trials per executed grasp…
     pub trials: usize,
     /// …and the fraction of them that must hold for the grasp to count as a success.
     pub success_score: f32,
+    /// Seed of the trials' perturbations.
     pub seed: u64,
+    /// Test objects evaluated, the first in the split's order (`None`: all).
     pub max_objects: Option<usize>,
     /// Also compute the diagnostic rows ([`DiagnosticRow`]).
     #[serde(default)]
@@ -82,6 +87,7 @@ impl GraspEvalConfig {
         }
     }
 
+    /// The defaults, with `filter` (the model's calibrated filter).
     pub fn new(filter: FilterConfig) -> Self {
         GraspEvalConfig {
             input_view: 0,
@@ -106,7 +112,9 @@ impl GraspEvalConfig {
 pub struct Executed {
     /// Proposals in rank order (object frame = world frame here), with their physics scores.
     pub grasps: Vec<Grasp>,
+    /// Each grasp's physics score: the fraction of its perturbed trials that held.
     pub physics_scores: Vec<f32>,
+    /// What the collision filter measured of each grasp, where it ran.
     pub filter: Vec<Option<FilterVerdict>>,
     /// Whether the open gripper at the grasp pose already intersects the true object's collider.
     #[serde(default)]
@@ -140,10 +148,13 @@ impl Executed {
 /// One test object's results.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ObjectGrasps {
+    /// The object's id.
     pub object: String,
     /// The fit's PSNR on its input views; `None` for pre-trained latents, which are not fitted.
     pub fit_psnr: Option<f64>,
+    /// The grid's proposals, collision-filtered (the paper's row).
     pub filtered: Executed,
+    /// The grid's proposals, unfiltered (the ablation).
     pub unfiltered: Executed,
     /// The ablation beyond the paper: the ranking refined with the field's geometry
     /// ([`crate::grasp::refine`]), then filtered.
@@ -169,7 +180,10 @@ pub struct ObjectGrasps {
 /// Success rates of one ranking.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct SuccessRates {
+    /// Fraction of the objects whose best grasp is a success.
     pub top1: f64,
+    /// Mean over the objects of the fraction of their top K grasps that are successes, a missing
+    /// proposal counting as a failure.
     pub top5: f64,
     /// Mean physics score of the top-1 grasp (the fraction of perturbed trials it held).
     pub top1_score: f64,
@@ -177,8 +191,10 @@ pub struct SuccessRates {
     /// object and inside the fitted shape.
     #[serde(default)]
     pub executed: usize,
+    /// Of them, those starting inside the true object.
     #[serde(default)]
     pub start_in_object: usize,
+    /// Of them, those starting inside the fitted shape.
     #[serde(default)]
     pub start_in_fitted: usize,
 }
@@ -187,7 +203,10 @@ pub struct SuccessRates {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum LatentSource {
     /// Fitted through the frozen decoders from these views (decoders frozen, latent only).
-    Fit { views: Vec<usize> },
+    Fit {
+        /// Indices of the object's views fitted from.
+        views: Vec<usize>,
+    },
     /// The latent pre-training learnt for a training object: the grasp head's ceiling.
     Trained,
 }
@@ -195,36 +214,50 @@ pub enum LatentSource {
 /// One diagnostic row: a set of objects, where their latents come from, and what it measured.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DiagnosticRow {
+    /// The row's name (`test, 1 view`, ...).
     pub name: String,
+    /// The split its objects come from: `test` or `train`.
     pub split: String,
+    /// Where the objects' latents come from.
     pub latents: LatentSource,
+    /// Every object's results.
     pub objects: Vec<ObjectGrasps>,
     /// Fraction of the objects with a labelled grasp scoring at least the success score (the
     /// labels' ceiling); `None` where the objects have no labels.
     pub label_ceiling: Option<f64>,
+    /// Rates of the filtered ranking.
     pub filtered: SuccessRates,
+    /// Rates of the unfiltered ranking.
     pub unfiltered: SuccessRates,
 }
 
 /// Everything `eval grasps` measured.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct GraspEvalReport {
+    /// The settings it ran with.
     pub config: GraspEvalConfig,
+    /// Every test object's results.
     pub objects: Vec<ObjectGrasps>,
+    /// Rates of the grid's proposals, collision-filtered.
     pub filtered: SuccessRates,
+    /// Rates of the grid's proposals, unfiltered.
     pub unfiltered: SuccessRates,
+    /// Rates of the refined ranking (see [`ObjectGrasps::refined`]).
     #[serde(default)]
     pub refined: SuccessRates,
+    /// Rates of the surface candidates (see [`ObjectGrasps::surface`]).
     #[serde(default)]
     pub surface: SuccessRates,
+    /// Rates of the rehearsed ranking (see [`ObjectGrasps::rehearsed`]).
     #[serde(default)]
     pub rehearsed: SuccessRates,
+    /// Rates of the rehearsed ranking without the density filter.
     #[serde(default)]
     pub rehearsed_unfiltered: SuccessRates,
     /// The label ceiling of the test objects.
     #[serde(default)]
     pub label_ceiling: Option<f64>,
-    /// The labels' top-5 ceiling of the test objects ([`label_top_k_ceiling`]).
+    /// The labels' top-5 ceiling of the test objects (`label_top_k_ceiling`).
     #[serde(default)]
     pub label_ceiling_top_k: Option<f64>,
     /// With `diagnose`: the rows that say where the percent goes.
@@ -733,6 +766,7 @@ fn refine_ranking(
 }
 
 impl GraspEvalReport {
+    /// The report as Markdown: the protocol in words, then a row per ranking.
     pub fn markdown(&self) -> String {
         let c = &self.config;
         let mut s = String::new();
@@ -860,10 +894,26 @@ fn rate_cells(r: &SuccessRates) -> String {
 /// Labels at least this good calibrate the filter.
 const GOOD_LABEL: f32 = 0.8;
 
-/// Choose the thresholds on training objects: with each object's training latent, the open
-/// and closed sums of its good labelled grasps (score ≥ 0.8, which physics showed hold and
-/// candidate sampling showed collision-free). `t_open` keeps `keep` of them by the open sum and
-/// `t_closed` keeps `keep` of them by the closed sum.
+/// Which latent of a training object the filter is calibrated on.
+#[derive(Clone, Debug, PartialEq)]
+pub enum CalibrationLatents {
+    /// The object's training latent: the field at its sharpest.
+    Trained,
+    /// A one-shot fit from the object's view 0, as the filter meets shapes at test time (fits
+    /// are kept in `out`, when given, under `fits/calibration/`).
+    Fitted {
+        /// The fit's settings.
+        fit: FitConfig,
+        /// Where fits are kept and reused.
+        out: Option<std::path::PathBuf>,
+    },
+}
+
+/// Choose the thresholds on training objects: with each object's latent (its training latent,
+/// or one fitted from one view), the open and closed sums of its good labelled grasps (score
+/// ≥ 0.8, which physics showed hold and candidate sampling showed collision-free). `t_open`
+/// keeps `keep` of them by the open sum and `t_closed` keeps `keep` of them by the closed sum.
+#[allow(clippy::too_many_arguments)]
 pub fn calibrate_filter(
     model: &Model,
     dataset: &Path,
@@ -871,6 +921,7 @@ pub fn calibrate_filter(
     max_objects: usize,
     keep: f32,
     clearance: f32,
+    latents: &CalibrationLatents,
     progress: &dyn Fn(usize, usize),
 ) -> Result<FilterCalibration> {
     let base = FilterConfig {
@@ -899,10 +950,20 @@ pub fn calibrate_filter(
         let o = TrainObject::load(dataset, id, false)?;
         let grasps =
             GraspFile::load(crate::data::dataset::object_dir(dataset, id).join(&labels))?.grasps;
-        let latent = model.latents.get(id).ok_or_else(|| {
-            Error::invalid("latents", format!("the model has no latent for {id}"))
-        })?;
-        let field = decoder.bind(&[latent]);
+        let latent = match latents {
+            CalibrationLatents::Trained => model
+                .latents
+                .get(id)
+                .ok_or_else(|| {
+                    Error::invalid("latents", format!("the model has no latent for {id}"))
+                })?
+                .to_vec(),
+            CalibrationLatents::Fitted { fit, out } => {
+                super::fitted_latent(model, dataset, id, &[0], fit, out.as_deref(), "calibration")?
+                    .0
+            }
+        };
+        let field = decoder.bind(&[latent.as_slice()]);
         let volumes = [PlacedVolume::new(Pose::IDENTITY, o.record.volume)];
         let no_thresholds = FilterConfig {
             t_open: f32::INFINITY,
@@ -943,8 +1004,15 @@ pub fn calibrate_filter(
             ..base
         },
         method: format!(
-            "on {} training objects with their training latents: T_open keeps {:.0} % of the labelled grasps scoring ≥ {GOOD_LABEL} by their open-gripper sum ({} mm clearance), T_closed keeps {:.0} % by their closed-gripper sum",
+            "on {} training objects with {}: T_open keeps {:.0} % of the labelled grasps scoring ≥ {GOOD_LABEL} by their open-gripper sum ({} mm clearance), T_closed keeps {:.0} % by their closed-gripper sum",
             ids.len(),
+            match latents {
+                CalibrationLatents::Trained => "their training latents".to_string(),
+                CalibrationLatents::Fitted { fit, .. } => format!(
+                    "latents fitted from their view 0 ({} epochs of {} rays)",
+                    fit.epochs, fit.batch_rays
+                ),
+            },
             100.0 * keep,
             1000.0 * clearance,
             100.0 * keep

@@ -26,10 +26,15 @@ use crate::train::fit::FitView;
 /// starting) of the `total` of `stage`, and what is being done within it.
 #[derive(Clone, Copy, Debug)]
 pub struct Step<'a> {
+    /// The stage's name (`objects`, `falling scenes`, ...).
     pub stage: &'a str,
+    /// The item now starting, from 0.
     pub index: usize,
+    /// Items in the stage.
     pub total: usize,
+    /// The item's id.
     pub item: &'a str,
+    /// What is being done within the item (empty: nothing to add).
     pub note: &'a str,
 }
 
@@ -53,14 +58,18 @@ impl std::fmt::Display for Step<'_> {
 /// Mean image metrics over a set of views; LPIPS only when its weights are present.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Metrics {
+    /// Mean PSNR, dB (a view's capped at 60 dB).
     pub psnr: f64,
+    /// Mean SSIM.
     pub ssim: f64,
+    /// Mean LPIPS (AlexNet); `None` without its weights.
     pub lpips: Option<f64>,
     /// PSNR over the object's pixels only (the union of the truth's and the render's
     /// masks), so that figures on white and on a table compare. `None` in results cached
     /// before it existed.
     #[serde(default)]
     pub object_psnr: Option<f64>,
+    /// Views averaged over.
     pub views: usize,
 }
 
@@ -98,6 +107,7 @@ impl Scorer {
         })
     }
 
+    /// Whether LPIPS is scored.
     pub fn has_lpips(&self) -> bool {
         self.lpips.is_some()
     }
@@ -143,21 +153,27 @@ impl Scorer {
 
 /// A rendered view and its ground truth, to be scored.
 pub struct ViewPair {
+    /// The render.
     pub rendered: RenderedView,
+    /// Its ground truth.
     pub truth: TruthView,
 }
 
 /// A render over white with its opacity per pixel.
 #[derive(Clone, Debug)]
 pub struct RenderedView {
+    /// The rendered colours over white.
     pub image: RgbImage,
+    /// Opacity per pixel, row-major, 0 to 1.
     pub opacity: Vec<f32>,
 }
 
 /// A ground-truth view over white and which of its pixels show an object.
 #[derive(Clone, Debug)]
 pub struct TruthView {
+    /// The true colours over white.
     pub image: RgbImage,
+    /// Per pixel, row-major: whether it shows an object.
     pub object: Vec<bool>,
 }
 

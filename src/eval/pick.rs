@@ -31,16 +31,23 @@ use crate::train::model::Model;
 /// Settings of `eval pick`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PickEvalConfig {
+    /// How every shoe of a scene is fitted, jointly from its view 0.
     pub fit: FitConfig,
+    /// How many grasps are proposed over all shoes, and how far apart.
     pub proposal: ProposalConfig,
     /// The rows: each ranking, named, executed on the same fits.
     pub methods: Vec<(String, ProposalMethod)>,
+    /// The collision filter, against every fitted shoe and the table.
     pub filter: FilterConfig,
+    /// How a clutter trial runs and judges.
     pub clutter: ClutterConfig,
     /// Perturbed clutter trials per executed grasp, and the fraction that must succeed.
     pub trials: usize,
+    /// Fraction of the clutter trials that must succeed for the grasp to count as a success.
     pub success_score: f32,
+    /// Seed of the clutter trials' perturbations.
     pub seed: u64,
+    /// Falling scenes evaluated, the first by id (`None`: all).
     pub max_scenes: Option<usize>,
 }
 
@@ -113,6 +120,7 @@ impl PickEvalConfig {
 /// One falling scene's results.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ScenePicks {
+    /// The scene's id.
     pub scene: String,
     /// Objects in the scene.
     pub objects: usize,
@@ -130,14 +138,18 @@ pub struct PickRow {
     /// The object each grasp picks, its clutter score, and whether the open gripper at the
     /// grasp (unperturbed) already meets a neighbour.
     pub picked: Vec<usize>,
+    /// Each grasp's clutter trials: its score and each failure's share.
     pub clutter: Vec<ClutterScore>,
+    /// Whether the open gripper at each grasp already meets a neighbour.
     pub starts_in_neighbour: Vec<bool>,
 }
 
 /// One ranking over all scenes.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PickRates {
+    /// The ranking's name.
     pub method: String,
+    /// Its success rates over all scenes.
     pub rates: SuccessRates,
     /// Executed grasps whose open gripper starts in a neighbour.
     pub start_in_neighbour: usize,
@@ -148,8 +160,11 @@ pub struct PickRates {
 /// Everything `eval pick` measured.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PickEvalReport {
+    /// The settings it ran with.
     pub config: PickEvalConfig,
+    /// Every scene's results.
     pub scenes: Vec<ScenePicks>,
+    /// Every ranking's rates over all scenes, in the config's order.
     pub methods: Vec<PickRates>,
 }
 
@@ -417,6 +432,8 @@ fn pick_rates(name: &str, rows: &[&PickRow], config: &PickEvalConfig) -> PickRat
 }
 
 impl PickEvalReport {
+    /// The report as Markdown: the protocol in words, then each ranking's rates and where its
+    /// trials went.
     pub fn markdown(&self) -> String {
         let c = &self.config;
         let objects: usize = self.scenes.iter().map(|s| s.objects).sum();

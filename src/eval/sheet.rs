@@ -21,7 +21,9 @@ pub struct SheetConfig {
     pub input_view: usize,
     /// The novel views shown.
     pub views: Vec<usize>,
+    /// How each object's latent is fitted.
     pub fit: FitConfig,
+    /// Test objects shown, the first in the split's order (`None`: all).
     pub max_objects: Option<usize>,
 }
 

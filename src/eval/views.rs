@@ -41,7 +41,9 @@ pub struct ViewEvalConfig {
     pub few_view: Vec<usize>,
     /// Held-out views per falling scene (after its input view 0).
     pub falling_views: usize,
+    /// Test objects evaluated, the first in the split's order (`None`: all).
     pub max_objects: Option<usize>,
+    /// Falling scenes evaluated, the first by id (`None`: all).
     pub max_scenes: Option<usize>,
 }
 
@@ -78,9 +80,11 @@ impl ViewEvalConfig {
 /// One test object's results.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ObjectViews {
+    /// The test object's id.
     pub object: String,
     /// The input view the screening chose.
     pub input_view: usize,
+    /// Method (`baseline`, `latent`, `model`, `both`) → metrics over its held-out views.
     pub methods: BTreeMap<String, Metrics>,
     /// Input views → latent-mode metrics.
     pub few_view: BTreeMap<usize, Metrics>,
@@ -89,29 +93,39 @@ pub struct ObjectViews {
 /// One falling scene's results.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SceneViews {
+    /// The scene's id.
     pub scene: String,
+    /// Metrics with all objects fitted jointly from the scene's view 0.
     pub fitted: Metrics,
+    /// Metrics of the starting latents (the mean training latent), unfitted.
     pub baseline: Metrics,
 }
 
 /// The falling-scene task.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FallingEval {
+    /// Falling scenes evaluated.
     pub scenes: usize,
+    /// Mean of the scenes' fitted metrics.
     pub fitted: Metrics,
+    /// Mean of the scenes' baseline (unfitted) metrics.
     pub baseline: Metrics,
 }
 
 /// Everything `eval views` measured.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ViewEvalReport {
+    /// The settings it ran with.
     pub config: ViewEvalConfig,
+    /// Whether LPIPS was scored.
     pub lpips: bool,
+    /// Every test object's results.
     pub objects: Vec<ObjectViews>,
     /// Method → mean over objects (`baseline`, `latent`, `model`, `both`).
     pub table: BTreeMap<String, Metrics>,
     /// (input views, latent-mode metrics).
     pub few_view: Vec<(usize, Metrics)>,
+    /// The falling-scene task (`None`: the dataset has no falling scenes).
     pub falling: Option<FallingEval>,
 }
 

@@ -22,16 +22,21 @@ use glam::Vec3;
 /// in one volume share their direction, which the CPU kernel exploits.
 #[derive(Clone, Copy, Debug)]
 pub struct FieldQuery<'a> {
+    /// Volume (object) index of each sample, which picks its latent.
     pub volume: &'a [u32],
+    /// Each sample's position in its object frame, metres.
     pub position: &'a [Vec3],
+    /// Each sample's unit view direction in its object frame.
     pub direction: &'a [Vec3],
 }
 
 impl FieldQuery<'_> {
+    /// The number of samples.
     pub fn len(&self) -> usize {
         self.volume.len()
     }
 
+    /// Whether there are no samples.
     pub fn is_empty(&self) -> bool {
         self.volume.is_empty()
     }
@@ -40,6 +45,8 @@ impl FieldQuery<'_> {
 /// A radiance field bound to the objects of one scene: density σ ≥ 0 and colour in [0, 1]³
 /// at each queried sample.
 pub trait RadianceField: Sync {
+    /// Density σ (1/m) and colour (RGB in [0, 1]) of every queried sample, into `sigma` and `rgb`
+    /// (as long as the query).
     fn query(&self, query: &FieldQuery, sigma: &mut [f32], rgb: &mut [[f32; 3]]);
 
     /// Density only (collision queries, voxels, meshes); fields with a separate colour head

@@ -106,9 +106,13 @@ impl FieldConfig {
 /// (the layout burn's `Linear` uses).
 #[derive(Clone, Debug, PartialEq)]
 pub struct DenseParams {
+    /// Input width.
     pub inputs: usize,
+    /// Output width.
     pub outputs: usize,
+    /// `inputs × outputs` weights, row-major.
     pub weight: Vec<f32>,
+    /// `outputs` biases.
     pub bias: Vec<f32>,
 }
 
@@ -126,6 +130,7 @@ impl DenseParams {
         }
     }
 
+    /// Weights and biases together.
     pub fn num_params(&self) -> usize {
         self.weight.len() + self.bias.len()
     }
@@ -139,6 +144,7 @@ impl DenseParams {
 /// All decoder parameters. Layer names match the weights file.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DecoderParams {
+    /// The configuration the layers' shapes follow.
     pub config: FieldConfig,
     /// Shared backbone: [PE(p) ‖ z] → hidden → hidden, ReLU after each.
     pub backbone: [DenseParams; 2],

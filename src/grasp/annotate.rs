@@ -23,10 +23,15 @@ use crate::rng::Rng;
 /// repeated job with other settings is noticed.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct AnnotateSettings {
+    /// The gripper's name (its URDF robot name).
     pub gripper: String,
+    /// Perturbed physics trials per candidate.
     pub trials: usize,
+    /// The job's seed: candidates and trial perturbations.
     pub seed: u64,
+    /// How candidates are drawn.
     pub candidates: CandidateConfig,
+    /// How a trial runs and judges.
     pub trial: TrialConfig,
     /// The physics the trials ran in ([`crate::physics::PHYSICS_VERSION`]; files without it
     /// were made with the first).
@@ -48,12 +53,16 @@ impl AnnotateSettings {
 /// `objects/<id>/grasps.json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct GraspFile {
+    /// The object's id.
     pub object: String,
+    /// The settings that made the labels.
     pub settings: AnnotateSettings,
+    /// The labelled grasps in the object frame, each with its score.
     pub grasps: Vec<Grasp>,
 }
 
 impl GraspFile {
+    /// Load a labels file.
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         crate::io::load_json(path)
     }
@@ -120,20 +129,29 @@ impl Shard {
 /// Which of a dataset's objects a job labels.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum Objects {
+    /// Every object of the dataset.
     #[default]
     All,
+    /// The training split's objects.
     Train,
+    /// The test split's objects.
     Test,
 }
 
 /// The `grasps annotate` job.
 #[derive(Clone, Debug)]
 pub struct AnnotateJob {
+    /// The gripper's URDF file.
     pub gripper: PathBuf,
+    /// Perturbed physics trials per candidate.
     pub trials: usize,
+    /// The job's seed: candidates and trial perturbations.
     pub seed: u64,
+    /// How candidates are drawn.
     pub candidates: CandidateConfig,
+    /// How a trial runs and judges.
     pub trial: TrialConfig,
+    /// Which part of the dataset's objects this machine labels.
     pub shard: Shard,
     /// The split to label; an object's labels do not depend on which objects a job labels.
     pub objects: Objects,
@@ -171,6 +189,7 @@ struct Partial {
 }
 
 impl AnnotateJob {
+    /// What this job's labels are made with, for `gripper` (the one loaded from `self.gripper`).
     pub fn settings(&self, gripper: &Gripper) -> AnnotateSettings {
         AnnotateSettings {
             gripper: gripper.name.clone(),

@@ -17,6 +17,7 @@ use crate::rng::Rng;
 /// How candidates are drawn.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CandidateConfig {
+    /// Candidates wanted per object.
     pub count: usize,
     /// Largest angle between the closing axis and either surface normal, radians.
     pub max_cone_angle: f32,
@@ -64,7 +65,7 @@ pub fn sample_candidates(
 }
 
 /// [`sample_candidates`] on an object standing on the ground (`ground`, object frame, as in
-/// [`above_ground`]): each pair's approach is the first around its axis that clears both, so
+/// `above_ground`): each pair's approach is the first around its axis that clears both, so
 /// that an object on a table gets its candidates from above rather than through the table.
 /// With `None`, the same candidates as [`sample_candidates`].
 pub fn sample_candidates_above(

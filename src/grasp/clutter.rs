@@ -56,6 +56,7 @@ impl Default for ClutterConfig {
 }
 
 impl ClutterConfig {
+    /// Check that the distances lie in 0..=1 m.
     pub fn validate(&self) -> Result<()> {
         for (name, value) in [
             ("approach_distance", self.approach_distance),
@@ -77,6 +78,7 @@ impl ClutterConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Obstacle {
+    /// The table.
     Table,
     /// The object to be picked.
     Picked,
@@ -93,6 +95,7 @@ pub struct ClutterOutcome {
     pub held: bool,
     /// Neighbours that rose with the hand, and neighbours knocked away.
     pub lifted: Vec<usize>,
+    /// Neighbours knocked away (see `lifted`).
     pub displaced: Vec<usize>,
     /// Physics steps simulated.
     pub steps: usize,
@@ -281,10 +284,13 @@ pub struct ClutterScore {
     /// Trials refused before moving: the gripper met the table, the picked object, or a
     /// neighbour.
     pub blocked_table: f32,
+    /// Trials refused at the picked object (see `blocked_table`).
     pub blocked_picked: f32,
+    /// Trials refused at a neighbour (see `blocked_table`).
     pub blocked_neighbour: f32,
     /// Trials in which a neighbour came up with the hand, or was knocked away.
     pub lifted: f32,
+    /// Trials in which a neighbour was knocked away (see `lifted`).
     pub displaced: f32,
 }
 

@@ -32,10 +32,13 @@ pub const MAX_FILTER_GRID: usize = 256;
 pub struct FilterConfig {
     /// Points per cloud (the paper: 1000).
     pub points: usize,
+    /// Keep a grasp only when the open gripper's sum is below this (1/m summed over the points).
     pub t_open: f32,
+    /// Keep a grasp only when the closed fingers' sum is above this (1/m summed over the points).
     pub t_closed: f32,
     /// Height (world z) of a ground plane no part of the gripper may go below.
     pub ground: Option<f32>,
+    /// Seed of the clouds' points.
     pub seed: u64,
     /// Sample the scene's density once on a grid of this many cells along its longest side
     /// and interpolate the clouds' points in it; `None` queries the field at every point.
@@ -182,19 +185,26 @@ impl FilterConfig {
 /// How the filter's thresholds were chosen, stored as `filter.json` beside a model.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FilterCalibration {
+    /// The calibrated settings.
     pub config: FilterConfig,
+    /// How the thresholds were chosen, in words.
     pub method: String,
+    /// Labelled training objects measured.
     pub objects: usize,
+    /// Good labelled grasps measured.
     pub grasps: usize,
     /// Quantiles of the open and closed sums over the good labelled grasps.
     pub open_quantiles: Vec<(f32, f32)>,
+    /// Quantiles of the closed sums, `(quantile, sum)` (see `open_quantiles`).
     pub closed_quantiles: Vec<(f32, f32)>,
 }
 
 /// The gripper's surface as points in the tool-centre frame, open and closed.
 #[derive(Clone, Debug)]
 pub struct GripperClouds {
+    /// Points of the open gripper, pushed out along its surface normals by the clearance.
     pub open: Vec<Vec3>,
+    /// Points of the closed gripper.
     pub closed: Vec<Vec3>,
 }
 
@@ -233,18 +243,24 @@ impl GripperClouds {
 /// grasp below the ground, and no open sum when the closed fingers would hold nothing.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FilterVerdict {
+    /// The open gripper's density sum at the grasp (`None`: not measured).
     pub open_density: Option<f32>,
+    /// The closed fingers' density sum (`None`: not measured).
     pub closed_density: Option<f32>,
+    /// Whether some part of the gripper goes below the ground plane, at the grasp or on the way in.
     pub below_ground: bool,
     /// The largest open sum back along the approach (none when it was not judged).
     #[serde(default)]
     pub approach_density: Option<f32>,
+    /// Whether the filter keeps the grasp.
     pub keep: bool,
 }
 
 /// The filter bound to one scene.
 pub struct GraspFilter<'a> {
+    /// The gripper's clouds.
     pub clouds: &'a GripperClouds,
+    /// The thresholds and the rest of the settings.
     pub config: &'a FilterConfig,
     /// The scene's summed density (all objects).
     pub density: &'a dyn DensitySource,

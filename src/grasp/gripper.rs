@@ -46,13 +46,17 @@ impl Default for GripperSpec {
 /// One finger: its joint, in the palm frame.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Finger {
+    /// The URDF name of the finger's prismatic joint.
     pub joint: String,
+    /// The finger link the joint moves.
     pub link: String,
     /// Joint frame in the palm frame.
     pub origin: Pose,
     /// Opening direction in the palm frame.
     pub axis: Vec3,
+    /// Lower joint limit, metres.
     pub lower: f32,
+    /// Upper joint limit, metres: fully open (the two fingers' sum is the widest opening).
     pub upper: f32,
     /// URDF effort limit, newtons.
     pub effort: f32,
@@ -71,8 +75,11 @@ impl Finger {
 /// A collision shape of a link, in the link frame.
 #[derive(Clone)]
 pub struct LinkShape {
+    /// The URDF link the shape belongs to.
     pub link: String,
+    /// The shape's pose in the link frame.
     pub origin: Pose,
+    /// Convex hull of the URDF collision geometry.
     pub shape: SharedShape,
     /// The URDF geometry the shape is the hull of (the grasp filter samples its surface).
     pub mesh: Arc<TriMesh>,
@@ -81,13 +88,19 @@ pub struct LinkShape {
 /// A loaded gripper.
 #[derive(Clone)]
 pub struct Gripper {
+    /// The URDF file loaded.
     pub path: PathBuf,
+    /// The URDF robot name.
     pub name: String,
+    /// The parsed URDF.
     pub robot: urdf_rs::Robot,
+    /// The names that pick out the palm, fingers and tool centre.
     pub spec: GripperSpec,
+    /// The two fingers, in the order of `spec.finger_joints`.
     pub fingers: [Finger; 2],
     /// Tool-centre frame in the palm frame: x = closing axis, z = approach.
     pub tcp: Pose,
+    /// Collision shapes of every link, one per URDF collision element.
     pub shapes: Vec<LinkShape>,
     /// The mesh files the URDF names, read once at load and unscaled, by the name it gives:
     /// nothing is read from disk after loading (a gripper may come from a Bevy asset reader).

@@ -61,10 +61,12 @@ impl Grasp {
         )
     }
 
+    /// The approach direction a (the rotation's third column).
     pub fn approach(&self) -> Vec3 {
         self.rotation.z_axis
     }
 
+    /// The closing axis b (the rotation's first column).
     pub fn closing_axis(&self) -> Vec3 {
         self.rotation.x_axis
     }

@@ -26,10 +26,13 @@ pub struct PickPlaceConfig {
     pub trial: TrialConfig,
     /// The palm starts this far back along the approach axis, metres.
     pub approach_distance: f32,
+    /// Seconds for the approach, and for the retreat back along it.
     pub approach_time: f32,
     /// The hand rises at least this far after closing, in `lift_time`; further where the
     /// object, hanging from the grip, could reach lower than `carry_height` above the table.
     pub lift_height: f32,
+    /// Seconds for a lift of `lift_height` (a higher lift takes longer, at the same peak
+    /// acceleration), and for the lowering onto the place.
     pub lift_time: f32,
     /// The lowest the carried object may reach above the table, metres: over the bin's walls
     /// and the shoes left lying, so that the carry strikes neither.
@@ -38,6 +41,7 @@ pub struct PickPlaceConfig {
     pub carry_speed: f32,
     /// The object is set down from this high above where it was picked, metres.
     pub place_clearance: f32,
+    /// Seconds for the fingers to open after the place.
     pub open_time: f32,
     /// Simulated seconds after the retreat for the object to come to rest.
     pub settle_time: f32,
@@ -74,16 +78,20 @@ impl Default for PickPlaceConfig {
 pub enum Place {
     /// Its centre within the config's tolerance of (x, y).
     Spot([f32; 2]),
+    /// Into this bin: its centre inside the walls.
     Bin(Bin),
 }
 
 /// An open box on the table: four walls around an inner rectangle, axis-aligned.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Bin {
+    /// Centre of the bin (x, y) on the table, world frame, metres.
     pub centre: [f32; 2],
     /// Half the inner length and width, metres.
     pub inner_half: [f32; 2],
+    /// Height of the walls above the table, metres.
     pub wall_height: f32,
+    /// Thickness of the walls, metres.
     pub wall_thickness: f32,
 }
 
@@ -126,27 +134,40 @@ impl Place {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Phase {
+    /// The palm moves in from `approach_distance` back to the grasp, fingers open.
     Approach,
+    /// The fingers close.
     Close,
+    /// The hand rises.
     Lift,
+    /// The hand carries the object horizontally over the target.
     Carry,
+    /// The hand lowers the object to `place_clearance` above the height it was picked from.
     Place,
+    /// The fingers open.
     Open,
+    /// The palm moves back out along the approach.
     Retreat,
+    /// The object comes to rest.
     Settle,
 }
 
 /// The gripper and the picked object at one moment.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Sample {
+    /// Simulated seconds since the start.
     pub time: f32,
+    /// The phase running.
     pub phase: Phase,
     /// Tool-centre pose.
     pub tcp: Pose,
+    /// Finger joint values, metres.
     pub fingers: [f32; 2],
+    /// The picked object's pose, world frame.
     pub object: Pose,
 }
 
+/// What a pick and place did.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PickPlaceOutcome {
     /// The open gripper already intersected an object at the grasp or approach pose: nothing
@@ -159,12 +180,14 @@ pub struct PickPlaceOutcome {
     pub placed: bool,
     /// Horizontal distance from the object's final centre to the spot or the bin's centre.
     pub distance: f32,
+    /// The picked object's pose at the end, world frame.
     pub final_object: Pose,
     /// Where every object ended up (they may be bumped), in input order.
     pub final_poses: Vec<Pose>,
     /// Where the pick went wrong, if it did.
     #[serde(default)]
     pub diagnosis: Diagnosis,
+    /// The gripper and the picked object sampled at `sample_hz` through every phase.
     pub trajectory: Vec<Sample>,
 }
 

@@ -36,11 +36,16 @@ pub enum ProposalMethod {
     #[default]
     Grid,
     /// This many antipodal candidates on each object's fitted surface, ranked by Φ.
-    Surface { candidates: usize },
+    Surface {
+        /// Candidates drawn on each object's fitted surface.
+        candidates: usize,
+    },
     /// Surface candidates rehearsed on the fitted shape; only those that held there are offered,
     /// so fewer than the top K may come back.
     Rehearsed {
+        /// Surface candidates drawn on each object's fitted surface.
         candidates: usize,
+        /// How many are rehearsed, and in how many trials.
         rehearsal: RehearsalConfig,
     },
 }
@@ -61,6 +66,7 @@ impl ProposalMethod {
         }
     }
 
+    /// Check the candidate count (1 to `MAX_CANDIDATES`) and the rehearsal's settings.
     pub fn validate(&self) -> Result<()> {
         let candidates = match self {
             ProposalMethod::Grid => return Ok(()),

@@ -55,8 +55,11 @@ pub struct Proposal {
 /// An object as the proposer sees it.
 #[derive(Clone, Copy, Debug)]
 pub struct ProposalObject<'a> {
+    /// The object's pose: object frame to world frame.
     pub pose: Pose,
+    /// The object's bounding volume in its object frame.
     pub volume: Volume,
+    /// The object's latent code.
     pub latent: &'a [f32],
 }
 

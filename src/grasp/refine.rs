@@ -90,6 +90,7 @@ enum Line {
 /// A refined grasp and its geometric margins.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Refined {
+    /// The grasp centred between the surfaces and turned, in the frame `grasp` was given in.
     pub grasp: Grasp,
     /// Distance between the two surfaces along the closing axis, metres.
     pub width: f32,

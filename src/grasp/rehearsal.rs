@@ -31,6 +31,7 @@ pub struct RehearsalConfig {
     /// At most this many rehearsed proposals within `region` metres of one another (tool
     /// centres): Φ's best often crowd one spot, and the top five must be five places.
     pub per_region: usize,
+    /// Radius of a region for `per_region`, metres.
     pub region: f32,
     /// The fitted shape is grown by this much (metres) for the rehearsal: a grasp must clear
     /// and hold an object somewhat larger than the fit, since fits err by millimetres.
@@ -74,6 +75,8 @@ impl Default for RehearsalConfig {
 }
 
 impl RehearsalConfig {
+    /// Check the settings: `region` in 0..=1 m, `margin` in 0..=0.05 m, `min_score` in 0..=1
+    /// and `extra` within its cap.
     pub fn validate(&self) -> Result<()> {
         for (name, value, max) in [("region", self.region, 1.0), ("margin", self.margin, 0.05)] {
             if !(value.is_finite() && (0.0..=max).contains(&value)) {

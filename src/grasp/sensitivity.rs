@@ -15,8 +15,11 @@ use crate::error::Result;
 /// One trial setting at one value.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Variation {
+    /// The setting varied (`defaults` for the unvaried row).
     pub setting: &'static str,
+    /// Its value in the variation (0 in the `defaults` row).
     pub value: f32,
+    /// The trial settings with it.
     pub config: TrialConfig,
 }
 
@@ -53,13 +56,17 @@ pub fn variations(base: &TrialConfig) -> Vec<Variation> {
 /// What one variation did to the grasps.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SensitivityRow {
+    /// The setting varied (`defaults` for the unvaried row).
     pub setting: String,
+    /// Its value (0 in the `defaults` row).
     pub value: f32,
+    /// Mean score over all grasps.
     pub mean_score: f64,
     /// Grasps that count as a success (score ≥ `success`).
     pub successes: usize,
     /// Grasps whose verdict differs from the defaults'.
     pub flipped: usize,
+    /// Grasps scored.
     pub grasps: usize,
 }
 

@@ -38,23 +38,35 @@ use crate::rng::Rng;
 /// How a trial is run.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrialConfig {
+    /// Physics time step, seconds.
     pub dt: f32,
+    /// Solver iterations per step.
     pub solver_iterations: usize,
+    /// Contact stiffness as a natural frequency, Hz (critically damped).
     pub contact_hz: f32,
     /// Largest finger force, newtons (the URDF effort caps it further).
     pub finger_force: f32,
+    /// Speed at which the finger motors close, m/s.
     pub close_speed: f32,
+    /// Coulomb friction coefficient of the fingers and the object.
     pub friction: f32,
     /// Object density, kg/m³ (0.15 g/cm³: a 1.5 L shoe hull weighs about 0.2 kg).
     pub object_density: f32,
+    /// Seconds the fingers close for, gravity off (the limit with `settle_time`).
     pub close_time: f32,
+    /// Height of the lift, metres.
     pub lift_height: f32,
+    /// Seconds of the lift.
     pub lift_time: f32,
+    /// Amplitude of the shake, radians.
     pub shake_angle: f32,
+    /// Frequency of the shake, Hz.
     pub shake_frequency: f32,
+    /// Seconds of the shake: half about X, then half about Y.
     pub shake_time: f32,
     /// Perturbation bounds of the grasp pose per trial: metres and radians.
     pub perturb_translation: f32,
+    /// Rotation bound of the perturbation, radians (see `perturb_translation`).
     pub perturb_rotation: f32,
     /// Stop a trial as soon as it has failed (the verdict is the same; the full run exists to
     /// test that).
@@ -125,6 +137,7 @@ impl TrialConfig {
         }
     }
 
+    /// The physics world's settings for the trial (gravity off until the lift).
     pub fn physics(&self) -> PhysicsConfig {
         PhysicsConfig {
             dt: self.dt,
@@ -146,6 +159,7 @@ impl TrialConfig {
 /// The object of a trial: its collider, in its own frame (it starts at the world origin).
 #[derive(Clone)]
 pub struct GraspObject {
+    /// The object's collider.
     pub shape: SharedShape,
     /// The collider's mass properties at unit density, computed once: rapier would compute a
     /// compound's from every part's hull again for every trial, which costs more than the trial.
@@ -153,6 +167,7 @@ pub struct GraspObject {
 }
 
 impl GraspObject {
+    /// The object of a collider, with its unit-density mass properties computed.
     pub fn new(shape: SharedShape) -> Self {
         let unit_mass = shape.mass_properties(1.0);
         GraspObject { shape, unit_mass }
@@ -171,14 +186,18 @@ impl GraspObject {
 /// Gripper and object at one moment of a trial.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TrialState {
+    /// The palm's pose (trial world: the object's frame at the start).
     pub palm: Pose,
+    /// Finger joint values, metres.
     pub q: [f32; 2],
+    /// The object's pose (trial world).
     pub object: Pose,
 }
 
 /// What happened in one trial.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrialOutcome {
+    /// Both fingers still touched the object at the end.
     pub held: bool,
     /// The open gripper already intersected the object at the grasp pose.
     pub collided_open: bool,
@@ -186,6 +205,7 @@ pub struct TrialOutcome {
     pub finger_travel: [(f32, f32); 2],
     /// After closing, and at the end.
     pub closed: Option<TrialState>,
+    /// At the end (see `closed`).
     pub end: Option<TrialState>,
     /// Physics steps simulated (fewer when the trial stopped early).
     pub steps: usize,

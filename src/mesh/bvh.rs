@@ -15,6 +15,7 @@ pub struct Hit {
     pub triangle: u32,
     /// Barycentric weights of corners 1 and 2 (corner 0 has 1 − u − v).
     pub u: f32,
+    /// See `u`.
     pub v: f32,
 }
 
@@ -54,6 +55,7 @@ fn area(min: Vec3, max: Vec3) -> f32 {
 }
 
 impl Bvh {
+    /// Build the hierarchy over a mesh's triangles (binned surface-area heuristic).
     pub fn new(mesh: &TriMesh) -> Self {
         let n = mesh.triangles.len();
         let corners: Vec<[Vec3; 3]> = (0..n).map(|t| mesh.corners(t)).collect();

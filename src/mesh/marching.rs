@@ -114,8 +114,11 @@ fn table() -> &'static [Vec<[u8; 3]>] {
 /// A regular grid of samples: `dims` points per axis from `origin`, `spacing` apart.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Grid {
+    /// Position of sample `[0, 0, 0]`.
     pub origin: Vec3,
+    /// Distance between neighbouring samples.
     pub spacing: f32,
+    /// Samples along x, y and z.
     pub dims: [usize; 3],
 }
 
@@ -132,18 +135,22 @@ impl Grid {
         }
     }
 
+    /// The number of samples.
     pub fn len(&self) -> usize {
         self.dims.iter().product()
     }
 
+    /// Whether the grid has no samples.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
 
+    /// Index of sample `(x, y, z)` in x-fastest order.
     pub fn index(&self, x: usize, y: usize, z: usize) -> usize {
         (z * self.dims[1] + y) * self.dims[0] + x
     }
 
+    /// Position of sample `(x, y, z)`.
     pub fn point(&self, x: usize, y: usize, z: usize) -> Vec3 {
         self.origin + Vec3::new(x as f32, y as f32, z as f32) * self.spacing
     }

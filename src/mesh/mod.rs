@@ -19,13 +19,16 @@ use crate::rng::Rng;
 /// An RGB texture, sampled bilinearly with wrap-around (OBJ convention: v = 0 at the bottom).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Texture {
+    /// Width, pixels.
     pub width: u32,
+    /// Height, pixels.
     pub height: u32,
     /// Linear RGB in [0, 1], row-major from the top row.
     pub pixels: Vec<[f32; 3]>,
 }
 
 impl Texture {
+    /// The colour at texture coordinates `uv`, bilinear and wrapping.
     pub fn sample(&self, uv: Vec2) -> [f32; 3] {
         let (w, h) = (self.width as f32, self.height as f32);
         let x = uv.x.rem_euclid(1.0) * w - 0.5;
@@ -54,8 +57,11 @@ impl Texture {
 /// A surface material: a base colour, optionally multiplied by a texture.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Material {
+    /// The material's name (`default`, or the MTL's).
     pub name: String,
+    /// Base colour, linear RGB in [0, 1].
     pub color: [f32; 3],
+    /// Texture multiplying the base colour (`None`: none).
     pub texture: Option<Arc<Texture>>,
 }
 
@@ -72,12 +78,15 @@ impl Default for Material {
 /// An indexed triangle mesh. Triangles wind counter-clockwise seen from outside.
 #[derive(Clone, Debug, PartialEq, Default)]
 pub struct TriMesh {
+    /// Vertex positions (metres where the mesh is an object's).
     pub positions: Vec<Vec3>,
+    /// Vertex indices of each triangle, counter-clockwise from outside.
     pub triangles: Vec<[u32; 3]>,
     /// Per-vertex colour multiplying the material colour (linear RGB in [0, 1]).
     pub colors: Option<Vec<[f32; 3]>>,
     /// Per-triangle index into `materials`; empty means material 0 everywhere.
     pub material: Vec<u32>,
+    /// The materials `material` indexes (a missing one is the default material).
     pub materials: Vec<Material>,
     /// Per-triangle corner texture coordinates, where a material has a texture.
     pub uvs: Option<Vec<[Vec2; 3]>>,
@@ -93,6 +102,7 @@ impl TriMesh {
         }
     }
 
+    /// Whether the mesh has no triangles.
     pub fn is_empty(&self) -> bool {
         self.triangles.is_empty()
     }
@@ -137,6 +147,7 @@ impl TriMesh {
         (b - a).cross(c - a)
     }
 
+    /// Total area of the triangles (m² where positions are in metres).
     pub fn surface_area(&self) -> f32 {
         (0..self.triangles.len())
             .map(|t| 0.5 * self.face_normal(t).length())

@@ -85,6 +85,7 @@ impl Lpips {
         path.exists().then(|| Self::load(&path))
     }
 
+    /// Load the converted AlexNet weights from a tensor file.
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
         let file = TensorFile::load(path, FORMAT, VERSION)?;

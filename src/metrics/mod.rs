@@ -8,12 +8,16 @@ use crate::error::{Error, Result};
 /// An RGB image with values in [0, 1], row-major.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RgbImage {
+    /// Width, pixels.
     pub width: u32,
+    /// Height, pixels.
     pub height: u32,
+    /// Colours, row-major from the top row.
     pub pixels: Vec<[f32; 3]>,
 }
 
 impl RgbImage {
+    /// An image of these pixels; panics unless there are `width × height` of them.
     pub fn new(width: u32, height: u32, pixels: Vec<[f32; 3]>) -> Self {
         assert_eq!(pixels.len(), width as usize * height as usize);
         RgbImage {

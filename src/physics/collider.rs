@@ -30,9 +30,15 @@ pub const ROUNDING: f32 = 0.001;
 #[serde(rename_all = "snake_case")]
 pub enum Decomposition {
     /// Octree-carved parts within `tolerance` metres of the surface (hull rounding excluded).
-    Carved { tolerance: f32 },
+    Carved {
+        /// How far a part may stand proud of the surface, metres (rounding excluded).
+        tolerance: f32,
+    },
     /// V-HACD voxel hulls at this voxel resolution.
-    Vhacd { resolution: u32 },
+    Vhacd {
+        /// V-HACD's voxelisation resolution (parry's `VHACDParameters::resolution`).
+        resolution: u32,
+    },
 }
 
 impl Default for Decomposition {
@@ -68,10 +74,12 @@ pub const DECOMPOSITION_VERSION: u32 = 2;
 pub struct ConvexParts {
     /// Hash of the mesh they were computed from (see [`TriMesh::content_hash`]).
     pub mesh_hash: String,
+    /// How the mesh was cut.
     pub decomposition: Decomposition,
     /// [`DECOMPOSITION_VERSION`] when they were made.
     #[serde(default)]
     pub version: u32,
+    /// Each part's points (the mesh's frame, metres); its convex hull is the part.
     pub hulls: Vec<Vec<[f32; 3]>>,
 }
 
@@ -168,9 +176,11 @@ pub struct ProudDistance {
     /// Largest and mean distance to the mesh, metres, of the sampled hull-surface points that
     /// lie outside it (the hulls' rounding included).
     pub max: f32,
+    /// Mean distance, metres (see `max`).
     pub mean: f32,
     /// Points sampled, and how many of them lie outside the mesh.
     pub samples: usize,
+    /// Of the samples, those outside the mesh (see `samples`).
     pub outside: usize,
 }
 

@@ -22,11 +22,13 @@ pub const PHYSICS_VERSION: u32 = 2;
 pub struct PhysicsConfig {
     /// Time step, seconds.
     pub dt: f32,
+    /// Solver iterations per step.
     pub solver_iterations: usize,
     /// Contact stiffness (natural frequency in Hz, damping ratio) for dynamic contacts; `None`
     /// keeps rapier's soft default (30 Hz, ζ = 10), which is calm for resting piles but lets a
     /// 20 N grip sink more than a centimetre into an object.
     pub contact: Option<(f32, f32)>,
+    /// Gravitational acceleration, m/s², pulling along world −Z.
     pub gravity: f32,
     /// Continuous collision detection for bodies fast enough to tunnel. Its sweep computes
     /// every part's mass properties each step, which on a many-part compound costs more than
@@ -73,20 +75,32 @@ impl Default for PhysicsConfig {
 
 /// Every rapier set plus the pipeline: a world stepped explicitly with [`World::step`].
 pub struct World {
+    /// rapier's rigid bodies.
     pub bodies: RigidBodySet,
+    /// rapier's colliders.
     pub colliders: ColliderSet,
+    /// rapier's impulse joints.
     pub impulse_joints: ImpulseJointSet,
+    /// rapier's multibody joints.
     pub multibody_joints: MultibodyJointSet,
+    /// rapier's island manager.
     pub islands: IslandManager,
+    /// rapier's broad phase.
     pub broad_phase: DefaultBroadPhase,
+    /// rapier's narrow phase.
     pub narrow_phase: NarrowPhase,
+    /// rapier's continuous collision detection solver.
     pub ccd: CCDSolver,
+    /// rapier's physics pipeline.
     pub pipeline: PhysicsPipeline,
+    /// Step length and solver settings, from the [`PhysicsConfig`].
     pub params: IntegrationParameters,
+    /// Gravity, world frame, m/s².
     pub gravity: Vec3,
 }
 
 impl World {
+    /// An empty world with these settings.
     pub fn new(config: &PhysicsConfig) -> Self {
         let params = config.integration_parameters();
         World {
@@ -113,6 +127,7 @@ impl World {
         )
     }
 
+    /// Advance the simulation by one time step.
     pub fn step(&mut self) {
         self.pipeline.step(
             self.gravity,

@@ -17,11 +17,15 @@ pub const DEPTH_MIN_OPACITY: f32 = 0.5;
 /// A rendered image: colour over the background, expected depth and opacity per pixel.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RenderedImage {
+    /// Width, pixels.
     pub width: u32,
+    /// Height, pixels.
     pub height: u32,
+    /// Colour over the background per pixel, row-major, RGB in [0, 1].
     pub rgb: Vec<[f32; 3]>,
     /// Metres along the ray (not along the optical axis); 0 where nothing was hit.
     pub depth: Vec<f32>,
+    /// Opacity per pixel, 0 to 1.
     pub opacity: Vec<f32>,
 }
 

@@ -98,8 +98,11 @@ pub fn sample_frames(
 pub struct PlacedSamples {
     /// Indices of the input rays that hit a volume, in order.
     pub rays: Vec<usize>,
+    /// The samples of those rays, row-major (row = kept ray).
     pub samples: RaySamples,
+    /// Each sample's position in its volume's object frame, metres.
     pub positions: Vec<Vec3>,
+    /// Each sample's unit view direction in its volume's object frame.
     pub directions: Vec<Vec3>,
 }
 
@@ -127,7 +130,9 @@ pub fn place_samples(
 /// and the rest of a ray once its transmittance falls below `termination` (0: never).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Skipping<'a> {
+    /// One occupancy grid per volume, in the volumes' order (`None`: none skipped).
     pub grids: Option<&'a [OccupancyGrid]>,
+    /// Transmittance below which the rest of a ray is left out (0: never).
     pub termination: f32,
 }
 
@@ -166,7 +171,7 @@ pub fn render_rays_serial(
 }
 
 /// [`render_rays_serial`] leaving out what `skipping` allows. The field is queried in rounds:
-/// each live ray sends its next [`ROUND_SAMPLES`] samples that lie in occupied cells, and a ray
+/// each live ray sends its next `ROUND_SAMPLES` (16) samples that lie in occupied cells, and a ray
 /// ends when its samples run out or its transmittance falls below the termination threshold.
 /// With nothing to skip it is one round of every sample, the dense render bit for bit.
 pub fn march_rays(

@@ -157,6 +157,7 @@ impl OccupancyGrid {
             .collect()
     }
 
+    /// Cells along x, y and z.
     pub fn dims(&self) -> [usize; 3] {
         self.dims
     }
@@ -190,10 +191,12 @@ impl OccupancyGrid {
         )
     }
 
+    /// The number of cells.
     pub fn cells(&self) -> usize {
         self.occupied.len()
     }
 
+    /// Whether cell `index` (x fastest) holds density.
     pub fn is_cell_occupied(&self, index: usize) -> bool {
         self.occupied[index]
     }

@@ -16,7 +16,9 @@ use crate::scene::Volume;
 pub struct SolidBox {
     /// Its frame: its centre and axes, world frame.
     pub pose: Pose,
+    /// Half its size along its axes, metres.
     pub half_extents: Vec3,
+    /// Its colour (albedo), RGB in [0, 1].
     pub color: [f32; 3],
 }
 
@@ -24,8 +26,11 @@ pub struct SolidBox {
 /// frame) and the box's colour.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BoxHit {
+    /// Depth along the ray, in units of the direction's length.
     pub t: f32,
+    /// Outward normal of the face entered, world frame.
     pub normal: Vec3,
+    /// The box's colour.
     pub color: [f32; 3],
 }
 

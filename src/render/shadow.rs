@@ -23,6 +23,7 @@ use crate::render::place_samples;
 /// What shadows are cast with.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Shadows {
+    /// The light: its direction and the ambient share.
     pub lighting: Lighting,
     /// A table under the objects, drawn where rays miss them, receiving their shadows.
     pub ground: Option<Ground>,
@@ -78,9 +79,13 @@ pub(crate) fn lit(ambient: f32, lambert: f32, transmittance: f32) -> f32 {
 
 /// What casts shadows: the neural volumes (through their field) and solid boxes.
 pub struct ShadowCasters<'a> {
+    /// The neural objects' volumes.
     pub volumes: &'a [PlacedVolume],
+    /// The field bound to those objects.
     pub field: &'a dyn RadianceField,
+    /// Opaque boxes (a bin's walls).
     pub scenery: &'a [SolidBox],
+    /// Samples per shadow ray through the neural volumes.
     pub samples_per_ray: usize,
 }
 

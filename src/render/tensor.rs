@@ -23,6 +23,7 @@ use crate::raytrace::PlacedVolume;
 pub struct SampledRays {
     /// Indices (into the input rays) of the rays that hit a volume, in order.
     pub rays: Vec<usize>,
+    /// Samples per ray (S).
     pub samples_per_ray: usize,
     /// `[R·S, P]` positional encodings in each sample's object frame.
     pub encoded_position: Vec<f32>,
@@ -32,9 +33,11 @@ pub struct SampledRays {
     pub volume: Vec<u32>,
     /// `[R·S]` depths and stratum widths.
     pub t: Vec<f32>,
+    /// See `t`.
     pub delta: Vec<f32>,
     /// `[R·S]` positions and view directions in each sample's object frame.
     pub position: Vec<Vec3>,
+    /// See `position`.
     pub direction: Vec<Vec3>,
     position_features: usize,
     direction_features: usize,
@@ -71,10 +74,12 @@ impl SampledRays {
         }
     }
 
+    /// The number of rays that hit a volume (R).
     pub fn num_rays(&self) -> usize {
         self.rays.len()
     }
 
+    /// The number of samples (R·S).
     pub fn num_samples(&self) -> usize {
         self.volume.len()
     }

@@ -46,6 +46,7 @@ pub fn compiled_devices() -> Vec<&'static str> {
 /// One latent code per object, `[M, D]`, as a trainable parameter.
 #[derive(Module, Debug)]
 pub struct LatentCodes {
+    /// The codes, `[M, D]`.
     pub codes: Param<Tensor<2>>,
 }
 
@@ -130,6 +131,7 @@ impl LatentFit {
         value
     }
 
+    /// The latents as fitted so far.
     pub fn latents(&self) -> &LatentCodes {
         &self.latents
     }

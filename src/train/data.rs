@@ -21,8 +21,11 @@ use crate::rng::Rng;
 /// An RGBA image, 8 bits per channel, row-major.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TargetImage {
+    /// Width, pixels.
     pub width: u32,
+    /// Height, pixels.
     pub height: u32,
+    /// Pixels, row-major from the top row; alpha not premultiplied.
     pub rgba: Vec<[u8; 4]>,
 }
 
@@ -141,20 +144,29 @@ pub fn pixels_hitting(camera: &Camera, volumes: &[PlacedVolume]) -> Vec<usize> {
 /// colour per ray; `volume` holds latent indices.
 #[derive(Clone, Debug, Default)]
 pub struct RayBatch {
+    /// Samples per ray of a full ray (the most after [`RayBatch::retain`]).
     pub samples_per_ray: usize,
     /// Where each ray's samples start once some were left out ([`RayBatch::retain`]), with
     /// the end as the last entry; `None` while every ray has `samples_per_ray`.
     pub starts: Option<Vec<usize>>,
+    /// Latent index of each sample.
     pub volume: Vec<u32>,
+    /// Each sample's position in its object frame, metres.
     pub position: Vec<Vec3>,
+    /// Each sample's unit view direction in its object frame.
     pub direction: Vec<Vec3>,
+    /// Each sample's depth along its ray, metres.
     pub t: Vec<f32>,
+    /// Each sample's stratum width along its ray, metres.
     pub delta: Vec<f32>,
+    /// Target colour of each ray, RGB in [0, 1].
     pub target: Vec<[f32; 3]>,
+    /// Background colour of each ray, RGB in [0, 1].
     pub background: Vec<[f32; 3]>,
 }
 
 impl RayBatch {
+    /// An empty batch of rays with `samples_per_ray` samples each.
     pub fn new(samples_per_ray: usize) -> Self {
         RayBatch {
             samples_per_ray,
@@ -162,6 +174,7 @@ impl RayBatch {
         }
     }
 
+    /// The number of rays.
     pub fn num_rays(&self) -> usize {
         self.target.len()
     }
@@ -222,6 +235,7 @@ impl RayBatch {
         out
     }
 
+    /// The batch as the CPU kernel's backward pass takes it.
     pub fn train_rays(&self) -> TrainRays<'_> {
         TrainRays {
             samples_per_ray: self.samples_per_ray,
@@ -240,10 +254,15 @@ impl RayBatch {
 /// A training object of a dataset: its views and grasp labels.
 #[derive(Clone, Debug)]
 pub struct TrainObject {
+    /// The object's id.
     pub id: String,
+    /// The object's folder (`objects/<id>`).
     pub dir: PathBuf,
+    /// Its `object.json`.
     pub record: ObjectRecord,
+    /// Its views, from `transforms.json`.
     pub frames: Vec<Frame>,
+    /// Its grasp labels, object frame (empty when not loaded).
     pub grasps: Vec<Grasp>,
 }
 
@@ -297,7 +316,9 @@ impl TrainObject {
 
 /// A decoded view and the pixels that see its object.
 pub struct CachedView {
+    /// The decoded image.
     pub image: TargetImage,
+    /// Row-major indices of the pixels whose rays meet the object's volume.
     pub pixels: Vec<usize>,
 }
 
@@ -309,6 +330,7 @@ pub struct ViewCache {
 }
 
 impl ViewCache {
+    /// An empty cache of at most `capacity` views.
     pub fn new(capacity: usize) -> Self {
         ViewCache {
             capacity,

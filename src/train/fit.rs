@@ -50,13 +50,19 @@ pub const MAX_EPOCHS: usize = 10_000;
 /// Settings of a fit.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FitConfig {
+    /// What is optimised.
     pub mode: FitMode,
     /// Passes over all the pixels that see an object.
     pub epochs: usize,
+    /// Rays per optimisation step.
     pub batch_rays: usize,
+    /// RMSprop learning rate of the latents.
     pub lr_latent: f32,
+    /// RMSprop learning rate of the decoders (modes `decoder` and `both`).
     pub lr_decoder: f32,
+    /// Samples per ray.
     pub samples_per_ray: usize,
+    /// Seed of the fit's randomness: the pixel order and the sample placement.
     pub seed: u64,
     /// The latent learning rate at the last epoch as a fraction of `lr_latent`, reached
     /// geometrically epoch by epoch (1: constant, the paper's).
@@ -113,8 +119,11 @@ impl FitConfig {
 /// One input view: its camera, its image and optionally instance masks (0 = no object).
 #[derive(Clone, Debug)]
 pub struct FitView {
+    /// The camera that took the image.
     pub camera: Camera,
+    /// The image.
     pub image: TargetImage,
+    /// Instance mask per pixel, row-major, 0 where no object shows (`None`: no mask).
     pub mask: Option<Vec<u8>>,
 }
 

@@ -28,8 +28,11 @@ use crate::rng::Rng;
 /// Settings of a grasp-head run; stored beside the model it writes.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct GraspHeadConfig {
+    /// Optimisation steps.
     pub steps: usize,
+    /// Labelled grasps drawn per step.
     pub grasps_per_step: usize,
+    /// RMSprop learning rate of Φ.
     pub lr: f32,
     /// Weight of over-prediction in the score loss (the paper's λ ≪ 1).
     pub lambda: f32,
@@ -45,6 +48,7 @@ pub struct GraspHeadConfig {
     pub max_objects: Option<usize>,
     /// Steps between validations (and at the last step).
     pub validate_every: usize,
+    /// Seed of the fresh weights and of each step's grasps.
     pub seed: u64,
 }
 
@@ -66,6 +70,8 @@ impl Default for GraspHeadConfig {
 }
 
 impl GraspHeadConfig {
+    /// Check the settings: steps, grasps per step and the interval at least 1, the rates and
+    /// weights finite and not negative.
     pub fn validate(&self) -> Result<()> {
         if self.steps == 0 || self.grasps_per_step == 0 || self.validate_every == 0 {
             return Err(Error::invalid(
@@ -92,7 +98,9 @@ impl GraspHeadConfig {
 /// Validation figures of one step.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct HeadValidation {
+    /// Score loss on the held-out objects' labels.
     pub score_loss: f64,
+    /// Rotation loss on the held-out objects' labels.
     pub rotation_loss: f64,
     /// Mean over held-out objects of the true score of the candidate Φ ranks first.
     pub top1_label_score: f64,
@@ -107,10 +115,15 @@ pub struct HeadValidation {
 /// One logged step.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct HeadStep {
+    /// The step, from 1.
     pub step: usize,
+    /// The step's score loss on its batch.
     pub score_loss: f64,
+    /// The step's rotation loss on its batch.
     pub rotation_loss: f64,
+    /// Wall seconds since training started.
     pub seconds: f64,
+    /// Held-out figures, on validation steps only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub validation: Option<HeadValidation>,
 }
@@ -118,13 +131,21 @@ pub struct HeadStep {
 /// What a finished run writes beside the model (`grasp_head.json`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct HeadRecord {
+    /// The model Φ was trained on (its folder).
     pub source_model: String,
+    /// The dataset folder.
     pub dataset: String,
+    /// File name of the labels in each object folder.
     pub labels: String,
+    /// The settings it ran with.
     pub config: GraspHeadConfig,
+    /// Objects trained on.
     pub train_objects: usize,
+    /// Labelled grasps of those objects.
     pub train_labels: usize,
+    /// Ids of the held-out objects.
     pub validation_objects: Vec<String>,
+    /// The last step's figures.
     pub last: HeadStep,
 }
 
@@ -137,12 +158,17 @@ struct Labelled {
 
 /// The `grasps train` job.
 pub struct GraspHeadJob {
+    /// The model whose latents and Ψ Φ is trained on (its folder).
     pub model: PathBuf,
+    /// The dataset folder with the labels.
     pub dataset: PathBuf,
     /// File name of the labels in each object folder (`annotate::labels_file_name`).
     pub labels: String,
+    /// Where the model with the new Φ is written.
     pub out: PathBuf,
+    /// The run's settings.
     pub config: GraspHeadConfig,
+    /// The command line, appended to the model's record.
     pub command: String,
 }
 

@@ -16,12 +16,16 @@ const LATENTS_VERSION: &str = "1";
 /// One latent code per object, `ids.len() × dim`, row-major.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LatentTable {
+    /// Object ids, one per row.
     pub ids: Vec<String>,
+    /// Latent dimension D.
     pub dim: usize,
+    /// The codes, `ids.len() × dim`, row-major.
     pub codes: Vec<f32>,
 }
 
 impl LatentTable {
+    /// The code of object `id`, if the table has one.
     pub fn get(&self, id: &str) -> Option<&[f32]> {
         let i = self.ids.iter().position(|x| x == id)?;
         Some(&self.codes[i * self.dim..(i + 1) * self.dim])
@@ -35,6 +39,7 @@ impl LatentTable {
             .collect()
     }
 
+    /// The table as a tensor file (ids in its metadata).
     pub fn to_tensor_file(&self) -> TensorFile {
         let mut file = TensorFile::new(LATENTS_FORMAT, LATENTS_VERSION);
         file.metadata.insert(
@@ -49,6 +54,7 @@ impl LatentTable {
         file
     }
 
+    /// A table from a tensor file written by [`LatentTable::to_tensor_file`], of dimension `dim`.
     pub fn from_tensor_file(file: &TensorFile, dim: usize) -> std::result::Result<Self, String> {
         let ids: Vec<String> = serde_json::from_str(file.meta("ids")?)
             .map_err(|e| format!("__metadata__.ids: {e}"))?;
@@ -60,13 +66,19 @@ impl LatentTable {
 /// How a model was made, for people and for resuming.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ModelRecord {
+    /// The dataset folder it was trained on (`none` for an untrained model).
     pub dataset: String,
+    /// Pre-training steps.
     pub steps: usize,
+    /// The run's seed.
     pub seed: u64,
     /// The command line that made it.
     pub command: String,
+    /// The last step's loss.
     pub final_loss: f64,
+    /// The last step's PSNR over its training rays, dB.
     pub final_psnr: f64,
+    /// Wall seconds of training.
     pub training_seconds: f64,
 }
 
@@ -88,7 +100,9 @@ impl ModelRecord {
 /// Decoders plus the latent table of their training objects.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Model {
+    /// The decoders Ψ and Φ.
     pub params: DecoderParams,
+    /// The latents of the training objects.
     pub latents: LatentTable,
 }
 
@@ -98,16 +112,23 @@ pub const SHIPPED_MODEL: &str = "assets/models/shoes";
 /// A model folder's files: the decoders, the latent table, the record of how it was made and
 /// (optional) the grasp filter's calibrated thresholds.
 pub const DECODERS_FILE: &str = "decoders.safetensors";
+/// See [`DECODERS_FILE`].
 pub const LATENTS_FILE: &str = "latents.safetensors";
+/// See [`DECODERS_FILE`].
 pub const RECORD_FILE: &str = "model.json";
+/// See [`DECODERS_FILE`].
 pub const FILTER_FILE: &str = "filter.json";
 
 /// The shipped model's files, compiled in: the default works from any folder, and from the
 /// crate as published (nothing read relative to the source tree).
 pub mod shipped {
+    /// The shipped `decoders.safetensors`.
     pub const DECODERS: &[u8] = include_bytes!("../../assets/models/shoes/decoders.safetensors");
+    /// The shipped `latents.safetensors`.
     pub const LATENTS: &[u8] = include_bytes!("../../assets/models/shoes/latents.safetensors");
+    /// The shipped `model.json`.
     pub const RECORD: &[u8] = include_bytes!("../../assets/models/shoes/model.json");
+    /// The shipped `filter.json`.
     pub const FILTER: &[u8] = include_bytes!("../../assets/models/shoes/filter.json");
 
     /// Every file above by its name in the model folder.
@@ -139,6 +160,7 @@ fn fingerprint<'a>(arrays: impl IntoIterator<Item = &'a [f32]>) -> String {
 }
 
 impl Model {
+    /// The field configuration of the decoders.
     pub fn config(&self) -> &FieldConfig {
         &self.params.config
     }

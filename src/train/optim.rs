@@ -6,13 +6,18 @@ use serde::{Deserialize, Serialize};
 /// Optimiser state for one flat parameter vector.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RmsProp {
+    /// Learning rate.
     pub lr: f32,
+    /// Smoothing constant α of the squared-gradient average.
     pub alpha: f32,
+    /// ε added to the denominator.
     pub eps: f32,
+    /// Running average of the squared gradients, one per parameter.
     pub square_avg: Vec<f32>,
 }
 
 impl RmsProp {
+    /// State for `len` parameters at learning rate `lr`, PyTorch's α and ε.
     pub fn new(len: usize, lr: f32) -> Self {
         RmsProp {
             lr,

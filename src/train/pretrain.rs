@@ -28,24 +28,36 @@ use crate::tensorfile::TensorFile;
 /// Settings of a pre-training run; stored in its checkpoints.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PretrainConfig {
+    /// Optimisation steps.
     pub steps: usize,
+    /// Rays per step, drawn evenly from `images_per_step` views.
     pub rays_per_step: usize,
+    /// Training views drawn per step.
     pub images_per_step: usize,
+    /// Grasp labels drawn per step (with `grasps`).
     pub grasps_per_step: usize,
+    /// Samples per ray.
     pub samples_per_ray: usize,
+    /// RMSprop learning rate of the decoders.
     pub lr_decoder: f32,
+    /// RMSprop learning rate of the latents.
     pub lr_latent: f32,
     /// Weight of over-prediction in the score loss (the paper's λ ≪ 1).
     pub lambda: f32,
     /// Weight of the rotation loss `L_grot` (the paper: 1).
     #[serde(default = "one")]
     pub rotation_weight: f32,
+    /// Standard deviation of the latents' normal initialisation.
     pub latent_init_std: f32,
+    /// Steps between checkpoints (and at the last step).
     pub checkpoint_every: usize,
+    /// Steps between log lines (and at the last step and every validation).
     pub log_every: usize,
+    /// The run's seed: initialisation and every step's draws.
     pub seed: u64,
     /// Train the grasp head on `grasps.json` labels.
     pub grasps: bool,
+    /// The decoders' architecture.
     pub field: FieldConfig,
     /// The last this-many views of every training object are never trained on: they are the
     /// validation views, whose PSNR says whether a longer run still helps. 0 (what runs made
@@ -101,6 +113,8 @@ impl Default for PretrainConfig {
 }
 
 impl PretrainConfig {
+    /// Check the settings: the field's, and steps, rays, images, samples and intervals at least 1
+    /// with a finite rotation weight ≥ 0.
     pub fn validate(&self) -> Result<()> {
         self.field.validate()?;
         if self.steps == 0
@@ -132,13 +146,19 @@ impl PretrainConfig {
 /// One step's figures.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StepReport {
+    /// The step, from 1.
     pub step: usize,
+    /// The step's total loss: colour, score, and rotation times `rotation_weight`.
     pub loss: f64,
+    /// The colour loss: mean squared error over the rays' channels.
     pub rgb: f64,
+    /// The grasp score loss (over-prediction weighted by `lambda`).
     pub grasp_score: f64,
+    /// The grasp rotation loss, unweighted.
     pub grasp_rotation: f64,
     /// Of the step's training rays.
     pub psnr: f64,
+    /// Wall seconds of training so far, resumed runs included.
     pub seconds: f64,
     /// PSNR on the held-out views of training objects, on validation steps.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -156,11 +176,17 @@ const CHECKPOINT_VERSION: &str = "1";
 /// Everything needed to continue training.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrainState {
+    /// Steps done.
     pub step: usize,
+    /// The decoders now.
     pub params: DecoderParams,
+    /// The latent table now, objects × D, row-major.
     pub latents: Vec<f32>,
+    /// RMSprop state of the decoders.
     pub decoder_opt: RmsProp,
+    /// RMSprop state of the latents.
     pub latent_opt: RmsProp,
+    /// Wall seconds of training so far.
     pub elapsed: f64,
 }
 
@@ -250,8 +276,11 @@ impl TrainState {
 
 /// The `pretrain` job.
 pub struct PretrainJob {
+    /// The dataset folder.
     pub dataset: PathBuf,
+    /// The output folder: checkpoint, log and finally the model.
     pub out: PathBuf,
+    /// The run's settings.
     pub config: PretrainConfig,
     /// Recorded in `model.json`.
     pub command: String,

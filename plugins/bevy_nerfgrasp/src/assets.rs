@@ -43,7 +43,9 @@ const MAX_RECORD_BYTES: u64 = 1 << 20;
 /// (`filter.json`, or the defaults where the folder has none). Loaded from its `model.json`.
 #[derive(Asset, TypePath, Clone)]
 pub struct ModelAsset {
+    /// The decoders and latent table.
     pub model: Arc<Model>,
+    /// The grasp filter's settings.
     pub filter: FilterConfig,
 }
 

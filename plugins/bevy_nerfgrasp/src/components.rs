@@ -16,6 +16,7 @@ use crate::reflect_core::{GraspReflect, VolumeReflect};
 #[reflect(Component, Default, Debug)]
 #[require(Transform, ObjectVolume, Latent)]
 pub struct NeuralObject {
+    /// The object's name.
     pub name: String,
 }
 
@@ -50,6 +51,7 @@ pub struct SimulationMesh(pub Arc<TriMesh>);
 #[reflect(Component, Default, Debug)]
 pub struct GraspProposals(pub Vec<ProposedGrasp>);
 
+/// One grasp proposal on an object.
 #[derive(Clone, Copy, Debug, Reflect)]
 #[reflect(Debug)]
 pub struct ProposedGrasp {
@@ -73,6 +75,7 @@ pub struct GraspVerdict {
     pub open_density: Option<f32>,
     /// Density summed between the closed fingers.
     pub closed_density: Option<f32>,
+    /// Whether some part of the gripper goes below the ground plane.
     pub below_ground: bool,
     /// The largest open sum back along the approach, where that was judged.
     pub approach_density: Option<f32>,

@@ -23,6 +23,8 @@
 //! The GPU path ([`gpu`], default feature `gpu`) adds a render-graph raymarching pass and needs
 //! Bevy's renderer.
 
+#![warn(missing_docs)]
+
 pub mod assets;
 mod components;
 pub mod coords;

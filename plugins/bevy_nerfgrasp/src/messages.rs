@@ -11,8 +11,11 @@ use crate::reflect_core::{GraspReflect, PhaseReflect, ProposalMethodReflect, Tar
 #[derive(Message, Clone, Debug, Reflect)]
 #[reflect(Debug)]
 pub struct FitLatents {
+    /// The objects fitted, each a `NeuralObject`.
     pub objects: Vec<Entity>,
+    /// The images fitted to.
     pub images: Vec<CameraImage>,
+    /// Epochs of the fit.
     pub epochs: usize,
 }
 
@@ -20,7 +23,9 @@ pub struct FitLatents {
 #[derive(Clone, Debug, Reflect)]
 #[reflect(Debug)]
 pub struct CameraImage {
+    /// The `NeuralCamera` entity that took it.
     pub camera: Entity,
+    /// The image it took.
     #[reflect(remote = TargetImageReflect)]
     pub image: TargetImage,
     /// Instance mask, row-major: 0 where no object shows, k where the k-th of the request's
@@ -32,6 +37,7 @@ pub struct CameraImage {
 #[derive(Message, Clone, Debug, Reflect)]
 #[reflect(Debug)]
 pub struct LatentsFitted {
+    /// The objects fitted.
     pub objects: Vec<Entity>,
     /// PSNR over the images' object pixels after the last epoch.
     pub psnr: f64,
@@ -41,6 +47,7 @@ pub struct LatentsFitted {
 #[derive(Message, Clone, Debug, Reflect)]
 #[reflect(Debug, Default)]
 pub struct ProposeGrasps {
+    /// Proposals wanted over all objects, best first.
     pub top_k: usize,
     /// Run the collision filter (density summed over all objects).
     pub filter: bool,
@@ -82,6 +89,7 @@ impl Default for ProposeGrasps {
 #[derive(Message, Clone, Debug, Reflect)]
 #[reflect(Debug)]
 pub struct GraspsProposed {
+    /// The best proposals over all objects, with the object each is on.
     pub best: Vec<(Entity, crate::ProposedGrasp)>,
 }
 
@@ -90,6 +98,7 @@ pub struct GraspsProposed {
 #[derive(Message, Clone, Debug, Reflect)]
 #[reflect(Debug)]
 pub struct ExecuteGrasp {
+    /// The `NeuralObject` whose `SimulationMesh` the grasp is executed on.
     pub object: Entity,
     /// Core world frame, as in `ProposedGrasp::core`.
     #[reflect(remote = GraspReflect)]
@@ -119,7 +128,9 @@ pub struct PlaceTarget {
 pub struct BinWalls {
     /// Half the inner size along world X and Z.
     pub inner_half: Vec2,
+    /// Height of the walls above the table, metres.
     pub height: f32,
+    /// Thickness of the walls, metres.
     pub thickness: f32,
 }
 
@@ -142,9 +153,11 @@ impl PlaceTarget {
     }
 }
 
+/// A grasp was executed: the trials' verdict and, where asked, the pick and place.
 #[derive(Message, Clone, Debug, PartialEq, Reflect)]
 #[reflect(Debug, PartialEq)]
 pub struct GraspExecuted {
+    /// The object the grasp was executed on.
     pub object: Entity,
     /// Whether the unperturbed trial held the object after lifting and shaking.
     pub held: bool,
@@ -171,14 +184,18 @@ pub struct Placed {
     pub trajectory: Vec<TrajectorySample>,
 }
 
+/// The gripper and the object at one moment of a pick and place (Bevy world frame).
 #[derive(Clone, Copy, Debug, PartialEq, Reflect)]
 #[reflect(Debug, PartialEq)]
 pub struct TrajectorySample {
     /// Simulated seconds since the approach began.
     pub time: f32,
+    /// The phase running.
     #[reflect(remote = PhaseReflect)]
     pub phase: nerfgrasp::grasp::pick_place::Phase,
+    /// The tool-centre pose.
     pub tcp: Transform,
+    /// The object's pose.
     pub object: Transform,
 }
 
@@ -187,7 +204,9 @@ pub struct TrajectorySample {
 #[derive(Message, Clone, Debug, Reflect)]
 #[reflect(opaque, Debug, Clone)]
 pub struct NerfgraspError {
+    /// The request that failed (`fit latents`, `propose grasps`, `render`, ...).
     pub request: &'static str,
+    /// Why.
     pub error: nerfgrasp::Error,
 }
 

@@ -17,9 +17,13 @@ use crate::assets::{GripperAsset, ModelAsset, NerfgraspAssets};
 /// What the requests run with.
 #[derive(Clone)]
 pub struct Loaded {
+    /// The decoders and latent table.
     pub model: Arc<Model>,
+    /// The gripper the grasps are for.
     pub gripper: Arc<Gripper>,
+    /// The gripper's clouds for the collision filter.
     pub clouds: Arc<GripperClouds>,
+    /// The collision filter's settings (the model folder's calibrated thresholds).
     pub filter: FilterConfig,
     /// The mean training latent: what an object without a latent of its own shows.
     pub mean_latent: Arc<Vec<f32>>,
@@ -29,8 +33,11 @@ pub struct Loaded {
 /// decoders themselves (their assets are [`ModelHandles`]).
 #[derive(Resource, Clone)]
 pub enum NerfgraspModel {
+    /// The assets are still loading.
     Loading,
+    /// Loaded: requests run with this.
     Ready(Loaded),
+    /// The assets failed to load, with why.
     Failed(Error),
 }
 
@@ -44,6 +51,7 @@ impl NerfgraspModel {
         }
     }
 
+    /// Whether the assets are still loading.
     pub fn is_loading(&self) -> bool {
         matches!(self, NerfgraspModel::Loading)
     }
@@ -53,7 +61,9 @@ impl NerfgraspModel {
 #[derive(Resource, Reflect)]
 #[reflect(Resource)]
 pub struct ModelHandles {
+    /// The model folder's asset.
     pub model: Handle<ModelAsset>,
+    /// The gripper's asset.
     pub gripper: Handle<GripperAsset>,
 }
 
@@ -154,7 +164,7 @@ pub(crate) fn held_requests<M: Message + Clone>(
 /// How long [`wait_for_model`] gives a load: the shipped model loads in milliseconds.
 pub const LOAD_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(60);
 
-/// Update `app` until its model has loaded or failed (at most [`LOAD_TIMEOUT`]): for apps
+/// Update `app` until its model has loaded or failed (at most `LOAD_TIMEOUT`, a minute): for apps
 /// that need the model before their first request, such as a script session checking its
 /// script against it. Requests need no wait: they are held until the model is in.
 pub fn wait_for_model(app: &mut App) -> Result<(), Error> {

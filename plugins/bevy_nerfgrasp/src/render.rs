@@ -20,8 +20,10 @@ use crate::reflect_core::IntrinsicsReflect;
 #[reflect(Component, Debug)]
 #[require(Transform)]
 pub struct NeuralCamera {
+    /// The pinhole model, in pixels.
     #[reflect(remote = IntrinsicsReflect)]
     pub intrinsics: Intrinsics,
+    /// Samples per ray.
     pub samples_per_ray: usize,
     /// Shadows between the neural objects and on a table, with this light.
     pub shadows: Option<CameraShadows>,

@@ -54,19 +54,26 @@ pub struct NerfgraspViewerPlugin {
     pub size: u32,
     /// Where the camera looks and from how far, Bevy's world frame.
     pub target: Vec3,
+    /// Distance of the camera from `target`, metres.
     pub distance: f32,
 }
 
 /// An orbiting view: yaw and pitch about `target`, radians.
 #[derive(Component, Clone, Copy, Debug)]
 pub struct OrbitView {
+    /// The point the camera looks at, Bevy's world frame.
     pub target: Vec3,
+    /// Turn about the vertical (Bevy's Y), radians.
     pub yaw: f32,
+    /// Elevation above the horizontal, radians.
     pub pitch: f32,
+    /// Distance from `target`, metres.
     pub distance: f32,
 }
 
 impl OrbitView {
+    /// The camera's transform: at `distance` from `target` in the yaw and pitch's direction,
+    /// looking at it with Y up.
     pub fn transform(&self) -> Transform {
         let dir = Vec3::new(
             self.pitch.cos() * self.yaw.sin(),
@@ -85,6 +92,7 @@ impl OrbitView {
 pub struct PipelinesReady(Arc<AtomicBool>);
 
 impl PipelinesReady {
+    /// Whether the last frame rendered had every pipeline it asked for.
     pub fn get(&self) -> bool {
         self.0.load(Ordering::Relaxed)
     }

@@ -19,6 +19,8 @@
 //!
 //! rerun uses another glam than Bevy, so everything crosses as plain arrays.
 
+#![warn(missing_docs)]
+
 mod paths;
 
 use std::collections::HashMap;
@@ -39,10 +41,12 @@ pub use paths::{camera_path, object_path};
 
 /// Writes the recording to `path`.
 pub struct RerunRecordingPlugin {
+    /// The `.rrd` file written.
     pub path: PathBuf,
 }
 
 impl RerunRecordingPlugin {
+    /// Record to the `.rrd` file at `path`.
     pub fn to_file(path: impl Into<PathBuf>) -> Self {
         RerunRecordingPlugin { path: path.into() }
     }

@@ -18,18 +18,28 @@ use crate::field::params::{DecoderParams, FieldConfig};
 /// space or behind a surface left out); one target and one background colour per ray.
 #[derive(Clone, Copy, Debug)]
 pub struct TrainRays<'a> {
+    /// Samples per ray of a dense batch, and the most of a sparse one.
     pub samples_per_ray: usize,
+    /// With a sparse batch, where each ray's samples start (`None`: dense).
     pub starts: Option<&'a [usize]>,
+    /// Volume (object) index of each sample, which picks its latent.
     pub volume: &'a [u32],
+    /// Each sample's position in its object frame, metres.
     pub position: &'a [Vec3],
+    /// Each sample's unit view direction in its object frame.
     pub direction: &'a [Vec3],
+    /// Each sample's depth along its ray, metres.
     pub t: &'a [f32],
+    /// Each sample's stratum width along its ray, metres.
     pub delta: &'a [f32],
+    /// Target colour of each ray, RGB in [0, 1].
     pub target: &'a [[f32; 3]],
+    /// Background colour of each ray, RGB in [0, 1].
     pub background: &'a [[f32; 3]],
 }
 
 impl TrainRays<'_> {
+    /// The number of rays.
     pub fn num_rays(&self) -> usize {
         self.target.len()
     }
@@ -46,7 +56,9 @@ impl TrainRays<'_> {
 /// Which gradients to compute.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Wanted {
+    /// Whether to compute the latents' gradients.
     pub latents: bool,
+    /// Whether to compute the decoder parameters' gradients.
     pub decoder: bool,
 }
 
@@ -96,6 +108,7 @@ impl DecoderParams {
 }
 
 impl Gradients {
+    /// Zero gradients for `num_latents` latents, the decoder's only when wanted.
     pub fn zeros(config: &FieldConfig, num_latents: usize, wanted: Wanted) -> Self {
         Gradients {
             decoder: wanted.decoder.then(|| DecoderParams::zeros(*config)),
@@ -105,6 +118,7 @@ impl Gradients {
         }
     }
 
+    /// `self += other`: gradients, squared error and loss.
     pub fn add_assign(&mut self, other: &Gradients) {
         if let (Some(a), Some(b)) = (&mut self.decoder, &other.decoder) {
             a.add_assign(b);

@@ -16,9 +16,13 @@ use crate::field::decoder::grasp_rotation;
 /// Grasp labels at object-frame positions, with the index of their object's latent.
 #[derive(Clone, Copy, Debug)]
 pub struct GraspLabels<'a> {
+    /// Index of each label's object, which picks its latent.
     pub volume: &'a [u32],
+    /// Each label's grasp position in its object frame, metres.
     pub position: &'a [Vec3],
+    /// Each label's score: the fraction of physics trials that held, 0 to 1.
     pub score: &'a [f32],
+    /// Each label's grasp rotation in its object frame.
     pub rotation: &'a [Mat3],
 }
 
@@ -26,14 +30,19 @@ pub struct GraspLabels<'a> {
 /// `L_grot` (1 is the paper's loss).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct GraspWeights {
+    /// Weight of over-prediction in the score loss (the paper's λ ≪ 1; under-prediction weighs 1).
     pub lambda: f32,
+    /// Weight of the rotation loss (the paper: 1).
     pub rotation: f32,
 }
 
 /// The parts of the grasp loss (means over labels, unweighted by `GraspWeights::rotation`).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct GraspLoss {
+    /// The score loss, over-prediction weighted by `lambda`.
     pub score: f64,
+    /// The rotation loss: mean squared error of the rotation matrices' entries, weighted by the
+    /// label's score.
     pub rotation: f64,
 }
 

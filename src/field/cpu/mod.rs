@@ -27,8 +27,11 @@ use simd::Simd;
 /// Which instruction set the kernel runs with.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Isa {
+    /// x86-64 AVX-512F.
     Avx512,
+    /// x86-64 AVX2 with FMA.
     Avx2,
+    /// Plain Rust, any CPU.
     Portable,
 }
 
@@ -176,10 +179,12 @@ impl CpuDecoder {
         }
     }
 
+    /// The field configuration of the weights.
     pub fn config(&self) -> &FieldConfig {
         &self.config
     }
 
+    /// The instruction set the kernel runs with.
     pub fn isa(&self) -> Isa {
         self.isa
     }

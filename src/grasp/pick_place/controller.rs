@@ -17,11 +17,13 @@ use crate::pose::Pose;
 /// What the controller sees after a step (core world frame).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Observation {
+    /// The palm's pose.
     pub palm: Pose,
     /// Finger joint values, metres.
     pub q: [f32; 2],
     /// Whether each finger touches the picked object.
     pub touching: [bool; 2],
+    /// The picked object's pose.
     pub object: Pose,
 }
 
@@ -32,6 +34,7 @@ pub struct Command {
     pub palm: Pose,
     /// Finger closing speed, m/s (negative opens), under the force caps.
     pub speed: f32,
+    /// The phase the command belongs to.
     pub phase: Phase,
 }
 

@@ -1,6 +1,6 @@
 //! A scene, a camera and the decoder packed into flat arrays for the GPU raymarching shader
 //! (`plugins/bevy_nerfgrasp/src/gpu/neural_field.wgsl`, run by the Bevy plugin). Plain data and no graphics
-//! API, so that the layout, and the per-pixel algorithm the shader runs ([`reference`]), are
+//! API, so that the layout, and the per-pixel algorithm the shader runs ([`mod@reference`]), are
 //! tested here against the CPU renderer.
 //!
 //! What changes rarely is split from what changes every frame: the decoder's weights
@@ -25,7 +25,9 @@ use crate::scene::{Scene, Volume};
 /// so is layer 1's latent part (it lives in [`PackedScene::layer1`]).
 #[derive(Clone, Debug, PartialEq)]
 pub struct PackedDecoder {
+    /// The configuration the layout follows.
     pub config: FieldConfig,
+    /// The packed parameters, [`DecoderOffsets::len`] of them.
     pub weights: Vec<f32>,
 }
 
@@ -36,22 +38,28 @@ pub struct DecoderOffsets {
     pub w1_position: usize,
     /// Layer 2 (H × H) and its bias.
     pub w2: usize,
+    /// Offset of layer 2's bias.
     pub b2: usize,
     /// Density head (H × 1) and its bias.
     pub w_density: usize,
+    /// Offset of the density head's bias.
     pub b_density: usize,
     /// Colour layer 1: hidden rows (H × C), direction-encoding rows (Dd × C), bias.
     pub wc1_hidden: usize,
+    /// Offset of colour layer 1's direction-encoding rows.
     pub wc1_direction: usize,
+    /// Offset of colour layer 1's bias.
     pub bc1: usize,
     /// Colour layer 2 (C × 3) and its bias.
     pub wc2: usize,
+    /// Offset of colour layer 2's bias.
     pub bc2: usize,
     /// Total length.
     pub len: usize,
 }
 
 impl DecoderOffsets {
+    /// The offsets for a field configuration.
     pub fn new(c: &FieldConfig) -> Self {
         let (p, h, cc, dd) = (
             c.position_features(),
@@ -86,6 +94,7 @@ impl DecoderOffsets {
 }
 
 impl PackedDecoder {
+    /// Pack Ψ's parameters (without the grasp head and layer 1's latent rows).
     pub fn new(params: &DecoderParams) -> Self {
         let c = params.config;
         let (p, h) = (c.position_features(), c.hidden);
@@ -106,6 +115,7 @@ impl PackedDecoder {
         PackedDecoder { config: c, weights }
     }
 
+    /// Where each parameter starts in [`PackedDecoder::weights`].
     pub fn offsets(&self) -> DecoderOffsets {
         DecoderOffsets::new(&self.config)
     }
@@ -155,6 +165,7 @@ impl PackedDecoder {
 
 /// Volume kinds as the shader numbers them (`shape.w`).
 pub const SHAPE_BOX: f32 = 0.0;
+/// A sphere (see [`SHAPE_BOX`]).
 pub const SHAPE_SPHERE: f32 = 1.0;
 
 /// One object for the shader: world → object as the three rows of a 3 × 4 matrix, and its
@@ -162,11 +173,14 @@ pub const SHAPE_SPHERE: f32 = 1.0;
 /// kind). 64 bytes, the layout of the shader's `Object`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PackedObject {
+    /// World frame to object frame, the rows of a 3 × 4 matrix.
     pub world_to_object: [Vec4; 3],
+    /// Box half extents (or the sphere's radius in `x`) in `xyz`, the kind in `w`.
     pub shape: Vec4,
 }
 
 impl PackedObject {
+    /// An object at `object_to_world` (its pose) with this volume.
     pub fn new(object_to_world: Pose, volume: Volume) -> Self {
         let to_object = object_to_world.inverse();
         let r = to_object.rotation_matrix();
@@ -182,6 +196,7 @@ impl PackedObject {
         }
     }
 
+    /// A world point in the object frame.
     pub fn transform_point(&self, p: Vec3) -> Vec3 {
         let m = &self.world_to_object;
         Vec3::new(
@@ -191,6 +206,7 @@ impl PackedObject {
         )
     }
 
+    /// A world direction in the object frame.
     pub fn transform_vector(&self, v: Vec3) -> Vec3 {
         let m = &self.world_to_object;
         Vec3::new(
@@ -222,6 +238,8 @@ pub struct PackedView {
 }
 
 impl PackedView {
+    /// The view block for a camera, `objects` objects and `samples_per_ray`; with `shadows`, the
+    /// light and, where given, the table.
     pub fn new(
         camera: &Camera,
         objects: u32,
@@ -262,7 +280,9 @@ impl PackedView {
 /// Everything the shader reads for one scene and camera.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PackedScene {
+    /// The per-camera values.
     pub view: PackedView,
+    /// The objects, in the scene's order.
     pub objects: Vec<PackedObject>,
     /// Layer 1's latent share of every object, objects × H.
     pub layer1: Vec<f32>,
@@ -272,6 +292,8 @@ pub struct PackedScene {
 pub const MAX_OBJECTS: usize = 16;
 
 impl PackedScene {
+    /// Pack a scene for `camera`: its objects and their latents' share of layer 1. Errors when the
+    /// latents do not fit the decoder, past [`MAX_OBJECTS`] objects or with no samples per ray.
     pub fn new(
         scene: &Scene,
         params: &DecoderParams,

@@ -76,8 +76,11 @@ fn intervals(scene: &PackedScene, o: Vec3, d: Vec3) -> Vec<Interval> {
 /// One sample: depth, stratum width and object.
 #[derive(Clone, Copy, Debug)]
 pub struct Sample {
+    /// Depth along the ray, metres.
     pub t: f32,
+    /// Width of the sample's stratum, metres.
     pub delta: f32,
+    /// Index of the object the sample belongs to.
     pub object: usize,
 }
 

@@ -4,11 +4,11 @@
 //! composites the render into its 3D scene by depth. The shader's algorithm is the core's
 //! [`nerfgrasp::render::packed::reference`], held equal to the CPU renderer there.
 //!
-//! - [`extract`]: the decoder, objects and cameras, packed, into the render world.
-//! - [`raymarch`]: buffers (the decoder's weights uploaded only when the model changes), the
+//! - `extract`: the decoder, objects and cameras, packed, into the render world.
+//! - `raymarch`: buffers (the decoder's weights uploaded only when the model changes), the
 //!   compute pipelines of the shader's stages and their pass before the cameras' graphs.
-//! - [`composite`]: the depth-tested fullscreen pass in `Core3d`.
-//! - [`readback`]: a frame's images back on the CPU, for headless apps and tests.
+//! - `composite`: the depth-tested fullscreen pass in `Core3d`.
+//! - `readback`: a frame's images back on the CPU, for headless apps and tests.
 //!
 //! At most [`MAX_OBJECTS`] objects are traced; with more, GPU cameras keep their last frame and a
 //! `NerfgraspError` says why.
@@ -49,7 +49,9 @@ pub struct GpuNeuralCamera;
 /// (`Rgba32Float`), and expected depth along each pixel's ray in metres (`R32Float`).
 #[derive(Component, Clone, Debug)]
 pub struct NeuralTargets {
+    /// Colour over white, opacity in alpha (`Rgba32Float`).
     pub color: Handle<Image>,
+    /// Expected depth along each pixel's ray, metres (`R32Float`).
     pub depth: Handle<Image>,
 }
 

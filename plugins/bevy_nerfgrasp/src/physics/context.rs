@@ -53,6 +53,7 @@ pub struct GraspContext;
 #[derive(Resource, Clone, Copy, Debug, Reflect)]
 #[reflect(Resource)]
 pub struct GraspPhysics {
+    /// The rapier context pick and places run in.
     pub world: PhysicsWorld,
 }
 
@@ -60,11 +61,14 @@ pub struct GraspPhysics {
 /// solver iterations and contact softness, and gravity along Bevy's −Y.
 #[derive(Clone, Copy, Debug)]
 pub struct TrialPhysics {
+    /// The trials' time step, solver iterations and contact softness.
     pub integration: IntegrationParameters,
+    /// Gravity along Bevy's −Y, m/s².
     pub gravity: Vec3,
 }
 
 impl TrialPhysics {
+    /// The pick and place's physics (240 Hz, with continuous collision detection) with gravity on.
     pub fn new() -> Self {
         // The pick and place's physics (240 Hz, with CCD: it carries objects past others).
         let physics = PickPlaceConfig::default().trial.physics();

@@ -46,6 +46,7 @@ pub struct PickPlaceSystems;
 /// bevy_rapier3d only to an app that has none. [`crate::NerfgraspPlugin`] adds it.
 #[derive(Default)]
 pub struct NerfgraspPhysicsPlugin {
+    /// The rapier context pick and places run in.
     pub world: PhysicsWorld,
 }
 

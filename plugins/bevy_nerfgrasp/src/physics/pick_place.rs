@@ -31,6 +31,7 @@ pub struct PhysicsTable;
 /// A wall of the bin on the table (a fixed box of these half extents, in its own frame).
 #[derive(Component, Clone, Copy, Debug)]
 pub struct BinWall {
+    /// Half the wall's size along its axes, metres.
     pub half_extents: Vec3,
 }
 
@@ -40,6 +41,7 @@ pub struct ObjectBody {
     /// The convex pieces of its simulation mesh, in the core's (Z-up) object frame, as the
     /// grasp trials hold them.
     pub shape: SharedShape,
+    /// The child entity holding the collider.
     pub collider: Entity,
 }
 

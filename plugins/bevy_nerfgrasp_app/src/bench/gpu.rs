@@ -23,9 +23,13 @@ use bevy_nerfgrasp::{
 /// Figures of `bench gpu`.
 #[derive(Clone, Debug, Serialize)]
 pub struct GpuBench {
+    /// The workload's name, `render`.
     pub workload: &'static str,
+    /// The GPU adapter the pass ran on: name and backend.
     pub adapter: String,
+    /// Image width and height, pixels.
     pub image: u32,
+    /// Samples per ray.
     pub samples_per_ray: usize,
     /// Median of 5 frames after a warm-up, the camera moving: `App::update` until the GPU is
     /// idle.

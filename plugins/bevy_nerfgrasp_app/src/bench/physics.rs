@@ -16,12 +16,15 @@ pub struct EcsPlaceBench {
     pub executor: &'static str,
     /// Frames the run took, each one physics step.
     pub frames: usize,
+    /// Simulated seconds: the frames times the trial time step.
     pub simulated_s: f64,
     /// Wall seconds of those frames (`App::update`, every system included).
     pub wall_s: f64,
     /// Simulated seconds per wall second.
     pub realtime_factor: f64,
+    /// Whether the gripper still held the shoe at the end of the carry.
     pub carried: bool,
+    /// Whether the shoe came to rest at the place.
     pub placed: bool,
 }
 

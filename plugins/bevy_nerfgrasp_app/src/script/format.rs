@@ -25,12 +25,15 @@ pub struct Script {
         deserialize_with = "checked::image_side"
     )]
     pub image_size: u32,
+    /// The scene's objects.
     pub objects: Vec<ObjectSpec>,
     /// An open box standing on the table: in photographs, and a place to put objects.
     #[serde(default)]
     pub bin: Option<BinSpec>,
+    /// The cameras, by name.
     #[serde(default)]
     pub cameras: Vec<CameraSpec>,
+    /// What to do, in order.
     pub commands: Vec<Command>,
 }
 
@@ -42,7 +45,9 @@ fn default_image_size() -> u32 {
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct ObjectSpec {
+    /// The object's name, as commands call it.
     pub name: String,
+    /// Where its latent (and true shape) comes from.
     pub from: Source,
     /// Where it stands; a saved object keeps its saved pose when this is absent, the others
     /// stand upright on the table at the origin.
@@ -56,18 +61,35 @@ pub enum Source {
     /// A procedurally generated shoe the model never saw (shape seed and index, as
     /// `dataset shoes --seed`): its true shape is known, its latent starts at the model's mean
     /// until a `Fit` command fits it.
-    Shoe { seed: u64, index: usize },
+    Shoe {
+        /// The generator's seed.
+        seed: u64,
+        /// The shoe's index.
+        index: usize,
+    },
     /// Object `id` of a dataset folder: its true shape, and its latent from the model's table
     /// when the model was trained on it (else the mean).
-    Dataset { path: PathBuf, id: String },
+    Dataset {
+        /// The dataset folder, relative to the script.
+        path: PathBuf,
+        /// The object's id.
+        id: String,
+    },
     /// An object of a scene file written by `Save` (or `nerfgrasp fit`): its latent, volume
     /// and pose. It has no true shape.
-    Saved { path: PathBuf, object: String },
+    Saved {
+        /// The scene file, relative to the script.
+        path: PathBuf,
+        /// The object's name in it.
+        object: String,
+    },
     /// A box of one colour (red, green, blue in 0..=1), its true shape exact: for scenes whose
     /// physics must be plain, such as tests. Its latent starts at the model's mean.
     Cuboid {
+        /// Half the box's size along x, y and z, metres.
         #[serde(deserialize_with = "checked::positive_triple")]
         half_extents: [f32; 3],
+        /// Its colour, RGB in 0..=1.
         #[serde(deserialize_with = "checked::unit_triple")]
         color: [f32; 3],
     },
@@ -77,19 +99,23 @@ pub enum Source {
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct BinSpec {
+    /// Centre of the bin (x, y) on the table, metres.
     #[serde(deserialize_with = "checked::finite_pair")]
     pub centre: [f32; 2],
+    /// Inner length and width (x, y), metres.
     #[serde(deserialize_with = "checked::positive_pair")]
     pub inner_size: [f32; 2],
     #[serde(
         default = "default_wall_height",
         deserialize_with = "checked::positive"
     )]
+    /// Height of the walls, metres (default 6 cm).
     pub wall_height: f32,
     #[serde(
         default = "default_wall_thickness",
         deserialize_with = "checked::positive"
     )]
+    /// Thickness of the walls, metres (default 1 cm).
     pub wall_thickness: f32,
 }
 
@@ -102,6 +128,7 @@ fn default_wall_thickness() -> f32 {
 }
 
 impl BinSpec {
+    /// The bin as the core describes it.
     pub fn bin(&self) -> nerfgrasp::grasp::pick_place::Bin {
         nerfgrasp::grasp::pick_place::Bin {
             centre: self.centre,
@@ -125,8 +152,10 @@ pub enum PlaceSpec {
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Placement {
+    /// Position of the object's centre, metres.
     #[serde(deserialize_with = "checked::finite_triple")]
     pub position: [f32; 3],
+    /// Turn about the vertical, degrees.
     #[serde(default, deserialize_with = "checked::finite")]
     pub yaw: f32,
 }
@@ -136,27 +165,36 @@ pub struct Placement {
 pub enum CameraSpec {
     /// On a sphere around `target`: azimuth from +X towards +Y, elevation above the table.
     Orbit {
+        /// The camera's name, as commands call it.
         name: String,
+        /// Azimuth from +X towards +Y, degrees.
         #[serde(deserialize_with = "checked::finite")]
         azimuth: f32,
+        /// Elevation above the table, degrees.
         #[serde(deserialize_with = "checked::finite")]
         elevation: f32,
+        /// Distance from `target`, metres.
         #[serde(deserialize_with = "checked::positive")]
         distance: f32,
+        /// The point looked at, metres (default the origin).
         #[serde(default, deserialize_with = "checked::finite_triple")]
         target: [f32; 3],
     },
     /// At `eye`, looking at `target`, Z up.
     LookAt {
+        /// The camera's name, as commands call it.
         name: String,
+        /// The camera's position, metres.
         #[serde(deserialize_with = "checked::finite_triple")]
         eye: [f32; 3],
+        /// The point looked at, metres.
         #[serde(deserialize_with = "checked::finite_triple")]
         target: [f32; 3],
     },
 }
 
 impl CameraSpec {
+    /// The camera's name.
     pub fn name(&self) -> &str {
         match self {
             CameraSpec::Orbit { name, .. } | CameraSpec::LookAt { name, .. } => name,
@@ -169,16 +207,21 @@ impl CameraSpec {
 pub enum ExportKind {
     /// Marching cubes on a density grid of `resolution`³ per scene box (`.obj` or `.ply`).
     Mesh {
+        /// Grid points along each side.
         #[serde(deserialize_with = "checked::grid_resolution")]
         resolution: usize,
     },
     /// Occupancy `.npy` (plus its `.json`) on a `resolution`³ grid.
     Voxels {
+        /// Grid points along each side.
         #[serde(deserialize_with = "checked::grid_resolution")]
         resolution: usize,
     },
     /// The expected-depth points of a camera's render, as a `.ply`.
-    Points { camera: String },
+    Points {
+        /// The camera whose render gives the points.
+        camera: String,
+    },
 }
 
 /// One step of the session, run in order.
@@ -187,89 +230,121 @@ pub enum Command {
     /// Drop objects (all, when empty) from where they are onto the table in physics, on their
     /// true shapes, until they rest.
     Drop {
+        /// The objects dropped, by name (all when empty).
         #[serde(default)]
         objects: Vec<String>,
     },
     /// Ray-trace what the camera sees of the true objects and the table (with shadows) and
     /// save it; `Fit` uses the latest photograph of its camera.
     Photograph {
+        /// The camera's name.
         camera: String,
+        /// The image file written, relative to the output folder.
         file: String,
     },
     /// Fit the latents of `objects` jointly from the camera's latest photograph, or from an
     /// image file (relative to the script) taken from that camera.
     Fit {
+        /// The camera the image was taken from.
         camera: String,
+        /// The objects fitted, by name.
         objects: Vec<String>,
+        /// An image file to fit instead of the latest photograph, relative to the script.
         #[serde(default)]
         image: Option<PathBuf>,
+        /// Epochs of the fit (`None`: the fit's default).
         #[serde(default, deserialize_with = "checked::some_epochs")]
         epochs: Option<usize>,
     },
     /// Put an object at a position, keeping its orientation.
     Move {
+        /// The object's name.
         object: String,
+        /// Where its centre goes, metres.
         #[serde(deserialize_with = "checked::finite_triple")]
         to: [f32; 3],
     },
     /// Turn an object about the vertical through its centre.
     Rotate {
+        /// The object's name.
         object: String,
+        /// The turn, degrees.
         #[serde(deserialize_with = "checked::finite")]
         yaw: f32,
     },
     /// Stand an object upright with its box on the table at (x, y), turned by `yaw`.
     PlaceOnTable {
+        /// The object's name.
         object: String,
+        /// Where its box stands on the table (x, y), metres.
         #[serde(deserialize_with = "checked::finite_pair")]
         at: [f32; 2],
+        /// Its turn about the vertical, degrees.
         #[serde(default, deserialize_with = "checked::finite")]
         yaw: f32,
     },
     /// A copy of an object (latent, volume, true shape) under a new name, moved by `offset`.
     Duplicate {
+        /// The object copied.
         object: String,
+        /// The copy's name.
         name: String,
+        /// How far the copy is moved from the original, metres.
         #[serde(default, deserialize_with = "checked::finite_triple")]
         offset: [f32; 3],
     },
+    /// Take an object out of the scene.
     Remove {
+        /// The object's name.
         object: String,
     },
     /// Exchange two objects' latents: each takes the other's appearance and shape.
     SwapLatents {
+        /// One object's name.
         a: String,
+        /// The other object's name.
         b: String,
     },
     /// The neural render of the scene from a camera: colour, and depth when named; with
     /// `shadows`, on the table with the objects' shadows under the photographs' light.
     Render {
+        /// The camera's name.
         camera: String,
+        /// The colour image written, relative to the output folder.
         rgb: String,
+        /// The depth image written, relative to the output folder (`None`: none).
         #[serde(default)]
         depth: Option<String>,
+        /// Draw the table and the objects' shadows on it.
         #[serde(default)]
         shadows: bool,
     },
     /// Render the scene from a camera and score it against the ray-traced truth of the same
     /// configuration (objects only, over white): PSNR, SSIM, LPIPS in the summary.
     Score {
+        /// The camera's name.
         camera: String,
+        /// Also save the truth render under this name, relative to the output folder.
         #[serde(default)]
         truth: Option<String>,
     },
     /// A 3D output of the whole scene.
     Export {
+        /// What is written.
         kind: ExportKind,
+        /// The file written, relative to the output folder.
         file: String,
     },
     /// Grasp proposals over every object, collision-filtered against all of them and the table;
     /// each at least `min_separation` metres from the better ones on its object.
     ProposeGrasps {
+        /// Proposals wanted over all objects (default 5).
         #[serde(default = "default_top_k", deserialize_with = "checked::top_k")]
         top_k: usize,
+        /// Least distance between the tool centres of one object's proposals, metres.
         #[serde(default, deserialize_with = "checked::non_negative")]
         min_separation: f32,
+        /// Write the proposals as JSON under this name, relative to the output folder.
         #[serde(default)]
         file: Option<String>,
     },
@@ -277,10 +352,13 @@ pub enum Command {
     /// shape, and score it over `trials` perturbed trials; with `place`, also pick the object
     /// up and set it down on a spot of the table or in the bin, among all the objects there.
     ExecuteGrasp {
+        /// Which proposal, from 0 (the best).
         #[serde(default, deserialize_with = "checked::rank")]
         rank: usize,
+        /// Perturbed trials for the score (default 50).
         #[serde(default = "default_trials", deserialize_with = "checked::trials")]
         trials: usize,
+        /// Also pick the object up and set it down there.
         #[serde(default)]
         place: Option<PlaceSpec>,
         /// Try up to this many proposals, from `rank` down the list, until one holds (with
@@ -296,12 +374,15 @@ pub enum Command {
     /// empty, `failures` picks in a row fail or twice as many picks as objects were made.
     /// The first pick plans from the latents as they are: `Fit` the objects before.
     ClearTable {
+        /// The camera that photographs the table after each pick.
         camera: String,
         /// The objects on the table (every object with a true shape when empty).
         #[serde(default)]
         objects: Vec<String>,
+        /// Epochs of each refit (default 10).
         #[serde(default = "default_refit_epochs", deserialize_with = "checked::epochs")]
         epochs: usize,
+        /// Failed picks in a row that stop the clearing (default 2).
         #[serde(default = "two", deserialize_with = "checked::attempts")]
         failures: usize,
         /// A folder for the photographs taken after each pick (`after_pick_<k>.png`).
@@ -315,6 +396,7 @@ pub enum Command {
     /// Write the scene (objects with poses, volumes, latents) as a scene file that `Saved`
     /// objects, `nerfgrasp render` and `nerfgrasp grasp` load.
     Save {
+        /// The scene file written, relative to the output folder.
         file: String,
     },
 }
@@ -369,8 +451,11 @@ impl Command {
 pub struct Overrides {
     /// A model folder instead of the script's.
     pub model: Option<PathBuf>,
+    /// Width and height of every camera's images instead of the script's.
     pub image_size: Option<u32>,
+    /// Epochs of every fit and refit instead of the script's.
     pub epochs: Option<usize>,
+    /// Perturbed trials of every `ExecuteGrasp` instead of the script's.
     pub trials: Option<usize>,
     /// Grasp proposal grid resolution.
     pub grasp_grid: Option<usize>,

@@ -29,17 +29,23 @@ const PHOTO_SPP: u32 = 4;
 /// What one command did, for the summary.
 #[derive(Clone, Debug, Serialize)]
 pub struct Step {
+    /// The command's index in the script, from 0.
     pub index: usize,
+    /// The command's name (`Drop`, `Fit`, ...).
     pub command: &'static str,
+    /// Wall seconds it took.
     pub seconds: f64,
     /// One line for people.
     pub detail: String,
     /// Files it wrote, relative to the output folder.
     pub files: Vec<String>,
+    /// What `Score` measured.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub metrics: Option<Metrics>,
+    /// What `ExecuteGrasp` did.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub grasp: Option<GraspOutcome>,
+    /// What `ClearTable` did.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub clearing: Option<Clearing>,
 }
@@ -49,22 +55,31 @@ pub struct Step {
 pub struct GraspOutcome {
     /// Its rank among the proposals.
     pub rank: usize,
+    /// The object's name.
     pub object: String,
+    /// Φ's predicted score of the grasp.
     pub predicted: f32,
+    /// Whether the unperturbed trial held the object after lifting and shaking.
     pub held: bool,
+    /// Fraction of the perturbed trials that held (`None` with no trials).
     pub score: Option<f32>,
     /// With `place`: held through the carry, placed (within tolerance, or inside the bin),
     /// and how far from the target's centre.
     pub carried: Option<bool>,
+    /// Placed: within tolerance of the spot, or inside the bin (see `carried`).
     pub placed: Option<bool>,
+    /// Horizontal distance from the object's centre to the target's, metres (see `carried`).
     pub distance_to_target: Option<f32>,
 }
 
 /// What a run did: `summary.json` in the output folder.
 #[derive(Clone, Debug, Serialize)]
 pub struct Summary {
+    /// The script file run.
     pub script: PathBuf,
+    /// Every command's step, in order.
     pub steps: Vec<Step>,
+    /// Wall seconds of the whole run.
     pub seconds: f64,
 }
 

@@ -48,6 +48,7 @@ pub(crate) struct Photograph {
 
 /// A headless app with the plugin, driven one request at a time.
 pub struct Session {
+    /// The app, headless, with the plugin.
     pub app: App,
     pub(crate) photographs: Vec<(Entity, Photograph)>,
     /// The latest grasp proposals, best first.
@@ -95,6 +96,7 @@ impl Session {
         })
     }
 
+    /// The app's world.
     pub fn world(&mut self) -> &mut World {
         self.app.world_mut()
     }
@@ -199,6 +201,7 @@ impl Session {
         object_pose(&GlobalTransform::from(*transform))
     }
 
+    /// Move an object to a pose in the core's world.
     pub fn set_pose(&mut self, entity: Entity, pose: &Pose) {
         if let Some(mut t) = self.app.world_mut().get_mut::<Transform>(entity) {
             *t = object_transform(pose);

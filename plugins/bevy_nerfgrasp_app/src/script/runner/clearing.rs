@@ -24,7 +24,9 @@ const TRIED_PER_PICK: usize = 5;
 pub struct Clearing {
     /// Objects on the table at the start, and those in the bin at the end.
     pub present: usize,
+    /// Objects in the bin at the end (see `present`).
     pub cleared: usize,
+    /// Every pick, in order.
     pub picks: Vec<Pick>,
 }
 
@@ -44,10 +46,13 @@ pub struct Pick {
     pub refusals: usize,
     /// Held through the carry; and set down inside the bin, at rest, out of the hand.
     pub held: bool,
+    /// Set down inside the bin, at rest, out of the hand (see `held`).
     pub placed: bool,
     /// Wall time: planning, the pick and place, and the photograph and refit after it.
     pub plan_seconds: f64,
+    /// Wall seconds of the pick and place (see `plan_seconds`).
     pub physics_seconds: f64,
+    /// Wall seconds of the photograph and refit after it (see `plan_seconds`).
     pub refit_seconds: f64,
     /// The refit's PSNR over the pixels of the objects left on the table (none once the table
     /// is empty or none of them is in view).
