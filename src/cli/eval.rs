@@ -178,6 +178,9 @@ pub struct ClearArgs {
     /// Epochs of each refit after a pick, warm-started from the latents before it.
     #[arg(long, default_value_t = 10, value_parser = bounds::count(1, nerfgrasp::train::fit::MAX_EPOCHS))]
     refit_epochs: usize,
+    /// The refits' latent learning rate (a fifth of the first fit's).
+    #[arg(long, default_value_t = nerfgrasp::eval::clear::REFIT_LR, value_parser = bounds::positive)]
+    refit_lr: f32,
     /// Rank the surface candidates by a rehearsal on the fitted shapes too (slower; it
     /// refuses grasps that fail there, so a pick may find none).
     #[arg(long)]
@@ -368,6 +371,7 @@ fn clear(args: ClearArgs) -> Result<()> {
     config.fit.epochs = args.epochs;
     config.fit.seed = args.seed;
     config.refit_epochs = args.refit_epochs;
+    config.refit_lr = Some(args.refit_lr);
     config.views = args.views;
     if args.rehearse {
         config.method = ProposalMethod::Rehearsed {

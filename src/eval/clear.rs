@@ -47,6 +47,9 @@ pub struct ClearConfig {
     pub fit: FitConfig,
     /// Epochs of each refit after a pick, warm-started from the latents before it.
     pub refit_epochs: usize,
+    /// The refits' latent learning rate ([`REFIT_LR`]; `None`: the first fit's).
+    #[serde(default)]
+    pub refit_lr: Option<f32>,
     /// How grasps are proposed over the shoes on the table (the best five by default).
     pub proposal: ProposalConfig,
     /// How the proposals are ranked.
@@ -75,6 +78,13 @@ fn one_view() -> usize {
     1
 }
 
+/// The latent learning rate of a refit after a pick (`eval clear`, the script's `ClearTable`),
+/// a fifth of the first fit's: a refit starts from fitted latents with a fresh RMSprop, whose
+/// first steps move every coordinate by about ten times the rate whatever the gradient. On the
+/// first 4 falling scenes with the version-2 Φ it cleared 9 of 17 shoes at 1.33 picks a shoe,
+/// against 0.01 (the first fit's) in the same build: see `assets/models/shoes/clear.md`.
+pub const REFIT_LR: f32 = 0.002;
+
 /// Most photographs a fit of `eval clear` takes.
 pub const MAX_VIEWS: usize = 8;
 
@@ -85,6 +95,7 @@ impl ClearConfig {
         ClearConfig {
             fit: FitConfig::default(),
             refit_epochs: 10,
+            refit_lr: Some(REFIT_LR),
             // The best five: a pick goes down them past those refused on the way in.
             proposal: ProposalConfig {
                 top_k: 5,
@@ -127,6 +138,14 @@ impl ClearConfig {
             return Err(Error::invalid(
                 "clear",
                 "refit epochs, failures in a row and samples per pixel must be at least 1",
+            ));
+        }
+        if let Some(lr) = self.refit_lr
+            && !(lr.is_finite() && lr > 0.0)
+        {
+            return Err(Error::invalid(
+                "--refit-lr",
+                format!("must be a positive number, got {lr}"),
             ));
         }
         if !(1..=MAX_VIEWS).contains(&self.views) {
@@ -678,6 +697,7 @@ fn clear_scene(
                     &FitConfig {
                         mode: FitMode::Latent,
                         epochs: config.refit_epochs,
+                        lr_latent: config.refit_lr.unwrap_or(config.fit.lr_latent),
                         ..config.fit
                     },
                     &|_, _| true,

@@ -75,6 +75,7 @@ fn setup(app: &mut App) -> nerfgrasp::Result<()> {
             mask: Some(shot.instance.iter().map(|&k| u8::from(k == 1)).collect()),
         }],
         epochs: 100,
+        lr: None,
     });
     Ok(())
 }

@@ -87,6 +87,7 @@ fn start_fits(
             let config = FitConfig {
                 mode: FitMode::Latent,
                 epochs: request.epochs,
+                lr_latent: request.lr.unwrap_or(FitConfig::default().lr_latent),
                 ..FitConfig::default()
             };
             let outcome = match fit(&loaded.model, &volumes, &start, &views, &config, &|_, _| {

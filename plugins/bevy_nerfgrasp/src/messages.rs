@@ -17,6 +17,9 @@ pub struct FitLatents {
     pub images: Vec<CameraImage>,
     /// Epochs of the fit.
     pub epochs: usize,
+    /// The latents' learning rate (`None`: the default fit's). A refit warm-started from
+    /// fitted latents takes a smaller one (`nerfgrasp::eval::clear::REFIT_LR`).
+    pub lr: Option<f32>,
 }
 
 /// An image taken by a `NeuralCamera` entity, where it stands now.

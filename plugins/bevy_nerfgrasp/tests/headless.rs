@@ -206,6 +206,7 @@ fn fitting_from_a_camera_image_recovers_the_latent_that_made_it() {
             mask: None,
         }],
         epochs: 40,
+        lr: None,
     });
     pump(&mut app, |app| !seen::<LatentsFitted>(app).is_empty());
     let fitted = app.world().get::<Latent>(object).unwrap().0.clone();

@@ -120,6 +120,7 @@ fn a_broken_model_is_the_cores_typed_error_naming_the_file_and_requests_get_it_t
             mask: None,
         }],
         epochs: 1,
+        lr: None,
     });
     pump(&mut app, |app| seen::<NerfgraspError>(app).len() >= 2);
     let second = &seen::<NerfgraspError>(&app)[1];

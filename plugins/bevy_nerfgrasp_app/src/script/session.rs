@@ -315,12 +315,14 @@ impl Session {
         objects: Vec<Entity>,
         images: Vec<CameraImage>,
         epochs: usize,
+        lr: Option<f32>,
     ) -> Result<f64> {
         let k = self.seen::<LatentsFitted>();
         self.world().write_message(bevy_nerfgrasp::FitLatents {
             objects,
             images,
             epochs,
+            lr,
         });
         Ok(self.wait_for::<LatentsFitted>("fit latents", k)?.psnr)
     }

@@ -211,7 +211,13 @@ impl Runner {
                 if seen.is_empty() {
                     None
                 } else {
-                    Some(self.fit_photographed(camera, seen, epochs)?)
+                    // Warm-started, as `eval clear` refits (`REFIT_LR`).
+                    Some(self.fit_photographed(
+                        camera,
+                        seen,
+                        epochs,
+                        Some(nerfgrasp::eval::clear::REFIT_LR),
+                    )?)
                 }
             };
             let seconds = start.elapsed().as_secs_f64();

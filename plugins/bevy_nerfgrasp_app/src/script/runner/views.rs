@@ -92,9 +92,10 @@ impl Runner {
                         mask: None,
                     }],
                     epochs,
+                    None,
                 )?
             }
-            None => self.fit_photographed(camera_entity, entities, epochs)?,
+            None => self.fit_photographed(camera_entity, entities, epochs, None)?,
         };
         Ok(step(
             format!(
@@ -105,12 +106,14 @@ impl Runner {
         ))
     }
 
-    /// Fit `objects` from the camera's latest photograph, masked to their pixels; the PSNR.
+    /// Fit `objects` from the camera's latest photograph, masked to their pixels, at latent
+    /// learning rate `lr` (`None`: the default fit's); the PSNR.
     pub(super) fn fit_photographed(
         &mut self,
         camera: Entity,
         objects: Vec<Entity>,
         epochs: usize,
+        lr: Option<f32>,
     ) -> Result<f64> {
         let (_, photo) = self
             .session
@@ -139,6 +142,7 @@ impl Runner {
                 mask: Some(mask),
             }],
             epochs,
+            lr,
         )
     }
 
