@@ -165,12 +165,12 @@ fn a_bin_stands_in_the_photographs_and_takes_a_placed_object() {
     ],
 )"#,
     );
-    // A 24³ grid: on coarser ones the shipped model's filter can keep no proposal of this
-    // unfitted shoe (none at 16³ with Φ on 102 shoes), and the step would have nothing to
-    // execute.
+    // A 32³ grid: on coarser ones the shipped model's filter can keep no proposal of this
+    // unfitted shoe (none at 24³ with the filter calibrated on physics-2 labels, none at 16³
+    // with the one before), and the step would have nothing to execute.
     ok(nerfgrasp(
         &dir.0,
-        &words("scene run bin.ron --out out --epochs 1 --grid 24"),
+        &words("scene run bin.ron --out out --epochs 1 --grid 32"),
     ));
     // The bin's blue walls are in the photograph, beside the shoe.
     let photo = read_rgb(&dir.path("out/with_bin.png"));
