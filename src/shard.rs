@@ -4,6 +4,8 @@
 //! `--shard auto/n` reads Kubernetes' `JOB_COMPLETION_INDEX` or Slurm's
 //! `SLURM_ARRAY_TASK_ID`; `--shard auto` also takes `n` from `SLURM_ARRAY_TASK_COUNT`.
 
+use crate::job::JobLock;
+
 /// A shard `i/n`: this machine takes the objects whose index is `i` modulo `n`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Shard {
@@ -66,6 +68,22 @@ impl Shard {
             ));
         }
         Ok(Shard { index, count })
+    }
+
+    /// The lock of this shard of `job` (its command's name, e.g. `grasps annotate`) on
+    /// `folder`: the whole folder's for an unsharded run; a shard's own for one of several, so
+    /// that shards run side by side but never twice.
+    pub fn lock(&self, folder: &std::path::Path, job: &str) -> crate::error::Result<JobLock> {
+        if self.count == 1 {
+            return JobLock::acquire(folder, job);
+        }
+        let short = job.rsplit(' ').next().unwrap_or(job);
+        JobLock::acquire_named(
+            folder,
+            &format!(".nerfgrasp-{short}-{}of{}.lock", self.index, self.count),
+            &format!("{job} --shard {}/{}", self.index, self.count),
+            false,
+        )
     }
 
     /// Whether object `i` of a job's list belongs to this shard.

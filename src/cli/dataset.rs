@@ -71,6 +71,11 @@ pub struct ShoesArgs {
     /// Marching-cubes cell size of the meshes, metres.
     #[arg(long, default_value_t = SHOE_CELL)]
     cell: f32,
+    /// Generate only shoes i, i+n, i+2n, … (split the job over machines sharing `--out`).
+    /// `auto/n` takes i from the scheduler (Kubernetes' JOB_COMPLETION_INDEX, Slurm's
+    /// SLURM_ARRAY_TASK_ID); `auto` takes n from SLURM_ARRAY_TASK_COUNT too.
+    #[arg(long, default_value = "0/1")]
+    shard: nerfgrasp::shard::Shard,
     #[command(flatten)]
     view: ViewArgs,
 }
@@ -147,15 +152,25 @@ fn shoes(args: ShoesArgs) -> Result<()> {
         cell: args.cell,
     };
     job.validate()?;
-    let bar = progress::bar("shoes", (job.objects * job.views.views) as u64, "views");
-    job.run(&args.out, &|_, _| {
+    let shard = args.shard;
+    let mine = (0..job.objects).filter(|&i| shard.contains(i)).count();
+    let bar = progress::bar("shoes", (mine * job.views.views) as u64, "views");
+    job.run_shard(&args.out, shard, &|_, _| {
         bar.inc(1);
         true
     })?;
     bar.finish_and_clear();
     let manifest = DatasetManifest::load(&args.out)?;
+    let of_shard = if shard.count > 1 {
+        format!(
+            "; shard {}/{}: {mine} of the shoes",
+            shard.index, shard.count
+        )
+    } else {
+        String::new()
+    };
     println!(
-        "wrote {} ({} train / {} test shoes, {} views each at {}×{})",
+        "wrote {} ({} train / {} test shoes, {} views each at {}×{}{of_shard})",
         args.out.display(),
         manifest.split.train.len(),
         manifest.split.test.len(),

@@ -98,6 +98,10 @@ pub struct GraspsArgs {
     /// The view each test object is fitted from.
     #[arg(long, default_value_t = 0)]
     input_view: usize,
+    /// Keep each fit's latents within this multiple of the farthest training code's distance
+    /// from the codes' mean (in their spread per dimension); 0: unbounded, as the paper fits.
+    #[arg(long, default_value_t = default_latent_bound(), value_parser = bounds::non_negative)]
+    latent_bound: f32,
     /// Epochs of each one-shot fit.
     #[arg(long, default_value_t = FitConfig::default().epochs)]
     epochs: usize,
@@ -175,6 +179,10 @@ pub struct ClearArgs {
     /// Epochs of each scene's first joint fit.
     #[arg(long, default_value_t = FitConfig::default().epochs, value_parser = bounds::count(1, nerfgrasp::train::fit::MAX_EPOCHS))]
     epochs: usize,
+    /// Keep each fit's latents within this multiple of the farthest training code's distance
+    /// from the codes' mean (in their spread per dimension); 0: unbounded, as the paper fits.
+    #[arg(long, default_value_t = default_latent_bound(), value_parser = bounds::non_negative)]
+    latent_bound: f32,
     /// Epochs of each refit after a pick, warm-started from the latents before it.
     #[arg(long, default_value_t = 10, value_parser = bounds::count(1, nerfgrasp::train::fit::MAX_EPOCHS))]
     refit_epochs: usize,
@@ -203,6 +211,14 @@ pub struct ClearArgs {
     /// Photographs each fit sees: view 0 and cameras turned evenly about the table from it.
     #[arg(long, default_value_t = 1, value_parser = bounds::count(1, nerfgrasp::eval::clear::MAX_VIEWS))]
     views: usize,
+    /// When a plan finds no grasp, photograph the shoes left from a camera that frames them
+    /// and fit them again (as a first fit, from their latents) before the clearing ends.
+    #[arg(long)]
+    look_closer: bool,
+    /// When a plan finds no grasp, plan once more with the filter's closed-fingers threshold
+    /// at this fraction (0 to 1) before the clearing ends.
+    #[arg(long, value_parser = bounds::positive)]
+    relax_closed: Option<f32>,
     /// Clear only the first N falling scenes.
     #[arg(long, value_parser = bounds::count(1, 100_000))]
     max_scenes: Option<usize>,
@@ -300,6 +316,7 @@ fn grasps(args: GraspsArgs) -> Result<()> {
     config.input_view = args.input_view;
     config.fit.epochs = args.epochs;
     config.fit.seed = args.seed;
+    config.fit.latent_bound = latent_bound(args.latent_bound);
     config.proposal.resolution = args.resolution;
     config.proposal.min_separation = args.min_separation;
     config.diagnose = args.diagnose;
@@ -340,7 +357,7 @@ fn pick(args: PickArgs) -> Result<()> {
     config.trials = args.trials;
     config.seed = args.seed;
     config.max_scenes = args.max_scenes;
-    let report = with_scene_bar("eval pick", |progress| {
+    let report = with_step_bar("eval pick", |progress| {
         evaluate_picks(
             &model,
             &args.dataset,
@@ -370,9 +387,12 @@ fn clear(args: ClearArgs) -> Result<()> {
     }
     config.fit.epochs = args.epochs;
     config.fit.seed = args.seed;
+    config.fit.latent_bound = latent_bound(args.latent_bound);
     config.refit_epochs = args.refit_epochs;
     config.refit_lr = Some(args.refit_lr);
     config.views = args.views;
+    config.look_closer = args.look_closer;
+    config.relax_closed = args.relax_closed;
     if args.rehearse {
         config.method = ProposalMethod::Rehearsed {
             candidates: SURFACE_CANDIDATES,
@@ -380,7 +400,7 @@ fn clear(args: ClearArgs) -> Result<()> {
         };
     }
     config.max_scenes = args.max_scenes;
-    let report = with_scene_bar("eval clear", |progress| {
+    let report = with_step_bar("eval clear", |progress| {
         evaluate_clearing(
             &model,
             &args.dataset,
@@ -393,23 +413,14 @@ fn clear(args: ClearArgs) -> Result<()> {
     write_report(&args.out, "clear", &report.markdown(), &report)
 }
 
-/// Run `job` with a bar over falling scenes (`progress(done, total, scene)`), or a line per
-/// scene on stderr when the bar is hidden.
-fn with_scene_bar<T>(
-    what: &str,
-    job: impl FnOnce(&dyn Fn(usize, usize, &str)) -> Result<T>,
-) -> Result<T> {
-    let bar = super::progress::bar(what, 0, "scenes");
-    let result = job(&|done, total, id| {
-        bar.set_length(total as u64);
-        bar.set_position(done as u64);
-        bar.set_message(id.to_string());
-        if bar.is_hidden() {
-            eprintln!("{what}: scene {}/{total} {id}", (done + 1).min(total));
-        }
-    });
-    bar.finish_and_clear();
-    result
+/// The `--latent-bound` default: the fits' own.
+fn default_latent_bound() -> f32 {
+    FitConfig::default().latent_bound.map_or(0.0, |b| b.scale)
+}
+
+/// `--latent-bound` as a fit's setting (0: none).
+fn latent_bound(scale: f32) -> Option<nerfgrasp::train::region::LatentBound> {
+    (scale > 0.0).then_some(nerfgrasp::train::region::LatentBound { scale })
 }
 
 /// Run `job` with a bar over the items of its current stage (objects, scenes), restarted at

@@ -335,10 +335,23 @@ impl ShoesJob {
         dataset: &Path,
         on_view: &(dyn Fn(usize, usize) -> bool + Sync),
     ) -> Result<bool> {
+        self.run_shard(dataset, crate::shard::Shard::WHOLE, on_view)
+    }
+
+    /// Generate (or continue) `shard`'s objects of the dataset in `dataset` (every object for
+    /// [`Shard::WHOLE`](crate::shard::Shard::WHOLE)): shards of one job run side by side on a
+    /// shared folder and together write the files one machine would. Returns whether this
+    /// shard's objects are complete.
+    pub fn run_shard(
+        &self,
+        dataset: &Path,
+        shard: crate::shard::Shard,
+        on_view: &(dyn Fn(usize, usize) -> bool + Sync),
+    ) -> Result<bool> {
         self.validate()?;
-        let _lock = crate::job::JobLock::acquire(dataset, "dataset shoes")?;
+        let _lock = shard.lock(dataset, "dataset shoes")?;
         write_or_check_manifest(dataset, &self.manifest())?;
-        for i in 0..self.objects {
+        for i in (0..self.objects).filter(|&i| shard.contains(i)) {
             let id = shoe_id(i);
             if transforms_path(&object_dir(dataset, &id)).exists() {
                 for v in 0..self.views.views {

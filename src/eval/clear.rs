@@ -37,7 +37,7 @@ use crate::pose::Pose;
 use crate::raytrace::PlacedVolume;
 use crate::scene::{NeuralObject, Scene};
 use crate::train::data::{TargetImage, pixels_hitting};
-use crate::train::fit::{FitConfig, FitMode, FitView, fit};
+use crate::train::fit::{FitConfig, FitMode, FitView, fit, initial_latents};
 use crate::train::model::Model;
 
 /// Settings of `eval clear`.
@@ -70,6 +70,15 @@ pub struct ClearConfig {
     /// photographs too instead of the dataset's view 0 (which `eval pick` shares).
     #[serde(default = "one_view")]
     pub views: usize,
+    /// When a plan finds no grasp, photograph the shoes left from a camera that frames them
+    /// ([`framing_camera`]), fit them again as a first fit is (from their latents) and plan
+    /// once more before the clearing ends.
+    #[serde(default)]
+    pub look_closer: bool,
+    /// When a plan finds no grasp (after the closer look, if taken), plan once more with the
+    /// filter's closed-fingers threshold `T_closed` at this fraction.
+    #[serde(default)]
+    pub relax_closed: Option<f32>,
     /// Clear only the first this-many scenes.
     pub max_scenes: Option<usize>,
 }
@@ -127,6 +136,13 @@ impl ClearConfig {
             failures_in_a_row: 2,
             spp: 4,
             views: 1,
+            // Off: on the first 8 falling scenes it cleared the same 13 of 32 shoes, at a first
+            // fit's cost. A shoe left with no grasp had a fitted surface of the right size
+            // (scene_0002's: 400 candidates with the table ignored, none with it): its every
+            // antipodal pair narrower than the hand needs a finger below the table, which a
+            // closer look does not change (`Rejections::without_table` counts them).
+            look_closer: false,
+            relax_closed: None,
             max_scenes: None,
         }
     }
@@ -146,6 +162,14 @@ impl ClearConfig {
             return Err(Error::invalid(
                 "--refit-lr",
                 format!("must be a positive number, got {lr}"),
+            ));
+        }
+        if let Some(f) = self.relax_closed
+            && !(f.is_finite() && f > 0.0 && f <= 1.0)
+        {
+            return Err(Error::invalid(
+                "--relax-closed",
+                format!("must lie in (0, 1], got {f}"),
             ));
         }
         if !(1..=MAX_VIEWS).contains(&self.views) {
@@ -267,17 +291,33 @@ pub struct PickRecord {
     /// When no grasp was proposed, why.
     #[serde(default)]
     pub no_grasp: Option<Rejections>,
+    /// The plan found no grasp at first and the shoes were photographed closer and fitted
+    /// again ([`ClearConfig::look_closer`]); its time is in the planning's.
+    #[serde(default)]
+    pub looked_closer: bool,
+    /// The plan found no grasp at first and was made again with the closed fingers'
+    /// threshold lowered ([`ClearConfig::relax_closed`]).
+    #[serde(default)]
+    pub relaxed: bool,
 }
 
 /// Why no grasp was proposed: each candidate's first failed test in the filter.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Rejections {
     /// Candidates drawn clear of the table at the grasp.
     pub candidates: usize,
+    /// Candidates drawn on the same surfaces with the table ignored: many here and none above
+    /// means every pair of surface points the hand spans needs a finger below the table.
+    #[serde(default)]
+    pub without_table: usize,
     /// Some part of the gripper below the table on its way in.
     pub below_ground: usize,
     /// The closed fingers would hold no matter.
     pub holding_nothing: usize,
+    /// The largest closed fingers' density sum among the candidates (the filter asks for more
+    /// than `T_closed`).
+    #[serde(default)]
+    pub most_held: Option<f32>,
     /// The open gripper starts in a fitted shoe at the grasp.
     pub open_in_shoe: usize,
     /// It is clear at the grasp but meets a fitted shoe on the way in.
@@ -288,10 +328,13 @@ impl Rejections {
     /// The tally in words.
     pub fn describe(&self) -> String {
         format!(
-            "of {} candidates: {} go below the table on the way in, {} hold nothing, {} start in a shoe, {} meet one on the way in",
+            "of {} candidates ({} with the table ignored): {} go below the table on the way in, {} hold nothing{}, {} start in a shoe, {} meet one on the way in",
             self.candidates,
+            self.without_table,
             self.below_ground,
             self.holding_nothing,
+            self.most_held
+                .map_or(String::new(), |m| format!(" (the most any holds: {m:.0})")),
             self.open_in_shoe,
             self.approach_in_shoe
         )
@@ -336,12 +379,31 @@ fn why_no_grasp(
         config: filter,
         density: density.as_ref(),
     };
+    let without_table = propose_in_scene(
+        decoder,
+        scene,
+        gripper,
+        &every,
+        method,
+        Some((
+            clouds,
+            &FilterConfig {
+                ground: None,
+                ..anything.clone()
+            },
+        )),
+    )?
+    .len();
     let grasps: Vec<Grasp> = candidates.iter().map(|p| p.grasp).collect();
     let mut tally = Rejections {
         candidates: grasps.len(),
+        without_table,
         ..Rejections::default()
     };
     for v in judge.judge(&grasps)? {
+        if let Some(c) = v.closed_density {
+            tally.most_held = Some(tally.most_held.map_or(c, |m| m.max(c)));
+        }
         match (
             v.below_ground,
             v.closed_density,
@@ -395,6 +457,19 @@ impl Table {
         }
     }
 
+    /// The shoes on the table as a scene of neural objects, for planning.
+    pub fn scene(&self, falling: &FallingScene) -> Result<Scene> {
+        let objects = self
+            .remaining
+            .iter()
+            .map(|&i| {
+                let o = &falling.objects[i];
+                NeuralObject::new(&o.object, self.poses[i], o.volume, self.latents[i].clone())
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Scene::new([1.0; 3], objects)
+    }
+
     /// The latents a refit of `shoes` (scene indices) starts from: theirs from the last fit.
     pub fn warm_start(&self, shoes: &[usize]) -> Vec<Vec<f32>> {
         shoes.iter().map(|&i| self.latents[i].clone()).collect()
@@ -442,6 +517,112 @@ fn table_cameras(camera: &Camera, table: &Table, views: usize) -> Result<Vec<Cam
         .sum::<glam::Vec3>()
         / table.remaining.len() as f32;
     cameras_around(camera, centre, views)
+}
+
+/// A camera looking the way `camera` looks, moved along its axis to frame the boxes of the
+/// shoes still on the table (their bounding sphere fills the narrower field of view, with a
+/// margin), aimed at their centre.
+pub fn framing_camera(camera: &Camera, table: &Table, scene: &FallingScene) -> Result<Camera> {
+    let boxes: Vec<(glam::Vec3, f32)> = table
+        .remaining
+        .iter()
+        .map(|&i| {
+            let half = scene.objects[i].volume.bounding_half_extents();
+            (table.poses[i].translation(), half.length())
+        })
+        .collect();
+    frame_spheres(camera, &boxes)
+}
+
+/// [`framing_camera`] for spheres (centre, radius); `camera` itself when there are none.
+fn frame_spheres(camera: &Camera, spheres: &[(glam::Vec3, f32)]) -> Result<Camera> {
+    if spheres.is_empty() {
+        return Ok(*camera);
+    }
+    let centre = spheres.iter().map(|s| s.0).sum::<glam::Vec3>() / spheres.len() as f32;
+    let radius = spheres
+        .iter()
+        .map(|(c, r)| c.distance(centre) + r)
+        .fold(0.0_f32, f32::max);
+    let k = camera.intrinsics;
+    let half_fov = (0.5 * k.width as f32 / k.fx)
+        .atan()
+        .min((0.5 * k.height as f32 / k.fy).atan());
+    let distance = 1.1 * radius / half_fov.sin();
+    let rotation = camera.camera_to_world.rotation();
+    let forward = rotation * glam::Vec3::NEG_Z;
+    let up = rotation * glam::Vec3::Y;
+    Camera::look_at(k, centre - forward * distance, centre, up)
+}
+
+/// Photograph the table from `cameras` (kept as `photos/<scene>/<name>[_camera_<k>].png`
+/// under `out`) and fit the shoes any camera sees again, from their latents, with `fit`; one
+/// knocked out of every view keeps its latent. The fit's last PSNR, if any shoe was seen.
+#[allow(clippy::too_many_arguments)]
+fn refit_table(
+    model: &Model,
+    meshes: &[Arc<crate::mesh::TriMesh>],
+    table: &mut Table,
+    scene: &FallingScene,
+    cameras: &[Camera],
+    fit_config: &FitConfig,
+    spp: u32,
+    out: Option<(&Path, &str)>,
+) -> Result<Option<f64>> {
+    let views: Vec<FitView> = cameras
+        .iter()
+        .map(|c| photograph(meshes, table, scene, c, spp))
+        .collect();
+    if let Some((out, name)) = out {
+        for (k, view) in views.iter().enumerate() {
+            let camera = if k == 0 {
+                String::new()
+            } else {
+                format!("_camera_{k}")
+            };
+            let path = out
+                .join("photos")
+                .join(&scene.id)
+                .join(format!("{name}{camera}.png"));
+            let image = &view.image;
+            crate::render::image::save_rgba8(
+                &path,
+                image.width,
+                image.height,
+                image.rgba.concat(),
+            )?;
+        }
+    }
+    let (seen, volumes): (Vec<usize>, Vec<PlacedVolume>) = table
+        .remaining
+        .iter()
+        .map(|&i| {
+            (
+                i,
+                PlacedVolume::new(table.poses[i], scene.objects[i].volume),
+            )
+        })
+        .filter(|(_, v)| {
+            cameras
+                .iter()
+                .any(|c| !pixels_hitting(c, std::slice::from_ref(v)).is_empty())
+        })
+        .unzip();
+    if seen.is_empty() {
+        return Ok(None);
+    }
+    let refit = fit(
+        model,
+        &volumes,
+        &table.warm_start(&seen),
+        &views,
+        fit_config,
+        &|_, _| true,
+    )?;
+    for (&i, z) in seen.iter().zip(refit.latents) {
+        table.latents[i] = z;
+    }
+    Ok(refit.psnr.last().copied())
 }
 
 /// A photograph of the shoes on the table from `camera`, with its instance mask.
@@ -506,10 +687,11 @@ fn clear_scene(
             Ok(Arc::new(mesh))
         })
         .collect::<Result<Vec<_>>>()?;
+    // The fit starts from the mean training latent (a shoe no camera sees keeps it).
     let mut table = Table {
         remaining: (0..scene.objects.len()).collect(),
         poses: scene.objects.iter().map(|o| o.pose).collect(),
-        latents: Vec::new(),
+        latents: initial_latents(model, scene.objects.len(), FitMode::Latent, config.fit.seed),
     };
     table.latents = if config.views == 1 {
         scene_latents(model, dataset, scene, &config.fit, out)?.0
@@ -521,33 +703,23 @@ fn clear_scene(
             config.spp,
         );
         crate::eval::cached(out, "fits/views", &scene.id, &key, || {
-            let views: Vec<FitView> = table_cameras(&camera, &table, config.views)?
-                .iter()
-                .map(|c| photograph(&meshes, &table, scene, c, config.spp))
-                .collect();
-            let volumes: Vec<PlacedVolume> = scene
-                .objects
-                .iter()
-                .map(|o| PlacedVolume::new(o.pose, o.volume))
-                .collect();
-            let start = crate::train::fit::initial_latents(
+            let mut first = table.clone();
+            let cameras = table_cameras(&camera, &table, config.views)?;
+            let fit_config = FitConfig {
+                mode: FitMode::Latent,
+                ..config.fit
+            };
+            refit_table(
                 model,
-                volumes.len(),
-                FitMode::Latent,
-                config.fit.seed,
-            );
-            let fitted = fit(
-                model,
-                &volumes,
-                &start,
-                &views,
-                &FitConfig {
-                    mode: FitMode::Latent,
-                    ..config.fit
-                },
-                &|_, _| true,
+                &meshes,
+                &mut first,
+                scene,
+                &cameras,
+                &fit_config,
+                config.spp,
+                None,
             )?;
-            Ok(fitted.latents)
+            Ok(first.latents)
         })?
     };
     let filter = FilterConfig {
@@ -564,31 +736,59 @@ fn clear_scene(
     let mut progress = Progress::default();
     while rule.goes_on(table.remaining.len(), progress) {
         let start = Instant::now();
-        let objects = table
-            .remaining
-            .iter()
-            .map(|&i| {
-                let o = &scene.objects[i];
-                NeuralObject::new(
-                    &o.object,
-                    table.poses[i],
-                    o.volume,
-                    table.latents[i].clone(),
-                )
-            })
-            .collect::<Result<Vec<_>>>()?;
-        let on_table = Scene::new([1.0; 3], objects)?;
-        let proposals = propose_in_scene(
-            &decoder,
-            &on_table,
-            gripper,
-            &config.proposal,
-            &config.method,
-            Some((clouds, &filter)),
-        )?;
+        let mut looked_closer = false;
+        let mut relaxed = false;
+        let (on_table, proposals) = loop {
+            let on_table = table.scene(scene)?;
+            let judged_by = match config.relax_closed {
+                Some(fraction) if relaxed => FilterConfig {
+                    t_closed: filter.t_closed * fraction,
+                    ..filter.clone()
+                },
+                _ => filter.clone(),
+            };
+            let proposals = propose_in_scene(
+                &decoder,
+                &on_table,
+                gripper,
+                &config.proposal,
+                &config.method,
+                Some((clouds, &judged_by)),
+            )?;
+            if !proposals.is_empty() {
+                break (on_table, proposals);
+            }
+            if config.look_closer && !looked_closer {
+                // No grasp on what the fits show: one closer look, a camera framing the shoes
+                // left, fitted as a first fit is (warm-started), before giving up.
+                looked_closer = true;
+                let closer = framing_camera(&camera, &table, scene)?;
+                let name = format!("closer_{}", picks.len() + 1);
+                refit_table(
+                    model,
+                    &meshes,
+                    &mut table,
+                    scene,
+                    &[closer],
+                    &FitConfig {
+                        mode: FitMode::Latent,
+                        ..config.fit
+                    },
+                    config.spp,
+                    out.map(|o| (o, name.as_str())),
+                )?;
+            } else if config.relax_closed.is_some() && !relaxed {
+                // Every candidate may have been refused as holding nothing by a threshold set
+                // on training latents, denser than one-view fits of a pile: plan once more
+                // with a lower one.
+                relaxed = true;
+            } else {
+                break (on_table, proposals);
+            }
+        };
         let plan_seconds = start.elapsed().as_secs_f64();
         if proposals.is_empty() {
-            // Nothing to try: another photograph of the same table would plan the same.
+            // Nothing to try, even after the closer look or the lower threshold (if taken).
             let why = why_no_grasp(
                 &decoder,
                 &on_table,
@@ -611,6 +811,8 @@ fn clear_scene(
                 refit_seconds: 0.0,
                 refit_psnr: None,
                 diagnosis: Diagnosis::default(),
+                looked_closer,
+                relaxed,
             });
             break;
         }
@@ -646,67 +848,22 @@ fn clear_scene(
             None
         } else {
             let cameras = table_cameras(&camera, &table, config.views)?;
-            let views: Vec<FitView> = cameras
-                .iter()
-                .map(|c| photograph(&meshes, &table, scene, c, config.spp))
-                .collect();
-            if let Some(out) = out {
-                for (k, view) in views.iter().enumerate() {
-                    let camera = if k == 0 {
-                        String::new()
-                    } else {
-                        format!("_camera_{k}")
-                    };
-                    let path = out
-                        .join("photos")
-                        .join(&scene.id)
-                        .join(format!("after_pick_{}{camera}.png", picks.len() + 1));
-                    let image = &view.image;
-                    crate::render::image::save_rgba8(
-                        &path,
-                        image.width,
-                        image.height,
-                        image.rgba.concat(),
-                    )?;
-                }
-            }
-            // Those a camera still sees; one knocked out of every view keeps its latent.
-            let (seen, volumes): (Vec<usize>, Vec<PlacedVolume>) = table
-                .remaining
-                .iter()
-                .map(|&i| {
-                    (
-                        i,
-                        PlacedVolume::new(table.poses[i], scene.objects[i].volume),
-                    )
-                })
-                .filter(|(_, v)| {
-                    cameras
-                        .iter()
-                        .any(|c| !pixels_hitting(c, std::slice::from_ref(v)).is_empty())
-                })
-                .unzip();
-            if seen.is_empty() {
-                None
-            } else {
-                let refit = fit(
-                    model,
-                    &volumes,
-                    &table.warm_start(&seen),
-                    &views,
-                    &FitConfig {
-                        mode: FitMode::Latent,
-                        epochs: config.refit_epochs,
-                        lr_latent: config.refit_lr.unwrap_or(config.fit.lr_latent),
-                        ..config.fit
-                    },
-                    &|_, _| true,
-                )?;
-                for (&i, z) in seen.iter().zip(refit.latents) {
-                    table.latents[i] = z;
-                }
-                refit.psnr.last().copied()
-            }
+            let name = format!("after_pick_{}", picks.len() + 1);
+            refit_table(
+                model,
+                &meshes,
+                &mut table,
+                scene,
+                &cameras,
+                &FitConfig {
+                    mode: FitMode::Latent,
+                    epochs: config.refit_epochs,
+                    lr_latent: config.refit_lr.unwrap_or(config.fit.lr_latent),
+                    ..config.fit
+                },
+                config.spp,
+                out.map(|o| (o, name.as_str())),
+            )?
         };
         let seconds = start.elapsed().as_secs_f64();
         picks.push(PickRecord {
@@ -723,6 +880,8 @@ fn clear_scene(
             refit_psnr,
             diagnosis: outcome.diagnosis,
             no_grasp: None,
+            looked_closer,
+            relaxed,
         });
     }
     Ok(SceneClearing {
@@ -750,7 +909,7 @@ pub fn evaluate_clearing(
     gripper: &Gripper,
     config: &ClearConfig,
     out: Option<&Path>,
-    progress: &dyn Fn(usize, usize, &str),
+    progress: &dyn Fn(&super::Step),
 ) -> Result<ClearReport> {
     config.validate()?;
     let _lock = out
@@ -877,6 +1036,39 @@ mod tests {
         }
         let level = Camera::look_at(k, Vec3::new(1.0, 0.0, 0.0), Vec3::ZERO, Vec3::Z).unwrap();
         assert!(cameras_around(&level, Vec3::ZERO, 2).is_err());
+    }
+
+    /// The closer look keeps the camera's direction and frames every shoe's box: each sphere
+    /// lies in front of the camera and inside its field of view, and the widest one nearly
+    /// touches its edge.
+    #[test]
+    fn the_framing_camera_keeps_its_direction_and_sees_every_box_whole() {
+        use glam::Vec3;
+        let k = crate::camera::Intrinsics::from_fov_x(64, 48, 0.9).unwrap();
+        let first = Camera::look_at(k, Vec3::new(0.9, 0.4, 1.2), Vec3::ZERO, Vec3::Z).unwrap();
+        let spheres = [
+            (Vec3::new(0.3, 0.1, 0.05), 0.15),
+            (Vec3::new(0.45, -0.2, 0.05), 0.12),
+        ];
+        let closer = frame_spheres(&first, &spheres).unwrap();
+        let axis = |c: &Camera| c.camera_to_world.rotation() * Vec3::NEG_Z;
+        assert!(axis(&closer).distance(axis(&first)) < 1e-5);
+        let world_to_camera = closer.camera_to_world.inverse();
+        // The tangent half-angle of each sphere off the axis, against the narrower half-field.
+        let half_fov = (0.5 * 48.0 / k.fy).atan();
+        let mut widest = 0.0_f32;
+        for (c, r) in spheres {
+            let p = world_to_camera.transform_point(c);
+            assert!(-p.z > r, "in front: {p}");
+            let off_axis = (p.x.hypot(p.y) / -p.z).atan() + (r / p.length()).asin();
+            assert!(off_axis < half_fov, "{off_axis} < {half_fov}");
+            widest = widest.max(off_axis);
+        }
+        assert!(
+            widest > 0.7 * half_fov,
+            "framed tightly: {widest} of {half_fov}"
+        );
+        assert_eq!(frame_spheres(&first, &[]).unwrap(), first);
     }
 
     /// A clearing stops on an empty table, after the failures in a row (a placed pick resets

@@ -285,7 +285,7 @@ pub(crate) fn fitted_latent(
     out: Option<&Path>,
     kind: &str,
 ) -> Result<(Vec<f32>, Option<f64>)> {
-    use crate::train::fit::{FitConfig, FitMode, fit, initial_latents};
+    use crate::train::fit::fit_latents;
     cached(
         out,
         &format!("fits/{kind}"),
@@ -305,18 +305,7 @@ pub(crate) fn fitted_latent(
                     FitView::from_frame(&o.dir, frame, false)
                 })
                 .collect::<Result<Vec<_>>>()?;
-            let start = initial_latents(model, 1, FitMode::Latent, config.seed);
-            let mut fitted = fit(
-                model,
-                &[o.placed()],
-                &start,
-                &views,
-                &FitConfig {
-                    mode: FitMode::Latent,
-                    ..*config
-                },
-                &|_, _| true,
-            )?;
+            let mut fitted = fit_latents(model, &[o.placed()], &views, config)?;
             let psnr = fitted.psnr.last().copied();
             Ok((fitted.latents.swap_remove(0), psnr))
         },
@@ -356,7 +345,7 @@ pub(crate) fn fit_scene_from_first_view(
     scene: &crate::data::falling::FallingScene,
     config: &crate::train::fit::FitConfig,
 ) -> Result<SceneFit> {
-    use crate::train::fit::{FitConfig, FitMode, fit, initial_latents};
+    use crate::train::fit::{FitMode, fit_latents, initial_latents};
     let transforms = crate::camera::Transforms::load(dir.join("transforms.json"))?;
     let input = transforms.frames.first().ok_or_else(|| {
         crate::error::Error::invalid("frames", format!("{} has no views", dir.display()))
@@ -368,17 +357,7 @@ pub(crate) fn fit_scene_from_first_view(
         .map(|o| PlacedVolume::new(o.pose, o.volume))
         .collect();
     let start = initial_latents(model, volumes.len(), FitMode::Latent, config.seed);
-    let fitted = fit(
-        model,
-        &volumes,
-        &start,
-        &[view],
-        &FitConfig {
-            mode: FitMode::Latent,
-            ..*config
-        },
-        &|_, _| true,
-    )?;
+    let fitted = fit_latents(model, &volumes, &[view], config)?;
     Ok(SceneFit {
         transforms,
         volumes,

@@ -344,7 +344,7 @@ pub(super) fn each_scene<K, T>(
     out: Option<&Path>,
     kind: &str,
     key: &K,
-    progress: &dyn Fn(usize, usize, &str),
+    progress: &dyn Fn(&super::Step),
     run: impl Fn(&FallingScene) -> Result<T>,
 ) -> Result<Vec<T>>
 where
@@ -354,11 +354,16 @@ where
     let ids = falling_scenes(dataset, max)?;
     let mut results = Vec::with_capacity(ids.len());
     for (n, id) in ids.iter().enumerate() {
-        progress(n, ids.len(), id);
+        progress(&super::Step {
+            stage: "falling scenes",
+            index: n,
+            total: ids.len(),
+            item: id,
+            note: "",
+        });
         let scene = FallingScene::load(dataset, id)?;
         results.push(cached(out, kind, id, key, || run(&scene))?);
     }
-    progress(ids.len(), ids.len(), "done");
     Ok(results)
 }
 
@@ -370,7 +375,7 @@ pub fn evaluate_picks(
     gripper: &Gripper,
     config: &PickEvalConfig,
     out: Option<&Path>,
-    progress: &dyn Fn(usize, usize, &str),
+    progress: &dyn Fn(&super::Step),
 ) -> Result<PickEvalReport> {
     config.validate()?;
     let _lock = out

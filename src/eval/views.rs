@@ -21,7 +21,7 @@ use crate::field::DecoderParams;
 use crate::field::cpu::CpuDecoder;
 use crate::raytrace::PlacedVolume;
 use crate::train::data::TrainObject;
-use crate::train::fit::{FitConfig, FitMode, FitView, fit, initial_latents};
+use crate::train::fit::{FitConfig, FitMode, FitView, fit, fit_latents, initial_latents};
 use crate::train::model::Model;
 
 /// Settings of `eval views`.
@@ -349,17 +349,7 @@ fn evaluate_object(
                 .take(k)
                 .map(|&(c, _)| FitView::from_frame(&o.dir, &o.frames[c], false))
                 .collect::<Result<_>>()?;
-            let fitted = fit(
-                model,
-                &volumes,
-                &start,
-                &views,
-                &FitConfig {
-                    mode: FitMode::Latent,
-                    ..config.fit
-                },
-                &|_, _| true,
-            )?;
+            let fitted = fit_latents(model, &volumes, &views, &config.fit)?;
             truth.score(
                 scorer,
                 &model.params,

@@ -110,22 +110,6 @@ struct GraspList {
 
 pub use crate::shard::Shard;
 
-impl Shard {
-    /// The job lock of this shard on `dataset`: the whole folder's for an unsharded run; a
-    /// shard's own for one of several, so that shards run side by side but never twice.
-    pub fn lock(&self, dataset: &Path) -> Result<crate::job::JobLock> {
-        if self.count == 1 {
-            return crate::job::JobLock::acquire(dataset, "grasps annotate");
-        }
-        crate::job::JobLock::acquire_named(
-            dataset,
-            &format!(".nerfgrasp-annotate-{}of{}.lock", self.index, self.count),
-            &format!("grasps annotate --shard {}/{}", self.index, self.count),
-            false,
-        )
-    }
-}
-
 /// Which of a dataset's objects a job labels.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum Objects {
@@ -234,7 +218,7 @@ impl AnnotateJob {
         let settings = self.settings(&gripper);
         let file_name = labels_file_name(&gripper.name);
         let manifest = DatasetManifest::load(dataset)?;
-        let _lock = self.shard.lock(dataset)?;
+        let _lock = self.shard.lock(dataset, "grasps annotate")?;
         for (i, id) in self.selected(&manifest) {
             let id = &id;
             let dir = object_dir(dataset, id);

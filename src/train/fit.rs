@@ -9,6 +9,7 @@ use super::data::{RayBatch, TargetImage, load_mask, pixels_hitting};
 use super::model::Model;
 use super::optim::RmsProp;
 use super::pretrain::psnr_of_mse;
+use super::region::{LatentBound, LatentRegion};
 use std::path::Path;
 
 use crate::camera::{Camera, Frame, Transforms};
@@ -76,6 +77,10 @@ pub struct FitConfig {
     /// falls below this (0: none).
     #[serde(default)]
     pub termination: f32,
+    /// Keep the latents inside this bound of the training codes' region
+    /// ([`LatentRegion`](super::region::LatentRegion)); `None`: unbounded, the paper's.
+    #[serde(default)]
+    pub latent_bound: Option<LatentBound>,
 }
 
 impl Default for FitConfig {
@@ -95,6 +100,7 @@ impl Default for FitConfig {
             // Off: the shoes let light through to their backs, and the density pass it needs
             // cost more than it saved (`bench fit --termination 0.001`).
             termination: 0.0,
+            latent_bound: None,
         }
     }
 }
@@ -300,6 +306,12 @@ pub fn fit(
             format!("must be in [0, 1), got {}", config.termination),
         ));
     }
+    if let Some(bound) = &config.latent_bound {
+        bound.validate()?;
+    }
+    let region = config
+        .latent_bound
+        .map(|bound| (LatentRegion::of(&model.latents), bound));
     for epoch in 0..config.epochs {
         let progress = epoch as f32 / (config.epochs - 1).max(1) as f32;
         latent_opt.lr = config.lr_latent * config.lr_final.powf(progress);
@@ -352,6 +364,11 @@ pub fn fit(
             rays_seen += batch.num_rays();
             if wanted.latents {
                 latent_opt.step_rows(&mut latents, &grads.latents, dim, &all_rows);
+                if let Some((region, bound)) = &region {
+                    for z in latents.chunks_exact_mut(dim) {
+                        region.clamp(z, bound);
+                    }
+                }
             }
             if let Some(g) = &grads.decoder {
                 let mut flat = params.flatten();
@@ -414,6 +431,28 @@ fn sparse_batch(
         }
     }
     batch.retain(&keep)
+}
+
+/// The one-shot fit of objects the model has not seen: latents only (decoders frozen), from
+/// the mean training latent.
+pub fn fit_latents(
+    model: &Model,
+    objects: &[PlacedVolume],
+    views: &[FitView],
+    config: &FitConfig,
+) -> Result<FitOutcome> {
+    let start = initial_latents(model, objects.len(), FitMode::Latent, config.seed);
+    fit(
+        model,
+        objects,
+        &start,
+        views,
+        &FitConfig {
+            mode: FitMode::Latent,
+            ..*config
+        },
+        &|_, _| true,
+    )
 }
 
 /// Starting latents for a mode: the mean training latent, or for `decoder` a fixed random code.

@@ -9,5 +9,6 @@ pub mod grasp_head;
 pub mod model;
 pub mod optim;
 pub mod pretrain;
+pub mod region;
 
 pub use autodiff::{LatentCodes, LatentFit, compiled_devices, device, rmsprop};

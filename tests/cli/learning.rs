@@ -253,6 +253,9 @@ fn eval_pick_in_a_falling_scene(dir: &Scratch) {
         "2",
         "--rehearse-extra",
         "0",
+        "--look-closer",
+        "--latent-bound",
+        "1",
     ];
     let out = ok(nerfgrasp(&dir.0, &clear));
     assert!(out.contains("| scene_0000 | 2 |"), "{out}");

@@ -39,8 +39,11 @@ fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
             let p = entry.unwrap().path();
             if p.is_dir() {
                 stack.push(p);
-            } else if p.file_name().is_some_and(|n| n == crate::job::LOCK_FILE) {
-                // Whoever last held the folder, not the dataset.
+            } else if p
+                .file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with(".nerfgrasp"))
+            {
+                // Whoever last held the folder (or a shard of it), not the dataset.
             } else {
                 out.insert(
                     p.strip_prefix(dir).unwrap().to_path_buf(),
@@ -137,6 +140,48 @@ fn an_interrupted_job_resumes_to_the_same_files() {
     assert!(err.contains("other settings"), "{err}");
     std::fs::remove_dir_all(&whole).unwrap();
     std::fs::remove_dir_all(&resumed).unwrap();
+}
+
+/// Shards of one job, run side by side on one folder (as a cluster's copies do), write the
+/// files one machine would, each object once; a shard that is running refuses a second copy.
+#[test]
+fn shards_side_by_side_write_the_single_machine_dataset() {
+    use crate::shard::Shard;
+    let whole = temp("shard-whole");
+    let job = small_job();
+    assert!(job.run(&whole, &|_, _| true).unwrap());
+    let sharded = temp("shard-parts");
+    let written = std::sync::Mutex::new(Vec::new());
+    std::thread::scope(|scope| {
+        for index in 0..2 {
+            let (job, sharded, written) = (&job, &sharded, &written);
+            scope.spawn(move || {
+                let shard = Shard { index, count: 2 };
+                let done = job
+                    .run_shard(sharded, shard, &|i, v| {
+                        if v == 0 {
+                            written.lock().unwrap().push(i);
+                        }
+                        true
+                    })
+                    .unwrap();
+                assert!(done);
+            });
+        }
+    });
+    let mut written = written.into_inner().unwrap();
+    written.sort_unstable();
+    assert_eq!(written, vec![0, 1, 2], "every object once");
+    assert_eq!(snapshot(&whole), snapshot(&sharded));
+    let shard = Shard { index: 1, count: 2 };
+    let _held = shard.lock(&sharded, "dataset shoes").unwrap();
+    let err = job
+        .run_shard(&sharded, shard, &|_, _| true)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("dataset shoes --shard 1/2"), "{err}");
+    std::fs::remove_dir_all(&whole).unwrap();
+    std::fs::remove_dir_all(&sharded).unwrap();
 }
 
 /// Two jobs on one folder used to interleave: objects whose mesh, images and depth came from

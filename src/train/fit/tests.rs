@@ -112,6 +112,28 @@ fn a_latent_fit_recovers_a_known_latents_image() {
         "latent mode leaves the decoders alone"
     );
 
+    // The truth lies far outside the two training codes' region; a bounded fit stays on it.
+    let region = crate::train::region::LatentRegion::of(&model.latents);
+    assert!(region.distance(&fitted.latents[0]) > 2.0 * region.radius());
+    let bounded = fit(
+        &model,
+        std::slice::from_ref(&object),
+        &start,
+        &[FitView {
+            camera,
+            image: image.clone(),
+            mask: None,
+        }],
+        &FitConfig {
+            epochs: 5,
+            latent_bound: Some(crate::train::region::LatentBound { scale: 1.0 }),
+            ..config
+        },
+        &|_, _| true,
+    )
+    .unwrap();
+    assert!(region.distance(&bounded.latents[0]) <= region.radius() * 1.0001);
+
     // Tuning the decoder changes it; the latent then stays where it started.
     let tuned = fit(
         &model,
