@@ -8,6 +8,11 @@
 //!
 //! With an output folder, each photograph is kept as `photos/<scene>/after_pick_<k>.png`.
 //!
+//! When a plan finds no grasp the clearing ends, unless asked for a second chance, measured
+//! and off by default: a closer photograph and a full refit ([`ClearConfig::look_closer`]) or
+//! a lower closed-fingers threshold ([`ClearConfig::relax_closed`]). A no-grasp record tallies
+//! why ([`Rejections`]).
+//!
 //! Poses and boxes are known (the falling-shoes task's premise): after each pick the shoes'
 //! boxes follow their true poses, as a tracker would report them. Shoes in the bin are not
 //! drawn in the photographs (the bin stands outside the camera's view).
