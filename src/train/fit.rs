@@ -78,7 +78,7 @@ pub struct FitConfig {
     #[serde(default)]
     pub termination: f32,
     /// Keep the latents inside this bound of the training codes' region
-    /// ([`LatentRegion`](super::region::LatentRegion)); `None`: unbounded, the paper's.
+    /// ([`LatentRegion`]); `None`: unbounded, the paper's.
     #[serde(default)]
     pub latent_bound: Option<LatentBound>,
 }
