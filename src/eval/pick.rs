@@ -312,10 +312,10 @@ fn execute(
 }
 
 /// The dataset's falling scenes (those with their views rendered), the first `max` of them.
-fn falling_scenes(dataset: &Path, max: Option<usize>) -> Result<Vec<String>> {
-    let scenes = dataset.join("scenes");
-    let entries = std::fs::read_dir(&scenes).map_err(|e| Error::io(&scenes, e))?;
-    let mut ids: Vec<String> = entries
+/// The ids of `dataset`'s falling scenes (folders of `scenes/` with a `transforms.json`),
+/// sorted, the first `max`.
+pub(super) fn scene_ids(dataset: &Path, max: Option<usize>) -> std::io::Result<Vec<String>> {
+    let mut ids: Vec<String> = std::fs::read_dir(dataset.join("scenes"))?
         .filter_map(|e| e.ok())
         .filter(|e| e.path().join("transforms.json").exists())
         .map(|e| e.file_name().to_string_lossy().into_owned())
@@ -324,6 +324,12 @@ fn falling_scenes(dataset: &Path, max: Option<usize>) -> Result<Vec<String>> {
     if let Some(n) = max {
         ids.truncate(n);
     }
+    Ok(ids)
+}
+
+fn falling_scenes(dataset: &Path, max: Option<usize>) -> Result<Vec<String>> {
+    let scenes = dataset.join("scenes");
+    let ids = scene_ids(dataset, max).map_err(|e| Error::io(&scenes, e))?;
     if ids.is_empty() {
         return Err(Error::invalid(
             "scenes",

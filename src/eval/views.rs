@@ -379,18 +379,9 @@ fn evaluate_falling(
     out: Option<&Path>,
     progress: &dyn Fn(&super::Step),
 ) -> Result<Option<FallingEval>> {
-    let mut ids: Vec<String> = match std::fs::read_dir(dataset.join("scenes")) {
-        Ok(entries) => entries
-            .filter_map(|e| e.ok())
-            .filter(|e| e.path().join("transforms.json").exists())
-            .map(|e| e.file_name().to_string_lossy().into_owned())
-            .collect(),
-        Err(_) => return Ok(None),
+    let Ok(ids) = super::pick::scene_ids(dataset, config.max_scenes) else {
+        return Ok(None);
     };
-    ids.sort();
-    if let Some(n) = config.max_scenes {
-        ids.truncate(n);
-    }
     if ids.is_empty() {
         return Ok(None);
     }
