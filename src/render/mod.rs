@@ -35,7 +35,10 @@ pub const DEFAULT_TERMINATION: f32 = 1e-3;
 pub struct RenderOptions {
     /// Samples per ray that hits anything (the paper's J+1).
     pub samples_per_ray: usize,
-    /// Rays per parallel work item; bounds memory (a few MB per item at the defaults).
+    /// Rays per parallel work item; bounds memory (about 1 MB of samples per item at the
+    /// defaults). 256, not fewer: a sparse render queries the field in rounds, and rounds over
+    /// 64 rays were too small batches for the kernel (`bench render`: the sparse frame 0.54× the
+    /// dense one at 64 rays, 0.47× at 256, no gain past it).
     pub chunk_rays: usize,
     /// Shadows between objects and on a table (none: each object as its field shows it).
     pub shadows: Option<shadow::Shadows>,
@@ -65,7 +68,7 @@ impl Default for RenderOptions {
     fn default() -> Self {
         RenderOptions {
             samples_per_ray: 64,
-            chunk_rays: 64,
+            chunk_rays: 256,
             shadows: None,
             scenery: Vec::new(),
             termination: DEFAULT_TERMINATION,

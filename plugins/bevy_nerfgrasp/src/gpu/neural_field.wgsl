@@ -2,7 +2,7 @@
 // with shadows, see the shadow stages below):
 // `march_rays` (per pixel: trace every object's volume, share the ray's samples among the
 // volumes it hits, merge their evenly spaced samples in depth order), `decode_samples` (one
-// invocation per sample: Ψ) and `integrate` (per pixel: the volume rendering integral). The
+// invocation per eight samples: Ψ) and `integrate` (per pixel: the volume rendering integral). The
 // algorithm is `nerfgrasp::render::packed::reference` (whose tests hold it equal to the CPU
 // renderer). Decoding once per invocation rather than in a per-pixel sample loop is also what
 // Mesa lavapipe needs: there a sample loop whose body ran the decoder stopped after a few
@@ -228,78 +228,171 @@ fn softplus(x: f32) -> f32 {
     return max(x, 0.0) + log(1.0 + exp(-abs(x)));
 }
 
-fn sigmoid(x: f32) -> f32 {
-    return 1.0 / (1.0 + exp(-x));
+// Each invocation decodes SAMPLES (8) consecutive samples at once, their activations as two
+// vec4 halves (samples 0–3 and 4–7): every weight read serves eight samples. Every
+// invocation reads the same weight at the same time, which a GPU serves as one broadcast
+// load; on lavapipe, whose SIMD lanes are invocations, a load costs far more than the
+// arithmetic it feeds, so weights read once per sample (the pass before) bounded the decode.
+// W[i·n + j] for input i, output j; layer widths are multiples of 8. Each layer's loop is
+// written out rather than one function over a single activation array: that version ran as
+// fast and took lavapipe's compiler 7 times as long (434 s against 65 s).
+const SAMPLES: u32 = 8u;
+const FEATURES: u32 = POSITION_FEATURES + DIRECTION_FEATURES;
+
+// The decoder's working arrays, one set per invocation, halves at 2k and 2k + 1: the
+// position encoding from 0, the direction encoding after it; the backbone's layers; the
+// colour head's hidden layer.
+var<private> features: array<vec4<f32>, 2u * FEATURES>;
+var<private> h1: array<vec4<f32>, 2u * HIDDEN>;
+var<private> hidden: array<vec4<f32>, 2u * HIDDEN>;
+var<private> c1: array<vec4<f32>, 2u * COLOR_HIDDEN>;
+
+// Encoding feature `f` of `v` (`f` < 3 + 6·frequencies): raw xyz, then sin and cos of
+// 2^l π x per axis and frequency, as the CPU kernel's encoding.
+fn feature(v: vec3<f32>, f: u32, frequencies: u32) -> f32 {
+    if f < 3u {
+        return v[f];
+    }
+    let k = (f - 3u) % (3u * frequencies);
+    let sc = sin_cos_pi(v[k / frequencies] * f32(1u << (k % frequencies)));
+    return select(sc.y, sc.x, f - 3u < 3u * frequencies);
 }
 
-// The decoder's working arrays, one set per invocation.
-// The position encoding from 0, the direction encoding after it.
-var<private> features: array<f32, POSITION_FEATURES + DIRECTION_FEATURES>;
-var<private> h1: array<f32, HIDDEN>;
-var<private> hidden: array<f32, HIDDEN>;
-var<private> c1: array<f32, COLOR_HIDDEN>;
-
-// Raw xyz, then sin and cos of 2^l π x per axis and frequency, into `features` from `at`.
-fn encode(v: vec3<f32>, frequencies: u32, at: u32) {
-    features[at] = v.x;
-    features[at + 1u] = v.y;
-    features[at + 2u] = v.z;
-    for (var k = 0u; k < 3u * frequencies; k++) {
-        let sc = sin_cos_pi(v[k / frequencies] * f32(1u << (k % frequencies)));
-        features[at + 3u + k] = sc.x;
-        features[at + 3u + 3u * frequencies + k] = sc.y;
+// The encodings of eight points (or directions) into features `at..at + 3 + 6·frequencies`.
+fn encode(v: array<vec3<f32>, 8>, frequencies: u32, at: u32) {
+    for (var f = 0u; f < 3u + 6u * frequencies; f++) {
+        for (var h = 0u; h < 2u; h++) {
+            features[2u * (at + f) + h] = vec4<f32>(
+                feature(v[4u * h], f, frequencies), feature(v[4u * h + 1u], f, frequencies),
+                feature(v[4u * h + 2u], f, frequencies), feature(v[4u * h + 3u], f, frequencies));
+        }
     }
 }
 
-// The backbone at an object-frame point, into `hidden`: layer 1 from the object's latent
-// share (`layer1`) plus the position rows, then layer 2, ReLU after both. Each product is one
-// flat loop over (input, output) pairs: W[i·n + j] = W[k].
-fn backbone(object: u32, p: vec3<f32>) {
+// The backbone at eight object-frame points of objects `object`, into `hidden`: layer 1 from
+// each object's latent share (`layer1`) plus the position rows, then layer 2, ReLU after both.
+fn backbone(object: array<u32, 8>, p: array<vec3<f32>, 8>) {
     encode(p, POSITION_FREQUENCIES, 0u);
-    for (var j = 0u; j < HIDDEN; j++) {
-        h1[j] = layer1[object * HIDDEN + j];
+    for (var j = 0u; j < HIDDEN; j += 2u) {
+        var a0 = latent_share(object, 0u, j);
+        var b0 = latent_share(object, 4u, j);
+        var a1 = latent_share(object, 0u, j + 1u);
+        var b1 = latent_share(object, 4u, j + 1u);
+        for (var i = 0u; i < POSITION_FEATURES; i++) {
+            let x = features[2u * i];
+            let y = features[2u * i + 1u];
+            let r = W1_POSITION + i * HIDDEN + j;
+            let w0 = weights[r];
+            let w1 = weights[r + 1u];
+            a0 += w0 * x;
+            b0 += w0 * y;
+            a1 += w1 * x;
+            b1 += w1 * y;
+        }
+        h1[2u * j] = max(a0, vec4<f32>(0.0));
+        h1[2u * j + 1u] = max(b0, vec4<f32>(0.0));
+        h1[2u * j + 2u] = max(a1, vec4<f32>(0.0));
+        h1[2u * j + 3u] = max(b1, vec4<f32>(0.0));
     }
-    for (var k = 0u; k < POSITION_FEATURES * HIDDEN; k++) {
-        h1[k % HIDDEN] += features[k / HIDDEN] * weights[W1_POSITION + k];
-    }
-    for (var j = 0u; j < HIDDEN; j++) {
-        hidden[j] = weights[B2 + j];
-        h1[j] = max(h1[j], 0.0);
-    }
-    for (var k = 0u; k < HIDDEN * HIDDEN; k++) {
-        hidden[k % HIDDEN] += h1[k / HIDDEN] * weights[W2 + k];
-    }
-    for (var j = 0u; j < HIDDEN; j++) {
-        hidden[j] = max(hidden[j], 0.0);
+    for (var j = 0u; j < HIDDEN; j += 2u) {
+        var a0 = vec4<f32>(weights[B2 + j]);
+        var b0 = a0;
+        var a1 = vec4<f32>(weights[B2 + j + 1u]);
+        var b1 = a1;
+        for (var i = 0u; i < HIDDEN; i++) {
+            let x = h1[2u * i];
+            let y = h1[2u * i + 1u];
+            let r = W2 + i * HIDDEN + j;
+            let w0 = weights[r];
+            let w1 = weights[r + 1u];
+            a0 += w0 * x;
+            b0 += w0 * y;
+            a1 += w1 * x;
+            b1 += w1 * y;
+        }
+        hidden[2u * j] = max(a0, vec4<f32>(0.0));
+        hidden[2u * j + 1u] = max(b0, vec4<f32>(0.0));
+        hidden[2u * j + 2u] = max(a1, vec4<f32>(0.0));
+        hidden[2u * j + 3u] = max(b1, vec4<f32>(0.0));
     }
 }
 
-fn density_head() -> f32 {
-    var acc = weights[B_DENSITY];
-    for (var j = 0u; j < HIDDEN; j++) {
-        acc += hidden[j] * weights[W_DENSITY + j];
-    }
-    return softplus(acc);
+// Output `j` of layer 1's latent share for samples `start..start + 4`.
+fn latent_share(object: array<u32, 8>, start: u32, j: u32) -> vec4<f32> {
+    return vec4<f32>(
+        layer1[object[start] * HIDDEN + j], layer1[object[start + 1u] * HIDDEN + j],
+        layer1[object[start + 2u] * HIDDEN + j], layer1[object[start + 3u] * HIDDEN + j]);
 }
 
-// Ψ's colour at the features in `hidden`, seen along object-frame direction `d`.
-fn color_head(d: vec3<f32>) -> vec3<f32> {
+fn softplus4(x: vec4<f32>) -> vec4<f32> {
+    return vec4<f32>(softplus(x.x), softplus(x.y), softplus(x.z), softplus(x.w));
+}
+
+fn sigmoid4(x: vec4<f32>) -> vec4<f32> {
+    return vec4<f32>(1.0) / (vec4<f32>(1.0) + exp(-x));
+}
+
+// σ of the eight samples from `hidden`, as two halves.
+fn density_head() -> array<vec4<f32>, 2> {
+    var a = vec4<f32>(weights[B_DENSITY]);
+    var b = a;
+    for (var j = 0u; j < HIDDEN; j++) {
+        let w = weights[W_DENSITY + j];
+        a += w * hidden[2u * j];
+        b += w * hidden[2u * j + 1u];
+    }
+    return array<vec4<f32>, 2>(softplus4(a), softplus4(b));
+}
+
+// Ψ's colour at the features in `hidden`, seen along object-frame directions `d`: red, green
+// and blue of samples 0–3, then of samples 4–7.
+fn color_head(d: array<vec3<f32>, 8>) -> array<vec4<f32>, 6> {
     encode(d, DIRECTION_FREQUENCIES, POSITION_FEATURES);
-    for (var j = 0u; j < COLOR_HIDDEN; j++) {
-        c1[j] = weights[BC1 + j];
+    for (var j = 0u; j < COLOR_HIDDEN; j += 2u) {
+        var a0 = vec4<f32>(weights[BC1 + j]);
+        var b0 = a0;
+        var a1 = vec4<f32>(weights[BC1 + j + 1u]);
+        var b1 = a1;
+        for (var i = 0u; i < HIDDEN; i++) {
+            let x = hidden[2u * i];
+            let y = hidden[2u * i + 1u];
+            let r = WC1_HIDDEN + i * COLOR_HIDDEN + j;
+            let w0 = weights[r];
+            let w1 = weights[r + 1u];
+            a0 += w0 * x;
+            b0 += w0 * y;
+            a1 += w1 * x;
+            b1 += w1 * y;
+        }
+        for (var i = 0u; i < DIRECTION_FEATURES; i++) {
+            let x = features[2u * (POSITION_FEATURES + i)];
+            let y = features[2u * (POSITION_FEATURES + i) + 1u];
+            let r = WC1_DIRECTION + i * COLOR_HIDDEN + j;
+            let w0 = weights[r];
+            let w1 = weights[r + 1u];
+            a0 += w0 * x;
+            b0 += w0 * y;
+            a1 += w1 * x;
+            b1 += w1 * y;
+        }
+        c1[2u * j] = max(a0, vec4<f32>(0.0));
+        c1[2u * j + 1u] = max(b0, vec4<f32>(0.0));
+        c1[2u * j + 2u] = max(a1, vec4<f32>(0.0));
+        c1[2u * j + 3u] = max(b1, vec4<f32>(0.0));
     }
-    for (var k = 0u; k < HIDDEN * COLOR_HIDDEN; k++) {
-        c1[k % COLOR_HIDDEN] += hidden[k / COLOR_HIDDEN] * weights[WC1_HIDDEN + k];
+    var out: array<vec4<f32>, 6>;
+    for (var c = 0u; c < 3u; c++) {
+        var a = vec4<f32>(weights[BC2 + c]);
+        var b = a;
+        for (var i = 0u; i < COLOR_HIDDEN; i++) {
+            let w = weights[WC2 + i * 3u + c];
+            a += w * c1[2u * i];
+            b += w * c1[2u * i + 1u];
+        }
+        out[c] = sigmoid4(a);
+        out[3u + c] = sigmoid4(b);
     }
-    for (var k = 0u; k < DIRECTION_FEATURES * COLOR_HIDDEN; k++) {
-        c1[k % COLOR_HIDDEN] += features[POSITION_FEATURES + k / COLOR_HIDDEN] * weights[WC1_DIRECTION + k];
-    }
-    var logit = vec3<f32>(weights[BC2], weights[BC2 + 1u], weights[BC2 + 2u]);
-    for (var i = 0u; i < COLOR_HIDDEN; i++) {
-        let row = WC2 + i * 3u;
-        logit += max(c1[i], 0.0) * vec3<f32>(weights[row], weights[row + 1u], weights[row + 2u]);
-    }
-    return vec3<f32>(sigmoid(logit.x), sigmoid(logit.y), sigmoid(logit.z));
+    return out;
 }
 
 fn lit(lambert: f32, transmittance: f32) -> f32 {
@@ -337,26 +430,46 @@ fn march_rays(@builtin(global_invocation_id) id: vec3<u32>) {
     }
 }
 
-// Stage 2, one invocation per sample: Ψ at the sample, `radiance[i] = (rgb, σ)`.
+// Stage 2, one invocation per SAMPLES consecutive samples: Ψ at each, `radiance[i] = (rgb, σ)`.
 @compute @workgroup_size(64, 1, 1)
 fn decode_samples(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
-    let i = id.x + id.y * groups.x * 64u;
+    let first = (id.x + id.y * groups.x * 64u) * SAMPLES;
     let count = view.size.w;
-    if i >= view.size.x * view.size.y * count {
-        return;
+    let total = view.size.x * view.size.y * count;
+    var object: array<u32, 8>;
+    var p: array<vec3<f32>, 8>;
+    var d: array<vec3<f32>, 8>;
+    var decoded: array<bool, 8>;
+    var any_decoded = false;
+    for (var q = 0u; q < SAMPLES; q++) {
+        let i = first + q;
+        if i < total && samples[i].w != 0.0 {
+            let s = samples[i];
+            let pixel_index = i / count;
+            let ray = pixel_ray(vec2<u32>(pixel_index % view.size.x, pixel_index / view.size.x));
+            object[q] = u32(s.z);
+            let o = objects[object[q]];
+            p[q] = transform_point(o, ray[0] + s.x * ray[1]);
+            d[q] = transform_vector(o, ray[1]);
+            decoded[q] = true;
+            any_decoded = true;
+        }
     }
-    let s = samples[i];
-    if s.w == 0.0 {
-        radiance[i] = vec4<f32>(0.0);
-        return;
+    var rgb: array<vec4<f32>, 6>;
+    var sigma: array<vec4<f32>, 2>;
+    if any_decoded {
+        backbone(object, p);
+        sigma = density_head();
+        rgb = color_head(d);
     }
-    let pixel_index = i / count;
-    let ray = pixel_ray(vec2<u32>(pixel_index % view.size.x, pixel_index / view.size.x));
-    let object_index = u32(s.z);
-    let object = objects[object_index];
-    backbone(object_index, transform_point(object, ray[0] + s.x * ray[1]));
-    let sigma = density_head();
-    radiance[i] = vec4<f32>(color_head(transform_vector(object, ray[1])), sigma);
+    for (var q = 0u; q < SAMPLES; q++) {
+        if first + q < total {
+            let h = q / 4u;
+            let c = q % 4u;
+            let value = vec4<f32>(rgb[3u * h][c], rgb[3u * h + 1u][c], rgb[3u * h + 2u][c], sigma[h][c]);
+            radiance[first + q] = select(vec4<f32>(0.0), value, decoded[q]);
+        }
+    }
 }
 
 // Stage 3, per pixel: the volume rendering integral over the decoded samples (no decoder
@@ -449,33 +562,47 @@ fn march_shadows(@builtin(global_invocation_id) id: vec3<u32>) {
     }
 }
 
-// Stage 5, one invocation per shadow sample: σ only. A sample's position is rebuilt from its
-// pixel's shadow ray (surface or table).
+// Stage 5, one invocation per SAMPLES consecutive shadow samples: σ only. A sample's
+// position is rebuilt from its pixel's shadow ray (surface or table).
 @compute @workgroup_size(64, 1, 1)
 fn decode_shadow_samples(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
-    let k = id.x + id.y * groups.x * 64u;
+    let first = (id.x + id.y * groups.x * 64u) * SAMPLES;
     let count = view.size.w;
     let pixel_count = view.size.x * view.size.y;
-    if k >= pixel_count * 2u * count {
-        return;
-    }
-    let i = pixel_count * count + k;
-    let s = samples[i];
-    if s.w == 0.0 {
-        radiance[i] = vec4<f32>(0.0);
-        return;
-    }
-    let pixel = k / (2u * count);
-    let ray = pixel_ray(vec2<u32>(pixel % view.size.x, pixel / view.size.x));
-    var along = pixels[pixel_count + pixel].x;
-    if (k / count) % 2u == 1u {
-        along = table_hit(ray[0], ray[1]);
-    }
+    let total = pixel_count * 2u * count;
     let l = view.light.xyz;
-    let start = ray[0] + ray[1] * along + l * SHADOW_BIAS;
-    let object_index = u32(s.z);
-    backbone(object_index, transform_point(objects[object_index], start + s.x * l));
-    radiance[i] = vec4<f32>(0.0, 0.0, 0.0, density_head());
+    var object: array<u32, 8>;
+    var p: array<vec3<f32>, 8>;
+    var decoded: array<bool, 8>;
+    var any_decoded = false;
+    for (var q = 0u; q < SAMPLES; q++) {
+        let k = first + q;
+        if k < total && samples[pixel_count * count + k].w != 0.0 {
+            let s = samples[pixel_count * count + k];
+            let pixel = k / (2u * count);
+            let ray = pixel_ray(vec2<u32>(pixel % view.size.x, pixel / view.size.x));
+            var along = pixels[pixel_count + pixel].x;
+            if (k / count) % 2u == 1u {
+                along = table_hit(ray[0], ray[1]);
+            }
+            let start = ray[0] + ray[1] * along + l * SHADOW_BIAS;
+            object[q] = u32(s.z);
+            p[q] = transform_point(objects[object[q]], start + s.x * l);
+            decoded[q] = true;
+            any_decoded = true;
+        }
+    }
+    var sigma: array<vec4<f32>, 2>;
+    if any_decoded {
+        backbone(object, p);
+        sigma = density_head();
+    }
+    for (var q = 0u; q < SAMPLES; q++) {
+        if first + q < total {
+            let value = select(0.0, sigma[q / 4u][q % 4u], decoded[q]);
+            radiance[pixel_count * count + first + q] = vec4<f32>(0.0, 0.0, 0.0, value);
+        }
+    }
 }
 
 fn optical_depth(base: u32) -> f32 {

@@ -307,8 +307,9 @@ fn report_failed_stages(pipeline: &mut RaymarchPipeline, cache: &PipelineCache) 
     }
 }
 
-/// Run the stages for every GPU camera: per-pixel stages in 8 × 8 workgroups, the
-/// per-sample decode in workgroups of 64 (rows of at most 65,535 groups).
+/// Run the stages for every GPU camera: per-pixel stages in 8 × 8 workgroups, the decode
+/// stages in workgroups of 64 invocations of [`SAMPLES`] samples each (rows of at most 65,535
+/// groups).
 fn raymarch_pass(
     mut ctx: RenderContext,
     pipeline: Option<Res<RaymarchPipeline>>,
@@ -337,7 +338,7 @@ fn raymarch_pass(
     for (bind_group, size, shadows) in &buffers.passes {
         let pixels = (size.truncate() + UVec2::splat(7)) / 8;
         let per_sample = |rays: u32| {
-            let groups = (rays * size.x * size.y * size.z).div_ceil(64);
+            let groups = (rays * size.x * size.y * size.z).div_ceil(64 * SAMPLES);
             (
                 groups.min(MAX_GROUPS_PER_ROW),
                 groups.div_ceil(MAX_GROUPS_PER_ROW),
@@ -359,6 +360,10 @@ fn raymarch_pass(
         }
     }
 }
+
+/// Samples one invocation of a decode stage decodes together (the shader's `SAMPLES`): each
+/// weight read serves eight samples.
+const SAMPLES: u32 = 8;
 
 /// Vulkan's guaranteed workgroup count per dispatch dimension.
 const MAX_GROUPS_PER_ROW: u32 = 65_535;
