@@ -35,15 +35,7 @@ impl JobLock {
     /// their kind (annotation shards write disjoint objects of one dataset). `sweep`: remove
     /// leftover temporaries, which is only safe when no other job can be writing there.
     pub fn acquire_named(folder: &Path, name: &str, job: &str, sweep: bool) -> Result<JobLock> {
-        fs::create_dir_all(folder).map_err(|e| Error::io(folder, e))?;
-        let path = folder.join(name);
-        let mut file = fs::OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(false)
-            .open(&path)
-            .map_err(|e| Error::io(&path, e))?;
+        let (file, path) = open_lock_file(folder, name)?;
         match file.try_lock() {
             Ok(()) => {}
             Err(fs::TryLockError::WouldBlock) => {
@@ -65,14 +57,28 @@ impl JobLock {
             }
             Err(fs::TryLockError::Error(e)) => return Err(Error::io(&path, e)),
         }
+        let lock = JobLock::held(file, path, job)?;
+        if sweep {
+            sweep_leftovers(folder, SWEEP_DEPTH);
+        }
+        Ok(lock)
+    }
+
+    /// Lock `folder`'s lock file `name`, waiting while another job holds it: for a short step
+    /// that jobs sharing a folder take in turn (writing or checking a dataset's manifest).
+    pub fn wait_named(folder: &Path, name: &str, job: &str) -> Result<JobLock> {
+        let (file, path) = open_lock_file(folder, name)?;
+        file.lock().map_err(|e| Error::io(&path, e))?;
+        JobLock::held(file, path, job)
+    }
+
+    /// A lock just taken on `file`: write who holds it, for the message a refused job shows.
+    fn held(mut file: fs::File, path: PathBuf, job: &str) -> Result<JobLock> {
         let holder = format!("{job} (pid {})", std::process::id());
         file.set_len(0)
             .and_then(|()| file.rewind())
             .and_then(|()| file.write_all(holder.as_bytes()))
             .map_err(|e| Error::io(&path, e))?;
-        if sweep {
-            sweep_leftovers(folder, SWEEP_DEPTH);
-        }
         Ok(JobLock { _file: file, path })
     }
 
@@ -80,6 +86,20 @@ impl JobLock {
     pub fn path(&self) -> &Path {
         &self.path
     }
+}
+
+/// `folder/name`, created (with the folder) if missing, opened for locking.
+fn open_lock_file(folder: &Path, name: &str) -> Result<(fs::File, PathBuf)> {
+    fs::create_dir_all(folder).map_err(|e| Error::io(folder, e))?;
+    let path = folder.join(name);
+    let file = fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(&path)
+        .map_err(|e| Error::io(&path, e))?;
+    Ok((file, path))
 }
 
 /// Remove `*.tmp-<pid>` files that a killed job left (see [`crate::io::write_atomic`]); only
@@ -119,6 +139,35 @@ mod tests {
         // Released (as when a killed job's process ends): the next job takes it.
         let again = JobLock::acquire(&dir, "pretrain").unwrap();
         assert!(again.path().ends_with(LOCK_FILE));
+        fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_waiting_lock_takes_its_turn_after_the_holder_and_refuses_no_one() {
+        let dir = std::env::temp_dir().join(format!("nerfgrasp-wait-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        let first = JobLock::wait_named(&dir, "turn.lock", "shard 0").unwrap();
+        let (sender, receiver) = std::sync::mpsc::channel();
+        let waiter = {
+            let dir = dir.clone();
+            std::thread::spawn(move || {
+                let lock = JobLock::wait_named(&dir, "turn.lock", "shard 1").unwrap();
+                sender.send(()).unwrap();
+                fs::read_to_string(lock.path()).unwrap()
+            })
+        };
+        // The second waits while the first holds the file...
+        let waited = std::time::Duration::from_millis(200);
+        assert!(
+            receiver.recv_timeout(waited).is_err(),
+            "the lock did not wait"
+        );
+        drop(first);
+        // ...and takes it once released, naming itself as the holder.
+        receiver
+            .recv_timeout(std::time::Duration::from_secs(10))
+            .unwrap();
+        assert!(waiter.join().unwrap().starts_with("shard 1 (pid"));
         fs::remove_dir_all(&dir).unwrap();
     }
 

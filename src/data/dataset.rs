@@ -190,14 +190,7 @@ const MANIFEST_LOCK: &str = ".nerfgrasp-manifest.lock";
 pub(crate) fn write_or_check_manifest(dataset: &Path, manifest: &DatasetManifest) -> Result<()> {
     // Shards of one job start together on a shared folder (each process, or pod, with the
     // same temporary name for it): one writes the manifest while the others wait, then check.
-    let guard_path = dataset.join(MANIFEST_LOCK);
-    let guard = std::fs::OpenOptions::new()
-        .create(true)
-        .write(true)
-        .truncate(false)
-        .open(&guard_path)
-        .map_err(|e| Error::io(&guard_path, e))?;
-    guard.lock().map_err(|e| Error::io(&guard_path, e))?;
+    let _guard = crate::job::JobLock::wait_named(dataset, MANIFEST_LOCK, "dataset manifest")?;
     let path = dataset.join("dataset.json");
     if path.exists() {
         let existing: DatasetManifest = crate::io::load_json(&path)?;
