@@ -38,7 +38,7 @@ pub struct RenderOptions {
     /// Rays per parallel work item; bounds memory (about 1 MB of samples per item at the
     /// defaults). 256, not fewer: a sparse render queries the field in rounds, and rounds over
     /// 64 rays were too small batches for the kernel (`bench render`: the sparse frame 0.54× the
-    /// dense one at 64 rays, 0.47× at 256, no gain past it).
+    /// dense one at 64 rays, 0.47× at 256, 0.46× at 1024).
     pub chunk_rays: usize,
     /// Shadows between objects and on a table (none: each object as its field shows it).
     pub shadows: Option<shadow::Shadows>,

@@ -234,8 +234,8 @@ fn softplus(x: f32) -> f32 {
 // load; on lavapipe, whose SIMD lanes are invocations, a load costs far more than the
 // arithmetic it feeds, so weights read once per sample (the pass before) bounded the decode.
 // W[i·n + j] for input i, output j; layer widths are multiples of 8. Each layer's loop is
-// written out rather than one function over a single activation array: that version ran as
-// fast and took lavapipe's compiler 7 times as long (434 s against 65 s).
+// written out rather than one function over a single activation array (as fast, but 434 s
+// of lavapipe's compiler against 65 s) or over four same-sized arrays (22 % slower, ~100 s).
 const SAMPLES: u32 = 8u;
 const FEATURES: u32 = POSITION_FEATURES + DIRECTION_FEATURES;
 
