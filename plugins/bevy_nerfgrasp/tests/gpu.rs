@@ -1,6 +1,7 @@
 //! The GPU path on a real adapter (Mesa lavapipe in CI): the render-graph pass against the CPU
-//! path, a moved object on the next frame, a still scene not marched again, and the composite
-//! into Bevy's 3D scene by depth.
+//! path, skipping empty space and stopping opaque rays against the dense pass, a moved object
+//! on the next frame, a still scene not marched again, and the composite into Bevy's 3D scene
+//! by depth.
 //! Where no adapter exists each test says so and returns, except under CI (`NERFGRASP_CI`), where
 //! that is a failure.
 
@@ -12,8 +13,8 @@ use bevy::render::RenderApp;
 use bevy::render::render_resource::{Extent3d, TextureDimension, TextureFormat, TextureUsages};
 use bevy::render::view::Msaa;
 use bevy_nerfgrasp::gpu::{
-    GpuNeuralCamera, MarchedFrames, NerfgraspGpuPlugin, adapter, headless_render_plugins,
-    read_frame, read_image,
+    GpuNeuralCamera, GpuSkipping, MarchedFrames, NerfgraspGpuPlugin, adapter,
+    headless_render_plugins, read_frame, read_image,
 };
 use bevy_nerfgrasp::*;
 use nerfgrasp::render::RenderedImage;
@@ -396,5 +397,49 @@ fn more_objects_than_the_pass_traces_is_an_error_message_and_the_app_runs_on() {
             .contains("at most 16 objects, the scene has 17"),
         "{}",
         errors[0].error.to_string()
+    );
+}
+
+/// By default the pass skips empty space and stops rays once opaque; the dense pass (every
+/// sample decoded) differs from it by no more than the two thresholds allow, and a termination
+/// that is not a transmittance is an error message.
+#[test]
+fn skipping_and_termination_change_the_frame_by_less_than_their_thresholds() {
+    let Some(mut app) = gpu_app("skipping") else {
+        return;
+    };
+    app.init_resource::<Errors>()
+        .add_systems(Last, collect_errors);
+    spawn_shoes(&mut app);
+    let gpu = spawn_gpu_camera(&mut app, NeuralCamera::square(48).unwrap());
+    for _ in 0..3 {
+        app.update();
+    }
+    let sparse = read_frame(&app, gpu).unwrap();
+    let count = marched(&app);
+    *app.world_mut().resource_mut::<GpuSkipping>() = GpuSkipping::DENSE;
+    app.update();
+    assert_eq!(marched(&app), count + 1, "new settings are marched");
+    let dense = read_frame(&app, gpu).unwrap();
+    let (worst, covered) = compare(&sparse, &dense);
+    eprintln!("skipping: largest difference {worst:.3}/255 over {covered} object pixels");
+    assert!(covered > 200, "the shoes cover only {covered} pixels");
+    // Termination leaves out at most 1e-3 of a channel; the empty cells (σ below 0.01/m) less
+    // than 0.3 %.
+    let bound = 255.0 * (nerfgrasp::render::DEFAULT_TERMINATION + 3e-3);
+    assert!(worst <= bound, "{worst}/255 past {bound}/255");
+    assert!(worst > 0.0, "the default pass left nothing out");
+    assert!(app.world().resource::<Errors>().0.is_empty());
+    app.world_mut().resource_mut::<GpuSkipping>().termination = 1.5;
+    app.update();
+    let errors = &app.world().resource::<Errors>().0;
+    assert_eq!(errors.len(), 1, "{errors:?}");
+    assert!(
+        errors[0]
+            .error
+            .to_string()
+            .contains("GpuSkipping.termination"),
+        "{}",
+        errors[0].error
     );
 }

@@ -7,12 +7,14 @@
 //! ([`PackedDecoder`]) are uploaded once; the objects ([`PackedObject`]) and each object's
 //! latent share of the first layer (`b1 + z·W1_latent`, computed here once per latent, as the
 //! CPU kernel hoists it) when objects move or are refitted; the view ([`PackedView`]) per
-//! camera.
+//! camera. What a render may leave out ([`PackedScene::with_skipping`]) travels with them: one
+//! occupancy grid per object as bits, and the transmittance at which a ray stops.
 
 pub mod reference;
 
 use glam::{Vec3, Vec4};
 
+use super::occupancy_grid::OccupancyGrid;
 use super::shadow::Shadows;
 use crate::camera::Camera;
 use crate::error::{Error, Result};
@@ -170,13 +172,16 @@ pub const SHAPE_SPHERE: f32 = 1.0;
 
 /// One object for the shader: world → object as the three rows of a 3 × 4 matrix, and its
 /// volume (`shape.xyz` the box's half extents or the sphere's radius in `x`; `shape.w` the
-/// kind). 64 bytes, the layout of the shader's `Object`.
+/// kind), and where its occupancy grid lies. 80 bytes, the layout of the shader's `Object`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PackedObject {
     /// World frame to object frame, the rows of a 3 × 4 matrix.
     pub world_to_object: [Vec4; 3],
     /// Box half extents (or the sphere's radius in `x`) in `xyz`, the kind in `w`.
     pub shape: Vec4,
+    /// The object's occupancy grid: cells along x, y and z, then its first word in
+    /// [`PackedScene::occupancy`]. `[0; 4]` where there is none: every sample is decoded.
+    pub grid: [u32; 4],
 }
 
 impl PackedObject {
@@ -193,7 +198,26 @@ impl PackedObject {
         PackedObject {
             world_to_object: [row(0), row(1), row(2)],
             shape,
+            grid: [0; 4],
         }
+    }
+
+    /// Whether the grid leaves out an object-frame point: its cell is empty (found as
+    /// [`OccupancyGrid::cell_of`] finds it, over the box the shape bounds).
+    pub fn skips(&self, occupancy: &[u32], p: Vec3) -> bool {
+        let [nx, ny, nz, first] = self.grid;
+        if nx == 0 {
+            return false;
+        }
+        let half = self.shape.truncate();
+        let dims = [nx, ny, nz];
+        let cell = 2.0 * half / Vec3::new(nx as f32, ny as f32, nz as f32);
+        let q = ((p + half) / cell).to_array();
+        let index = |a: usize| (q[a].max(0.0) as u32).min(dims[a] - 1);
+        let c = (index(2) * ny + index(1)) * nx + index(0);
+        occupancy
+            .get((first + c / 32) as usize)
+            .is_some_and(|word| word & (1 << (c % 32)) == 0)
     }
 
     /// A world point in the object frame.
@@ -235,6 +259,8 @@ pub struct PackedView {
     pub ground: Vec4,
     /// 1 where the table is drawn, else 0; the rest padding.
     pub flags: [u32; 4],
+    /// The transmittance below which a ray stops (`x`; 0: never), the rest padding.
+    pub march: Vec4,
 }
 
 impl PackedView {
@@ -273,6 +299,7 @@ impl PackedView {
             light,
             ground,
             flags: [ground_on, 0, 0, 0],
+            march: Vec4::ZERO,
         }
     }
 }
@@ -286,6 +313,9 @@ pub struct PackedScene {
     pub objects: Vec<PackedObject>,
     /// Layer 1's latent share of every object, objects × H.
     pub layer1: Vec<f32>,
+    /// The objects' occupancy grids, one bit a cell (x fastest, 32 cells a word), each grid
+    /// from the word its object's `grid` names.
+    pub occupancy: Vec<u32>,
 }
 
 /// Most objects one shader pass traces per pixel (its per-pixel interval list is this long).
@@ -332,7 +362,54 @@ impl PackedScene {
                 .iter()
                 .flat_map(|o| PackedDecoder::layer1_offset(params, &o.latent))
                 .collect(),
+            occupancy: Vec::new(),
         })
+    }
+
+    /// Leave out what the CPU renderer's [`Skipping`](crate::render::Skipping) leaves out:
+    /// samples in the empty cells of one occupancy grid per object (built for the objects'
+    /// volumes, in their order; `None`: none), and the rest of a ray once its transmittance
+    /// falls below `termination` (0: never). Errors when the grids are not one per object or
+    /// `termination` is not in [0, 1).
+    pub fn with_skipping(
+        mut self,
+        grids: Option<&[OccupancyGrid]>,
+        termination: f32,
+    ) -> Result<Self> {
+        if !(0.0..1.0).contains(&termination) {
+            return Err(Error::invalid(
+                "termination",
+                format!("must be a transmittance in [0, 1), got {termination}"),
+            ));
+        }
+        self.view.march.x = termination;
+        self.occupancy.clear();
+        for object in &mut self.objects {
+            object.grid = [0; 4];
+        }
+        let Some(grids) = grids else {
+            return Ok(self);
+        };
+        if grids.len() != self.objects.len() {
+            return Err(Error::invalid(
+                "occupancy grids",
+                format!(
+                    "one per object: {} grids for {} objects",
+                    grids.len(),
+                    self.objects.len()
+                ),
+            ));
+        }
+        for (object, grid) in self.objects.iter_mut().zip(grids) {
+            let [nx, ny, nz] = grid.dims().map(|d| d as u32);
+            object.grid = [nx, ny, nz, self.occupancy.len() as u32];
+            let first = self.occupancy.len();
+            self.occupancy.resize(first + grid.cells().div_ceil(32), 0);
+            for c in (0..grid.cells()).filter(|&c| grid.is_cell_occupied(c)) {
+                self.occupancy[first + c / 32] |= 1 << (c % 32);
+            }
+        }
+        Ok(self)
     }
 }
 

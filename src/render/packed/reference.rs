@@ -14,7 +14,7 @@ use crate::field::cpu::math::{sigmoid, sin_cos_pi, softplus};
 use crate::raymarch::share;
 use crate::raytrace::{ray_box, ray_sphere};
 use crate::render::image::DEPTH_MIN_OPACITY;
-use crate::render::integrate::{RayColor, integrate};
+use crate::render::integrate::{RayAccumulator, RayColor};
 use crate::render::shadow::{SHADOW_BIAS, lit};
 
 /// The world ray through the centre of pixel (x, y).
@@ -204,23 +204,25 @@ fn layer1<'a>(scene: &'a PackedScene, decoder: &PackedDecoder, object: usize) ->
 }
 
 /// Colour, expected depth and opacity of one world ray through the scene's fields, over the
-/// view's background.
+/// view's background. A sample in an empty cell of its object's grid is left out, and so is the
+/// rest of the ray once its transmittance is below the view's termination threshold.
 pub fn render_ray(scene: &PackedScene, decoder: &PackedDecoder, o: Vec3, d: Vec3) -> RayColor {
     let background = scene.view.background.truncate().to_array();
     let spr = scene.view.size[3] as usize;
-    // As the shader's stages: lay out and decode the samples, then integrate them.
-    let (mut t, mut delta, mut sigma, mut rgb) = (vec![], vec![], vec![], vec![]);
+    let termination = scene.view.march.x;
+    // As the shader's stages: lay out the samples, decode those in occupied cells, integrate.
+    let mut ray = RayAccumulator::default();
     march(&intervals(scene, o, d), spr, |s| {
         let object = &scene.objects[s.object];
         let p = object.transform_point(o + s.t * d);
+        if ray.transmittance() < termination || object.skips(&scene.occupancy, p) {
+            return;
+        }
         let dir = object.transform_vector(d);
         let (density, c) = radiance(decoder, layer1(scene, decoder, s.object), p, dir);
-        t.push(s.t);
-        delta.push(s.delta);
-        sigma.push(density);
-        rgb.push(c);
+        ray.add(s.t, s.delta, density, c);
     });
-    integrate(&t, &delta, &sigma, &rgb, background)
+    ray.finish(background)
 }
 
 /// Transmittance from `point` toward the light through every volume, leaving out the volumes

@@ -187,3 +187,102 @@ fn the_shaders_algorithm_casts_the_cpus_shadows() {
         .count();
     assert!(darker > 0, "no object pixel is shadowed");
 }
+
+/// With occupancy grids and termination, the shader's algorithm leaves out what the CPU's
+/// sparse render leaves out: the same image, and not the dense one.
+#[test]
+fn the_shaders_algorithm_skips_and_stops_where_the_cpu_does() {
+    use crate::raytrace::PlacedVolume;
+    use crate::render::{OccupancyConfig, OccupancyGrid, RayColor, render_rays_skipping};
+
+    let params = decoder();
+    let scene = three_objects();
+    let camera = camera(20);
+    let samples = 24;
+    let cpu_decoder = CpuDecoder::new(&params);
+    let field = cpu_decoder.for_scene(&scene).unwrap();
+    let volumes = PlacedVolume::of_scene(&scene);
+    // For each object, a threshold that empties about half its box, so that skipping changes
+    // the image (this decoder's density is near 12/m everywhere).
+    let grids: Vec<OccupancyGrid> = volumes
+        .iter()
+        .enumerate()
+        .map(|(v, placed)| {
+            (0..400)
+                .map(|i| {
+                    let config = OccupancyConfig {
+                        resolution: 8,
+                        threshold: 10.0 + 0.01 * i as f32,
+                    };
+                    OccupancyGrid::build(&field, v as u32, &placed.volume, &config)
+                })
+                .min_by(|a, b| {
+                    let off = |g: &OccupancyGrid| (g.occupied_fraction() - 0.5).abs();
+                    off(a).total_cmp(&off(b))
+                })
+                .unwrap()
+        })
+        .collect();
+    assert!(
+        grids
+            .iter()
+            .all(|g| (0.2..0.8).contains(&g.occupied_fraction())),
+        "{:?}",
+        grids
+            .iter()
+            .map(|g| g.occupied_fraction())
+            .collect::<Vec<_>>()
+    );
+    let termination = 0.05;
+    let options = RenderOptions {
+        samples_per_ray: samples,
+        termination,
+        ..RenderOptions::default()
+    };
+    let cpu = render_rays_skipping(
+        &volumes,
+        &field,
+        Some(&grids),
+        &camera.rays(),
+        scene.background,
+        &options,
+        &|_| {},
+    );
+    let packed = PackedScene::new(&scene, &params, &camera, samples, None).unwrap();
+    let d = PackedDecoder::new(&params);
+    let dense = reference::render_image(&packed, &d);
+    let sparse = reference::render_image(
+        &packed
+            .clone()
+            .with_skipping(Some(&grids), termination)
+            .unwrap(),
+        &d,
+    );
+    let gap = |a: &[RayColor], b: &[RayColor]| {
+        a.iter()
+            .zip(b)
+            .flat_map(|(a, b)| {
+                (0..3)
+                    .map(move |k| (a.rgb[k] - b.rgb[k]).abs())
+                    .chain([(a.opacity - b.opacity).abs()])
+            })
+            .fold(0.0f32, f32::max)
+    };
+    assert!(gap(&sparse, &cpu) < 1e-3, "{}", gap(&sparse, &cpu));
+    assert!(gap(&sparse, &dense) > 0.02, "{}", gap(&sparse, &dense));
+    // Termination alone: within the threshold of the dense image where it applies.
+    let stopped = reference::render_image(&packed.with_skipping(None, termination).unwrap(), &d);
+    assert!(gap(&stopped, &dense) <= termination + 1e-4);
+}
+
+#[test]
+fn skipping_needs_one_grid_per_object_and_a_transmittance() {
+    let params = decoder();
+    let packed = PackedScene::new(&three_objects(), &params, &camera(8), 16, None).unwrap();
+    assert!(packed.clone().with_skipping(None, 1.0).is_err());
+    assert!(packed.clone().with_skipping(None, f32::NAN).is_err());
+    let volume = Volume::cuboid(Vec3::splat(0.1)).unwrap();
+    let one = [crate::render::OccupancyGrid::full(&volume, 4)];
+    let err = packed.with_skipping(Some(&one), 0.0).unwrap_err();
+    assert!(err.to_string().contains("3 objects"), "{err}");
+}

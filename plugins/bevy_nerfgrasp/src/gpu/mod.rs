@@ -10,6 +10,10 @@
 //! - `composite`: the depth-tested fullscreen pass in `Core3d`.
 //! - `readback`: a frame's images back on the CPU, for headless apps and tests.
 //!
+//! The pass leaves out what [`GpuSkipping`] allows (by default what the CPU path leaves out):
+//! samples in the empty cells of each object's occupancy grid, and the rest of a ray once it is
+//! opaque.
+//!
 //! At most [`MAX_OBJECTS`] objects are traced; with more, GPU cameras keep their last frame and a
 //! `NerfgraspError` says why.
 //!
@@ -31,6 +35,7 @@ use bevy::shader::Shader;
 
 use crate::NeuralCamera;
 use nerfgrasp::render::packed::MAX_OBJECTS;
+use nerfgrasp::render::{DEFAULT_TERMINATION, OccupancyConfig};
 pub use raymarch::MarchedFrames;
 pub use readback::{read_frame, read_image};
 
@@ -81,6 +86,69 @@ impl NeuralTargets {
     }
 }
 
+/// What the GPU pass leaves out (a main-world resource; the plugin inserts the defaults, which
+/// are the CPU path's, `RenderOptions::default()`): samples in the empty cells of an occupancy
+/// grid per object, built from the field whenever an object's latent or volume changes, and
+/// the rest of a ray once its transmittance falls below `termination`. Either changes a pixel
+/// by little: the grid's threshold bounds the density left out, and termination a channel by
+/// `termination`.
+#[derive(Resource, Reflect, Clone, Copy, Debug, PartialEq)]
+#[reflect(Resource)]
+pub struct GpuSkipping {
+    /// Cells along the longest side of each object's grid (0: no grid, every sample decoded).
+    pub resolution: u32,
+    /// Density σ (1/m) at or above which a cell corner or centre makes the cell occupied.
+    pub threshold: f32,
+    /// Transmittance in [0, 1) below which a ray stops (0: never).
+    pub termination: f32,
+}
+
+impl Default for GpuSkipping {
+    fn default() -> Self {
+        let occupancy = OccupancyConfig::default();
+        GpuSkipping {
+            resolution: occupancy.resolution as u32,
+            threshold: occupancy.threshold,
+            termination: DEFAULT_TERMINATION,
+        }
+    }
+}
+
+impl GpuSkipping {
+    /// Every sample of every ray: the dense pass.
+    pub const DENSE: GpuSkipping = GpuSkipping {
+        resolution: 0,
+        threshold: 0.0,
+        termination: 0.0,
+    };
+
+    /// The grid's settings, if there is a grid.
+    fn occupancy(&self) -> Option<OccupancyConfig> {
+        (self.resolution > 0).then_some(OccupancyConfig {
+            resolution: self.resolution as usize,
+            threshold: self.threshold,
+        })
+    }
+
+    /// Checked when the resource changes: a bad value is an error message, not a silent
+    /// camera.
+    fn validate(&self) -> nerfgrasp::Result<()> {
+        if let Some(config) = self.occupancy() {
+            config.validate()?;
+        }
+        if !(0.0..1.0).contains(&self.termination) {
+            return Err(nerfgrasp::Error::invalid(
+                "GpuSkipping.termination",
+                format!(
+                    "must be a transmittance in [0, 1), got {}",
+                    self.termination
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// Adds the GPU path. Needs Bevy's renderer (`RenderPlugin`, as in `DefaultPlugins`) and the
 /// [`crate::NerfgraspPlugin`]; without a render app (no adapter, or `WgpuSettings { backends:
 /// None }`) it adds nothing and GPU cameras stay unrendered.
@@ -103,7 +171,12 @@ impl Plugin for NerfgraspGpuPlugin {
             &COMPOSITE_SHADER,
             Shader::from_wgsl(composite, "nerfgrasp/neural_composite.wgsl"),
         );
-        app.add_systems(PostUpdate, (attach_targets, refuse_too_many_objects));
+        app.register_type::<GpuSkipping>()
+            .init_resource::<GpuSkipping>()
+            .add_systems(
+                PostUpdate,
+                (attach_targets, refuse_too_many_objects, refuse_bad_skipping),
+            );
         let Some(render_app) = app.get_sub_app_mut(RenderApp) else {
             return;
         };
@@ -175,6 +248,21 @@ fn refuse_too_many_objects(
         ));
     }
     *over = now_over;
+}
+
+/// A [`GpuSkipping`] the pass cannot use leaves GPU cameras unrendered: say why when it is set.
+fn refuse_bad_skipping(
+    skipping: Res<GpuSkipping>,
+    mut errors: MessageWriter<crate::NerfgraspError>,
+) {
+    if skipping.is_changed()
+        && let Err(error) = skipping.validate()
+    {
+        errors.write(crate::NerfgraspError {
+            request: "gpu render",
+            error,
+        });
+    }
 }
 
 /// The adapter Bevy's renderer would start on (name and backend), or why there is none.

@@ -1,10 +1,12 @@
 // Compositional neural-field raymarching on the GPU in stages, as nerfacc splits it (three; six
 // with shadows, see the shadow stages below):
 // `march_rays` (per pixel: trace every object's volume, share the ray's samples among the
-// volumes it hits, merge their evenly spaced samples in depth order), `decode_samples` (one
-// invocation per eight samples: Ψ) and `integrate` (per pixel: the volume rendering integral). The
-// algorithm is `nerfgrasp::render::packed::reference` (whose tests hold it equal to the CPU
-// renderer). Decoding once per invocation rather than in a per-pixel sample loop is also what
+// volumes it hits, merge their evenly spaced samples in depth order, leave out those in empty
+// cells of the object's occupancy grid), `decode_samples` (one invocation per eight samples: Ψ)
+// and `integrate` (per pixel: the volume rendering integral). The last two run in rounds of
+// ROUND samples a ray, so that a ray whose transmittance has fallen below the view's threshold
+// decodes nothing more. The algorithm is `nerfgrasp::render::packed::reference` (whose tests
+// hold it equal to the CPU renderer). Decoding once per invocation rather than in a per-pixel sample loop is also what
 // Mesa lavapipe needs: there a sample loop whose body ran the decoder stopped after a few
 // iterations.
 //
@@ -45,6 +47,8 @@ struct Object {
     row2: vec4<f32>,
     // Box half extents (xyz) or sphere radius (x); kind in w.
     shape: vec4<f32>,
+    // Occupancy grid: cells along x, y, z (0: none), then its first word in `occupancy`.
+    grid: vec4<u32>,
 }
 
 struct View {
@@ -64,6 +68,8 @@ struct View {
     ground: vec4<f32>,
     // x = 1 where the table is drawn.
     flags: vec4<u32>,
+    // x: the transmittance below which a ray stops (0: never).
+    march: vec4<f32>,
 }
 
 @group(0) @binding(0) var<storage, read> weights: array<f32>;
@@ -78,6 +84,14 @@ struct View {
 @group(0) @binding(7) var<storage, read_write> radiance: array<vec4<f32>>;
 // Per pixel, for the shadow stages: (rgb, opacity), then (depth, 0, 0, 0) after W·H entries.
 @group(0) @binding(8) var<storage, read_write> pixels: array<vec4<f32>>;
+// Every object's occupancy grid, a bit a cell (x fastest).
+@group(0) @binding(9) var<storage, read> occupancy: array<u32>;
+// Per pixel between the rounds: (rgb so far, transmittance), then (depth so far, the round's
+// first sample, 1 while the ray marches, 0).
+@group(0) @binding(10) var<storage, read_write> marches: array<vec4<f32>>;
+
+// Samples a ray decodes per round (`gpu/raymarch.rs`'s ROUND, the CPU's ROUND_SAMPLES).
+const ROUND: u32 = 16u;
 
 fn transform_point(o: Object, p: vec3<f32>) -> vec3<f32> {
     return vec3<f32>(dot(o.row0.xyz, p) + o.row0.w, dot(o.row1.xyz, p) + o.row1.w, dot(o.row2.xyz, p) + o.row2.w);
@@ -134,6 +148,20 @@ fn intersect(object: Object, o: vec3<f32>, d: vec3<f32>) -> vec2<f32> {
         return ray_box(lo, ld, object.shape.xyz);
     }
     return ray_sphere(lo, ld, object.shape.x);
+}
+
+// Whether the object's grid leaves out an object-frame point: its cell is empty
+// (`PackedObject::skips`).
+fn skips(object: Object, p: vec3<f32>) -> bool {
+    let dims = object.grid.xyz;
+    if dims.x == 0u {
+        return false;
+    }
+    let half = object.shape.xyz;
+    let cell = 2.0 * half / vec3<f32>(dims);
+    let q = min(vec3<u32>(max((p + half) / cell, vec3<f32>(0.0))), dims - vec3<u32>(1u));
+    let c = (q.z * dims.y + q.y) * dims.x + q.x;
+    return (occupancy[object.grid.w + c / 32u] & (1u << (c % 32u))) == 0u;
 }
 
 fn contains(object: Object, p: vec3<f32>) -> bool {
@@ -410,7 +438,8 @@ fn pixel_ray(pixel: vec2<u32>) -> array<vec3<f32>, 2> {
 }
 
 // Stage 1, per pixel: trace the ray and lay out its samples in depth order,
-// `samples[pixel·S + j] = (t, δ, object, 1)`; (0, 0, 0, 0) where the ray hits nothing.
+// `samples[pixel·S + j] = (t, δ, object, 1)`, the last 0 where the sample's cell is empty;
+// (0, 0, 0, 0) where the ray hits nothing. The ray's march starts.
 @compute @workgroup_size(8, 8, 1)
 fn march_rays(@builtin(global_invocation_id) id: vec3<u32>) {
     if id.x >= view.size.x || id.y >= view.size.y {
@@ -418,24 +447,39 @@ fn march_rays(@builtin(global_invocation_id) id: vec3<u32>) {
     }
     let ray = pixel_ray(id.xy);
     let count = view.size.w;
-    let base = (id.y * view.size.x + id.x) * count;
+    let pixel = id.y * view.size.x + id.x;
+    let base = pixel * count;
     trace(ray[0], ray[1], count);
     for (var j = 0u; j < count; j++) {
         var value = vec4<f32>(0.0);
         if iv_len > 0u {
             let s = next_sample();
-            value = vec4<f32>(s.t, s.delta, f32(s.object), 1.0);
+            let o = objects[s.object];
+            let kept = !skips(o, transform_point(o, ray[0] + s.t * ray[1]));
+            value = vec4<f32>(s.t, s.delta, f32(s.object), select(0.0, 1.0, kept));
         }
         samples[base + j] = value;
     }
+    marches[2u * pixel] = vec4<f32>(0.0, 0.0, 0.0, 1.0);
+    marches[2u * pixel + 1u] = vec4<f32>(0.0, 0.0, select(0.0, 1.0, iv_len > 0u), 0.0);
 }
 
-// Stage 2, one invocation per SAMPLES consecutive samples: Ψ at each, `radiance[i] = (rgb, σ)`.
+// Stage 2, a round: one invocation per SAMPLES consecutive samples of a marching ray's next
+// ROUND: Ψ at each, `radiance[i] = (rgb, σ)`.
 @compute @workgroup_size(64, 1, 1)
 fn decode_samples(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
-    let first = (id.x + id.y * groups.x * 64u) * SAMPLES;
+    let invocation = id.x + id.y * groups.x * 64u;
+    let pixel = invocation / (ROUND / SAMPLES);
+    if pixel >= view.size.x * view.size.y || marches[2u * pixel + 1u].z == 0.0 {
+        return;
+    }
     let count = view.size.w;
-    let total = view.size.x * view.size.y * count;
+    let start = u32(marches[2u * pixel + 1u].y) + (invocation % (ROUND / SAMPLES)) * SAMPLES;
+    if start >= count {
+        return;
+    }
+    let first = pixel * count + start;
+    let total = first + min(SAMPLES, count - start);
     var object: array<u32, 8>;
     var p: array<vec3<f32>, 8>;
     var d: array<vec3<f32>, 8>;
@@ -472,33 +516,50 @@ fn decode_samples(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_wor
     }
 }
 
-// Stage 3, per pixel: the volume rendering integral over the decoded samples (no decoder
-// calls in this loop), over the view's background.
+// Stage 3, a round, per pixel: the volume rendering integral over the round's decoded samples
+// (no decoder calls in this loop), stopping where the transmittance falls below the threshold;
+// the image so far over the view's background (the last round's is the frame).
 @compute @workgroup_size(8, 8, 1)
 fn integrate(@builtin(global_invocation_id) id: vec3<u32>) {
     if id.x >= view.size.x || id.y >= view.size.y {
         return;
     }
     let count = view.size.w;
-    let base = (id.y * view.size.x + id.x) * count;
-    var transmittance = 1.0;
-    var color = vec3<f32>(0.0);
-    var depth = 0.0;
-    for (var j = 0u; j < count; j++) {
-        let s = samples[base + j];
-        let r = radiance[base + j];
-        let alpha = 1.0 - exp(-r.w * s.y);
-        let w = transmittance * alpha;
-        color += w * r.xyz;
-        depth += w * s.x;
-        transmittance *= 1.0 - alpha;
+    let pixel = id.y * view.size.x + id.x;
+    let base = pixel * count;
+    let so_far = marches[2u * pixel];
+    var state = marches[2u * pixel + 1u];
+    var transmittance = so_far.w;
+    var color = so_far.xyz;
+    var depth = state.x;
+    if state.z != 0.0 {
+        let start = u32(state.y);
+        let end = min(start + ROUND, count);
+        for (var j = start; j < end; j++) {
+            let s = samples[base + j];
+            if s.w == 0.0 {
+                continue;
+            }
+            let r = radiance[base + j];
+            let alpha = 1.0 - exp(-r.w * s.y);
+            let w = transmittance * alpha;
+            color += w * r.xyz;
+            depth += w * s.x;
+            transmittance *= 1.0 - alpha;
+            if transmittance < view.march.x {
+                state.z = 0.0;
+                break;
+            }
+        }
+        state = vec4<f32>(depth, f32(end), select(0.0, state.z, end < count), 0.0);
+        marches[2u * pixel] = vec4<f32>(color, transmittance);
+        marches[2u * pixel + 1u] = state;
     }
     let opacity = 1.0 - transmittance;
     let rgb = color + transmittance * view.background.xyz;
     let expected = select(0.0, depth / opacity, opacity > 0.0);
     textureStore(color_out, vec2<i32>(id.xy), vec4<f32>(rgb, opacity));
     textureStore(depth_out, vec2<i32>(id.xy), vec4<f32>(expected, 0.0, 0.0, 0.0));
-    let pixel = id.y * view.size.x + id.x;
     pixels[pixel] = vec4<f32>(rgb, opacity);
     pixels[view.size.x * view.size.y + pixel] = vec4<f32>(expected, 0.0, 0.0, 0.0);
 }

@@ -28,6 +28,7 @@ struct GpuObject {
     row1: Vec4,
     row2: Vec4,
     shape: Vec4,
+    grid: UVec4,
 }
 
 impl From<&PackedObject> for GpuObject {
@@ -38,6 +39,7 @@ impl From<&PackedObject> for GpuObject {
             row1,
             row2,
             shape: o.shape,
+            grid: UVec4::from_array(o.grid),
         }
     }
 }
@@ -54,6 +56,7 @@ struct GpuView {
     light: Vec4,
     ground: Vec4,
     flags: UVec4,
+    march: Vec4,
 }
 
 impl From<&PackedView> for GpuView {
@@ -69,6 +72,7 @@ impl From<&PackedView> for GpuView {
             light: v.light,
             ground: v.ground,
             flags: UVec4::from_array(v.flags),
+            march: v.march,
         }
     }
 }
@@ -107,6 +111,8 @@ pub(crate) fn init_pipeline(mut commands: Commands) {
                 storage_buffer::<Vec<Vec4>>(false),
                 storage_buffer::<Vec<Vec4>>(false),
                 storage_buffer::<Vec<Vec4>>(false),
+                storage_buffer_read_only::<Vec<u32>>(false),
+                storage_buffer::<Vec<Vec4>>(false),
             ),
         ),
     );
@@ -124,9 +130,11 @@ pub(crate) struct RaymarchBuffers {
     weights: StorageBuffer<Vec<f32>>,
     objects: StorageBuffer<Vec<GpuObject>>,
     layer1: StorageBuffer<Vec<f32>>,
+    occupancy: StorageBuffer<Vec<u32>>,
     /// Per camera, the stages' scratch: samples, their decoded radiance (16 bytes each, shadow
-    /// rays' samples after the primary ones), and the pixels between the stages.
-    scratch: Vec<[Option<Buffer>; 3]>,
+    /// rays' samples after the primary ones), the pixels between the stages, and each ray's
+    /// march between the rounds.
+    scratch: Vec<[Option<Buffer>; 4]>,
     /// One bind group, image size (pixels, samples per ray) and whether shadows are cast, per
     /// camera marched this frame.
     passes: Vec<(BindGroup, UVec3, bool)>,
@@ -141,6 +149,7 @@ struct Marched {
     view: PackedView,
     objects: Vec<PackedObject>,
     layer1: Vec<f32>,
+    occupancy: Vec<u32>,
     targets: [TextureViewId; 2],
 }
 
@@ -234,10 +243,14 @@ pub(crate) fn prepare(
     buffers.objects.write_buffer(&device, &queue);
     buffers.layer1.set(layer1);
     buffers.layer1.write_buffer(&device, &queue);
+    let mut occupancy = neural.occupancy.clone();
+    occupancy.push(0);
+    buffers.occupancy.set(occupancy);
+    buffers.occupancy.write_buffer(&device, &queue);
     let layout = pipeline_cache.get_bind_group_layout(&pipeline.layout);
     let mut passes = Vec::new();
     let mut scratch = std::mem::take(&mut buffers.scratch);
-    scratch.resize_with(neural.cameras.len(), || [None, None, None]);
+    scratch.resize_with(neural.cameras.len(), || [None, None, None, None]);
     for (camera, slots) in neural.cameras.iter().zip(scratch.iter_mut()) {
         let (Some(color), Some(depth)) = (
             images.get(&camera.targets.color),
@@ -249,6 +262,7 @@ pub(crate) fn prepare(
             view: camera.view,
             objects: neural.objects.clone(),
             layer1: neural.layer1.clone(),
+            occupancy: neural.occupancy.clone(),
             targets: [color.texture_view.id(), depth.texture_view.id()],
         };
         if buffers.marched.get(&camera.main) == Some(&marched) {
@@ -265,10 +279,11 @@ pub(crate) fn prepare(
         let rays_per_pixel = if shadows { 3 } else { 1 };
         let pixels = u64::from(w) * u64::from(h);
         let bytes = pixels * u64::from(spr.max(1)) * rays_per_pixel * 16;
-        let [samples_slot, radiance_slot, pixels_slot] = slots;
+        let [samples_slot, radiance_slot, pixels_slot, marches_slot] = slots;
         let samples = scratch_buffer(&device, samples_slot, bytes);
         let radiance = scratch_buffer(&device, radiance_slot, bytes);
         let pixel_buffer = scratch_buffer(&device, pixels_slot, pixels * 2 * 16);
+        let marches = scratch_buffer(&device, marches_slot, pixels * 2 * 16);
         let bind_group = device.create_bind_group(
             "nerfgrasp_raymarch",
             &layout,
@@ -282,6 +297,8 @@ pub(crate) fn prepare(
                 samples.as_entire_buffer_binding(),
                 radiance.as_entire_buffer_binding(),
                 pixel_buffer.as_entire_buffer_binding(),
+                buffers.occupancy.binding().expect("written above"),
+                marches.as_entire_buffer_binding(),
             )),
         );
         passes.push((bind_group, UVec3::new(w, h, spr), shadows));
@@ -309,7 +326,7 @@ fn report_failed_stages(pipeline: &mut RaymarchPipeline, cache: &PipelineCache) 
 
 /// Run the stages for every GPU camera: per-pixel stages in 8 × 8 workgroups, the decode
 /// stages in workgroups of 64 invocations of [`SAMPLES`] samples each (rows of at most 65,535
-/// groups).
+/// groups); the primary rays' decode and integral once per [`ROUND`] samples of a ray.
 fn raymarch_pass(
     mut ctx: RenderContext,
     pipeline: Option<Res<RaymarchPipeline>>,
@@ -337,25 +354,30 @@ fn raymarch_pass(
         });
     for (bind_group, size, shadows) in &buffers.passes {
         let pixels = (size.truncate() + UVec2::splat(7)) / 8;
-        let per_sample = |rays: u32| {
-            let groups = (rays * size.x * size.y * size.z).div_ceil(64 * SAMPLES);
+        let rows = |samples: u32| {
+            let groups = samples.div_ceil(64 * SAMPLES);
             (
                 groups.min(MAX_GROUPS_PER_ROW),
                 groups.div_ceil(MAX_GROUPS_PER_ROW),
             )
         };
-        let grids = [
-            (pixels.x, pixels.y),
-            per_sample(1),
-            (pixels.x, pixels.y),
-            (pixels.x, pixels.y),
-            per_sample(2),
-            (pixels.x, pixels.y),
-        ];
-        let stages_run = if *shadows { 6 } else { 3 };
+        let round = rows(size.x * size.y * ROUND);
+        let rounds = size.z.div_ceil(ROUND);
+        let per_pixel = (pixels.x, pixels.y);
+        let mut order = vec![(0, per_pixel)];
+        for _ in 0..rounds {
+            order.extend([(1, round), (2, per_pixel)]);
+        }
+        if *shadows {
+            order.extend([
+                (3, per_pixel),
+                (4, rows(2 * size.x * size.y * size.z)),
+                (5, per_pixel),
+            ]);
+        }
         pass.set_bind_group(0, bind_group, &[]);
-        for (stage, (x, y)) in stages.iter().zip(grids).take(stages_run) {
-            pass.set_pipeline(stage);
+        for (stage, (x, y)) in order {
+            pass.set_pipeline(stages[stage]);
             pass.dispatch_workgroups(x, y, 1);
         }
     }
@@ -364,6 +386,10 @@ fn raymarch_pass(
 /// Samples one invocation of a decode stage decodes together (the shader's `SAMPLES`): each
 /// weight read serves eight samples.
 const SAMPLES: u32 = 8;
+
+/// Samples a ray decodes per round (the shader's `ROUND`): as the CPU renderer's rounds, enough
+/// that an opaque surface ends most rays in one, few enough that little is decoded past it.
+const ROUND: u32 = 16;
 
 /// Vulkan's guaranteed workgroup count per dispatch dimension.
 const MAX_GROUPS_PER_ROW: u32 = 65_535;

@@ -1,12 +1,14 @@
 //! `bench gpu`: the `bench render` workload (docs/benchmarks-method.md) through the render-graph pass: one
 //! shoe-sized box at the origin seen from (0.35, −0.35, 0.25), the default-sized decoder, 64
-//! samples per ray.
+//! samples per ray. The pass as users run it (empty space skipped, rays stopped once opaque:
+//! `GpuSkipping`'s defaults) beside the dense pass, and the one's image against the other's.
 
 use std::time::Instant;
 
 use bevy::prelude::*;
 use bevy::render::render_resource::PollType;
 use bevy::render::renderer::RenderDevice;
+use nerfgrasp::metrics::{RgbImage, psnr};
 use nerfgrasp::pose::Pose;
 use nerfgrasp::rng::Rng;
 use nerfgrasp::scene::Volume;
@@ -14,7 +16,8 @@ use serde::Serialize;
 
 use bevy_nerfgrasp::coords::{camera_transform, object_transform, volume_from_core};
 use bevy_nerfgrasp::gpu::{
-    GpuNeuralCamera, MarchedFrames, NerfgraspGpuPlugin, adapter, headless_render_plugins,
+    GpuNeuralCamera, GpuSkipping, MarchedFrames, NerfgraspGpuPlugin, adapter,
+    headless_render_plugins,
 };
 use bevy_nerfgrasp::{
     Latent, NerfgraspAssets, NerfgraspPlugin, NeuralCamera, NeuralObject, ObjectVolume,
@@ -32,8 +35,14 @@ pub struct GpuBench {
     /// Samples per ray.
     pub samples_per_ray: usize,
     /// Median of 5 frames after a warm-up, the camera moving: `App::update` until the GPU is
-    /// idle.
+    /// idle. The default pass: empty space skipped, rays stopped once opaque.
     pub frame_s: f64,
+    /// The same, every sample of every ray decoded (`GpuSkipping::DENSE`).
+    pub dense_frame_s: f64,
+    /// `frame_s / dense_frame_s`.
+    pub sparse_vs_dense: f64,
+    /// PSNR of the default pass's frame against the dense pass's, dB.
+    pub psnr_vs_dense_db: f64,
     /// The same with nothing moving: the pass marches nothing again.
     pub still_frame_s: f64,
     /// The same frame with the camera untagged (Bevy's own work and the wait).
@@ -125,11 +134,21 @@ pub fn gpu(size: u32, assets: NerfgraspAssets) -> Result<GpuBench, String> {
     if marched(&app) < before + 5 {
         return Err("the GPU pass did not march every moving frame".into());
     }
-    // Check that it rendered something; then time a still frame, and one without the pass.
-    let image = bevy_nerfgrasp::gpu::read_frame(&app, entity)?;
-    if !image.opacity.iter().any(|&a| a > 0.5) {
-        return Err("the GPU pass rendered nothing".into());
-    }
+    // Check that it rendered something; then the dense pass, a still frame, and one without the
+    // pass. Both images come from the same camera pose (the last timed frame's).
+    let rgb = |app: &App| -> Result<RgbImage, String> {
+        let image = bevy_nerfgrasp::gpu::read_frame(app, entity)?;
+        if !image.opacity.iter().any(|&a| a > 0.5) {
+            return Err("the GPU pass rendered nothing".into());
+        }
+        Ok(RgbImage::new(image.width, image.height, image.rgb))
+    };
+    let sparse = rgb(&app)?;
+    *app.world_mut().resource_mut::<GpuSkipping>() = GpuSkipping::DENSE;
+    let dense_frame_s = time(&mut app, true)?;
+    let dense = rgb(&app)?;
+    *app.world_mut().resource_mut::<GpuSkipping>() = GpuSkipping::default();
+    let psnr_vs_dense_db = psnr(&sparse, &dense).map_err(|e| e.to_string())?;
     let still_frame_s = time(&mut app, false)?;
     app.world_mut()
         .entity_mut(entity)
@@ -141,6 +160,9 @@ pub fn gpu(size: u32, assets: NerfgraspAssets) -> Result<GpuBench, String> {
         image: size,
         samples_per_ray: camera.samples_per_ray,
         frame_s,
+        dense_frame_s,
+        sparse_vs_dense: frame_s / dense_frame_s.max(1e-12),
+        psnr_vs_dense_db,
         still_frame_s,
         idle_frame_s,
         pass_s: frame_s - idle_frame_s,
