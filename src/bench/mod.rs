@@ -2,10 +2,12 @@
 
 mod grasp;
 mod machine;
+mod pretrain;
 mod sparse;
 
 pub use grasp::{GraspBench, grasp};
 pub use machine::Machine;
+pub use pretrain::{PretrainBench, pretrain};
 pub use sparse::{SparseBench, SparseRow, sparse};
 
 use std::time::Instant;

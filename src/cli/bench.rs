@@ -31,6 +31,9 @@ pub enum BenchCommand {
     Kernel,
     /// One-shot latent fit of one 128² image of an unseen shoe (seconds and PSNR).
     Fit(FitBenchArgs),
+    /// Pre-training steps per second from a trained run's checkpoint, every sample against
+    /// the default occupancy grids (needs the dataset the run trained on).
+    Pretrain(PretrainBenchArgs),
     /// Grasp proposal on a res³ grid plus the collision filter, for one unseen shoe.
     Grasp(GraspBenchArgs),
 }
@@ -53,6 +56,22 @@ pub struct GraspBenchArgs {
     /// Runs of each workload; the best is reported.
     #[arg(long, default_value_t = 3, value_parser = bounds::count(1, 1000))]
     repeats: usize,
+}
+
+#[derive(Args, Debug)]
+pub struct PretrainBenchArgs {
+    /// The dataset the checkpoint's run trained on.
+    #[arg(long, default_value = "datasets/shoes")]
+    dataset: PathBuf,
+    /// A pre-training checkpoint (default: the shipped model's run).
+    #[arg(
+        long,
+        default_value = "assets/models/runs/shoes_psi/checkpoint.safetensors"
+    )]
+    checkpoint: PathBuf,
+    /// Steps timed each way.
+    #[arg(long, default_value_t = 30, value_parser = bounds::count(4, 100_000))]
+    steps: usize,
 }
 
 #[derive(Args, Debug)]
@@ -217,6 +236,11 @@ pub fn run(command: BenchCommand) -> Result<()> {
             print_line(&bench::fit(&model, label, args.size, args.epochs, sparse)?)
         }
         BenchCommand::Physics(args) => print_line(&bench::physics(args.trials)?),
+        BenchCommand::Pretrain(args) => print_line(&bench::pretrain(
+            &args.dataset,
+            &args.checkpoint,
+            args.steps,
+        )?),
         BenchCommand::Collider(args) => {
             for line in bench::collider(args.shoes)? {
                 print_line(&line)?;

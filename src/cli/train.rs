@@ -64,6 +64,14 @@ pub struct PretrainArgs {
     /// surfaces and silhouettes; `white` is how runs were made before. A `--resume` may switch it.
     #[arg(long, value_enum, default_value_t = PretrainConfig::default().background)]
     background: nerfgrasp::train::pretrain::Background,
+    /// Train on every sample, empty space too (by default samples in empty cells of each
+    /// object's occupancy grid are left out). A `--resume` may switch it.
+    #[arg(long)]
+    no_occupancy: bool,
+    /// Steps between rebuilding the occupancy grids from the latents and decoders.
+    #[arg(long, default_value_t = PretrainConfig::default().occupancy_every,
+          value_parser = bounds::count(1, 1_000_000))]
+    occupancy_every: usize,
     /// Continue the run in `--out` from its last checkpoint.
     #[arg(long)]
     resume: bool,
@@ -85,6 +93,12 @@ pub fn pretrain(args: PretrainArgs) -> Result<()> {
         validation_views: args.validation_views,
         validate_every: args.validate_every,
         background: args.background,
+        occupancy: if args.no_occupancy {
+            None
+        } else {
+            PretrainConfig::default().occupancy
+        },
+        occupancy_every: args.occupancy_every,
         ..PretrainConfig::default()
     };
     let command = super::command_line();

@@ -15,7 +15,7 @@ use crate::grasp::Grasp;
 use crate::grasp::annotate::GraspFile;
 use crate::raymarch::Placement;
 use crate::raytrace::PlacedVolume;
-use crate::render::place_samples;
+use crate::render::{OccupancyGrid, place_samples};
 use crate::rng::Rng;
 
 /// An RGBA image, 8 bits per channel, row-major.
@@ -233,6 +233,15 @@ impl RayBatch {
         }
         out.starts = Some(starts);
         out
+    }
+
+    /// Which samples lie in occupied cells of `grids` (one per latent, indexed as `volume`).
+    pub fn occupied(&self, grids: &[OccupancyGrid]) -> Vec<bool> {
+        self.volume
+            .iter()
+            .zip(&self.position)
+            .map(|(&v, &p)| grids[v as usize].is_occupied(p))
+            .collect()
     }
 
     /// The batch as the CPU kernel's backward pass takes it.

@@ -402,9 +402,7 @@ fn sparse_batch(
     config: &FitConfig,
 ) -> RayBatch {
     let mut keep: Vec<bool> = match grids {
-        Some(grids) => (0..batch.volume.len())
-            .map(|i| grids[batch.volume[i] as usize].is_occupied(batch.position[i]))
-            .collect(),
+        Some(grids) => batch.occupied(grids),
         None => vec![true; batch.volume.len()],
     };
     if config.termination > 0.0 {

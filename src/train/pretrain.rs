@@ -1,8 +1,11 @@
 //! Pre-training (the auto-decoder): one latent per training object and both decoders, trained
 //! jointly on `L = L_rgb + L_gscore + L_grot` with RMSprop. Batches draw rays from random views
-//! of random objects and grasp labels of the same objects. Every step's batch is a function of
-//! the seed and the step alone, so a resumed run retraces an uninterrupted one. Checkpoints are
-//! written atomically; a JSONL log records the losses.
+//! of random objects and grasp labels of the same objects. Samples in the empty cells of each
+//! object's occupancy grid are left out (nerfacc's empty-space skipping): the grids are built
+//! from every latent and the decoders every `occupancy_every` steps, and the checkpoint keeps
+//! what they were built from. Every step's batch is a function of the seed and the step alone,
+//! so a resumed run retraces an uninterrupted one. Checkpoints are written atomically; a JSONL
+//! log records the losses.
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -22,6 +25,7 @@ use crate::field::cpu::backward::{Gradients, Wanted};
 use crate::field::cpu::grasp::{GraspLabels, GraspWeights};
 use crate::field::{DecoderParams, FieldConfig};
 use crate::raymarch::Placement;
+use crate::render::{OccupancyConfig, OccupancyGrid};
 use crate::rng::Rng;
 use crate::tensorfile::TensorFile;
 
@@ -77,10 +81,22 @@ pub struct PretrainConfig {
     /// Runs made before this setting read as `white`.
     #[serde(default)]
     pub background: Background,
+    /// Train only on samples in occupied cells of occupancy grids of the latents and decoders
+    /// (`None`: every sample; runs made before this setting read as `None`). What is left out
+    /// is where the field is empty, so it neither adds to a render nor gets a gradient.
+    #[serde(default)]
+    pub occupancy: Option<OccupancyConfig>,
+    /// Steps between rebuilding the grids (from every object's latent, at multiples of it).
+    #[serde(default = "default_occupancy_every")]
+    pub occupancy_every: usize,
 }
 
 fn one() -> f32 {
     1.0
+}
+
+fn default_occupancy_every() -> usize {
+    250
 }
 
 impl Default for PretrainConfig {
@@ -108,6 +124,8 @@ impl Default for PretrainConfig {
             validation_rays: 512,
             validate_every: 500,
             background: Background::White,
+            occupancy: Some(OccupancyConfig::default()),
+            occupancy_every: default_occupancy_every(),
         }
     }
 }
@@ -133,11 +151,14 @@ impl PretrainConfig {
                 format!("{} is not a finite weight ≥ 0", self.rotation_weight),
             ));
         }
-        if self.checkpoint_every == 0 || self.log_every == 0 {
+        if self.checkpoint_every == 0 || self.log_every == 0 || self.occupancy_every == 0 {
             return Err(Error::invalid(
                 "pretrain",
-                "checkpoint and log intervals must be at least 1",
+                "checkpoint, log and occupancy intervals must be at least 1",
             ));
+        }
+        if let Some(occupancy) = &self.occupancy {
+            occupancy.validate()?;
         }
         Ok(())
     }
@@ -188,6 +209,36 @@ pub struct TrainState {
     pub latent_opt: RmsProp,
     /// Wall seconds of training so far.
     pub elapsed: f64,
+    /// What the occupancy grids now in use were built from (`None`: none built yet).
+    pub grid_source: Option<GridSource>,
+}
+
+/// The decoders and latents as they were at the step the occupancy grids were built, kept so
+/// that a resumed run builds the grids the uninterrupted run used.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GridSource {
+    /// The step they were taken at.
+    pub step: usize,
+    /// The decoders then.
+    pub params: DecoderParams,
+    /// The latent table then.
+    pub latents: Vec<f32>,
+}
+
+impl GridSource {
+    /// One grid per training object (in their order, as the batches index latents).
+    fn grids(&self, objects: &[TrainObject], config: &OccupancyConfig) -> Vec<OccupancyGrid> {
+        let kernel = CpuDecoder::new(&self.params);
+        let dim = self.params.config.latent_dim;
+        let field = kernel.bind(&self.latents.chunks_exact(dim).collect::<Vec<_>>());
+        objects
+            .iter()
+            .enumerate()
+            .map(|(o, object)| {
+                OccupancyGrid::build(&field, o as u32, &object.placed().volume, config)
+            })
+            .collect()
+    }
 }
 
 impl TrainState {
@@ -217,6 +268,16 @@ impl TrainState {
             vec![self.latents.len()],
             self.latent_opt.square_avg.clone(),
         );
+        if let Some(source) = &self.grid_source {
+            file.metadata
+                .insert("grid_step".into(), source.step.to_string());
+            file.insert("grid_decoder", vec![n], source.params.flatten());
+            file.insert(
+                "grid_latents",
+                vec![source.latents.len()],
+                source.latents.clone(),
+            );
+        }
         file.save(path)
     }
 
@@ -229,10 +290,13 @@ impl TrainState {
         let stored: PretrainConfig = serde_json::from_str(file.meta("config").map_err(bad)?)
             .map_err(|e| bad(format!("config: {e}")))?;
         // The step count only says where to stop, so a run can be extended or cut short; the
-        // background may change, so that a run made on white is fine-tuned on random ones.
+        // background may change, so that a run made on white is fine-tuned on random ones; the
+        // occupancy grids may be turned on or changed, so that a run goes on faster.
         let same = PretrainConfig {
             steps: config.steps,
             background: config.background,
+            occupancy: config.occupancy,
+            occupancy_every: config.occupancy_every,
             ..stored
         };
         if same != *config {
@@ -267,11 +331,40 @@ impl TrainState {
                 .map_err(|e| bad(format!("step: {e}")))?,
             params,
             latents: file.tensor("latents", &[m]).map_err(bad)?.to_vec(),
+            grid_source: match file.metadata.get("grid_step") {
+                None => None,
+                Some(step) => {
+                    let mut params = DecoderParams::zeros(config.field);
+                    params.unflatten(file.tensor("grid_decoder", &[n]).map_err(bad)?);
+                    Some(GridSource {
+                        step: step.parse().map_err(|e| bad(format!("grid_step: {e}")))?,
+                        params,
+                        latents: file.tensor("grid_latents", &[m]).map_err(bad)?.to_vec(),
+                    })
+                }
+            },
             decoder_opt,
             latent_opt,
             elapsed: file.meta("elapsed").map_err(bad)?.parse().unwrap_or(0.0),
         })
     }
+}
+
+/// The settings a checkpoint was made with, and the step it holds.
+pub fn checkpoint_config(path: &Path) -> Result<(PretrainConfig, usize)> {
+    let file = TensorFile::load(path, CHECKPOINT_FORMAT, CHECKPOINT_VERSION)?;
+    let bad = |message: String| Error::Weights {
+        path: path.to_path_buf(),
+        message,
+    };
+    let config = serde_json::from_str(file.meta("config").map_err(bad)?)
+        .map_err(|e| bad(format!("config: {e}")))?;
+    let step = file
+        .meta("step")
+        .map_err(bad)?
+        .parse()
+        .map_err(|e| bad(format!("step: {e}")))?;
+    Ok((config, step))
 }
 
 /// The `pretrain` job.
@@ -345,6 +438,7 @@ impl PretrainJob {
                 decoder_opt: RmsProp::new(DecoderParams::zeros(c.field).num_params(), c.lr_decoder),
                 latent_opt: RmsProp::new(ids.len() * dim, c.lr_latent),
                 elapsed: 0.0,
+                grid_source: None,
             }
         };
         if state.step > c.steps {
@@ -371,9 +465,26 @@ impl PretrainJob {
         let validation = ValidationSet::new(&objects, c);
         let mut cache = ViewCache::new(4096);
         let mut last = None;
+        let mut grids: Option<(usize, Vec<OccupancyGrid>)> = None;
         while state.step < c.steps {
             let started = Instant::now();
-            let report = self.step(&objects, &mut state, &mut cache)?;
+            if let Some(occupancy) = &c.occupancy {
+                let due = state.step.is_multiple_of(c.occupancy_every);
+                if due || state.grid_source.is_none() {
+                    state.grid_source = Some(GridSource {
+                        step: state.step,
+                        params: state.params.clone(),
+                        latents: state.latents.clone(),
+                    });
+                }
+                if let Some(source) = &state.grid_source
+                    && grids.as_ref().is_none_or(|(step, _)| *step != source.step)
+                {
+                    grids = Some((source.step, source.grids(&objects, occupancy)));
+                }
+            }
+            let in_use = grids.as_ref().map(|(_, g)| g.as_slice());
+            let report = self.step(&objects, &mut state, &mut cache, in_use)?;
             state.elapsed += started.elapsed().as_secs_f64();
             let validate = !validation.is_empty()
                 && (state.step.is_multiple_of(c.validate_every.max(1)) || state.step == c.steps);
@@ -434,12 +545,14 @@ impl PretrainJob {
         Ok(Some(model))
     }
 
-    /// One optimisation step.
+    /// One optimisation step, leaving out samples in the empty cells of `grids` (one per
+    /// object).
     fn step(
         &self,
         objects: &[TrainObject],
         state: &mut TrainState,
         cache: &mut ViewCache,
+        grids: Option<&[OccupancyGrid]>,
     ) -> Result<StepReport> {
         let c = &self.config;
         let dim = c.field.latent_dim;
@@ -467,6 +580,9 @@ impl PretrainJob {
                 &mut Placement::Stratified(&mut rng),
             );
             present.push(object);
+        }
+        if let Some(grids) = grids {
+            batch = batch.retain(&batch.occupied(grids));
         }
         let wanted = Wanted {
             latents: true,

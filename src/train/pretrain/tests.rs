@@ -74,6 +74,8 @@ fn config(steps: usize) -> PretrainConfig {
         validation_objects: 2,
         validation_rays: 64,
         validate_every: 20,
+        // Grids rebuilt every 5 steps, so that a resume lands between two rebuilds.
+        occupancy_every: 5,
         ..PretrainConfig::default()
     }
 }
@@ -197,6 +199,8 @@ fn a_killed_run_resumes_to_the_same_result() {
     )
     .unwrap();
     assert_eq!(stored.step, 13, "the last checkpoint is intact");
+    // It keeps what the grids in use were built from: the state at step 10.
+    assert_eq!(stored.grid_source.as_ref().map(|g| g.step), Some(10));
     let b = killed.run(true, &|_| true).unwrap().unwrap();
     assert_eq!(a, b, "resumed run differs from the uninterrupted one");
     let (la, lb) = (
@@ -234,5 +238,40 @@ fn a_killed_run_resumes_to_the_same_result() {
     assert_eq!(job(25).run(true, &|_| true).unwrap().unwrap(), a);
     let err = job(5).run(true, &|_| true).unwrap_err().to_string();
     assert!(err.contains("past the 5"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Samples in empty cells get no gradient: with grids that no density fills, every sample is
+/// left out and the decoders end where they started; with the default grids they train.
+#[test]
+fn samples_in_empty_cells_are_left_out_of_training() {
+    let dir = temp("occupancy");
+    tiny_dataset(&dir);
+    let run = |occupancy, out: &str| {
+        PretrainJob {
+            dataset: dir.clone(),
+            out: dir.join(out),
+            config: PretrainConfig {
+                grasps: false,
+                occupancy,
+                ..config(6)
+            },
+            command: "test".into(),
+        }
+        .run(false, &|_| true)
+        .unwrap()
+        .unwrap()
+    };
+    let start = DecoderParams::init(config(6).field, config(6).seed).unwrap();
+    let empty = run(
+        Some(OccupancyConfig {
+            resolution: 4,
+            threshold: 1e9,
+        }),
+        "empty",
+    );
+    assert_eq!(empty.params, start, "the decoders moved without samples");
+    let trained = run(PretrainConfig::default().occupancy, "default");
+    assert_ne!(trained.params, start);
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -1,0 +1,134 @@
+//! `bench pretrain`: pre-training steps per second, every sample against the default (samples
+//! in empty cells of the occupancy grids left out), each resumed from the same checkpoint of a
+//! trained run (a fresh decoder's fog fills every cell, so skipping starts to pay only once
+//! the field has empty space).
+
+use std::cell::RefCell;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+use crate::train::pretrain::{PretrainConfig, PretrainJob, checkpoint_config};
+
+/// Figures of `bench pretrain`.
+#[derive(Clone, Debug, Serialize)]
+pub struct PretrainBench {
+    /// The checkpoint resumed.
+    pub checkpoint: String,
+    /// The step it holds.
+    pub from_step: usize,
+    /// Steps timed each way.
+    pub steps: usize,
+    /// Rays per step of the run.
+    pub rays_per_step: usize,
+    /// Samples per ray of the run.
+    pub samples_per_ray: usize,
+    /// Median seconds a step, every sample trained on.
+    pub dense_step_s: f64,
+    /// Median seconds a step with the default occupancy grids.
+    pub sparse_step_s: f64,
+    /// Seconds of building the grids of every training object (the first sparse step's extra
+    /// time over the first dense step's).
+    pub grid_build_s: f64,
+    /// Steps between rebuilds.
+    pub occupancy_every: usize,
+    /// Steps per second of the sparse run over the dense run's, the rebuilds included
+    /// (`dense / (sparse + build / occupancy_every)`).
+    pub speedup: f64,
+    /// Mean training loss over the timed steps, every sample trained on.
+    pub dense_loss: f64,
+    /// The same with the grids.
+    pub sparse_loss: f64,
+}
+
+/// Seconds of each step of `steps` more from `checkpoint` (copied into a scratch folder), and
+/// the losses.
+fn timed_run(
+    dataset: &Path,
+    checkpoint: &Path,
+    config: PretrainConfig,
+    scratch: &Path,
+) -> Result<(Vec<f64>, Vec<f64>)> {
+    let _ = std::fs::remove_dir_all(scratch);
+    std::fs::create_dir_all(scratch).map_err(|e| Error::io(scratch, e))?;
+    let to = scratch.join("checkpoint.safetensors");
+    std::fs::copy(checkpoint, &to).map_err(|e| Error::io(&to, e))?;
+    let job = PretrainJob {
+        dataset: dataset.to_path_buf(),
+        out: scratch.to_path_buf(),
+        config,
+        command: "bench pretrain".into(),
+    };
+    let times = RefCell::new((Instant::now(), Vec::new(), Vec::new()));
+    job.run(true, &|report| {
+        let mut t = times.borrow_mut();
+        let now = Instant::now();
+        let took = now.duration_since(t.0).as_secs_f64();
+        t.0 = now;
+        t.1.push(took);
+        t.2.push(report.loss);
+        true
+    })?;
+    let _ = std::fs::remove_dir_all(scratch);
+    let (_, seconds, losses) = times.into_inner();
+    Ok((seconds, losses))
+}
+
+fn median(mut xs: Vec<f64>) -> f64 {
+    xs.sort_by(f64::total_cmp);
+    xs.get(xs.len() / 2).copied().unwrap_or(0.0)
+}
+
+/// Time `steps` (at least 4) pre-training steps each way from `checkpoint` on `dataset`, with
+/// the run's own settings.
+pub fn pretrain(dataset: &Path, checkpoint: &Path, steps: usize) -> Result<PretrainBench> {
+    if steps < 4 {
+        return Err(Error::invalid(
+            "--steps",
+            format!("must be at least 4, got {steps}"),
+        ));
+    }
+    let (stored, from_step) = checkpoint_config(checkpoint)?;
+    let scratch = |tag: &str| -> PathBuf {
+        std::env::temp_dir().join(format!(
+            "nerfgrasp-bench-pretrain-{tag}-{}",
+            std::process::id()
+        ))
+    };
+    let defaults = PretrainConfig::default();
+    let config = |occupancy| PretrainConfig {
+        steps: from_step + steps,
+        occupancy,
+        occupancy_every: defaults.occupancy_every,
+        ..stored.clone()
+    };
+    let (dense, dense_losses) = timed_run(dataset, checkpoint, config(None), &scratch("dense"))?;
+    let (sparse, sparse_losses) = timed_run(
+        dataset,
+        checkpoint,
+        config(defaults.occupancy),
+        &scratch("sparse"),
+    )?;
+    // The first step warms the view cache (and builds the grids); the last also validates.
+    let body = |s: &[f64]| s[1..s.len() - 1].to_vec();
+    let (dense_step_s, sparse_step_s) = (median(body(&dense)), median(body(&sparse)));
+    let grid_build_s = (sparse[0] - dense[0]).max(0.0);
+    let mean = |l: &[f64]| l.iter().sum::<f64>() / l.len().max(1) as f64;
+    Ok(PretrainBench {
+        checkpoint: checkpoint.display().to_string(),
+        from_step,
+        steps,
+        rays_per_step: stored.rays_per_step,
+        samples_per_ray: stored.samples_per_ray,
+        dense_step_s,
+        sparse_step_s,
+        grid_build_s,
+        occupancy_every: defaults.occupancy_every,
+        speedup: dense_step_s
+            / (sparse_step_s + grid_build_s / defaults.occupancy_every as f64).max(1e-12),
+        dense_loss: mean(&dense_losses),
+        sparse_loss: mean(&sparse_losses),
+    })
+}
