@@ -38,7 +38,8 @@ BENCHES = [
     ("collider", ["bench", "collider"], "carved and V-HACD colliders of generated shoes: parts, seconds, distance to the mesh"),
     ("place", ["bench", "place"], "a pick and place: simulated seconds per wall second, core and Bevy"),
     ("groundtruth", ["bench", "groundtruth"], "ground-truth ray tracing of a generated shoe"),
-    ("gpu", ["bench", "gpu"], "the render workload through the Bevy plugin's GPU pass (needs an adapter)"),
+    ("gpu", ["bench", "gpu"], "the render workload through the Bevy plugin's GPU pass beside the dense pass (needs an adapter)"),
+    ("pretrain", ["bench", "pretrain"], "pre-training steps per second from the shipped run's checkpoint, every sample and with the occupancy grids (needs datasets/shoes)"),
     ("main", [], "the main job, `cargo run --release` (the shipped pick-and-place script)"),
 ]
 

@@ -105,6 +105,10 @@ pub struct FitBenchArgs {
     sparse_batch: usize,
     #[command(flatten)]
     occupancy: OccupancyArgs,
+    /// Epochs between rebuilding the sparse fit's occupancy grid.
+    #[arg(long, default_value_t = nerfgrasp::train::fit::FitConfig::default().occupancy_every,
+          value_parser = bounds::count(1, 1_000_000))]
+    occupancy_every: usize,
     /// Transmittance below which the sparse fit leaves out the rest of a ray (0: never).
     #[arg(long, default_value_t = nerfgrasp::train::fit::FitConfig::default().termination,
           value_parser = bounds::fraction)]
@@ -230,6 +234,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
                 lr_final: args.sparse_lr_final,
                 batch_rays: args.sparse_batch,
                 occupancy: Some(args.occupancy.config()),
+                occupancy_every: args.occupancy_every,
                 termination: args.termination,
                 ..nerfgrasp::train::fit::FitConfig::default()
             };

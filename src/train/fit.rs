@@ -70,9 +70,13 @@ pub struct FitConfig {
     #[serde(default = "one")]
     pub lr_final: f32,
     /// Train only on samples in occupied cells of occupancy grids of the current latents,
-    /// rebuilt every epoch (`None`: every sample). A sample left out counts as empty space.
+    /// rebuilt every `occupancy_every` epochs (`None`: every sample). A sample left out counts
+    /// as empty space.
     #[serde(default)]
     pub occupancy: Option<OccupancyConfig>,
+    /// Epochs between rebuilding the occupancy grids (fits made before it read as 1).
+    #[serde(default = "one_epoch")]
+    pub occupancy_every: usize,
     /// Leave out a ray's samples past the one where its transmittance, by a density-only pass,
     /// falls below this (0: none).
     #[serde(default)]
@@ -88,7 +92,7 @@ impl Default for FitConfig {
         FitConfig {
             mode: FitMode::Latent,
             // 30 epochs of 128 rays on the occupied samples reach the image PSNR of the paper's
-            // 100 epochs of 1024 rays on every sample in 0.38× the time (`bench fit`, README).
+            // 100 epochs of 1024 rays on every sample in 0.28–0.29× the time (`bench fit`, BENCHMARKS.md).
             epochs: 30,
             batch_rays: 128,
             lr_latent: 1e-2,
@@ -97,6 +101,10 @@ impl Default for FitConfig {
             seed: 0,
             lr_final: 1.0,
             occupancy: Some(OccupancyConfig::default()),
+            // Every third epoch: the grid costs about a fifth of an epoch, and a grid three
+            // epochs old hides nothing the fit needs (`bench fit --occupancy-every`: 1, 3, 5
+            // and 10 epochs reach the dense PSNR in 5.2–5.3, 4.6–4.9, 4.7 and 5.1 s).
+            occupancy_every: 3,
             // Off: the shoes let light through to their backs, and the density pass it needs
             // cost more than it saved (`bench fit --termination 0.001`).
             termination: 0.0,
@@ -107,6 +115,10 @@ impl Default for FitConfig {
 
 fn one() -> f32 {
     1.0
+}
+
+fn one_epoch() -> usize {
+    1
 }
 
 impl FitConfig {
@@ -283,6 +295,9 @@ pub fn fit(
     if let Some(occupancy) = &config.occupancy {
         occupancy.validate()?;
     }
+    if config.occupancy_every == 0 {
+        return Err(Error::invalid("fit.occupancy_every", "must be at least 1 epoch"));
+    }
     for (name, lr) in [
         ("fit.lr_latent", config.lr_latent),
         ("fit.lr_decoder", config.lr_decoder),
@@ -312,13 +327,16 @@ pub fn fit(
     let region = config
         .latent_bound
         .map(|bound| (LatentRegion::of(&model.latents), bound));
+    let mut grids = None;
     for epoch in 0..config.epochs {
         let progress = epoch as f32 / (config.epochs - 1).max(1) as f32;
         latent_opt.lr = config.lr_latent * config.lr_final.powf(progress);
-        let grids = config.occupancy.map(|occupancy| {
-            let field = kernel.bind(&latents.chunks_exact(dim).collect::<Vec<_>>());
-            OccupancyGrid::build_all(&field, objects, &occupancy)
-        });
+        if epoch % config.occupancy_every == 0 {
+            grids = config.occupancy.map(|occupancy| {
+                let field = kernel.bind(&latents.chunks_exact(dim).collect::<Vec<_>>());
+                OccupancyGrid::build_all(&field, objects, &occupancy)
+            });
+        }
         // Shuffle (Fisher–Yates).
         for i in (1..n).rev() {
             order.swap(i, rng.below(i + 1));
