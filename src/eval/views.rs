@@ -385,19 +385,15 @@ fn evaluate_falling(
     if ids.is_empty() {
         return Ok(None);
     }
-    let mut rows = Vec::new();
-    for (n, id) in ids.iter().enumerate() {
-        progress(&super::Step {
-            stage: "falling scenes",
-            index: n,
-            total: ids.len(),
-            item: id,
-            note: "",
-        });
-        rows.push(cached(out, "scenes", id, &config.cache_key(model), || {
-            evaluate_scene(model, dataset, id, config, scorer)
-        })?);
-    }
+    let rows = super::pick::each_scene(
+        dataset,
+        config.max_scenes,
+        out,
+        "scenes",
+        &config.cache_key(model),
+        progress,
+        |scene| evaluate_scene(model, dataset, scene, config, scorer),
+    )?;
     let fitted: Vec<Metrics> = rows.iter().map(|r| r.fitted).collect();
     let baseline: Vec<Metrics> = rows.iter().map(|r| r.baseline).collect();
     Ok(Some(FallingEval {
@@ -410,18 +406,18 @@ fn evaluate_falling(
 fn evaluate_scene(
     model: &Model,
     dataset: &Path,
-    id: &str,
+    scene: &FallingScene,
     config: &ViewEvalConfig,
     scorer: &Scorer,
 ) -> Result<SceneViews> {
+    let id = scene.id.as_str();
     let dir = scene_dir(dataset, id);
-    let scene = FallingScene::load(dataset, id)?;
     let SceneFit {
         transforms,
         volumes,
         start,
         fitted,
-    } = fit_scene_from_first_view(model, &dir, &scene, &config.fit)?;
+    } = fit_scene_from_first_view(model, &dir, scene, &config.fit)?;
     let truth = Truth::load(
         &dir,
         transforms

@@ -296,7 +296,10 @@ pub fn fit(
         occupancy.validate()?;
     }
     if config.occupancy_every == 0 {
-        return Err(Error::invalid("fit.occupancy_every", "must be at least 1 epoch"));
+        return Err(Error::invalid(
+            "fit.occupancy_every",
+            "must be at least 1 epoch",
+        ));
     }
     for (name, lr) in [
         ("fit.lr_latent", config.lr_latent),
