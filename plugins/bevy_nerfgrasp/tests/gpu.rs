@@ -365,6 +365,14 @@ fn collect_errors(mut reader: MessageReader<NerfgraspError>, mut seen: ResMut<Er
     seen.0.extend(reader.read().cloned());
 }
 
+/// Exactly one `NerfgraspError` came, and it says `says`.
+fn assert_one_error(app: &App, says: &str) {
+    let errors = &app.world().resource::<Errors>().0;
+    assert_eq!(errors.len(), 1, "{errors:?}");
+    let message = errors[0].error.to_string();
+    assert!(message.contains(says), "{message}");
+}
+
 #[test]
 fn more_objects_than_the_pass_traces_is_an_error_message_and_the_app_runs_on() {
     let Some(mut app) = gpu_app("too many objects") else {
@@ -388,16 +396,7 @@ fn more_objects_than_the_pass_traces_is_an_error_message_and_the_app_runs_on() {
     for _ in 0..3 {
         app.update();
     }
-    let errors = &app.world().resource::<Errors>().0;
-    assert_eq!(errors.len(), 1, "{errors:?}");
-    assert!(
-        errors[0]
-            .error
-            .to_string()
-            .contains("at most 16 objects, the scene has 17"),
-        "{}",
-        errors[0].error.to_string()
-    );
+    assert_one_error(&app, "at most 16 objects, the scene has 17");
 }
 
 /// By default the pass skips empty space and stops rays once opaque; the dense pass (every
@@ -432,14 +431,5 @@ fn skipping_and_termination_change_the_frame_by_less_than_their_thresholds() {
     assert!(app.world().resource::<Errors>().0.is_empty());
     app.world_mut().resource_mut::<GpuSkipping>().termination = 1.5;
     app.update();
-    let errors = &app.world().resource::<Errors>().0;
-    assert_eq!(errors.len(), 1, "{errors:?}");
-    assert!(
-        errors[0]
-            .error
-            .to_string()
-            .contains("GpuSkipping.termination"),
-        "{}",
-        errors[0].error
-    );
+    assert_one_error(&app, "GpuSkipping.termination");
 }

@@ -124,12 +124,14 @@ fn too_many_objects_or_a_wrong_latent_are_refused() {
     assert!(PackedScene::new(&scene, &params, &camera(8), 16, None).is_err());
 }
 
+/// What the reference is held against the CPU renderer on: decoder, scene, camera, samples.
+fn reference_case() -> (DecoderParams, Scene, Camera, usize) {
+    (decoder(), three_objects(), camera(20), 24)
+}
+
 /// The shader's algorithm, run in Rust on the packed arrays, gives the CPU renderer's image.
 fn assert_reference_matches_cpu(shadows: Option<Shadows>) {
-    let params = decoder();
-    let scene = three_objects();
-    let camera = camera(20);
-    let samples = 24;
+    let (params, scene, camera, samples) = reference_case();
     let cpu_decoder = CpuDecoder::new(&params);
     let field = cpu_decoder.for_scene(&scene).unwrap();
     let options = RenderOptions {
@@ -195,10 +197,7 @@ fn the_shaders_algorithm_skips_and_stops_where_the_cpu_does() {
     use crate::raytrace::PlacedVolume;
     use crate::render::{OccupancyConfig, OccupancyGrid, RayColor, render_rays_skipping};
 
-    let params = decoder();
-    let scene = three_objects();
-    let camera = camera(20);
-    let samples = 24;
+    let (params, scene, camera, samples) = reference_case();
     let cpu_decoder = CpuDecoder::new(&params);
     let field = cpu_decoder.for_scene(&scene).unwrap();
     let volumes = PlacedVolume::of_scene(&scene);
