@@ -92,7 +92,7 @@ impl Default for FitConfig {
         FitConfig {
             mode: FitMode::Latent,
             // 30 epochs of 128 rays on the occupied samples reach the image PSNR of the paper's
-            // 100 epochs of 1024 rays on every sample in 0.28–0.29× the time (`bench fit`, BENCHMARKS.md).
+            // 100 epochs of 1024 rays on every sample in 0.28–0.31× the time (`bench fit`, BENCHMARKS.md).
             epochs: 30,
             batch_rays: 128,
             lr_latent: 1e-2,
@@ -101,10 +101,12 @@ impl Default for FitConfig {
             seed: 0,
             lr_final: 1.0,
             occupancy: Some(OccupancyConfig::default()),
-            // Every third epoch: the grid costs about a fifth of an epoch, and a grid three
-            // epochs old hides nothing the fit needs (`bench fit --occupancy-every`: 1, 3, 5
-            // and 10 epochs reach the dense PSNR in 5.2–5.3, 4.6–4.9, 4.7 and 5.1 s).
-            occupancy_every: 3,
+            // Every epoch. Every third reaches the dense PSNR 8 % sooner (`bench fit
+            // --occupancy-every`: 1, 3, 5, 10 epochs: 5.2–5.3, 4.6–4.9, 4.7, 5.1 s), but moved
+            // two of the 16 test shoes' first grasps across the 0.5 line (`eval grasps` top-1
+            // 62.5 % → 50.0 %, while the mean first score rose 0.488 → 0.509): kept until it is
+            // measured on more shoes.
+            occupancy_every: 1,
             // Off: the shoes let light through to their backs, and the density pass it needs
             // cost more than it saved (`bench fit --termination 0.001`).
             termination: 0.0,
