@@ -31,6 +31,7 @@ PEER = ROOT.parent / "shared" / "bench" / "reference_torch.py"
 # name, arguments, what it measures (see docs/benchmarks-method.md for the workloads).
 BENCHES = [
     ("render", ["bench", "render"], "CPU frame of the reference workload, the sparse path beside the dense one, and the fit step"),
+    ("render-avx2", ["bench", "render", "--isa", "avx2"], "the same with our kernel and the PyTorch peer both held to AVX2 (`--isa avx2`): an AVX2-only machine's ratio, measured where AVX-512 is present"),
     ("kernel", ["bench", "kernel"], "the CPU decoder kernel's throughput beside sgemm on the same threads"),
     ("fit", ["bench", "fit"], "one-shot fit of one 128² view of an unseen shoe: the paper's dense fit and the default sparse fit"),
     ("grasp", ["bench", "grasp"], "grasp proposal on a 32³ grid plus the collision filter, one unseen shoe"),
@@ -99,7 +100,7 @@ def fmt(v):
 
 def measure(binary, name, args):
     cmd = [str(binary), *args]
-    if name == "render" and PEER.exists() and run([sys.executable, "-c", "import torch"]).returncode == 0:
+    if name.startswith("render") and PEER.exists() and run([sys.executable, "-c", "import torch"]).returncode == 0:
         cmd += ["--peer", str(PEER)]
     start = time.monotonic()
     proc = run(cmd)

@@ -10,6 +10,7 @@ use std::time::Instant;
 use serde::Serialize;
 
 use crate::error::{Error, Result};
+use crate::render::OccupancyConfig;
 use crate::train::pretrain::{PretrainConfig, PretrainJob, checkpoint_config};
 
 /// Figures of `bench pretrain`.
@@ -32,6 +33,8 @@ pub struct PretrainBench {
     /// Seconds of building the grids of every training object (the first sparse step's extra
     /// time over the first dense step's).
     pub grid_build_s: f64,
+    /// Cells of the grids along an object's longest side.
+    pub occupancy_resolution: usize,
     /// Steps between rebuilds.
     pub occupancy_every: usize,
     /// Steps per second of the sparse run over the dense run's, the rebuilds included
@@ -82,8 +85,19 @@ fn median(mut xs: Vec<f64>) -> f64 {
 }
 
 /// Time `steps` (at least 4) pre-training steps each way from `checkpoint` on `dataset`, with
-/// the run's own settings.
-pub fn pretrain(dataset: &Path, checkpoint: &Path, steps: usize) -> Result<PretrainBench> {
+/// the run's own settings: every sample, then with `occupancy` grids rebuilt every
+/// `occupancy_every` steps.
+pub fn pretrain(
+    dataset: &Path,
+    checkpoint: &Path,
+    steps: usize,
+    occupancy: OccupancyConfig,
+    occupancy_every: usize,
+) -> Result<PretrainBench> {
+    occupancy.validate()?;
+    if occupancy_every == 0 {
+        return Err(Error::invalid("--occupancy-every", "must be at least 1"));
+    }
     if steps < 4 {
         return Err(Error::invalid(
             "--steps",
@@ -97,18 +111,17 @@ pub fn pretrain(dataset: &Path, checkpoint: &Path, steps: usize) -> Result<Pretr
             std::process::id()
         ))
     };
-    let defaults = PretrainConfig::default();
     let config = |occupancy| PretrainConfig {
         steps: from_step + steps,
         occupancy,
-        occupancy_every: defaults.occupancy_every,
+        occupancy_every,
         ..stored.clone()
     };
     let (dense, dense_losses) = timed_run(dataset, checkpoint, config(None), &scratch("dense"))?;
     let (sparse, sparse_losses) = timed_run(
         dataset,
         checkpoint,
-        config(defaults.occupancy),
+        config(Some(occupancy)),
         &scratch("sparse"),
     )?;
     // The first step warms the view cache (and builds the grids); the last also validates.
@@ -125,9 +138,9 @@ pub fn pretrain(dataset: &Path, checkpoint: &Path, steps: usize) -> Result<Pretr
         dense_step_s,
         sparse_step_s,
         grid_build_s,
-        occupancy_every: defaults.occupancy_every,
-        speedup: dense_step_s
-            / (sparse_step_s + grid_build_s / defaults.occupancy_every as f64).max(1e-12),
+        occupancy_resolution: occupancy.resolution,
+        occupancy_every,
+        speedup: dense_step_s / (sparse_step_s + grid_build_s / occupancy_every as f64).max(1e-12),
         dense_loss: mean(&dense_losses),
         sparse_loss: mean(&sparse_losses),
     })

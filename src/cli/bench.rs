@@ -7,6 +7,7 @@ use clap::{Args, Subcommand};
 use nerfgrasp::{Error, Result, bench};
 
 use super::bounds;
+use super::occupancy::OccupancyArgs;
 
 #[derive(Subcommand, Debug)]
 pub enum BenchCommand {
@@ -72,6 +73,12 @@ pub struct PretrainBenchArgs {
     /// Steps timed each way.
     #[arg(long, default_value_t = 30, value_parser = bounds::count(4, 100_000))]
     steps: usize,
+    #[command(flatten)]
+    occupancy: OccupancyArgs,
+    /// Steps between rebuilding the grids (the rebuilds' share of a step is reckoned with it).
+    #[arg(long, default_value_t = nerfgrasp::train::pretrain::PretrainConfig::default().occupancy_every,
+          value_parser = bounds::count(1, 1_000_000))]
+    occupancy_every: usize,
 }
 
 #[derive(Args, Debug)]
@@ -113,28 +120,6 @@ pub struct FitBenchArgs {
     #[arg(long, default_value_t = nerfgrasp::train::fit::FitConfig::default().termination,
           value_parser = bounds::fraction)]
     termination: f32,
-}
-
-/// The occupancy grid of a sparse render or fit.
-#[derive(Args, Debug)]
-pub struct OccupancyArgs {
-    /// Cells along the longest side of an object's box.
-    #[arg(long, default_value_t = nerfgrasp::render::OccupancyConfig::default().resolution,
-          value_parser = bounds::count(1, nerfgrasp::render::occupancy_grid::MAX_RESOLUTION))]
-    occupancy_resolution: usize,
-    /// Density (1/m) at or above which a cell is occupied.
-    #[arg(long, default_value_t = nerfgrasp::render::OccupancyConfig::default().threshold,
-          value_parser = bounds::non_negative)]
-    occupancy_threshold: f32,
-}
-
-impl OccupancyArgs {
-    fn config(&self) -> nerfgrasp::render::OccupancyConfig {
-        nerfgrasp::render::OccupancyConfig {
-            resolution: self.occupancy_resolution,
-            threshold: self.occupancy_threshold,
-        }
-    }
 }
 
 #[derive(Args, Debug)]
@@ -245,6 +230,8 @@ pub fn run(command: BenchCommand) -> Result<()> {
             &args.dataset,
             &args.checkpoint,
             args.steps,
+            args.occupancy.config(),
+            args.occupancy_every,
         )?),
         BenchCommand::Collider(args) => {
             for line in bench::collider(args.shoes)? {
@@ -293,6 +280,11 @@ fn render(args: RenderBenchArgs) -> Result<()> {
         let ratio =
             |field: &str, mine: f64| peer.get(field).and_then(|v| v.as_f64()).map(|p| p / mine);
         line["peer"] = peer.clone();
+        line["peer_environment"] = peer_isa_limit()
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), serde_json::Value::from(v)))
+            .collect::<serde_json::Map<_, _>>()
+            .into();
         line["render_speedup_vs_peer"] = ratio("render_frame_s", ours.render_frame_s).into();
         line["fit_step_speedup_vs_peer"] =
             ratio("fit_step_s_4096_rays", ours.fit_step_s_4096_rays).into();
@@ -300,13 +292,33 @@ fn render(args: RenderBenchArgs) -> Result<()> {
     print_value(line)
 }
 
+/// Under `--isa`, the variables that hold PyTorch (ATen's kernels, oneDNN and MKL) to the same
+/// instruction set as our kernel, so that the ratio is the one the narrower machine would see.
+fn peer_isa_limit() -> Vec<(&'static str, &'static str)> {
+    use nerfgrasp::field::cpu::Isa;
+    match Isa::detect() {
+        isa if isa == Isa::best() => Vec::new(),
+        Isa::Avx2 => vec![
+            ("ATEN_CPU_CAPABILITY", "avx2"),
+            ("ONEDNN_MAX_CPU_ISA", "AVX2"),
+            ("MKL_ENABLE_INSTRUCTIONS", "AVX2"),
+        ],
+        _ => vec![
+            ("ATEN_CPU_CAPABILITY", "default"),
+            ("ONEDNN_MAX_CPU_ISA", "SSE41"),
+            ("MKL_ENABLE_INSTRUCTIONS", "SSE4_2"),
+        ],
+    }
+}
+
 /// Run the peer script and parse the last JSON line it prints.
 fn run_peer(python: &str, script: &PathBuf, size: u32) -> Result<serde_json::Value> {
-    let output = Command::new(python)
-        .arg(script)
-        .arg(size.to_string())
-        .output()
-        .map_err(|e| Error::io(script, e))?;
+    let mut command = Command::new(python);
+    command.arg(script).arg(size.to_string());
+    for (name, value) in peer_isa_limit() {
+        command.env(name, value);
+    }
+    let output = command.output().map_err(|e| Error::io(script, e))?;
     let fail =
         |message: String| Error::invalid("--peer", format!("{}: {message}", script.display()));
     if !output.status.success() {

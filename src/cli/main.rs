@@ -11,6 +11,7 @@ mod fit;
 mod grasp;
 mod grasps;
 mod lpips_weights;
+mod occupancy;
 mod progress;
 mod render;
 mod scene;
@@ -23,13 +24,36 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use nerfgrasp::Result;
+use nerfgrasp::field::cpu::Isa;
 
 /// One-shot neural object fields: render, reconstruct and grasp objects from one image.
 #[derive(Parser, Debug)]
 #[command(name = "nerfgrasp", version, about)]
 struct Cli {
+    /// The widest instruction set the decoder kernel may use (default: the CPU's best); a
+    /// narrower one measures another machine kind's kernel on this one.
+    #[arg(long, global = true, value_enum)]
+    isa: Option<IsaChoice>,
     #[command(subcommand)]
     command: Option<Command>,
+}
+
+/// `--isa`'s values.
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum IsaChoice {
+    Avx512,
+    Avx2,
+    Portable,
+}
+
+impl From<IsaChoice> for Isa {
+    fn from(choice: IsaChoice) -> Isa {
+        match choice {
+            IsaChoice::Avx512 => Isa::Avx512,
+            IsaChoice::Avx2 => Isa::Avx2,
+            IsaChoice::Portable => Isa::Portable,
+        }
+    }
 }
 
 #[derive(Subcommand, Debug)]
@@ -70,6 +94,9 @@ enum Command {
 }
 
 fn run(cli: Cli) -> Result<()> {
+    if let Some(isa) = cli.isa {
+        Isa::from(isa).limit()?;
+    }
     match cli.command {
         Some(Command::Render(args)) => render::run(args),
         Some(Command::InitWeights(args)) => weights::run(args),

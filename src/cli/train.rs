@@ -6,6 +6,7 @@ use clap::Args;
 use nerfgrasp::Result;
 use nerfgrasp::train::pretrain::{PretrainConfig, PretrainJob};
 
+use super::occupancy::OccupancyArgs;
 use super::{bounds, progress};
 
 #[derive(Args, Debug)]
@@ -68,6 +69,8 @@ pub struct PretrainArgs {
     /// object's occupancy grid are left out). A `--resume` may switch it.
     #[arg(long)]
     no_occupancy: bool,
+    #[command(flatten)]
+    occupancy: OccupancyArgs,
     /// Steps between rebuilding the occupancy grids from the latents and decoders.
     #[arg(long, default_value_t = PretrainConfig::default().occupancy_every,
           value_parser = bounds::count(1, 1_000_000))]
@@ -93,11 +96,7 @@ pub fn pretrain(args: PretrainArgs) -> Result<()> {
         validation_views: args.validation_views,
         validate_every: args.validate_every,
         background: args.background,
-        occupancy: if args.no_occupancy {
-            None
-        } else {
-            PretrainConfig::default().occupancy
-        },
+        occupancy: (!args.no_occupancy).then(|| args.occupancy.config()),
         occupancy_every: args.occupancy_every,
         ..PretrainConfig::default()
     };

@@ -17,9 +17,11 @@ pub(crate) mod simd;
 #[cfg(test)]
 mod tests;
 
+use std::sync::atomic::{AtomicU8, Ordering};
+
 use super::params::{DecoderParams, FieldConfig};
 use super::{FieldQuery, RadianceField};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::scene::Scene;
 use block::{BlockShape, Scratch};
 use simd::Simd;
@@ -35,9 +37,23 @@ pub enum Isa {
     Portable,
 }
 
+/// The widest instruction set kernels may use in this process ([`Isa::limit`]): an [`Isa::rank`],
+/// `u8::MAX` for no limit.
+static CEILING: AtomicU8 = AtomicU8::new(u8::MAX);
+
 impl Isa {
-    /// The best one this CPU supports.
+    /// The instruction set a new kernel runs with: the best this CPU supports, at most the one
+    /// [`Isa::limit`] allows.
     pub fn detect() -> Isa {
+        let best = Isa::best();
+        match CEILING.load(Ordering::Relaxed) {
+            ceiling if ceiling < best.rank() => Isa::from_rank(ceiling),
+            _ => best,
+        }
+    }
+
+    /// The best one this CPU supports.
+    pub fn best() -> Isa {
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx512f") {
@@ -54,10 +70,40 @@ impl Isa {
 
     /// Whether this CPU can run `self`.
     pub fn is_supported(self) -> bool {
+        self.rank() <= Isa::best().rank()
+    }
+
+    /// Kernels made from now on in this process use at most `self`, as on a CPU that lacks
+    /// the wider sets (what `--isa` sets, so that one machine can measure another kind's kernel).
+    /// Errors when this CPU cannot run `self`.
+    pub fn limit(self) -> Result<()> {
+        if !self.is_supported() {
+            return Err(Error::invalid(
+                "isa",
+                format!(
+                    "this CPU cannot run the {self:?} kernel (its best is {:?})",
+                    Isa::best()
+                ),
+            ));
+        }
+        CEILING.store(self.rank(), Ordering::Relaxed);
+        Ok(())
+    }
+
+    /// Narrowest first: Portable 0, Avx2 1, Avx512 2.
+    pub fn rank(self) -> u8 {
         match self {
-            Isa::Portable => true,
-            Isa::Avx2 => matches!(Isa::detect(), Isa::Avx2 | Isa::Avx512),
-            Isa::Avx512 => Isa::detect() == Isa::Avx512,
+            Isa::Portable => 0,
+            Isa::Avx2 => 1,
+            Isa::Avx512 => 2,
+        }
+    }
+
+    fn from_rank(rank: u8) -> Isa {
+        match rank {
+            0 => Isa::Portable,
+            1 => Isa::Avx2,
+            _ => Isa::Avx512,
         }
     }
 }

@@ -307,3 +307,27 @@ fn grasp_gradients_match_burn_autodiff() {
             .all(|(s, r)| (0.0..=1.0).contains(s) && (r.determinant() - 1.0).abs() < 1e-4)
     );
 }
+
+/// `--isa` caps by rank, narrowest first, and every rank maps back to its set; the CPU's best
+/// is always supported and a narrower set with it.
+#[test]
+fn instruction_sets_are_ranked_narrowest_first() {
+    let all = [Isa::Portable, Isa::Avx2, Isa::Avx512];
+    for (rank, isa) in all.into_iter().enumerate() {
+        assert_eq!(isa.rank() as usize, rank);
+        assert_eq!(Isa::from_rank(isa.rank()), isa);
+    }
+    let best = Isa::best();
+    assert!(best.is_supported());
+    assert!(
+        all.iter()
+            .all(|i| i.is_supported() == (i.rank() <= best.rank()))
+    );
+    assert!(Isa::detect().rank() <= best.rank());
+    // A set this CPU lacks is refused, and the refusal leaves the limit as it was.
+    for isa in all.into_iter().filter(|i| !i.is_supported()) {
+        let before = Isa::detect();
+        assert!(isa.limit().unwrap_err().to_string().contains("cannot run"));
+        assert_eq!(Isa::detect(), before);
+    }
+}

@@ -8,7 +8,7 @@
 //! latent share of the first layer (`b1 + z·W1_latent`, computed here once per latent, as the
 //! CPU kernel hoists it) when objects move or are refitted; the view ([`PackedView`]) per
 //! camera. What a render may leave out ([`PackedScene::with_skipping`]) travels with them: one
-//! occupancy grid per object as bits, and the transmittance at which a ray stops.
+//! occupancy grid per object as bits ([`PackedGrid`]), and the transmittance at which a ray stops.
 
 pub mod reference;
 
@@ -368,14 +368,10 @@ impl PackedScene {
 
     /// Leave out what the CPU renderer's [`Skipping`](crate::render::Skipping) leaves out:
     /// samples in the empty cells of one occupancy grid per object (built for the objects'
-    /// volumes, in their order; `None`: none), and the rest of a ray once its transmittance
-    /// falls below `termination` (0: never). Errors when the grids are not one per object or
-    /// `termination` is not in [0, 1).
-    pub fn with_skipping(
-        mut self,
-        grids: Option<&[OccupancyGrid]>,
-        termination: f32,
-    ) -> Result<Self> {
+    /// volumes, in their order, and packed; `None`: none), and the rest of a ray once its
+    /// transmittance falls below `termination` (0: never). Errors when the grids are not one per
+    /// object or `termination` is not in [0, 1).
+    pub fn with_skipping(mut self, grids: Option<&[PackedGrid]>, termination: f32) -> Result<Self> {
         if !(0.0..1.0).contains(&termination) {
             return Err(Error::invalid(
                 "termination",
@@ -401,15 +397,35 @@ impl PackedScene {
             ));
         }
         for (object, grid) in self.objects.iter_mut().zip(grids) {
-            let [nx, ny, nz] = grid.dims().map(|d| d as u32);
+            let [nx, ny, nz] = grid.dims;
             object.grid = [nx, ny, nz, self.occupancy.len() as u32];
-            let first = self.occupancy.len();
-            self.occupancy.resize(first + grid.cells().div_ceil(32), 0);
-            for c in (0..grid.cells()).filter(|&c| grid.is_cell_occupied(c)) {
-                self.occupancy[first + c / 32] |= 1 << (c % 32);
-            }
+            self.occupancy.extend_from_slice(&grid.words);
         }
         Ok(self)
+    }
+}
+
+/// One object's occupancy grid as the shader reads it: cells along x, y and z, and one bit a
+/// cell (x fastest, 32 cells a word). Packed once per grid, so that a caller who keeps it (the
+/// plugin's extract step, while a latent stays) hands the GPU words without packing per frame.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct PackedGrid {
+    /// Cells along x, y and z.
+    pub dims: [u32; 3],
+    /// Bit `c % 32` of word `c / 32` is set where cell `c` is occupied.
+    pub words: Vec<u32>,
+}
+
+impl From<&OccupancyGrid> for PackedGrid {
+    fn from(grid: &OccupancyGrid) -> Self {
+        let mut words = vec![0; grid.cells().div_ceil(32)];
+        for c in (0..grid.cells()).filter(|&c| grid.is_cell_occupied(c)) {
+            words[c / 32] |= 1 << (c % 32);
+        }
+        PackedGrid {
+            dims: grid.dims().map(|d| d as u32),
+            words,
+        }
     }
 }
 

@@ -232,6 +232,7 @@ fn the_shaders_algorithm_skips_and_stops_where_the_cpu_does() {
             .map(|g| g.occupied_fraction())
             .collect::<Vec<_>>()
     );
+    let packed_grids: Vec<PackedGrid> = grids.iter().map(PackedGrid::from).collect();
     let termination = 0.05;
     let options = RenderOptions {
         samples_per_ray: samples,
@@ -253,7 +254,7 @@ fn the_shaders_algorithm_skips_and_stops_where_the_cpu_does() {
     let sparse = reference::render_image(
         &packed
             .clone()
-            .with_skipping(Some(&grids), termination)
+            .with_skipping(Some(&packed_grids), termination)
             .unwrap(),
         &d,
     );
@@ -281,7 +282,9 @@ fn skipping_needs_one_grid_per_object_and_a_transmittance() {
     assert!(packed.clone().with_skipping(None, 1.0).is_err());
     assert!(packed.clone().with_skipping(None, f32::NAN).is_err());
     let volume = Volume::cuboid(Vec3::splat(0.1)).unwrap();
-    let one = [crate::render::OccupancyGrid::full(&volume, 4)];
+    let one = [PackedGrid::from(&crate::render::OccupancyGrid::full(
+        &volume, 4,
+    ))];
     let err = packed.with_skipping(Some(&one), 0.0).unwrap_err();
     assert!(err.to_string().contains("3 objects"), "{err}");
 }
