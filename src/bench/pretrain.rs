@@ -11,7 +11,7 @@ use serde::Serialize;
 
 use crate::error::{Error, Result};
 use crate::render::OccupancyConfig;
-use crate::train::pretrain::{PretrainConfig, PretrainJob, checkpoint_config};
+use crate::train::pretrain::{PretrainConfig, PretrainJob, StepReport, checkpoint_config};
 
 /// Figures of `bench pretrain`.
 #[derive(Clone, Debug, Serialize)]
@@ -30,9 +30,10 @@ pub struct PretrainBench {
     pub dense_step_s: f64,
     /// Median seconds a step with the default occupancy grids.
     pub sparse_step_s: f64,
-    /// Seconds of building the grids of every training object (the first sparse step's extra
-    /// time over the first dense step's).
+    /// Seconds of building the grids of every training object, once.
     pub grid_build_s: f64,
+    /// The median share of a step's samples the grids keep.
+    pub kept_samples: f64,
     /// Cells of the grids along an object's longest side.
     pub occupancy_resolution: usize,
     /// Steps between rebuilds.
@@ -47,13 +48,13 @@ pub struct PretrainBench {
 }
 
 /// Seconds of each step of `steps` more from `checkpoint` (copied into a scratch folder), and
-/// the losses.
+/// the steps' reports.
 fn timed_run(
     dataset: &Path,
     checkpoint: &Path,
     config: PretrainConfig,
     scratch: &Path,
-) -> Result<(Vec<f64>, Vec<f64>)> {
+) -> Result<(Vec<f64>, Vec<StepReport>)> {
     let _ = std::fs::remove_dir_all(scratch);
     std::fs::create_dir_all(scratch).map_err(|e| Error::io(scratch, e))?;
     let to = scratch.join("checkpoint.safetensors");
@@ -71,12 +72,12 @@ fn timed_run(
         let took = now.duration_since(t.0).as_secs_f64();
         t.0 = now;
         t.1.push(took);
-        t.2.push(report.loss);
+        t.2.push(report.clone());
         true
     })?;
     let _ = std::fs::remove_dir_all(scratch);
-    let (_, seconds, losses) = times.into_inner();
-    Ok((seconds, losses))
+    let (_, seconds, reports) = times.into_inner();
+    Ok((seconds, reports))
 }
 
 fn median(mut xs: Vec<f64>) -> f64 {
@@ -117,8 +118,8 @@ pub fn pretrain(
         occupancy_every,
         ..stored.clone()
     };
-    let (dense, dense_losses) = timed_run(dataset, checkpoint, config(None), &scratch("dense"))?;
-    let (sparse, sparse_losses) = timed_run(
+    let (dense, dense_reports) = timed_run(dataset, checkpoint, config(None), &scratch("dense"))?;
+    let (sparse, sparse_reports) = timed_run(
         dataset,
         checkpoint,
         config(Some(occupancy)),
@@ -127,8 +128,9 @@ pub fn pretrain(
     // The first step warms the view cache (and builds the grids); the last also validates.
     let body = |s: &[f64]| s[1..s.len() - 1].to_vec();
     let (dense_step_s, sparse_step_s) = (median(body(&dense)), median(body(&sparse)));
-    let grid_build_s = (sparse[0] - dense[0]).max(0.0);
-    let mean = |l: &[f64]| l.iter().sum::<f64>() / l.len().max(1) as f64;
+    let grid_build_s = sparse_reports.iter().map(|r| r.grid_seconds).sum::<f64>();
+    let mean_loss =
+        |r: &[StepReport]| r.iter().map(|r| r.loss).sum::<f64>() / r.len().max(1) as f64;
     Ok(PretrainBench {
         checkpoint: checkpoint.display().to_string(),
         from_step,
@@ -141,7 +143,8 @@ pub fn pretrain(
         occupancy_resolution: occupancy.resolution,
         occupancy_every,
         speedup: dense_step_s / (sparse_step_s + grid_build_s / occupancy_every as f64).max(1e-12),
-        dense_loss: mean(&dense_losses),
-        sparse_loss: mean(&sparse_losses),
+        kept_samples: median(sparse_reports.iter().map(|r| r.kept).collect()),
+        dense_loss: mean_loss(&dense_reports),
+        sparse_loss: mean_loss(&sparse_reports),
     })
 }

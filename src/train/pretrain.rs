@@ -184,6 +184,16 @@ pub struct StepReport {
     /// PSNR on the held-out views of training objects, on validation steps.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub val_psnr: Option<f64>,
+    /// The share of the step's samples trained on (1 without occupancy grids).
+    #[serde(default = "all_kept")]
+    pub kept: f64,
+    /// Seconds spent building the occupancy grids before this step (0 on most steps).
+    #[serde(default)]
+    pub grid_seconds: f64,
+}
+
+fn all_kept() -> f64 {
+    1.0
 }
 
 /// PSNR of a mean squared error of values in [0, 1].
@@ -466,6 +476,7 @@ impl PretrainJob {
         let mut cache = ViewCache::new(4096);
         let mut last = None;
         let mut grids: Option<(usize, Vec<OccupancyGrid>)> = None;
+        let mut grid_seconds = 0.0;
         while state.step < c.steps {
             let started = Instant::now();
             if let Some(occupancy) = &c.occupancy {
@@ -480,7 +491,9 @@ impl PretrainJob {
                 if let Some(source) = &state.grid_source
                     && grids.as_ref().is_none_or(|(step, _)| *step != source.step)
                 {
+                    let building = Instant::now();
                     grids = Some((source.step, source.grids(&objects, occupancy)));
+                    grid_seconds = building.elapsed().as_secs_f64();
                 }
             }
             let in_use = grids.as_ref().map(|(_, g)| g.as_slice());
@@ -490,6 +503,7 @@ impl PretrainJob {
                 && (state.step.is_multiple_of(c.validate_every.max(1)) || state.step == c.steps);
             let report = StepReport {
                 seconds: state.elapsed,
+                grid_seconds: std::mem::take(&mut grid_seconds),
                 val_psnr: if validate {
                     Some(validation.psnr(&objects, &state, c, &mut cache)?)
                 } else {
@@ -530,6 +544,8 @@ impl PretrainJob {
             psnr: 0.0,
             seconds: state.elapsed,
             val_psnr: None,
+            kept: 1.0,
+            grid_seconds: 0.0,
         });
         let record = ModelRecord {
             dataset: self.dataset.display().to_string(),
@@ -581,9 +597,11 @@ impl PretrainJob {
             );
             present.push(object);
         }
+        let sampled = batch.volume.len();
         if let Some(grids) = grids {
             batch = batch.retain(&batch.occupied(grids));
         }
+        let kept = batch.volume.len() as f64 / sampled.max(1) as f64;
         let wanted = Wanted {
             latents: true,
             decoder: true,
@@ -628,6 +646,8 @@ impl PretrainJob {
             psnr,
             seconds: 0.0,
             val_psnr: None,
+            kept,
+            grid_seconds: 0.0,
         })
     }
 }
