@@ -7,7 +7,7 @@ mod sparse;
 
 pub use grasp::{GraspBench, grasp};
 pub use machine::Machine;
-pub use pretrain::{PretrainBench, pretrain};
+pub use pretrain::{PretrainBench, SparseTraining, pretrain};
 pub use sparse::{SparseBench, SparseRow, sparse};
 
 use std::time::Instant;

@@ -34,10 +34,8 @@ pub struct PretrainBench {
     pub grid_build_s: f64,
     /// The median share of a step's samples the grids keep.
     pub kept_samples: f64,
-    /// Cells of the grids along an object's longest side.
-    pub occupancy_resolution: usize,
-    /// Steps between rebuilds.
-    pub occupancy_every: usize,
+    /// What the sparse run left out.
+    pub sparse: SparseTraining,
     /// Steps per second of the sparse run over the dense run's, the rebuilds included
     /// (`dense / (sparse + build / occupancy_every)`).
     pub speedup: f64,
@@ -85,20 +83,30 @@ fn median(mut xs: Vec<f64>) -> f64 {
     xs.get(xs.len() / 2).copied().unwrap_or(0.0)
 }
 
+/// What the sparse run of `bench pretrain` leaves out.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct SparseTraining {
+    /// The occupancy grids.
+    pub occupancy: OccupancyConfig,
+    /// Steps between their rebuilds.
+    pub occupancy_every: usize,
+    /// Transmittance below which the rest of a ray is left out (0: never).
+    pub termination: f32,
+}
+
 /// Time `steps` (at least 4) pre-training steps each way from `checkpoint` on `dataset`, with
-/// the run's own settings: every sample, then with `occupancy` grids rebuilt every
-/// `occupancy_every` steps.
+/// the run's own settings: every sample, then leaving out what `sparse` says.
 pub fn pretrain(
     dataset: &Path,
     checkpoint: &Path,
     steps: usize,
-    occupancy: OccupancyConfig,
-    occupancy_every: usize,
+    sparse: SparseTraining,
 ) -> Result<PretrainBench> {
-    occupancy.validate()?;
-    if occupancy_every == 0 {
-        return Err(Error::invalid("--occupancy-every", "must be at least 1"));
-    }
+    let SparseTraining {
+        occupancy,
+        occupancy_every,
+        termination,
+    } = sparse;
     if steps < 4 {
         return Err(Error::invalid(
             "--steps",
@@ -112,19 +120,19 @@ pub fn pretrain(
             std::process::id()
         ))
     };
-    let config = |occupancy| PretrainConfig {
+    let config = |occupancy, termination| PretrainConfig {
         steps: from_step + steps,
         occupancy,
         occupancy_every,
+        termination,
         ..stored.clone()
     };
-    let (dense, dense_reports) = timed_run(dataset, checkpoint, config(None), &scratch("dense"))?;
-    let (sparse, sparse_reports) = timed_run(
-        dataset,
-        checkpoint,
-        config(Some(occupancy)),
-        &scratch("sparse"),
-    )?;
+    let dense_config = config(None, 0.0);
+    let sparse_config = config(Some(occupancy), termination);
+    sparse_config.validate()?;
+    let (dense, dense_reports) = timed_run(dataset, checkpoint, dense_config, &scratch("dense"))?;
+    let (sparse, sparse_reports) =
+        timed_run(dataset, checkpoint, sparse_config, &scratch("sparse"))?;
     // The first step warms the view cache (and builds the grids); the last also validates.
     let body = |s: &[f64]| s[1..s.len() - 1].to_vec();
     let (dense_step_s, sparse_step_s) = (median(body(&dense)), median(body(&sparse)));
@@ -140,8 +148,11 @@ pub fn pretrain(
         dense_step_s,
         sparse_step_s,
         grid_build_s,
-        occupancy_resolution: occupancy.resolution,
-        occupancy_every,
+        sparse: SparseTraining {
+            occupancy,
+            occupancy_every,
+            termination,
+        },
         speedup: dense_step_s / (sparse_step_s + grid_build_s / occupancy_every as f64).max(1e-12),
         kept_samples: median(sparse_reports.iter().map(|r| r.kept).collect()),
         dense_loss: mean_loss(&dense_reports),

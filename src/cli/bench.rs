@@ -79,6 +79,10 @@ pub struct PretrainBenchArgs {
     #[arg(long, default_value_t = nerfgrasp::train::pretrain::PretrainConfig::default().occupancy_every,
           value_parser = bounds::count(1, 1_000_000))]
     occupancy_every: usize,
+    /// Transmittance below which the sparse run leaves out the rest of a ray (0: never).
+    #[arg(long, default_value_t = nerfgrasp::train::pretrain::PretrainConfig::default().termination,
+          value_parser = bounds::fraction)]
+    termination: f32,
 }
 
 #[derive(Args, Debug)]
@@ -230,8 +234,11 @@ pub fn run(command: BenchCommand) -> Result<()> {
             &args.dataset,
             &args.checkpoint,
             args.steps,
-            args.occupancy.config(),
-            args.occupancy_every,
+            nerfgrasp::bench::SparseTraining {
+                occupancy: args.occupancy.config(),
+                occupancy_every: args.occupancy_every,
+                termination: args.termination,
+            },
         )?),
         BenchCommand::Collider(args) => {
             for line in bench::collider(args.shoes)? {

@@ -75,6 +75,11 @@ pub struct PretrainArgs {
     #[arg(long, default_value_t = PretrainConfig::default().occupancy_every,
           value_parser = bounds::count(1, 1_000_000))]
     occupancy_every: usize,
+    /// Transmittance below which the rest of a ray is left out of training (0: never). A
+    /// `--resume` may switch it.
+    #[arg(long, default_value_t = PretrainConfig::default().termination,
+          value_parser = bounds::fraction)]
+    termination: f32,
     /// Continue the run in `--out` from its last checkpoint.
     #[arg(long)]
     resume: bool,
@@ -98,6 +103,7 @@ pub fn pretrain(args: PretrainArgs) -> Result<()> {
         background: args.background,
         occupancy: (!args.no_occupancy).then(|| args.occupancy.config()),
         occupancy_every: args.occupancy_every,
+        termination: args.termination,
         ..PretrainConfig::default()
     };
     let command = super::command_line();

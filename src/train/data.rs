@@ -10,11 +10,13 @@ use glam::Vec3;
 use crate::camera::{Camera, Frame, Rays, Transforms};
 use crate::data::dataset::{ObjectRecord, object_dir};
 use crate::error::{Error, Result};
+use crate::field::RadianceField;
 use crate::field::cpu::backward::TrainRays;
 use crate::grasp::Grasp;
 use crate::grasp::annotate::GraspFile;
 use crate::raymarch::Placement;
 use crate::raytrace::PlacedVolume;
+use crate::render::occupancy_grid::density_at;
 use crate::render::{OccupancyGrid, place_samples};
 use crate::rng::Rng;
 
@@ -242,6 +244,32 @@ impl RayBatch {
             .zip(&self.position)
             .map(|(&v, &p)| grids[v as usize].is_occupied(p))
             .collect()
+    }
+
+    /// Of the samples `keep` marks, leave out every one of a ray past the sample where the
+    /// transmittance through the kept samples (σ from `field`'s density-only pass, its volumes
+    /// indexed as the batch's) falls below `termination`: what is left out would add less than
+    /// `termination` to the ray's colour, and gets no gradient.
+    pub fn terminate(&self, keep: &mut [bool], field: &dyn RadianceField, termination: f32) {
+        let kept: Vec<usize> = (0..keep.len()).filter(|&i| keep[i]).collect();
+        let volume: Vec<u32> = kept.iter().map(|&i| self.volume[i]).collect();
+        let position: Vec<Vec3> = kept.iter().map(|&i| self.position[i]).collect();
+        let sigma = density_at(field, &volume, &position);
+        let mut at = 0;
+        for r in 0..self.num_rays() {
+            let mut transmittance = 1.0f32;
+            for i in self.ray(r) {
+                if !keep[i] {
+                    continue;
+                }
+                if transmittance < termination {
+                    keep[i] = false;
+                } else {
+                    transmittance *= (-sigma[at] * self.delta[i]).exp();
+                }
+                at += 1;
+            }
+        }
     }
 
     /// The batch as the CPU kernel's backward pass takes it.

@@ -19,7 +19,6 @@ use crate::field::cpu::CpuDecoder;
 use crate::field::cpu::backward::Wanted;
 use crate::raymarch::Placement;
 use crate::raytrace::PlacedVolume;
-use crate::render::occupancy_grid::density_at;
 use crate::render::{OccupancyConfig, OccupancyGrid};
 use crate::rng::Rng;
 
@@ -429,27 +428,9 @@ fn sparse_batch(
         None => vec![true; batch.volume.len()],
     };
     if config.termination > 0.0 {
-        let kept: Vec<usize> = (0..keep.len()).filter(|&i| keep[i]).collect();
-        let volume: Vec<u32> = kept.iter().map(|&i| batch.volume[i]).collect();
-        let position: Vec<_> = kept.iter().map(|&i| batch.position[i]).collect();
         let dim = kernel.config().latent_dim;
         let field = kernel.bind(&latents.chunks_exact(dim).collect::<Vec<_>>());
-        let sigma = density_at(&field, &volume, &position);
-        let mut at = 0;
-        for r in 0..batch.num_rays() {
-            let mut transmittance = 1.0f32;
-            for i in batch.ray(r) {
-                if !keep[i] {
-                    continue;
-                }
-                if transmittance < config.termination {
-                    keep[i] = false;
-                } else {
-                    transmittance *= (-sigma[at] * batch.delta[i]).exp();
-                }
-                at += 1;
-            }
-        }
+        batch.terminate(&mut keep, &field, config.termination);
     }
     batch.retain(&keep)
 }

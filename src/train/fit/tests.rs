@@ -6,6 +6,7 @@ use super::*;
 use crate::camera::Intrinsics;
 use crate::field::FieldConfig;
 use crate::pose::Pose;
+use crate::render::occupancy_grid::density_at;
 use crate::render::{RenderOptions, render_rays};
 use crate::scene::Volume;
 use crate::train::model::LatentTable;

@@ -275,3 +275,45 @@ fn samples_in_empty_cells_are_left_out_of_training() {
     assert_ne!(trained.params, start);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Termination leaves out the samples behind where a ray's transmittance falls below it: at
+/// 0.999 (a ray ends almost at once) fewer samples are trained on than without, and the
+/// decoders still train.
+#[test]
+fn samples_behind_a_terminated_ray_are_left_out_of_training() {
+    let dir = temp("termination");
+    tiny_dataset(&dir);
+    let kept = |termination: f32, out: &str| {
+        let reports = std::cell::RefCell::new(Vec::new());
+        let model = PretrainJob {
+            dataset: dir.clone(),
+            out: dir.join(out),
+            config: PretrainConfig {
+                grasps: false,
+                occupancy: None,
+                termination,
+                ..config(4)
+            },
+            command: "test".into(),
+        }
+        .run(false, &|r| {
+            reports.borrow_mut().push(r.kept);
+            true
+        })
+        .unwrap()
+        .unwrap();
+        (reports.into_inner(), model)
+    };
+    let (all, _) = kept(0.0, "dense");
+    assert!(all.iter().all(|&k| k == 1.0), "{all:?}");
+    let (some, model) = kept(0.999, "terminated");
+    assert!(some.iter().all(|&k| k < 0.9), "{some:?}");
+    let start = DecoderParams::init(config(4).field, config(4).seed).unwrap();
+    assert_ne!(model.params, start);
+    let bad = PretrainConfig {
+        termination: 1.0,
+        ..config(4)
+    };
+    assert!(bad.validate().is_err());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
