@@ -111,7 +111,13 @@ pub fn dense<S: Simd>(
     b: usize,
     relu: bool,
 ) {
-    dense_tiled::<S, 8, 2>(a, w, out, k_in, n_out, b, relu)
+    // 8 × 2 accumulators with their two loads and a broadcast take 19 registers: AVX-512 has 32,
+    // AVX2 16, where that tile spills; 4 × 2 (11) does not.
+    if S::REGISTERS >= 32 {
+        dense_tiled::<S, 8, 2>(a, w, out, k_in, n_out, b, relu)
+    } else {
+        dense_tiled::<S, 4, 2>(a, w, out, k_in, n_out, b, relu)
+    }
 }
 
 /// The same product for layers too narrow to tile (the 1- and 3-output heads); no activation.
@@ -214,7 +220,12 @@ fn outer_tiled<S: Simd, const R: usize, const V: usize>(
 /// any `k_in` works.
 #[inline(always)]
 pub fn outer<S: Simd>(x: &[f32], d_t: &[f32], dw: &mut [f32], k_in: usize, n_out: usize, b: usize) {
-    outer_tiled::<S, 8, 2>(x, d_t, dw, k_in, n_out, b)
+    // The register budget as in `dense`.
+    if S::REGISTERS >= 32 {
+        outer_tiled::<S, 8, 2>(x, d_t, dw, k_in, n_out, b)
+    } else {
+        outer_tiled::<S, 4, 2>(x, d_t, dw, k_in, n_out, b)
+    }
 }
 
 /// Σ x, in 16 running partial sums so that it vectorises (a plain `sum()` must add in order).

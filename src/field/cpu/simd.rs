@@ -10,6 +10,8 @@
 /// `load`/`store` must be valid for `LANES` floats.
 pub unsafe trait Simd: Copy {
     const LANES: usize;
+    /// Vector registers the set has: a register tile must fit them with its operands.
+    const REGISTERS: usize;
     type V: Copy;
     unsafe fn splat(x: f32) -> Self::V;
     unsafe fn load(p: *const f32) -> Self::V;
@@ -25,6 +27,7 @@ pub struct Portable;
 
 unsafe impl Simd for Portable {
     const LANES: usize = 8;
+    const REGISTERS: usize = 16;
     type V = [f32; 8];
     #[inline(always)]
     unsafe fn splat(x: f32) -> Self::V {
@@ -62,6 +65,7 @@ mod x86 {
 
     unsafe impl Simd for Avx2 {
         const LANES: usize = 8;
+        const REGISTERS: usize = 16;
         type V = __m256;
         #[inline(always)]
         unsafe fn splat(x: f32) -> Self::V {
@@ -91,6 +95,7 @@ mod x86 {
 
     unsafe impl Simd for Avx512 {
         const LANES: usize = 16;
+        const REGISTERS: usize = 32;
         type V = __m512;
         #[inline(always)]
         unsafe fn splat(x: f32) -> Self::V {
