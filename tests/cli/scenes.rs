@@ -6,7 +6,9 @@ use std::path::Path;
 use super::common::*;
 
 /// The reduced size every shipped script runs at here.
-const QUICK: [&str; 8] = [
+// The grid stays the default 32³: the shipped filter keeps no proposal of a 2-epoch fit at 16³
+// to 24³ with the Φ on 160 shoes, and one at 32³.
+const QUICK: [&str; 6] = [
     "--image-size",
     // LPIPS needs at least 32².
     "32",
@@ -14,9 +16,6 @@ const QUICK: [&str; 8] = [
     "2",
     "--trials",
     "2",
-    // The shipped filter keeps no proposal of a 2-epoch fit at 8³ (Φ on 102 shoes), one at 12³.
-    "--grid",
-    "16",
 ];
 
 fn run_script(dir: &Scratch, script: &Path, out: &str) -> String {
