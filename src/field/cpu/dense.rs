@@ -1,7 +1,8 @@
 //! Dense layers on a block of samples held feature-major (one row per feature, samples along
-//! the row), so that every elementwise step vectorises over samples and a register tile of
-//! 8 outputs × 2 vectors of samples (16 accumulators) keeps the FMA units busy. The tile shape
-//! is a const parameter; 16 × 1 with embedded broadcasts measured no faster on AVX-512.
+//! the row), so that every elementwise step vectorises over samples and a register tile keeps
+//! the FMA units busy: 8 outputs × 2 vectors of samples (16 accumulators) with AVX-512's 32
+//! registers, 4 × 2 with AVX2's 16 (8 × 2 spilled there: half the speed). The tile shape is a
+//! const parameter; 16 × 1 with embedded broadcasts measured no faster on AVX-512.
 
 use super::simd::Simd;
 
