@@ -531,9 +531,11 @@ impl PretrainJob {
                 },
                 ..report
             };
+            // A step that rebuilt the grids is logged too, so that `grid_seconds` reaches the log.
             if state.step.is_multiple_of(c.log_every)
                 || state.step == c.steps
                 || report.val_psnr.is_some()
+                || report.grid_seconds > 0.0
             {
                 append_log(&self.log_path(), &report)?;
             }
