@@ -4,6 +4,7 @@ use std::path::{Path, PathBuf};
 
 use clap::{Args, Subcommand};
 use nerfgrasp::Result;
+use nerfgrasp::eval::ceiling::{CeilingConfig, evaluate_ceiling};
 use nerfgrasp::eval::clear::{ClearConfig, evaluate_clearing};
 use nerfgrasp::eval::grasps::{EVAL_MIN_SEPARATION, GraspEvalConfig, evaluate_grasps};
 use nerfgrasp::eval::pick::{PickEvalConfig, evaluate_picks};
@@ -32,6 +33,9 @@ pub enum EvalCommand {
     /// Clearing the falling scenes' tables into a bin: pick, place, photograph, refit from the
     /// latents before, until the table is empty or two picks in a row fail.
     Clear(ClearArgs),
+    /// The hand's ceiling on the falling scenes: candidates on each true shoe executed in
+    /// clutter, so that a shoe no grasp could pick from where it lies is told from a bad fit.
+    Ceiling(CeilingArgs),
     /// A contact sheet PNG: every test object's truth beside its one-view fit, from a few
     /// novel views (one row per object, truth then fit for each view).
     Sheet(SheetArgs),
@@ -165,6 +169,31 @@ pub struct PickArgs {
 }
 
 #[derive(Args, Debug)]
+pub struct CeilingArgs {
+    /// The dataset whose falling scenes are evaluated (`nerfgrasp dataset falling`).
+    #[arg(long, default_value = "datasets/shoes")]
+    dataset: PathBuf,
+    /// Folder for `ceiling.md`, `ceiling.json` and per-scene results (a rerun skips finished
+    /// ones).
+    #[arg(long, default_value = "eval/ceiling")]
+    out: PathBuf,
+    /// Candidates drawn on each true shoe, clear of it and of the table.
+    #[arg(long, default_value_t = CeilingConfig::default().candidates.count, value_parser = bounds::count(1, nerfgrasp::eval::ceiling::MAX_CANDIDATES))]
+    candidates: usize,
+    /// Perturbed clutter trials per candidate.
+    #[arg(long, default_value_t = CeilingConfig::default().trials, value_parser = bounds::count(1, nerfgrasp::grasp::MAX_TRIALS))]
+    trials: usize,
+    /// Evaluate only the first N falling scenes.
+    #[arg(long, value_parser = bounds::count(1, 100_000))]
+    max_scenes: Option<usize>,
+    /// Seed of the candidates and the trials.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[command(flatten)]
+    gripper: GripperArgs,
+}
+
+#[derive(Args, Debug)]
 pub struct ClearArgs {
     /// The model folder (decoders, latents, filter thresholds).
     #[arg(long)]
@@ -279,6 +308,7 @@ pub fn run(command: EvalCommand) -> Result<()> {
         EvalCommand::Pick(args) => pick(args),
         EvalCommand::Rescore(args) => rescore(args),
         EvalCommand::Clear(args) => clear(args),
+        EvalCommand::Ceiling(args) => ceiling(args),
         EvalCommand::Sheet(args) => sheet(args),
     }
 }
@@ -368,6 +398,21 @@ fn pick(args: PickArgs) -> Result<()> {
         )
     })?;
     write_report(&args.out, "pick", &report.markdown(), &report)
+}
+
+fn ceiling(args: CeilingArgs) -> Result<()> {
+    let gripper = args.gripper.load()?;
+    let mut config = CeilingConfig {
+        trials: args.trials,
+        seed: args.seed,
+        max_scenes: args.max_scenes,
+        ..CeilingConfig::default()
+    };
+    config.candidates.count = args.candidates;
+    let report = with_step_bar("eval ceiling", |progress| {
+        evaluate_ceiling(&args.dataset, &gripper, &config, Some(&args.out), progress)
+    })?;
+    write_report(&args.out, "ceiling", &report.markdown(), &report)
 }
 
 fn clear(args: ClearArgs) -> Result<()> {

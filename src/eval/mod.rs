@@ -1,6 +1,7 @@
 //! Evaluation with the paper's protocols: novel-view synthesis from one image (Table 1), grasp
 //! success on single objects and in clutter, and clearing a table.
 
+pub mod ceiling;
 pub mod clear;
 pub mod grasps;
 pub mod pick;

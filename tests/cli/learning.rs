@@ -267,6 +267,53 @@ fn eval_pick_in_a_falling_scene(dir: &Scratch) {
     assert!(!picks.is_empty() && picks.len() <= 4, "{report}");
     let placed = picks.iter().filter(|p| p["placed"] == true).count() as u64;
     assert_eq!(placed, cleared, "{report}");
+
+    eval_ceiling_on_the_true_shoes(dir);
+}
+
+/// `eval ceiling` on the same falling scene: every shoe's candidates on its true mesh, each
+/// with a clutter score, how it lies, the table's rows, and a rerun read from the cache.
+fn eval_ceiling_on_the_true_shoes(dir: &Scratch) {
+    let args = [
+        "eval",
+        "ceiling",
+        "--dataset",
+        "ds",
+        "--out",
+        "ec",
+        "--candidates",
+        "3",
+        "--trials",
+        "2",
+    ];
+    let out = ok(nerfgrasp(&dir.0, &args));
+    for row in [
+        "The hand's ceiling on 1 falling scenes",
+        "| **all** | 2 |",
+        "| scene_0000 |",
+    ] {
+        assert!(out.contains(row), "{row} missing from {out}");
+    }
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("ec/ceiling.json")).unwrap())
+            .unwrap();
+    let shoes = report["scenes"][0]["shoes"].as_array().unwrap();
+    assert_eq!(shoes.len(), 2, "{report}");
+    for shoe in shoes {
+        let scores = shoe["scores"].as_array().unwrap();
+        assert_eq!(scores.len() as u64, shoe["candidates"].as_u64().unwrap());
+        assert!(scores.len() <= 3);
+        for s in scores {
+            let s = s.as_f64().unwrap();
+            assert!((0.0..=1.0).contains(&s), "{report}");
+        }
+        assert!(shoe["lies"].is_string(), "{report}");
+    }
+    assert_eq!(ok(nerfgrasp(&dir.0, &args)), out, "a rerun reads the cache");
+    let mut bad = args.to_vec();
+    bad[7] = "0";
+    let err = fails_usage(nerfgrasp(&dir.0, &bad));
+    assert!(err.contains("--candidates"), "{err}");
 }
 
 /// `eval grasps --diagnose` on the tiny model: five distinct grasps, every diagnostic row
