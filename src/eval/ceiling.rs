@@ -195,7 +195,11 @@ pub fn evaluate_ceiling(
     let _lock = out
         .map(|o| crate::job::JobLock::acquire(o, "eval ceiling"))
         .transpose()?;
-    let key = (config.cache_key(), crate::physics::PHYSICS_VERSION);
+    let key = (
+        config.cache_key(),
+        gripper.fingerprint(),
+        crate::physics::PHYSICS_VERSION,
+    );
     let scenes = each_scene(
         dataset,
         config.max_scenes,

@@ -924,6 +924,7 @@ pub fn evaluate_clearing(
     let key = (
         config.cache_key(),
         model.fingerprint(),
+        gripper.fingerprint(),
         crate::physics::PHYSICS_VERSION,
     );
     let scenes = each_scene(

@@ -322,6 +322,7 @@ pub fn evaluate_grasps(
                     config.cache_key(),
                     latents.clone(),
                     model.fingerprint(),
+                    gripper.fingerprint(),
                     (EVAL_VERSION, crate::physics::PHYSICS_VERSION),
                 ),
                 || {

@@ -391,6 +391,7 @@ pub fn evaluate_picks(
     let key = (
         config.cache_key(),
         model.fingerprint(),
+        gripper.fingerprint(),
         crate::physics::PHYSICS_VERSION,
     );
     let scenes = each_scene(

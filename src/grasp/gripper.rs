@@ -123,6 +123,19 @@ impl std::fmt::Debug for Gripper {
 }
 
 impl Gripper {
+    /// A hash of what a trial sees of the gripper (its name, fingers, tool centre and
+    /// collision shapes), in hex: cached evaluation results are keyed by it, so that a run
+    /// with another hand in the same folder computes its own.
+    pub fn fingerprint(&self) -> String {
+        let mut h = crate::mesh::Fnv::default();
+        h.write(format!("{}{:?}{:?}", self.name, self.fingers, self.tcp).as_bytes());
+        for s in &self.shapes {
+            h.write(format!("{}{:?}", s.link, s.origin).as_bytes());
+            h.write(&s.mesh.content_hash().to_le_bytes());
+        }
+        format!("{:016x}", h.0)
+    }
+
     /// One of the project's grippers (8 or 6 cm opening) from its compiled-in URDF.
     pub fn shipped(opening_cm: u32) -> Result<Self> {
         Self::compiled_in(&project_gripper_path(opening_cm), GripperSpec::default()).unwrap_or_else(
@@ -640,6 +653,19 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         dir
+    }
+
+    #[test]
+    fn a_gripper_fingerprint_tells_hands_apart_and_not_loads() {
+        let eight = Gripper::shipped(8).unwrap().fingerprint();
+        assert_eq!(
+            eight,
+            Gripper::load(project_gripper_path(8))
+                .unwrap()
+                .fingerprint()
+        );
+        assert_ne!(eight, Gripper::shipped(6).unwrap().fingerprint());
+        assert_eq!(eight.len(), 16);
     }
 
     #[test]

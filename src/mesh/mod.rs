@@ -330,7 +330,8 @@ impl TriMesh {
 }
 
 /// FNV-1a, 64-bit.
-struct Fnv(u64);
+/// 64-bit FNV-1a, for content hashes that must not change between builds.
+pub(crate) struct Fnv(pub(crate) u64);
 
 impl Default for Fnv {
     fn default() -> Self {
@@ -339,7 +340,7 @@ impl Default for Fnv {
 }
 
 impl Fnv {
-    fn write(&mut self, bytes: &[u8]) {
+    pub(crate) fn write(&mut self, bytes: &[u8]) {
         for &b in bytes {
             self.0 = (self.0 ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3);
         }
