@@ -158,9 +158,14 @@ pub struct CeilingShoe {
 }
 
 impl CeilingShoe {
-    /// Whether some candidate holds (its score at least `success_score`).
+    /// Candidates that hold (their score at least `success_score`).
+    pub fn holding(&self, success_score: f32) -> usize {
+        self.scores.iter().filter(|&&s| s >= success_score).count()
+    }
+
+    /// Whether some candidate holds.
     pub fn pickable(&self, success_score: f32) -> bool {
-        self.scores.iter().any(|&s| s >= success_score)
+        self.holding(success_score) > 0
     }
 }
 
@@ -281,17 +286,20 @@ impl CeilingReport {
     /// Shoes with a candidate that holds, and shoes, over all scenes with `lies` (`None`: every
     /// shoe).
     pub fn pickable(&self, lies: Option<Lying>) -> (usize, usize) {
-        let shoes = self
-            .scenes
-            .iter()
-            .flat_map(|s| &s.shoes)
-            .filter(|s| lies.is_none_or(|l| s.lies == l));
-        shoes.fold((0, 0), |(p, n), s| {
+        self.shoes(lies).fold((0, 0), |(p, n), s| {
             (
                 p + usize::from(s.pickable(self.config.success_score)),
                 n + 1,
             )
         })
+    }
+
+    /// Every scene's shoes that lie as `lies` says (`None`: every shoe).
+    fn shoes(&self, lies: Option<Lying>) -> impl Iterator<Item = &CeilingShoe> {
+        self.scenes
+            .iter()
+            .flat_map(|s| &s.shoes)
+            .filter(move |s| lies.is_none_or(|l| s.lies == l))
     }
 
     /// The tables in markdown.
@@ -306,25 +314,19 @@ impl CeilingReport {
         );
         md.push_str("| how the shoe lies | shoes | pickable | candidates a shoe | holding a shoe |\n|---|---|---|---|---|\n");
         let mut row = |name: &str, lies: Option<Lying>| {
-            let shoes: Vec<&CeilingShoe> = self
-                .scenes
-                .iter()
-                .flat_map(|s| &s.shoes)
-                .filter(|s| lies.is_none_or(|l| s.lies == l))
-                .collect();
-            if shoes.is_empty() {
+            let (p, n) = self.pickable(lies);
+            if n == 0 {
                 return;
             }
-            let (p, n) = self.pickable(lies);
             let per = |f: &dyn Fn(&CeilingShoe) -> usize| {
-                shoes.iter().map(|s| f(s)).sum::<usize>() as f64 / n as f64
+                self.shoes(lies).map(f).sum::<usize>() as f64 / n as f64
             };
             let _ = writeln!(
                 md,
                 "| {name} | {n} | {p} ({:.1} %) | {:.1} | {:.1} |",
                 100.0 * p as f64 / n as f64,
                 per(&|s| s.candidates),
-                per(&|s| s.scores.iter().filter(|&&x| x >= c.success_score).count()),
+                per(&|s| s.holding(c.success_score)),
             );
         };
         for lies in Lying::ALL {
@@ -341,10 +343,7 @@ impl CeilingReport {
                         "{} ({}: {} of {})",
                         shoe.object,
                         shoe.lies.name(),
-                        shoe.scores
-                            .iter()
-                            .filter(|&&x| x >= c.success_score)
-                            .count(),
+                        shoe.holding(c.success_score),
                         shoe.candidates
                     )
                 })

@@ -329,7 +329,6 @@ impl TriMesh {
     }
 }
 
-/// FNV-1a, 64-bit.
 /// 64-bit FNV-1a, for content hashes that must not change between builds.
 pub(crate) struct Fnv(pub(crate) u64);
 
