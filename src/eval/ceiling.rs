@@ -12,7 +12,7 @@ use std::path::Path;
 use glam::Vec3;
 use serde::{Deserialize, Serialize};
 
-use super::pick::each_scene;
+use super::scenes::PhysicsJob;
 use crate::data::falling::FallingScene;
 use crate::error::{Error, Result};
 use crate::grasp::annotate::dataset_grasp_object;
@@ -68,12 +68,7 @@ impl CeilingConfig {
                 ),
             ));
         }
-        if !(1..=crate::grasp::MAX_TRIALS).contains(&self.trials) {
-            return Err(Error::invalid(
-                "--trials",
-                format!("{} is not in 1..={}", self.trials, crate::grasp::MAX_TRIALS),
-            ));
-        }
+        crate::grasp::validate_trials("--trials", self.trials)?;
         if !(self.success_score > 0.0 && self.success_score <= 1.0) {
             return Err(Error::invalid(
                 "success score",
@@ -197,23 +192,16 @@ pub fn evaluate_ceiling(
     progress: &dyn Fn(&super::Step),
 ) -> Result<CeilingReport> {
     config.validate()?;
-    let _lock = out
-        .map(|o| crate::job::JobLock::acquire(o, "eval ceiling"))
-        .transpose()?;
-    let key = (
-        config.cache_key(),
-        gripper.fingerprint(),
-        crate::physics::PHYSICS_VERSION,
-    );
-    let scenes = each_scene(
+    let job = PhysicsJob {
+        job: "eval ceiling",
         dataset,
-        config.max_scenes,
+        max: config.max_scenes,
         out,
-        "ceiling",
-        &key,
-        progress,
-        |scene| scene_ceiling(dataset, scene, gripper, config),
-    )?;
+        kind: "ceiling",
+    };
+    let scenes = job.run(config.cache_key(), gripper, progress, |scene| {
+        scene_ceiling(dataset, scene, gripper, config)
+    })?;
     Ok(CeilingReport {
         config: config.clone(),
         scenes,

@@ -24,7 +24,8 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use super::pick::{each_scene, scene_latents, true_objects};
+use super::pick::{scene_latents, true_objects};
+use super::scenes::PhysicsJob;
 use crate::camera::{Camera, Transforms};
 use crate::data::falling::{FallingScene, scene_dir};
 use crate::data::groundtruth::{Ground, GtScene, Instance, Lighting};
@@ -917,25 +918,18 @@ pub fn evaluate_clearing(
     progress: &dyn Fn(&super::Step),
 ) -> Result<ClearReport> {
     config.validate()?;
-    let _lock = out
-        .map(|o| crate::job::JobLock::acquire(o, "eval clear"))
-        .transpose()?;
     let clouds = GripperClouds::sample(gripper, &config.filter)?;
-    let key = (
-        config.cache_key(),
-        model.fingerprint(),
-        gripper.fingerprint(),
-        crate::physics::PHYSICS_VERSION,
-    );
-    let scenes = each_scene(
+    let job = PhysicsJob {
+        job: "eval clear",
         dataset,
-        config.max_scenes,
+        max: config.max_scenes,
         out,
-        "clearings",
-        &key,
-        progress,
-        |scene| clear_scene(model, dataset, scene, gripper, &clouds, config, out),
-    )?;
+        kind: "clearings",
+    };
+    let key = (config.cache_key(), model.fingerprint());
+    let scenes = job.run(key, gripper, progress, |scene| {
+        clear_scene(model, dataset, scene, gripper, &clouds, config, out)
+    })?;
     Ok(ClearReport {
         config: config.clone(),
         scenes,

@@ -5,6 +5,7 @@ pub mod ceiling;
 pub mod clear;
 pub mod grasps;
 pub mod pick;
+mod scenes;
 pub mod sheet;
 pub mod views;
 

@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use super::cached;
 use super::grasps::{EVAL_MIN_SEPARATION, Executed, SuccessRates, rates};
+use super::scenes::PhysicsJob;
 use crate::data::falling::{FallingScene, scene_dir};
 use crate::error::{Error, Result};
 use crate::field::cpu::CpuDecoder;
@@ -99,13 +100,7 @@ impl PickEvalConfig {
             method.validate()?;
         }
         self.clutter.validate()?;
-        if !(1..=crate::grasp::MAX_TRIALS).contains(&self.trials) {
-            return Err(Error::invalid(
-                "trials",
-                format!("{} is not in 1..={}", self.trials, crate::grasp::MAX_TRIALS),
-            ));
-        }
-        Ok(())
+        crate::grasp::validate_trials("trials", self.trials)
     }
 
     /// What a cached scene was computed with (the scene limit changes none of them).
@@ -311,68 +306,6 @@ fn execute(
     })
 }
 
-/// The dataset's falling scenes (those with their views rendered), the first `max` of them.
-/// The ids of `dataset`'s falling scenes (folders of `scenes/` with a `transforms.json`),
-/// sorted, the first `max`.
-pub(super) fn scene_ids(dataset: &Path, max: Option<usize>) -> std::io::Result<Vec<String>> {
-    let mut ids: Vec<String> = std::fs::read_dir(dataset.join("scenes"))?
-        .filter_map(|e| e.ok())
-        .filter(|e| e.path().join("transforms.json").exists())
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .collect();
-    ids.sort();
-    if let Some(n) = max {
-        ids.truncate(n);
-    }
-    Ok(ids)
-}
-
-fn falling_scenes(dataset: &Path, max: Option<usize>) -> Result<Vec<String>> {
-    let scenes = dataset.join("scenes");
-    let ids = scene_ids(dataset, max).map_err(|e| Error::io(&scenes, e))?;
-    if ids.is_empty() {
-        return Err(Error::invalid(
-            "scenes",
-            format!(
-                "{} has no falling scenes (make them with `nerfgrasp dataset falling`)",
-                scenes.display()
-            ),
-        ));
-    }
-    Ok(ids)
-}
-
-/// `run` on each falling scene (the first `max`), its result cached under `<out>/<kind>/`
-/// by `key`, with progress reported per scene.
-pub(super) fn each_scene<K, T>(
-    dataset: &Path,
-    max: Option<usize>,
-    out: Option<&Path>,
-    kind: &str,
-    key: &K,
-    progress: &dyn Fn(&super::Step),
-    run: impl Fn(&FallingScene) -> Result<T>,
-) -> Result<Vec<T>>
-where
-    K: Serialize + serde::de::DeserializeOwned + PartialEq + Clone,
-    T: Serialize + serde::de::DeserializeOwned,
-{
-    let ids = falling_scenes(dataset, max)?;
-    let mut results = Vec::with_capacity(ids.len());
-    for (n, id) in ids.iter().enumerate() {
-        progress(&super::Step {
-            stage: "falling scenes",
-            index: n,
-            total: ids.len(),
-            item: id,
-            note: "",
-        });
-        let scene = FallingScene::load(dataset, id)?;
-        results.push(cached(out, kind, id, key, || run(&scene))?);
-    }
-    Ok(results)
-}
-
 /// Run the clutter benchmark over the dataset's falling scenes; with `out`, finished scenes
 /// (and their fits) are kept and a rerun skips them.
 pub fn evaluate_picks(
@@ -384,25 +317,18 @@ pub fn evaluate_picks(
     progress: &dyn Fn(&super::Step),
 ) -> Result<PickEvalReport> {
     config.validate()?;
-    let _lock = out
-        .map(|o| crate::job::JobLock::acquire(o, "eval pick"))
-        .transpose()?;
     let clouds = GripperClouds::sample(gripper, &config.filter)?;
-    let key = (
-        config.cache_key(),
-        model.fingerprint(),
-        gripper.fingerprint(),
-        crate::physics::PHYSICS_VERSION,
-    );
-    let scenes = each_scene(
+    let job = PhysicsJob {
+        job: "eval pick",
         dataset,
-        config.max_scenes,
+        max: config.max_scenes,
         out,
-        "scenes",
-        &key,
-        progress,
-        |scene| evaluate_scene(model, dataset, scene, gripper, &clouds, config, out),
-    )?;
+        kind: "scenes",
+    };
+    let key = (config.cache_key(), model.fingerprint());
+    let scenes = job.run(key, gripper, progress, |scene| {
+        evaluate_scene(model, dataset, scene, gripper, &clouds, config, out)
+    })?;
     let methods = config
         .methods
         .iter()

@@ -379,13 +379,13 @@ fn evaluate_falling(
     out: Option<&Path>,
     progress: &dyn Fn(&super::Step),
 ) -> Result<Option<FallingEval>> {
-    let Ok(ids) = super::pick::scene_ids(dataset, config.max_scenes) else {
+    let Ok(ids) = super::scenes::scene_ids(dataset, config.max_scenes) else {
         return Ok(None);
     };
     if ids.is_empty() {
         return Ok(None);
     }
-    let rows = super::pick::each_scene(
+    let rows = super::scenes::each_scene(
         dataset,
         config.max_scenes,
         out,

@@ -31,6 +31,18 @@ use crate::pose::Pose;
 /// so this bounds the time one score may take (flags, scripts).
 pub const MAX_TRIALS: usize = 1000;
 
+/// A count of trials per grasp read from a configuration: 1 to [`MAX_TRIALS`], else an error
+/// naming `field`.
+pub fn validate_trials(field: &str, trials: usize) -> Result<()> {
+    if (1..=MAX_TRIALS).contains(&trials) {
+        return Ok(());
+    }
+    Err(Error::invalid(
+        field,
+        format!("{trials} is not in 1..={MAX_TRIALS}"),
+    ))
+}
+
 /// Most antipodal candidates drawn per object when annotating (the default is 200).
 pub const MAX_CANDIDATES: usize = 10_000;
 

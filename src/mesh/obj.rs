@@ -275,15 +275,7 @@ fn parse_within(
                 }
                 let corners = rest
                     .iter()
-                    .map(|c| {
-                        face_corner(
-                            path,
-                            (line, column(raw, c)),
-                            c,
-                            positions.len(),
-                            texcoords.len(),
-                        )
-                    })
+                    .map(|c| face_corner(path, (line, raw), c, positions.len(), texcoords.len()))
                     .collect::<Result<Vec<_>>>()?;
                 let material = match current {
                     Some(m) => m,
@@ -363,10 +355,12 @@ fn parse_within(
     })
 }
 
-/// One `v/vt/vn` corner: (vertex index, texture coordinate index), 0-based and checked.
+/// One `v/vt/vn` corner of the line `raw`: (vertex index, texture coordinate index), 0-based
+/// and checked. The corner's column is counted only for an error: counted for every corner, a
+/// face of n corners on one line took O(n²).
 fn face_corner(
     path: &Path,
-    (line, column): (usize, usize),
+    (line, raw): (usize, &str),
     token: &str,
     vertices: usize,
     texcoords: usize,
@@ -377,7 +371,7 @@ fn face_corner(
             parse_error(
                 path,
                 line,
-                column,
+                column(raw, token),
                 format!("face corner {token:?}: {what} index {s:?} is not an integer"),
             )
         })?;
@@ -386,7 +380,7 @@ fn face_corner(
             return Err(parse_error(
                 path,
                 line,
-                column,
+                column(raw, token),
                 format!("face corner {token:?}: {what} index {i} is out of range (1..={count})"),
             ));
         }

@@ -4,7 +4,7 @@
 //! be placed, and every file name stays inside the output folder and is written once, over
 //! neither the script nor the recording. Errors point at the offending name in the file.
 
-use std::collections::HashSet;
+use std::collections::{HashMap, HashSet};
 use std::path::{Component, Path, PathBuf};
 
 use super::format::{Command, ExportKind, PlaceSpec, Script, Source};
@@ -122,14 +122,35 @@ struct Output<'a> {
     files: Result<Vec<PathBuf>, String>,
 }
 
+/// How often each quoted name has appeared so far in the commands, to point [`locate`] at the
+/// right occurrence: counted in a map, as a scan of all earlier names made long scripts
+/// quadratic.
+#[derive(Default)]
+struct Occurrences<'a>(HashMap<&'a str, usize>);
+
+impl<'a> Occurrences<'a> {
+    /// Count one more `name`, returning how many came before it.
+    fn next(&mut self, name: &'a str) -> usize {
+        let count = self.0.entry(name).or_default();
+        *count += 1;
+        *count - 1
+    }
+
+    /// How many `name`s have been counted.
+    fn count(&self, name: &str) -> usize {
+        self.0.get(name).copied().unwrap_or(0)
+    }
+}
+
 fn outputs(script: &Script) -> Vec<Output<'_>> {
-    let mut seen: Vec<&str> = Vec::new();
+    let mut seen = Occurrences::default();
     let mut list = Vec::new();
     for (index, command) in script.commands.iter().enumerate() {
-        seen.extend(refs(command).iter().map(ref_name));
+        for r in refs(command) {
+            seen.next(ref_name(&r));
+        }
         for name in output_names(command) {
-            let n = seen.iter().filter(|s| **s == name).count();
-            seen.push(name);
+            let n = seen.next(name);
             let files = relative_output(name).map(|file| match command {
                 Command::Export {
                     kind: ExportKind::Voxels { .. },
@@ -149,7 +170,7 @@ fn outputs(script: &Script) -> Vec<Output<'_>> {
             });
         }
         if let Command::Duplicate { name, .. } = command {
-            seen.push(name);
+            seen.next(name);
         }
     }
     list
@@ -209,6 +230,82 @@ fn locate(text: &str, name: &str, n: usize) -> (usize, usize) {
     (line, column)
 }
 
+/// The objects alive at a point of the script, each with whether it has a true shape, looked
+/// up by name: a list scanned for every reference made a script of many objects quadratic.
+#[derive(Default)]
+struct Live {
+    /// Each object's place in the order it appeared and whether it has a true shape.
+    objects: HashMap<String, (usize, bool)>,
+    /// Objects added so far, removed ones included (the next one's place).
+    added: usize,
+    /// Live objects without a true shape.
+    truthless: usize,
+}
+
+impl Live {
+    /// Add `name`; false (and nothing added) when an object of that name is alive.
+    fn add(&mut self, name: &str, truth: bool) -> bool {
+        if self.objects.contains_key(name) {
+            return false;
+        }
+        self.objects.insert(name.to_string(), (self.added, truth));
+        self.added += 1;
+        self.truthless += usize::from(!truth);
+        true
+    }
+
+    /// Whether `name` is alive and, if it is, whether it has a true shape.
+    fn truth(&self, name: &str) -> Option<bool> {
+        self.objects.get(name).map(|&(_, truth)| truth)
+    }
+
+    fn remove(&mut self, name: &str) {
+        if let Some((_, truth)) = self.objects.remove(name) {
+            self.truthless -= usize::from(!truth);
+        }
+    }
+
+    /// The live objects in the order they appeared (for an error message).
+    fn in_order(&self) -> Vec<(&str, bool)> {
+        let mut live: Vec<_> = self.objects.iter().collect();
+        live.sort_by_key(|(_, (place, _))| *place);
+        live.into_iter()
+            .map(|(name, &(_, truth))| (name.as_str(), truth))
+            .collect()
+    }
+}
+
+/// The files a run writes and who writes each, for the check that every file is written once
+/// and none lies inside another (a folder of outputs): each lookup walks the new file's folders,
+/// where a scan of all earlier outputs made a script of many outputs quadratic.
+#[derive(Default)]
+struct Written {
+    files: HashMap<PathBuf, String>,
+    /// Each folder above a written file, with the first file written in it and who writes it.
+    folders: HashMap<PathBuf, (PathBuf, String)>,
+}
+
+impl Written {
+    /// An earlier file that `file` is, lies in, or holds, and who writes it.
+    fn clash(&self, file: &Path) -> Option<(&Path, &str)> {
+        if let Some((f, by)) = file.ancestors().find_map(|a| self.files.get_key_value(a)) {
+            return Some((f, by));
+        }
+        self.folders
+            .get(file)
+            .map(|(f, by)| (f.as_path(), by.as_str()))
+    }
+
+    fn insert(&mut self, file: PathBuf, by: String) {
+        for folder in file.ancestors().skip(1) {
+            self.folders
+                .entry(folder.to_path_buf())
+                .or_insert_with(|| (file.clone(), by.clone()));
+        }
+        self.files.insert(file, by);
+    }
+}
+
 /// Check `script` (read from `path`, whose text is `text`).
 pub fn check(path: &Path, text: &str, script: &Script) -> nerfgrasp::Result<()> {
     let error = |name: &str, n: usize, index: usize, command: &Command, message: String| {
@@ -221,17 +318,16 @@ pub fn check(path: &Path, text: &str, script: &Script) -> nerfgrasp::Result<()> 
             message: format!("{}: {message}", command.name()),
         }
     };
-    let mut objects: Vec<(String, bool)> = Vec::new();
+    let mut objects = Live::default();
     for (i, spec) in script.objects.iter().enumerate() {
-        if objects.iter().any(|(n, _)| *n == spec.name) {
+        let has_truth = !matches!(spec.from, Source::Saved { .. });
+        if !objects.add(&spec.name, has_truth) {
             return Err(nerfgrasp::Error::invalid(
                 format!("objects[{i}].name"),
                 format!("\"{}\" is used twice", spec.name),
             )
             .in_file(path));
         }
-        let has_truth = !matches!(spec.from, Source::Saved { .. });
-        objects.push((spec.name.clone(), has_truth));
     }
     let mut cameras = HashSet::new();
     for (i, camera) in script.cameras.iter().enumerate() {
@@ -247,22 +343,18 @@ pub fn check(path: &Path, text: &str, script: &Script) -> nerfgrasp::Result<()> 
     }
     let mut photographed = HashSet::new();
     let mut proposed = false;
-    // How often each quoted name was seen in earlier references, to point at the right one.
-    let mut seen: Vec<String> = Vec::new();
+    let mut seen = Occurrences::default();
     for (index, command) in script.commands.iter().enumerate() {
         let live = || {
             objects
+                .in_order()
                 .iter()
-                .map(|(n, _)| n.as_str())
+                .map(|(n, _)| *n)
                 .collect::<Vec<_>>()
                 .join(", ")
         };
         for r in refs(command) {
-            let name = match r {
-                Ref::Object(n) | Ref::TrueObject(n, _) | Ref::Camera(n) => n,
-            };
-            let n = seen.iter().filter(|s| *s == name).count();
-            seen.push(name.to_string());
+            let n = seen.next(ref_name(&r));
             match r {
                 Ref::Camera(c) if !cameras.contains(c) => {
                     let known: Vec<&str> = script.cameras.iter().map(|c| c.name()).collect();
@@ -274,7 +366,7 @@ pub fn check(path: &Path, text: &str, script: &Script) -> nerfgrasp::Result<()> 
                         format!("no camera named \"{c}\" (cameras: {})", known.join(", ")),
                     ));
                 }
-                Ref::Object(o) | Ref::TrueObject(o, _) if !objects.iter().any(|(n, _)| n == o) => {
+                Ref::Object(o) | Ref::TrueObject(o, _) if objects.truth(o).is_none() => {
                     return Err(error(
                         o,
                         n,
@@ -286,7 +378,7 @@ pub fn check(path: &Path, text: &str, script: &Script) -> nerfgrasp::Result<()> 
                         ),
                     ));
                 }
-                Ref::TrueObject(o, why) if !objects.iter().any(|(n, t)| n == o && *t) => {
+                Ref::TrueObject(o, why) if objects.truth(o) != Some(true) => {
                     return Err(error(
                         o,
                         n,
@@ -302,8 +394,11 @@ pub fn check(path: &Path, text: &str, script: &Script) -> nerfgrasp::Result<()> 
         }
         match command {
             Command::Photograph { camera, .. } | Command::Score { camera, .. } => {
-                if let Some((o, _)) = objects.iter().find(|(_, t)| !t) {
-                    let n = seen.iter().filter(|s| *s == camera).count() - 1;
+                if let Some((o, _)) = (objects.truthless > 0)
+                    .then(|| objects.in_order().into_iter().find(|(_, t)| !t))
+                    .flatten()
+                {
+                    let n = seen.count(camera).saturating_sub(1);
                     return Err(error(
                         camera,
                         n,
@@ -321,7 +416,7 @@ pub fn check(path: &Path, text: &str, script: &Script) -> nerfgrasp::Result<()> 
                 image: None,
                 ..
             } if !photographed.contains(camera.as_str()) => {
-                let n = seen.iter().filter(|s| *s == camera).count() - 1;
+                let n = seen.count(camera).saturating_sub(1);
                 return Err(error(
                     camera,
                     n,
@@ -333,8 +428,9 @@ pub fn check(path: &Path, text: &str, script: &Script) -> nerfgrasp::Result<()> 
                 ));
             }
             Command::Duplicate { object, name, .. } => {
-                if objects.iter().any(|(n, _)| n == name) {
-                    let n = seen.iter().filter(|s| *s == name).count();
+                let truth = objects.truth(object) == Some(true);
+                if !objects.add(name, truth) {
+                    let n = seen.count(name);
                     return Err(error(
                         name,
                         n,
@@ -343,11 +439,9 @@ pub fn check(path: &Path, text: &str, script: &Script) -> nerfgrasp::Result<()> 
                         format!("an object named \"{name}\" already exists"),
                     ));
                 }
-                let truth = objects.iter().any(|(n, t)| n == object && *t);
-                objects.push((name.clone(), truth));
-                seen.push(name.clone());
+                seen.next(name);
             }
-            Command::Remove { object } => objects.retain(|(n, _)| n != object),
+            Command::Remove { object } => objects.remove(object),
             Command::ProposeGrasps { .. } => proposed = true,
             Command::ExecuteGrasp {
                 place: Some(PlaceSpec::Bin),
@@ -377,19 +471,16 @@ pub fn check(path: &Path, text: &str, script: &Script) -> nerfgrasp::Result<()> 
         }
     }
     // Every file stays inside the output folder and is written once.
-    let mut written: Vec<(PathBuf, String)> = SUMMARY_FILES
-        .iter()
-        .map(|f| (PathBuf::from(f), "the run itself (its summary)".to_string()))
-        .collect();
+    let mut written = Written::default();
+    for f in SUMMARY_FILES {
+        written.insert(f.into(), "the run itself (its summary)".to_string());
+    }
     for output in outputs(script) {
         let fail =
             |message: String| error(output.name, output.n, output.index, output.command, message);
         for file in output.files.clone().map_err(fail)? {
             // A folder of outputs (`ClearTable`'s photographs) clashes with anything in it.
-            if let Some((f, by)) = written
-                .iter()
-                .find(|(f, _)| f.starts_with(&file) || file.starts_with(f))
-            {
+            if let Some((f, by)) = written.clash(&file) {
                 let what = if *f == file {
                     format!("{} is also written by {by}", file.display())
                 } else {
@@ -397,10 +488,10 @@ pub fn check(path: &Path, text: &str, script: &Script) -> nerfgrasp::Result<()> 
                 };
                 return Err(fail(format!("{what}: a run writes each file once")));
             }
-            written.push((
+            written.insert(
                 file,
                 format!("commands[{}] ({})", output.index, output.command.name()),
-            ));
+            );
         }
     }
     Ok(())
@@ -497,6 +588,54 @@ mod tests {
             "{HEAD}        Photograph(camera: \"cam\", file: \"p.png\"),\n        Fit(camera: \"cam\", objects: [\"a\", \"b\"]),\n        Duplicate(object: \"a\", name: \"c\"),\n        Move(object: \"c\", to: (0.1, 0.0, 0.06)),\n    ],\n)"
         );
         check_text(&text).unwrap();
+    }
+
+    /// Names are unique among the live objects, a removed name may be used again, a copy of a
+    /// saved object has no true shape either, and a photograph needs every live object's.
+    #[test]
+    fn live_objects_keep_their_names_and_true_shapes() {
+        let twice = HEAD.replace("(name: \"b\"", "(name: \"a\"");
+        let e = check_text(&format!("{twice}    ],\n)")).unwrap_err();
+        assert!(
+            e.contains("objects[1].name") && e.contains("used twice"),
+            "{e}"
+        );
+        let with = |head: &str, commands: &str| check_text(&format!("{head}{commands}    ],\n)"));
+        // Line 6, column 38: the opening quote of the second copy's name.
+        let e = with(
+            HEAD,
+            "        Duplicate(object: \"a\", name: \"c\"),\n        Duplicate(object: \"b\", name: \"c\"),\n",
+        )
+        .unwrap_err();
+        assert!(e.starts_with("t.ron:6:38: commands[1]"), "{e}");
+        assert!(e.contains("\"c\" already exists"), "{e}");
+        with(
+            HEAD,
+            "        Remove(object: \"a\"),\n        Duplicate(object: \"b\", name: \"a\"),\n",
+        )
+        .unwrap();
+        let saved = HEAD.replace(
+            "(name: \"b\", from: Shoe(seed: 1, index: 1))",
+            "(name: \"b\", from: Saved(path: \"s.json\", object: \"b\"))",
+        );
+        let photograph = "        Photograph(camera: \"cam\", file: \"p.png\"),\n";
+        let e = with(&saved, photograph).unwrap_err();
+        assert!(e.contains("\"b\" has no true shape"), "{e}");
+        let e = with(
+            &saved,
+            &format!(
+                "        Duplicate(object: \"b\", name: \"c\"),\n        Remove(object: \"b\"),\n{photograph}"
+            ),
+        )
+        .unwrap_err();
+        assert!(e.contains("\"c\" has no true shape"), "{e}");
+        with(
+            &saved,
+            &format!(
+                "        Duplicate(object: \"b\", name: \"c\"),\n        Remove(object: \"b\"),\n        Remove(object: \"c\"),\n{photograph}"
+            ),
+        )
+        .unwrap();
     }
 
     #[test]
