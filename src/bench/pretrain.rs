@@ -34,6 +34,8 @@ pub struct PretrainBench {
     pub grid_build_s: f64,
     /// The median share of a step's samples the grids keep.
     pub kept_samples: f64,
+    /// The median share of a step's samples whose density the termination pass decodes.
+    pub density_decoded: f64,
     /// What the sparse run left out.
     pub sparse: SparseTraining,
     /// Steps per second of the sparse run over the dense run's, the rebuilds included
@@ -155,6 +157,7 @@ pub fn pretrain(
         },
         speedup: dense_step_s / (sparse_step_s + grid_build_s / occupancy_every as f64).max(1e-12),
         kept_samples: median(sparse_reports.iter().map(|r| r.kept).collect()),
+        density_decoded: median(sparse_reports.iter().map(|r| r.density_decoded).collect()),
         dense_loss: mean_loss(&dense_reports),
         sparse_loss: mean_loss(&sparse_reports),
     })

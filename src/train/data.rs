@@ -250,26 +250,64 @@ impl RayBatch {
     /// transmittance through the kept samples (σ from `field`'s density-only pass, its volumes
     /// indexed as the batch's) falls below `termination`: what is left out would add less than
     /// `termination` to the ray's colour, and gets no gradient.
-    pub fn terminate(&self, keep: &mut [bool], field: &dyn RadianceField, termination: f32) {
-        let kept: Vec<usize> = (0..keep.len()).filter(|&i| keep[i]).collect();
-        let volume: Vec<u32> = kept.iter().map(|&i| self.volume[i]).collect();
-        let position: Vec<Vec3> = kept.iter().map(|&i| self.position[i]).collect();
-        let sigma = density_at(field, &volume, &position);
-        let mut at = 0;
-        for r in 0..self.num_rays() {
-            let mut transmittance = 1.0f32;
-            for i in self.ray(r) {
-                if !keep[i] {
-                    continue;
+    ///
+    /// The field is queried in rounds of [`TERMINATION_ROUND`] kept samples of every ray still
+    /// live, so a ray that ends early is not decoded to its back; a sample's fate depends only
+    /// on the samples before it on its ray, so the rounds leave out what one pass over every
+    /// kept sample would. Returns how many samples were decoded.
+    pub fn terminate(
+        &self,
+        keep: &mut [bool],
+        field: &dyn RadianceField,
+        termination: f32,
+    ) -> usize {
+        // Per ray: the next sample to look at and the transmittance in front of it.
+        let mut live: Vec<(std::ops::Range<usize>, f32)> =
+            (0..self.num_rays()).map(|r| (self.ray(r), 1.0)).collect();
+        let (mut taken, mut volume, mut position) = (Vec::new(), Vec::new(), Vec::new());
+        let mut decoded = 0;
+        while !live.is_empty() {
+            taken.clear();
+            volume.clear();
+            position.clear();
+            for (next, _) in &mut live {
+                let mut n = 0;
+                while n < TERMINATION_ROUND
+                    && let Some(i) = next.next()
+                {
+                    if keep[i] {
+                        taken.push(i);
+                        volume.push(self.volume[i]);
+                        position.push(self.position[i]);
+                        n += 1;
+                    }
                 }
-                if transmittance < termination {
-                    keep[i] = false;
-                } else {
-                    transmittance *= (-sigma[at] * self.delta[i]).exp();
-                }
-                at += 1;
             }
+            let sigma = density_at(field, &volume, &position);
+            decoded += sigma.len();
+            let mut at = 0;
+            for (next, transmittance) in &mut live {
+                let end = next.start;
+                // This round's samples of the ray are the next `taken` up to where it stopped.
+                while at < taken.len() && taken[at] < end {
+                    let i = taken[at];
+                    if *transmittance < termination {
+                        keep[i] = false;
+                    } else {
+                        *transmittance *= (-sigma[at] * self.delta[i]).exp();
+                    }
+                    at += 1;
+                }
+                if *transmittance < termination {
+                    for i in next.clone() {
+                        keep[i] = false;
+                    }
+                    *next = end..end;
+                }
+            }
+            live.retain(|(next, _)| !next.is_empty());
         }
+        decoded
     }
 
     /// The batch as the CPU kernel's backward pass takes it.
@@ -287,6 +325,11 @@ impl RayBatch {
         }
     }
 }
+
+/// Kept samples each live ray sends to the field per round of [`RayBatch::terminate`]: a ray
+/// that ends is decoded at most this many samples past its end, and every round is one batch
+/// of the field over all live rays (thousands of samples in a training step).
+pub const TERMINATION_ROUND: usize = 8;
 
 /// A training object of a dataset: its views and grasp labels.
 #[derive(Clone, Debug)]
@@ -458,4 +501,69 @@ pub fn sample_pixels(
         .map(|(&i, &b)| view.image.over(i, b))
         .collect();
     (rays, targets, backgrounds)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::field::FieldQuery;
+
+    /// σ rising along x and different for each volume, so rays end at different depths.
+    struct Ramp;
+
+    impl RadianceField for Ramp {
+        fn query(&self, query: &FieldQuery, sigma: &mut [f32], rgb: &mut [[f32; 3]]) {
+            for (k, p) in query.position.iter().enumerate() {
+                sigma[k] = (p.x * 40.0 * (1.0 + query.volume[k] as f32)).max(0.0);
+                rgb[k] = [0.5; 3];
+            }
+        }
+    }
+
+    /// Rounds leave out exactly what one pass over every kept sample does, on rays that end
+    /// in the first round, in a later one and never, with samples already left out between.
+    #[test]
+    fn termination_in_rounds_matches_one_pass() {
+        let samples = 3 * TERMINATION_ROUND + 5;
+        let mut batch = RayBatch::new(samples);
+        let mut rng = Rng::new(3);
+        for ray in 0..40 {
+            for s in 0..samples {
+                batch.volume.push((ray % 3) as u32);
+                let x = s as f32 / samples as f32 * (ray as f32 / 10.0) - 0.3;
+                batch.position.push(Vec3::new(x, 0.0, 0.0));
+                batch.direction.push(Vec3::X);
+                batch.t.push(s as f32 * 0.01);
+                batch.delta.push(0.01);
+            }
+            batch.target.push([0.0; 3]);
+            batch.background.push([1.0; 3]);
+        }
+        let occupied: Vec<bool> = (0..batch.volume.len())
+            .map(|_| rng.uniform(0.0, 1.0) > 0.3)
+            .collect();
+        for termination in [1e-3, 0.1, 0.9] {
+            let mut rounds = occupied.clone();
+            let decoded = batch.terminate(&mut rounds, &Ramp, termination);
+            let sigma = density_at(&Ramp, &batch.volume, &batch.position);
+            let mut one_pass = occupied.clone();
+            for r in 0..batch.num_rays() {
+                let mut transmittance = 1.0f32;
+                for i in batch.ray(r).filter(|&i| occupied[i]) {
+                    if transmittance < termination {
+                        one_pass[i] = false;
+                    } else {
+                        transmittance *= (-sigma[i] * batch.delta[i]).exp();
+                    }
+                }
+            }
+            assert_eq!(rounds, one_pass, "termination {termination}");
+            let left = rounds.iter().filter(|&&k| k).count();
+            let occupied = occupied.iter().filter(|&&k| k).count();
+            assert!(left < occupied, "nothing ended at {termination}");
+            // No more than a round past each ray's end is decoded, and less than everything.
+            assert!(decoded < occupied, "{decoded} of {occupied} decoded");
+            assert!(decoded <= left + batch.num_rays() * TERMINATION_ROUND);
+        }
+    }
 }

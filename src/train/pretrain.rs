@@ -205,6 +205,10 @@ pub struct StepReport {
     /// The share of the step's samples trained on (1 without occupancy grids).
     #[serde(default = "all_kept")]
     pub kept: f64,
+    /// The share of the step's samples whose density the termination pass decoded (0 without
+    /// termination).
+    #[serde(default)]
+    pub density_decoded: f64,
     /// Seconds spent building the occupancy grids before this step (0 on most steps).
     #[serde(default)]
     pub grid_seconds: f64,
@@ -567,6 +571,7 @@ impl PretrainJob {
             seconds: state.elapsed,
             val_psnr: None,
             kept: 1.0,
+            density_decoded: 0.0,
             grid_seconds: 0.0,
         });
         let record = ModelRecord {
@@ -620,6 +625,7 @@ impl PretrainJob {
             present.push(object);
         }
         let sampled = batch.volume.len();
+        let mut density_decoded = 0;
         if grids.is_some() || c.termination > 0.0 {
             let mut keep = match grids {
                 Some(grids) => batch.occupied(grids),
@@ -627,7 +633,7 @@ impl PretrainJob {
             };
             if c.termination > 0.0 {
                 let field = kernel.bind(&state.latents.chunks_exact(dim).collect::<Vec<_>>());
-                batch.terminate(&mut keep, &field, c.termination);
+                density_decoded = batch.terminate(&mut keep, &field, c.termination);
             }
             batch = batch.retain(&keep);
         }
@@ -677,6 +683,7 @@ impl PretrainJob {
             seconds: 0.0,
             val_psnr: None,
             kept,
+            density_decoded: density_decoded as f64 / sampled.max(1) as f64,
             grid_seconds: 0.0,
         })
     }
