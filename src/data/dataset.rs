@@ -140,8 +140,14 @@ pub fn load_object(dataset: &Path, id: &str) -> Result<(ObjectRecord, TriMesh)> 
 
 /// Load the record and mesh of an object folder (`objects/<id>`).
 pub fn load_object_dir(dir: &Path) -> Result<(ObjectRecord, TriMesh)> {
-    let record: ObjectRecord = crate::io::load_json(dir.join("object.json"))?;
-    let mesh = obj::load(dir.join(&record.mesh))?;
+    let path = dir.join("object.json");
+    let record: ObjectRecord = crate::io::load_json(&path)?;
+    // A mesh that cannot be read is the record's fault: named at its field. One that reads
+    // but does not parse names its own line.
+    let mesh = obj::load(dir.join(&record.mesh)).map_err(|e| match e {
+        Error::Io { .. } => Error::invalid("mesh", e.to_string()).in_file(&path),
+        e => e,
+    })?;
     Ok((record, mesh))
 }
 

@@ -301,7 +301,12 @@ fn parse_within(
                 if let Some(load_materials) = load_materials.as_mut()
                     && libraries_loaded.insert(name.clone())
                 {
-                    for m in load_materials(&name)? {
+                    // The library is named where this file refers to it, its own error after.
+                    let materials = load_materials(&name).map_err(|e| {
+                        let at = rest.first().map_or(1, |t| column(raw, t));
+                        parse_error(path, line, at, format!("mtllib {name:?}: {e}"))
+                    })?;
+                    for m in materials {
                         library.insert(m.name.clone(), m);
                     }
                 }
@@ -784,9 +789,21 @@ mod tests {
         .unwrap();
         let err = load(dir.join("m.obj")).unwrap_err().to_string();
         assert!(
-            err.contains("m.mtl:3:") && err.contains("skin.png"),
+            err.contains("m.obj:1:8: mtllib \"m.mtl\"")
+                && err.contains("m.mtl:3:")
+                && err.contains("skin.png"),
             "{err}"
         );
+        // A library that is not there is named at the line that asks for it.
+        std::fs::write(dir.join("m.obj"), "mtllib gone.mtl\nv 0 0 0\n").unwrap();
+        let err = load(dir.join("m.obj")).unwrap_err().to_string();
+        assert!(
+            err.contains("m.obj:1:8: mtllib \"gone.mtl\"") && err.contains("gone.mtl:"),
+            "{err}"
+        );
+        std::fs::write(dir.join("m.obj"), "mtllib\nv 0 0 0\n").unwrap();
+        let err = load(dir.join("m.obj")).unwrap_err().to_string();
+        assert!(err.contains("m.obj:1:1: mtllib \"\""), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -66,6 +66,18 @@ fn written_dataset_loads_back_and_depth_lands_on_the_mesh() {
     let id = &manifest.split.train[0];
     let (record, mesh) = load_object(&dir, id).unwrap();
     assert!(mesh.is_watertight());
+    // A record whose mesh is not there is refused at its field, naming object.json.
+    let other = temp("missing-mesh");
+    std::fs::create_dir_all(&other).unwrap();
+    let json = std::fs::read_to_string(object_dir(&dir, id).join("object.json")).unwrap();
+    let json = json.replace(&format!("\"{}\"", record.mesh), "\"gone.obj\"");
+    std::fs::write(other.join("object.json"), json).unwrap();
+    let err = load_object_dir(&other).unwrap_err().to_string();
+    assert!(
+        err.contains("object.json: mesh: ") && err.contains("gone.obj"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&other).unwrap();
     // The mesh sits inside its box.
     let (lo, hi) = mesh.bounds().unwrap();
     let half = record.volume.bounding_half_extents();
