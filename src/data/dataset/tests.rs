@@ -77,6 +77,17 @@ fn written_dataset_loads_back_and_depth_lands_on_the_mesh() {
         err.contains("object.json: mesh: ") && err.contains("gone.obj"),
         "{err}"
     );
+    // Nor may it lie outside the folder.
+    for outside in ["../mesh.obj", "/etc/hostname", ""] {
+        let json = std::fs::read_to_string(object_dir(&dir, id).join("object.json")).unwrap();
+        let json = json.replace(&format!("\"{}\"", record.mesh), &format!("{outside:?}"));
+        std::fs::write(other.join("object.json"), json).unwrap();
+        let err = load_object_dir(&other).unwrap_err().to_string();
+        assert!(
+            err.contains("object.json: mesh: ") && err.contains("not a file of the object"),
+            "{outside}: {err}"
+        );
+    }
     std::fs::remove_dir_all(&other).unwrap();
     // The mesh sits inside its box.
     let (lo, hi) = mesh.bounds().unwrap();
