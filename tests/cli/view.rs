@@ -17,12 +17,15 @@ fn cannot_open_a_window() -> Option<String> {
 }
 
 /// `xvfb-run nerfgrasp ARGS` in `dir`, on an X display of its own. One at a time: two
-/// `xvfb-run -a` started together can pick the same display number.
+/// `xvfb-run -a` started together can pick the same display number. The X authority file
+/// lives in `dir`: in a temporary folder of its own, xvfb-run once failed to remove that
+/// folder and exited 5 over the command's own exit code.
 fn in_xvfb(dir: &Path, args: &[&str]) -> Output {
     static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
     let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     Command::new("xvfb-run")
-        .args(["-a", "-s", "-screen 0 320x240x24"])
+        .args(["-a", "-s", "-screen 0 320x240x24", "-f"])
+        .arg(dir.join(".Xauthority"))
         .arg(env!("CARGO_BIN_EXE_nerfgrasp"))
         .args(args)
         .current_dir(dir)
