@@ -265,6 +265,16 @@ impl Live {
         }
     }
 
+    /// The first live object (in the order they appeared) without a true shape, if any.
+    fn first_truthless(&self) -> Option<&str> {
+        if self.truthless == 0 {
+            return None;
+        }
+        self.in_order()
+            .into_iter()
+            .find_map(|(name, truth)| (!truth).then_some(name))
+    }
+
     /// The live objects in the order they appeared (for an error message).
     fn in_order(&self) -> Vec<(&str, bool)> {
         let mut live: Vec<_> = self.objects.iter().collect();
@@ -394,10 +404,7 @@ pub fn check(path: &Path, text: &str, script: &Script) -> nerfgrasp::Result<()> 
         }
         match command {
             Command::Photograph { camera, .. } | Command::Score { camera, .. } => {
-                if let Some((o, _)) = (objects.truthless > 0)
-                    .then(|| objects.in_order().into_iter().find(|(_, t)| !t))
-                    .flatten()
-                {
+                if let Some(o) = objects.first_truthless() {
                     let n = seen.count(camera).saturating_sub(1);
                     return Err(error(
                         camera,
