@@ -83,6 +83,37 @@ pub fn safe_file_stem(name: &str) -> String {
         .collect()
 }
 
+/// How a name fails to be a path inside its folder (see [`inside_folder`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Outside {
+    /// It names no file: empty, or only `.`.
+    Empty,
+    /// It is absolute.
+    Absolute,
+    /// It has a `..`.
+    Parent,
+}
+
+/// `name`, as a file tells it, as a relative path inside the folder it is resolved against:
+/// `.` dropped, and absolute paths and `..` refused, as they would reach outside that folder.
+pub fn inside_folder(name: &str) -> std::result::Result<PathBuf, Outside> {
+    let mut inside = PathBuf::new();
+    for component in Path::new(name).components() {
+        match component {
+            std::path::Component::Normal(part) => inside.push(part),
+            std::path::Component::CurDir => {}
+            std::path::Component::ParentDir => return Err(Outside::Parent),
+            std::path::Component::RootDir | std::path::Component::Prefix(_) => {
+                return Err(Outside::Absolute);
+            }
+        }
+    }
+    if inside.as_os_str().is_empty() {
+        return Err(Outside::Empty);
+    }
+    Ok(inside)
+}
+
 /// Largest file read whole into memory (JSON, scripts, weights, images): 256 MiB. The shipped
 /// model's largest file is under 1 MiB, the LPIPS weights 10 MiB.
 pub const MAX_FILE_BYTES: u64 = 256 * 1024 * 1024;
@@ -707,5 +738,15 @@ pub(crate) mod tests {
         assert_eq!(files_under(&dir), ["link.png", "target.txt"]);
         assert_eq!(fs::read(dir.join("target.txt")).unwrap(), b"keep");
         fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// Only relative names without `..` resolve inside a folder, `.` dropped.
+    #[test]
+    fn inside_folder_refuses_what_would_leave_it() {
+        assert_eq!(inside_folder("./a/./b.obj"), Ok(PathBuf::from("a/b.obj")));
+        assert_eq!(inside_folder("/etc/passwd"), Err(Outside::Absolute));
+        assert_eq!(inside_folder("a/../../b"), Err(Outside::Parent));
+        assert_eq!(inside_folder(""), Err(Outside::Empty));
+        assert_eq!(inside_folder("./."), Err(Outside::Empty));
     }
 }

@@ -3,7 +3,7 @@
 //! images/, depth/}`. Jobs resume: a finished object (its `transforms.json` exists) is
 //! skipped, a half-finished one continues from its first missing view.
 
-use std::path::{Component, Path, PathBuf};
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use glam::Vec3;
@@ -142,22 +142,19 @@ pub fn load_object(dataset: &Path, id: &str) -> Result<(ObjectRecord, TriMesh)> 
 pub fn load_object_dir(dir: &Path) -> Result<(ObjectRecord, TriMesh)> {
     let path = dir.join("object.json");
     let record: ObjectRecord = crate::io::load_json(&path)?;
-    let inside = Path::new(&record.mesh)
-        .components()
-        .all(|c| matches!(c, Component::Normal(_) | Component::CurDir));
-    if record.mesh.is_empty() || !inside {
-        return Err(Error::invalid(
+    let mesh_file = crate::io::inside_folder(&record.mesh).map_err(|_| {
+        Error::invalid(
             "mesh",
             format!(
                 "{:?} is not a file of the object's folder (a relative path without `..`)",
                 record.mesh
             ),
         )
-        .in_file(&path));
-    }
+        .in_file(&path)
+    })?;
     // A mesh that cannot be read is the record's fault: named at its field. One that reads
     // but does not parse names its own line.
-    let mesh = obj::load(dir.join(&record.mesh)).map_err(|e| match e {
+    let mesh = obj::load(dir.join(mesh_file)).map_err(|e| match e {
         Error::Io { .. } => Error::invalid("mesh", e.to_string()).in_file(&path),
         e => e,
     })?;

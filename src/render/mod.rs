@@ -6,6 +6,7 @@ pub mod image;
 pub mod integrate;
 pub mod occupancy_grid;
 pub mod packed;
+pub mod rounds;
 pub mod scenery;
 pub mod shadow;
 pub mod tensor;
@@ -21,6 +22,7 @@ use crate::scene::Scene;
 pub use image::RenderedImage;
 pub use integrate::{RayAccumulator, RayColor, integrate};
 pub use occupancy_grid::{OccupancyConfig, OccupancyGrid};
+use rounds::Rounds;
 
 /// Most samples per ray (the paper's J+1; 64 by default): fitting and training hold every
 /// sample of a batch of rays at once, with its gradients.
@@ -231,12 +233,7 @@ fn march_sparse(
             .grids
             .is_none_or(|g| g[samples.volume[i] as usize].is_occupied(placed.positions[i]))
     };
-    // Next sample of each ray, and the rays still marching.
-    let mut next: Vec<usize> = (0..placed.rays.len())
-        .map(|k| samples.ray(k).start)
-        .collect();
-    let mut live: Vec<usize> = (0..placed.rays.len()).collect();
-    let (mut index, mut ends) = (Vec::new(), Vec::new());
+    let mut rounds = Rounds::new((0..placed.rays.len()).map(|k| samples.ray(k)));
     let (mut volume, mut position, mut direction) = (Vec::new(), Vec::new(), Vec::new());
     let (mut sigma, mut rgb) = (Vec::new(), Vec::new());
     // Without termination one round takes everything.
@@ -245,21 +242,8 @@ fn march_sparse(
     } else {
         samples.samples_per_ray
     };
-    while !live.is_empty() {
-        index.clear();
-        ends.clear();
-        for &k in &live {
-            let end = samples.ray(k).end;
-            let mut taken = 0;
-            while next[k] < end && taken < round {
-                if occupied(next[k]) {
-                    index.push(next[k]);
-                    taken += 1;
-                }
-                next[k] += 1;
-            }
-            ends.push(index.len());
-        }
+    while !rounds.is_done() {
+        let index = rounds.gather(round, occupied);
         if index.is_empty() {
             break;
         }
@@ -280,27 +264,16 @@ fn march_sparse(
             &mut sigma,
             &mut rgb,
         );
-        let mut start = 0;
-        let mut still = 0;
-        for l in 0..live.len() {
-            let k = live[l];
+        rounds.settle(|k, share, _| {
             let ray = &mut accumulators[k];
-            let mut done = false;
-            for j in start..ends[l] {
-                let i = index[j];
+            for (j, i) in share {
                 ray.add(samples.t[i], samples.delta[i], sigma[j], rgb[j]);
                 if ray.transmittance() < skipping.termination {
-                    done = true;
-                    break;
+                    return false;
                 }
             }
-            start = ends[l];
-            if !done && next[k] < samples.ray(k).end {
-                live[still] = k;
-                still += 1;
-            }
-        }
-        live.truncate(still);
+            true
+        });
     }
 }
 

@@ -17,6 +17,7 @@ use crate::grasp::annotate::GraspFile;
 use crate::raymarch::Placement;
 use crate::raytrace::PlacedVolume;
 use crate::render::occupancy_grid::density_at;
+use crate::render::rounds::Rounds;
 use crate::render::{OccupancyGrid, place_samples};
 use crate::rng::Rng;
 
@@ -261,51 +262,34 @@ impl RayBatch {
         field: &dyn RadianceField,
         termination: f32,
     ) -> usize {
-        // Per ray: the next sample to look at and the transmittance in front of it.
-        let mut live: Vec<(std::ops::Range<usize>, f32)> =
-            (0..self.num_rays()).map(|r| (self.ray(r), 1.0)).collect();
-        let (mut taken, mut volume, mut position) = (Vec::new(), Vec::new(), Vec::new());
+        let mut rounds = Rounds::new((0..self.num_rays()).map(|r| self.ray(r)));
+        // Per ray, the transmittance in front of its next sample.
+        let mut transmittance = vec![1.0f32; self.num_rays()];
+        let (mut volume, mut position) = (Vec::new(), Vec::new());
         let mut decoded = 0;
-        while !live.is_empty() {
-            taken.clear();
+        while !rounds.is_done() {
+            let taken = rounds.gather(TERMINATION_ROUND, |i| keep[i]);
             volume.clear();
             position.clear();
-            for (next, _) in &mut live {
-                let mut n = 0;
-                while n < TERMINATION_ROUND
-                    && let Some(i) = next.next()
-                {
-                    if keep[i] {
-                        taken.push(i);
-                        volume.push(self.volume[i]);
-                        position.push(self.position[i]);
-                        n += 1;
-                    }
-                }
-            }
+            volume.extend(taken.iter().map(|&i| self.volume[i]));
+            position.extend(taken.iter().map(|&i| self.position[i]));
             let sigma = density_at(field, &volume, &position);
             decoded += sigma.len();
-            let mut at = 0;
-            for (next, transmittance) in &mut live {
-                let end = next.start;
-                // This round's samples of the ray are the next `taken` up to where it stopped.
-                while at < taken.len() && taken[at] < end {
-                    let i = taken[at];
-                    if *transmittance < termination {
+            rounds.settle(|ray, share, rest| {
+                let t = &mut transmittance[ray];
+                for (j, i) in share {
+                    if *t < termination {
                         keep[i] = false;
                     } else {
-                        *transmittance *= (-sigma[at] * self.delta[i]).exp();
+                        *t *= (-sigma[j] * self.delta[i]).exp();
                     }
-                    at += 1;
                 }
-                if *transmittance < termination {
-                    for i in next.clone() {
-                        keep[i] = false;
-                    }
-                    *next = end..end;
+                let live = *t >= termination;
+                if !live {
+                    rest.for_each(|i| keep[i] = false);
                 }
-            }
-            live.retain(|(next, _)| !next.is_empty());
+                live
+            });
         }
         decoded
     }

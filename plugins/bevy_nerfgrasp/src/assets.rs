@@ -112,17 +112,7 @@ impl NerfgraspAssets {
 /// directory and its `.` and `..` resolved, as the asset server refuses paths that climb.
 pub fn file_asset(path: &Path) -> AssetPath<'static> {
     let absolute = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
-    let mut inside = PathBuf::new();
-    for component in absolute.components() {
-        match component {
-            Component::Normal(part) => inside.push(part),
-            Component::ParentDir => {
-                inside.pop();
-            }
-            Component::CurDir | Component::RootDir | Component::Prefix(_) => {}
-        }
-    }
-    AssetPath::from_path_buf(inside).with_source(FILE_SOURCE)
+    AssetPath::from_path_buf(normalised(&absolute)).with_source(FILE_SOURCE)
 }
 
 /// Register [`FILE_SOURCE`], the file system from its root. Must come before `AssetPlugin`.

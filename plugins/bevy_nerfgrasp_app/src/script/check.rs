@@ -8,6 +8,7 @@ use std::collections::{HashMap, HashSet};
 use std::path::{Component, Path, PathBuf};
 
 use super::format::{Command, ExportKind, PlaceSpec, Script, Source};
+use nerfgrasp::io::{Outside, inside_folder};
 
 /// Files every run writes into the output folder besides the commands' own.
 pub const SUMMARY_FILES: [&str; 2] = ["summary.json", "summary.md"];
@@ -88,27 +89,15 @@ fn output_names(command: &Command) -> Vec<&str> {
 /// A file name as a script gives it, as a path inside the output folder: absolute paths and
 /// `..` would write outside it.
 fn relative_output(name: &str) -> Result<PathBuf, String> {
-    let mut file = PathBuf::new();
-    for component in Path::new(name).components() {
-        match component {
-            Component::Normal(part) => file.push(part),
-            Component::CurDir => {}
-            Component::ParentDir => {
-                return Err(format!(
-                    "\"{name}\": `..` would leave the output folder (file names are relative to --out)"
-                ));
-            }
-            Component::RootDir | Component::Prefix(_) => {
-                return Err(format!(
-                    "\"{name}\" is an absolute path: file names are relative to --out"
-                ));
-            }
+    inside_folder(name).map_err(|outside| match outside {
+        Outside::Parent => format!(
+            "\"{name}\": `..` would leave the output folder (file names are relative to --out)"
+        ),
+        Outside::Absolute => {
+            format!("\"{name}\" is an absolute path: file names are relative to --out")
         }
-    }
-    if file.as_os_str().is_empty() {
-        return Err(format!("\"{name}\" names no file"));
-    }
-    Ok(file)
+        Outside::Empty => format!("\"{name}\" names no file"),
+    })
 }
 
 /// One file name a command writes, with where it is written in the script.
