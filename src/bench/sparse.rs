@@ -53,6 +53,11 @@ pub struct SparseBench {
     pub grid_s: f64,
     /// Share of the grid's cells occupied, 0 to 1.
     pub occupied: f64,
+    /// Share of the frame's rays that see the shoe (dense opacity ≥ 0.5).
+    pub shoe_rays: f64,
+    /// Of those, the share whose dense opacity reaches 1 − `termination`: only such a ray can
+    /// stop early, so a field with soft surfaces leaves termination little to save.
+    pub opaque_rays: f64,
     /// Seconds per dense frame (median of 9).
     pub dense_frame_s: f64,
     /// With empty-space skipping through the occupancy grid.
@@ -147,6 +152,12 @@ pub fn sparse(
         }
     }
     let seconds: Vec<f64> = seconds.into_iter().map(median).collect();
+    let dense = render(ways[0]);
+    let shoe = dense.iter().filter(|c| c.opacity >= 0.5).count();
+    let opaque = dense
+        .iter()
+        .filter(|c| c.opacity >= 0.5 && 1.0 - c.opacity < termination)
+        .count();
     let row = |w: usize| -> Result<SparseRow> {
         Ok(SparseRow {
             frame_s: seconds[w],
@@ -164,6 +175,8 @@ pub fn sparse(
         termination: options.termination,
         grid_s,
         occupied: grids[0].occupied_fraction(),
+        shoe_rays: shoe as f64 / dense.len().max(1) as f64,
+        opaque_rays: opaque as f64 / shoe.max(1) as f64,
         dense_frame_s: seconds[0],
         skipping: row(1)?,
         terminating: row(2)?,
