@@ -157,6 +157,15 @@ impl OccupancyGrid {
             .collect()
     }
 
+    /// Which samples lie in occupied cells of `grids` (one per volume, indexed as `volume`).
+    pub fn occupied_samples(grids: &[Self], volume: &[u32], position: &[Vec3]) -> Vec<bool> {
+        volume
+            .iter()
+            .zip(position)
+            .map(|(&v, &p)| grids[v as usize].is_occupied(p))
+            .collect()
+    }
+
     /// Cells along x, y and z.
     pub fn dims(&self) -> [usize; 3] {
         self.dims

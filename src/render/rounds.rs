@@ -5,6 +5,97 @@
 
 use std::ops::Range;
 
+use glam::Vec3;
+
+use super::occupancy_grid::density_at;
+use crate::field::RadianceField;
+
+/// Kept samples each live ray sends to the field per round of [`terminate`]: a ray that ends
+/// is decoded at most this many samples past its end, and every round is one batch of the field
+/// over all live rays (thousands of samples in a training step).
+pub const TERMINATION_ROUND: usize = 8;
+
+/// What [`terminate`] reads of each sample, indexed as the rays' ranges.
+#[derive(Clone, Copy)]
+pub struct MarchedSamples<'a> {
+    /// Volume (latent) of each sample.
+    pub volume: &'a [u32],
+    /// Position in its volume's frame.
+    pub position: &'a [Vec3],
+    /// Stratum width along its ray.
+    pub delta: &'a [f32],
+}
+
+/// Of the samples `keep` marks, leave out every one of a ray past the sample where the
+/// transmittance through the kept samples (σ from `field`'s density-only pass) falls below
+/// `termination`: what is left out would add less than `termination` to the ray's colour, and
+/// gets no gradient. The sample that crosses the threshold is kept, as a terminating render
+/// adds it before it stops.
+///
+/// The field is queried in rounds of [`TERMINATION_ROUND`] kept samples of every live ray, so a
+/// ray that ends early is not decoded to its back; a sample's fate depends only on the samples
+/// before it on its ray, so the rounds leave out what one pass over every kept sample would.
+/// Returns how many samples were decoded.
+pub fn terminate(
+    rays: impl IntoIterator<Item = Range<usize>>,
+    samples: MarchedSamples<'_>,
+    keep: &mut [bool],
+    field: &dyn RadianceField,
+    termination: f32,
+) -> usize {
+    let mut rounds = Rounds::new(rays);
+    // Per ray, the transmittance in front of its next sample.
+    let mut transmittance = vec![1.0f32; rounds.live.len()];
+    let (mut volume, mut position) = (Vec::new(), Vec::new());
+    let mut decoded = 0;
+    while !rounds.is_done() {
+        let taken = rounds.gather(TERMINATION_ROUND, |i| keep[i]);
+        volume.clear();
+        position.clear();
+        volume.extend(taken.iter().map(|&i| samples.volume[i]));
+        position.extend(taken.iter().map(|&i| samples.position[i]));
+        let sigma = density_at(field, &volume, &position);
+        decoded += sigma.len();
+        rounds.settle(|ray, share, rest| {
+            let t = &mut transmittance[ray];
+            for (j, i) in share {
+                if *t < termination {
+                    keep[i] = false;
+                } else {
+                    *t *= (-sigma[j] * samples.delta[i]).exp();
+                }
+            }
+            let live = *t >= termination;
+            if !live {
+                rest.for_each(|i| keep[i] = false);
+            }
+            live
+        });
+    }
+    decoded
+}
+
+/// The samples of `rays` (each a range of sample indices) that `keep` marks, in order, and
+/// where each ray's kept samples start among them, with the end last: how a batch leaves out
+/// samples (empty cells, terminated rays) and keeps every ray.
+pub fn kept_samples(
+    rays: impl IntoIterator<Item = Range<usize>>,
+    keep: &[bool],
+) -> (Vec<usize>, Vec<usize>) {
+    let mut kept = Vec::new();
+    let mut starts = vec![0];
+    for ray in rays {
+        kept.extend(ray.filter(|&i| keep[i]));
+        starts.push(kept.len());
+    }
+    (kept, starts)
+}
+
+/// `values` at `indices`.
+pub fn gather<T: Copy>(values: &[T], indices: &[usize]) -> Vec<T> {
+    indices.iter().map(|&i| values[i]).collect()
+}
+
 /// A ray's share of a round: `(position in the round, sample)` pairs.
 pub type Share<'a> = std::iter::Zip<Range<usize>, std::iter::Copied<std::slice::Iter<'a, usize>>>;
 

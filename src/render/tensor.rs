@@ -4,17 +4,21 @@
 //! volumes are given, so no gradient flows into sample depths. The decoder and the integral
 //! run in tensors, so gradients reach the latents and, when they are trained, the decoders.
 
-use burn::prelude::*;
-use burn::tensor::Int;
+use std::ops::Range;
 
-use super::place_samples;
+use burn::prelude::*;
+use burn::tensor::{IndexingUpdateOp, Int};
 use glam::Vec3;
 
+use super::occupancy_grid::OccupancyGrid;
+use super::place_samples;
+use super::rounds::{self, MarchedSamples, gather};
+
 use crate::camera::Rays;
-use crate::field::FieldConfig;
 use crate::field::cpu::backward::TrainRays;
 use crate::field::decoder::Decoders;
 use crate::field::encoding::{encode_all, encoded_len};
+use crate::field::{FieldConfig, RadianceField};
 use crate::raymarch::Placement;
 use crate::raytrace::PlacedVolume;
 
@@ -23,8 +27,14 @@ use crate::raytrace::PlacedVolume;
 pub struct SampledRays {
     /// Indices (into the input rays) of the rays that hit a volume, in order.
     pub rays: Vec<usize>,
-    /// Samples per ray (S).
+    /// Samples per ray (S), the most once some were left out ([`SampledRays::retain`]).
     pub samples_per_ray: usize,
+    /// Where each ray's samples start once some were left out, with the end last; `None`
+    /// while every ray has S.
+    pub starts: Option<Vec<usize>>,
+    /// Each sample's place `r·S + j` among its ray's S marched samples once some were left
+    /// out: the renderer integrates over that full layout, where a left-out sample adds nothing.
+    pub slots: Option<Vec<usize>>,
     /// `[R·S, P]` positional encodings in each sample's object frame.
     pub encoded_position: Vec<f32>,
     /// `[R·S, Dd]` direction encodings in each sample's object frame.
@@ -62,6 +72,8 @@ impl SampledRays {
         SampledRays {
             rays: kept,
             samples_per_ray,
+            starts: None,
+            slots: None,
             encoded_position: encode_all(&positions, config.position_frequencies),
             encoded_direction: encode_all(&directions, config.direction_frequencies),
             volume: samples.volume,
@@ -79,9 +91,71 @@ impl SampledRays {
         self.rays.len()
     }
 
-    /// The number of samples (R·S).
+    /// The number of samples (R·S until some were left out).
     pub fn num_samples(&self) -> usize {
         self.volume.len()
+    }
+
+    /// The sample range of ray `r`.
+    pub fn ray(&self, r: usize) -> Range<usize> {
+        match &self.starts {
+            Some(starts) => starts[r]..starts[r + 1],
+            None => r * self.samples_per_ray..(r + 1) * self.samples_per_ray,
+        }
+    }
+
+    /// Which samples lie in occupied cells of `grids` (one per volume).
+    pub fn occupied(&self, grids: &[OccupancyGrid]) -> Vec<bool> {
+        OccupancyGrid::occupied_samples(grids, &self.volume, &self.position)
+    }
+
+    /// Of the samples `keep` marks, leave out those past where their ray's transmittance falls
+    /// below `termination` ([`rounds::terminate`]). Returns how many samples were decoded.
+    pub fn terminate(
+        &self,
+        keep: &mut [bool],
+        field: &dyn RadianceField,
+        termination: f32,
+    ) -> usize {
+        let samples = MarchedSamples {
+            volume: &self.volume,
+            position: &self.position,
+            delta: &self.delta,
+        };
+        let rays = (0..self.num_rays()).map(|r| self.ray(r));
+        rounds::terminate(rays, samples, keep, field, termination)
+    }
+
+    /// The rays with only the samples `keep` marks (one flag per sample), every ray kept (one
+    /// left with no sample shows its background).
+    pub fn retain(&self, keep: &[bool]) -> SampledRays {
+        let rays = (0..self.num_rays()).map(|r| self.ray(r));
+        let (kept, starts) = rounds::kept_samples(rays, keep);
+        let rows = |values: &[f32], width: usize| -> Vec<f32> {
+            kept.iter()
+                .flat_map(|&i| &values[i * width..(i + 1) * width])
+                .copied()
+                .collect()
+        };
+        let slots = match &self.slots {
+            Some(slots) => gather(slots, &kept),
+            None => kept.clone(),
+        };
+        SampledRays {
+            rays: self.rays.clone(),
+            samples_per_ray: self.samples_per_ray,
+            starts: Some(starts),
+            slots: Some(slots),
+            encoded_position: rows(&self.encoded_position, self.position_features),
+            encoded_direction: rows(&self.encoded_direction, self.direction_features),
+            volume: gather(&self.volume, &kept),
+            t: gather(&self.t, &kept),
+            delta: gather(&self.delta, &kept),
+            position: gather(&self.position, &kept),
+            direction: gather(&self.direction, &kept),
+            position_features: self.position_features,
+            direction_features: self.direction_features,
+        }
     }
 
     /// The same samples for the CPU training kernel, with a target and background per ray.
@@ -92,7 +166,7 @@ impl SampledRays {
     ) -> TrainRays<'a> {
         TrainRays {
             samples_per_ray: self.samples_per_ray,
-            starts: None,
+            starts: self.starts.as_deref(),
             volume: &self.volume,
             position: &self.position,
             direction: &self.direction,
@@ -140,41 +214,71 @@ pub fn render_over(
     let device = latents.device();
     let dtype = latents.dtype();
     let (r, s) = (sampled.num_rays(), sampled.samples_per_ray);
-    let n = r * s;
+    let k = sampled.num_samples();
     let float = |values: &[f32], shape: Vec<usize>| -> TensorData {
         TensorData::new(values.to_vec(), shape)
     };
     let encoded_position = Tensor::<2>::from_data(
         float(
             &sampled.encoded_position,
-            vec![n, sampled.position_features],
+            vec![k, sampled.position_features],
         ),
         (&device, dtype),
     );
     let encoded_direction = Tensor::<2>::from_data(
         float(
             &sampled.encoded_direction,
-            vec![n, sampled.direction_features],
+            vec![k, sampled.direction_features],
         ),
         (&device, dtype),
     );
     let index = Tensor::<1, Int>::from_data(
-        TensorData::new(sampled.volume.iter().map(|&v| v as i32).collect(), [n]),
+        TensorData::new(sampled.volume.iter().map(|&v| v as i32).collect(), [k]),
         &device,
     );
-    let delta = Tensor::<2>::from_data(float(&sampled.delta, vec![r, s]), (&device, dtype));
-    let t = Tensor::<2>::from_data(float(&sampled.t, vec![r, s]), (&device, dtype));
+    let delta = Tensor::<1>::from_data(float(&sampled.delta, vec![k]), (&device, dtype));
 
     let hidden = decoders.backbone(encoded_position, latents.select(0, index));
     let radiance = decoders.radiance(hidden, encoded_direction);
 
-    // αⱼ = 1 − e^{−τⱼ}, Tⱼ = e^{−Σᵢ<ⱼ τᵢ}, wⱼ = Tⱼ αⱼ with τ = σδ.
-    let tau = radiance.sigma.reshape([r, s]) * delta;
+    // τ = σδ of the decoded samples, in the full [R, S] layout: a left-out sample's τ is 0.
+    let tau = radiance.sigma.reshape([k]) * delta;
+    let (tau, sample_rgb, t) = match &sampled.slots {
+        None => (
+            tau.reshape([r, s]),
+            radiance.rgb.reshape([r, s, 3]),
+            sampled.t.clone(),
+        ),
+        Some(slots) => {
+            let n = r * s;
+            let at = Tensor::<1, Int>::from_data(
+                TensorData::new(slots.iter().map(|&i| i as i32).collect(), [k]),
+                &device,
+            );
+            let mut t = vec![0.0; n];
+            for (&slot, &depth) in slots.iter().zip(&sampled.t) {
+                t[slot] = depth;
+            }
+            let add = IndexingUpdateOp::Add;
+            (
+                Tensor::<1>::zeros([n], (&device, dtype))
+                    .select_assign(0, at.clone(), tau, add)
+                    .reshape([r, s]),
+                Tensor::<2>::zeros([n, 3], (&device, dtype))
+                    .select_assign(0, at, radiance.rgb, add)
+                    .reshape([r, s, 3]),
+                t,
+            )
+        }
+    };
+    let t = Tensor::<2>::from_data(float(&t, vec![r, s]), (&device, dtype));
+
+    // αⱼ = 1 − e^{−τⱼ}, Tⱼ = e^{−Σᵢ<ⱼ τᵢ}, wⱼ = Tⱼ αⱼ.
     let transmittance = (tau.clone() - tau.clone().cumsum(1)).exp();
     let alpha = -(-tau).exp() + 1.0;
     let weights = transmittance * alpha;
     let opacity = weights.clone().sum_dim(1);
-    let color = (weights.clone().unsqueeze_dim::<3>(2) * radiance.rgb.reshape([r, s, 3]))
+    let color = (weights.clone().unsqueeze_dim::<3>(2) * sample_rgb)
         .sum_dim(1)
         .reshape([r, 3]);
     let background = Tensor::<2>::from_data(

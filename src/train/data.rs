@@ -16,8 +16,7 @@ use crate::grasp::Grasp;
 use crate::grasp::annotate::GraspFile;
 use crate::raymarch::Placement;
 use crate::raytrace::PlacedVolume;
-use crate::render::occupancy_grid::density_at;
-use crate::render::rounds::Rounds;
+use crate::render::rounds::{self, MarchedSamples, gather};
 use crate::render::{OccupancyGrid, place_samples};
 use crate::rng::Rng;
 
@@ -217,81 +216,42 @@ impl RayBatch {
     /// The batch with only the samples `keep` marks (one flag per sample), every ray kept (a
     /// ray left with no sample shows its background).
     pub fn retain(&self, keep: &[bool]) -> RayBatch {
-        let mut out = RayBatch {
+        let rays = (0..self.num_rays()).map(|r| self.ray(r));
+        let (kept, starts) = rounds::kept_samples(rays, keep);
+        RayBatch {
             samples_per_ray: self.samples_per_ray,
+            starts: Some(starts),
+            volume: gather(&self.volume, &kept),
+            position: gather(&self.position, &kept),
+            direction: gather(&self.direction, &kept),
+            t: gather(&self.t, &kept),
+            delta: gather(&self.delta, &kept),
             target: self.target.clone(),
             background: self.background.clone(),
-            ..RayBatch::default()
-        };
-        let mut starts = vec![0];
-        for r in 0..self.num_rays() {
-            for i in self.ray(r).filter(|&i| keep[i]) {
-                out.volume.push(self.volume[i]);
-                out.position.push(self.position[i]);
-                out.direction.push(self.direction[i]);
-                out.t.push(self.t[i]);
-                out.delta.push(self.delta[i]);
-            }
-            starts.push(out.volume.len());
         }
-        out.starts = Some(starts);
-        out
     }
 
     /// Which samples lie in occupied cells of `grids` (one per latent, indexed as `volume`).
     pub fn occupied(&self, grids: &[OccupancyGrid]) -> Vec<bool> {
-        self.volume
-            .iter()
-            .zip(&self.position)
-            .map(|(&v, &p)| grids[v as usize].is_occupied(p))
-            .collect()
+        OccupancyGrid::occupied_samples(grids, &self.volume, &self.position)
     }
 
-    /// Of the samples `keep` marks, leave out every one of a ray past the sample where the
-    /// transmittance through the kept samples (σ from `field`'s density-only pass, its volumes
-    /// indexed as the batch's) falls below `termination`: what is left out would add less than
-    /// `termination` to the ray's colour, and gets no gradient.
-    ///
-    /// The field is queried in rounds of [`TERMINATION_ROUND`] kept samples of every ray still
-    /// live, so a ray that ends early is not decoded to its back; a sample's fate depends only
-    /// on the samples before it on its ray, so the rounds leave out what one pass over every
-    /// kept sample would. Returns how many samples were decoded.
+    /// Of the samples `keep` marks, leave out those past where their ray's transmittance falls
+    /// below `termination` ([`rounds::terminate`]; `field`'s volumes indexed as the batch's).
+    /// Returns how many samples were decoded.
     pub fn terminate(
         &self,
         keep: &mut [bool],
         field: &dyn RadianceField,
         termination: f32,
     ) -> usize {
-        let mut rounds = Rounds::new((0..self.num_rays()).map(|r| self.ray(r)));
-        // Per ray, the transmittance in front of its next sample.
-        let mut transmittance = vec![1.0f32; self.num_rays()];
-        let (mut volume, mut position) = (Vec::new(), Vec::new());
-        let mut decoded = 0;
-        while !rounds.is_done() {
-            let taken = rounds.gather(TERMINATION_ROUND, |i| keep[i]);
-            volume.clear();
-            position.clear();
-            volume.extend(taken.iter().map(|&i| self.volume[i]));
-            position.extend(taken.iter().map(|&i| self.position[i]));
-            let sigma = density_at(field, &volume, &position);
-            decoded += sigma.len();
-            rounds.settle(|ray, share, rest| {
-                let t = &mut transmittance[ray];
-                for (j, i) in share {
-                    if *t < termination {
-                        keep[i] = false;
-                    } else {
-                        *t *= (-sigma[j] * self.delta[i]).exp();
-                    }
-                }
-                let live = *t >= termination;
-                if !live {
-                    rest.for_each(|i| keep[i] = false);
-                }
-                live
-            });
-        }
-        decoded
+        let samples = MarchedSamples {
+            volume: &self.volume,
+            position: &self.position,
+            delta: &self.delta,
+        };
+        let rays = (0..self.num_rays()).map(|r| self.ray(r));
+        rounds::terminate(rays, samples, keep, field, termination)
     }
 
     /// The batch as the CPU kernel's backward pass takes it.
@@ -309,11 +269,6 @@ impl RayBatch {
         }
     }
 }
-
-/// Kept samples each live ray sends to the field per round of [`RayBatch::terminate`]: a ray
-/// that ends is decoded at most this many samples past its end, and every round is one batch
-/// of the field over all live rays (thousands of samples in a training step).
-pub const TERMINATION_ROUND: usize = 8;
 
 /// A training object of a dataset: its views and grasp labels.
 #[derive(Clone, Debug)]
@@ -491,6 +446,8 @@ pub fn sample_pixels(
 mod tests {
     use super::*;
     use crate::field::FieldQuery;
+    use crate::render::occupancy_grid::density_at;
+    use crate::render::rounds::TERMINATION_ROUND;
 
     /// σ rising along x and different for each volume, so rays end at different depths.
     struct Ramp;

@@ -60,15 +60,40 @@ fn radiance_gradients_match_burn_autodiff() {
     let params = DecoderParams::init(FieldConfig::default(), 4).unwrap();
     let mut rng = Rng::new(21);
     // Samples per ray below a block's width and not dividing it: blocks hold two rays, padded.
-    let sampled = SampledRays::new(
+    let dense = SampledRays::new(
         &rays(&mut rng, 40),
         &volumes(),
         48,
         &mut Placement::Stratified(&mut rng),
         &params.config,
     );
+    // The same rays with samples left out as skipping and termination leave them: gaps, and
+    // rays cut short or emptied.
+    let keep: Vec<bool> = (0..dense.num_samples())
+        .map(|i| {
+            let (ray, j) = (i / 48, i % 48);
+            i % 3 != 0 && j < 10 + 4 * (ray % 10) && ray % 13 != 5
+        })
+        .collect();
+    let sparse = dense.retain(&keep);
+    assert!(sparse.num_samples() < dense.num_samples() / 2);
+    for sampled in [dense, sparse] {
+        radiance_gradients_match_burn_autodiff_on(&params, &sampled, &mut rng);
+    }
+}
+
+fn radiance_gradients_match_burn_autodiff_on(
+    params: &DecoderParams,
+    sampled: &SampledRays,
+    rng: &mut Rng,
+) {
     let r = sampled.num_rays();
     assert!(r > 30);
+    let layout = if sampled.starts.is_some() {
+        "sparse"
+    } else {
+        "dense"
+    };
     let targets: Vec<[f32; 3]> = (0..r)
         .map(|_| [rng.next_f32(), rng.next_f32(), rng.next_f32()])
         .collect();
@@ -80,7 +105,7 @@ fn radiance_gradients_match_burn_autodiff() {
 
     // Reference: burn autodiff in f64.
     let ad = Device::flex().autodiff();
-    let decoders = Decoders::with_dtype(&params, &ad, DType::F64);
+    let decoders = Decoders::with_dtype(params, &ad, DType::F64);
     let z = Tensor::<2>::from_data(
         TensorData::new(to_f64(&latents), [2, 64]),
         (&ad, DType::F64),
@@ -90,7 +115,7 @@ fn radiance_gradients_match_burn_autodiff() {
         TensorData::new(to_f64(&targets.concat()), [r, 3]),
         (&ad, DType::F64),
     );
-    let loss = (render_over(&decoders, z.clone(), &sampled, &backgrounds).rgb - target)
+    let loss = (render_over(&decoders, z.clone(), sampled, &backgrounds).rgb - target)
         .square()
         .sum()
         * scale as f64;
@@ -109,7 +134,7 @@ fn radiance_gradients_match_burn_autodiff() {
         if !isa.is_supported() {
             continue;
         }
-        let kernel = CpuDecoder::with_isa(&params, isa);
+        let kernel = CpuDecoder::with_isa(params, isa);
         let got = kernel.radiance_gradients(
             &sampled.train_rays(&targets, &backgrounds),
             &latents,
@@ -121,11 +146,11 @@ fn radiance_gradients_match_burn_autodiff() {
         );
         assert!(
             (got.loss - want_loss).abs() < 1e-5 * want_loss.max(1e-3),
-            "{isa:?} loss {} vs {want_loss}",
+            "{layout} {isa:?} loss {} vs {want_loss}",
             got.loss
         );
         let e = relative_error(&got.latents, &want_z);
-        assert!(e < 2e-3, "{isa:?} latent gradient off by {e}");
+        assert!(e < 2e-3, "{layout} {isa:?} latent gradient off by {e}");
         let dp = got.decoder.unwrap();
         for ((name, g), (_, w)) in dp.layers().iter().zip(want_params.layers()) {
             if name.starts_with("grasp") {
@@ -136,7 +161,7 @@ fn radiance_gradients_match_burn_autodiff() {
             let eb = relative_error(&g.bias, &w.bias);
             assert!(
                 ew < 2e-3 && eb < 2e-3,
-                "{isa:?} {name}: weight error {ew}, bias error {eb}"
+                "{layout} {isa:?} {name}: weight error {ew}, bias error {eb}"
             );
         }
         // Latents only: the same latent gradient without the weight work.

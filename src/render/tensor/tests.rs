@@ -141,39 +141,158 @@ fn latent_gradient_matches_finite_differences() {
         objects_crossed.iter().any(|&c| c >= 2),
         "{objects_crossed:?}"
     );
-    let target = [0.2, 0.5, 0.7, 0.9, 0.1, 0.4, 0.3, 0.3, 0.8];
+    // Also with samples left out (gaps, and ray tails cut as termination cuts them): the
+    // gradient of what is rendered stays exact.
+    let keep: Vec<bool> = (0..sampled.num_samples())
+        .map(|i| i % 4 != 1 && i % 64 < 48)
+        .collect();
+    for sampled in [sampled.clone(), sampled.retain(&keep)] {
+        let target = [0.2, 0.5, 0.7, 0.9, 0.1, 0.4, 0.3, 0.3, 0.8];
 
-    let ad = Device::flex().autodiff();
-    let decoders = Decoders::with_dtype(&params, &Device::flex(), DType::F64);
-    let z = Tensor::<2>::from_data(TensorData::new(z0.clone(), [3, 64]), (&ad, DType::F64))
-        .require_grad();
-    let loss = pixel_loss(&decoders, z.clone(), &sampled, &target);
-    let grad: Vec<f64> = z
-        .grad(&loss.backward())
-        .unwrap()
-        .into_data()
-        .try_into_vec::<f64>()
-        .unwrap();
+        let ad = Device::flex().autodiff();
+        let decoders = Decoders::with_dtype(&params, &Device::flex(), DType::F64);
+        let z = Tensor::<2>::from_data(TensorData::new(z0.clone(), [3, 64]), (&ad, DType::F64))
+            .require_grad();
+        let loss = pixel_loss(&decoders, z.clone(), &sampled, &target);
+        let grad: Vec<f64> = z
+            .grad(&loss.backward())
+            .unwrap()
+            .into_data()
+            .try_into_vec::<f64>()
+            .unwrap();
 
-    let plain = Device::flex();
-    let eval = |values: Vec<f64>| -> f64 {
-        let z = Tensor::<2>::from_data(TensorData::new(values, [3, 64]), (&plain, DType::F64));
-        pixel_loss(&decoders, z, &sampled, &target).into_scalar::<f64>()
-    };
-    let h = 1e-5;
-    let mut max_err = 0.0f64;
-    let scale = grad.iter().fold(0.0f64, |m, g| m.max(g.abs()));
-    assert!(scale > 1e-4, "gradient too small to test: {scale}");
-    for i in (0..z0.len()).step_by(5) {
-        let mut plus = z0.clone();
-        plus[i] += h;
-        let mut minus = z0.clone();
-        minus[i] -= h;
-        let fd = (eval(plus) - eval(minus)) / (2.0 * h);
-        max_err = max_err.max((fd - grad[i]).abs());
+        let plain = Device::flex();
+        let eval = |values: Vec<f64>| -> f64 {
+            let z = Tensor::<2>::from_data(TensorData::new(values, [3, 64]), (&plain, DType::F64));
+            pixel_loss(&decoders, z, &sampled, &target).into_scalar::<f64>()
+        };
+        let h = 1e-5;
+        let mut max_err = 0.0f64;
+        let scale = grad.iter().fold(0.0f64, |m, g| m.max(g.abs()));
+        assert!(scale > 1e-4, "gradient too small to test: {scale}");
+        for i in (0..z0.len()).step_by(5) {
+            let mut plus = z0.clone();
+            plus[i] += h;
+            let mut minus = z0.clone();
+            minus[i] -= h;
+            let fd = (eval(plus) - eval(minus)) / (2.0 * h);
+            max_err = max_err.max((fd - grad[i]).abs());
+        }
+        assert!(
+            max_err < 1e-4 * scale,
+            "max |fd - autodiff| = {max_err:e} (gradient scale {scale:e})"
+        );
     }
-    assert!(
-        max_err < 1e-4 * scale,
-        "max |fd - autodiff| = {max_err:e} (gradient scale {scale:e})"
+}
+
+/// Every sample kept: the retained rays render as the full ones, bit for bit.
+#[test]
+fn keeping_every_sample_renders_the_full_rays_bit_for_bit() {
+    let params = DecoderParams::init(FieldConfig::default(), 3).unwrap();
+    let mut rng = Rng::new(8);
+    let z = latents(&mut rng, 3, 64);
+    let k = Intrinsics::from_fov_x(12, 10, 0.8).unwrap();
+    let camera = Camera::look_at(k, Vec3::new(0.4, -0.3, 0.25), Vec3::ZERO, Vec3::Z).unwrap();
+    let full = SampledRays::new(
+        &camera.rays(),
+        &three_objects(),
+        24,
+        &mut Placement::Midpoint,
+        &params.config,
     );
+    let retained = full.retain(&vec![true; full.num_samples()]);
+    let device = Device::flex();
+    let decoders = Decoders::new(&params, &device);
+    let rgb = |sampled: &SampledRays| {
+        let z = Tensor::from_data(TensorData::new(z.clone(), [3, 64]), &device);
+        let out = render(&decoders, z, sampled, [0.5; 3]);
+        (
+            out.rgb.into_data().try_into_vec::<f32>().unwrap(),
+            out.depth.into_data().try_into_vec::<f32>().unwrap(),
+        )
+    };
+    assert_eq!(rgb(&retained), rgb(&full));
+}
+
+/// The shipped model's shoes with the samples an occupancy grid and early termination leave
+/// out: the tensor renderer gives what the CPU's sparse render gives, decoding far fewer.
+#[test]
+fn tensor_renderer_skips_and_terminates_as_the_cpu_sparse_render() {
+    use crate::render::{OccupancyConfig, OccupancyGrid, RenderOptions, render_rays_skipping};
+    use crate::train::model::Model;
+
+    let model = Model::shipped(None).unwrap();
+    let d = model.params.config.latent_dim;
+    let ids = &model.latents.ids;
+    let z: Vec<f32> = [&ids[0], &ids[ids.len() / 2]]
+        .iter()
+        .flat_map(|id| model.latents.get(id).unwrap().to_vec())
+        .collect();
+    let shoe = Volume::cuboid(Vec3::new(0.122, 0.043, 0.059)).unwrap();
+    let volumes = [
+        PlacedVolume::new(Pose::IDENTITY, shoe),
+        PlacedVolume::new(
+            Pose::new(Quat::from_rotation_z(1.1), Vec3::new(0.05, 0.1, 0.0)).unwrap(),
+            shoe,
+        ),
+    ];
+    let k = Intrinsics::from_fov_x(32, 32, 0.6911).unwrap();
+    let camera = Camera::look_at(k, Vec3::new(0.35, -0.35, 0.25), Vec3::ZERO, Vec3::Z).unwrap();
+    let rays = camera.rays();
+    let termination = 1e-3;
+
+    let kernel = CpuDecoder::new(&model.params);
+    let field = kernel.bind(&z.chunks(d).collect::<Vec<_>>());
+    let grids = OccupancyGrid::build_all(&field, &volumes, &OccupancyConfig::default());
+    let options = RenderOptions {
+        termination,
+        ..RenderOptions::dense()
+    };
+    let cpu = render_rays_skipping(
+        &volumes,
+        &field,
+        Some(&grids),
+        &rays,
+        [1.0; 3],
+        &options,
+        &|_| {},
+    );
+
+    let full = SampledRays::new(
+        &rays,
+        &volumes,
+        64,
+        &mut Placement::Midpoint,
+        &model.params.config,
+    );
+    let mut keep = full.occupied(&grids);
+    full.terminate(&mut keep, &field, termination);
+    let sparse = full.retain(&keep);
+    assert!(
+        sparse.num_samples() * 2 < full.num_samples(),
+        "{} of {} samples kept",
+        sparse.num_samples(),
+        full.num_samples()
+    );
+    let device = Device::flex();
+    let decoders = Decoders::new(&model.params, &device);
+    let out = render(
+        &decoders,
+        Tensor::from_data(TensorData::new(z, [2, d]), &device),
+        &sparse,
+        [1.0; 3],
+    );
+    let rgb = out.rgb.into_data().try_into_vec::<f32>().unwrap();
+    let opacity = out.opacity.into_data().try_into_vec::<f32>().unwrap();
+    for (i, &ray) in sparse.rays.iter().enumerate() {
+        for c in 0..3 {
+            assert!(
+                (rgb[3 * i + c] - cpu[ray].rgb[c]).abs() < 1e-4,
+                "ray {ray} channel {c}: {} vs {}",
+                rgb[3 * i + c],
+                cpu[ray].rgb[c]
+            );
+        }
+        assert!((opacity[i] - cpu[ray].opacity).abs() < 1e-4, "ray {ray}");
+    }
 }
