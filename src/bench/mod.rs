@@ -827,16 +827,20 @@ pub struct FitBench {
     /// The sparse fit.
     pub sparse: FitRun,
     /// Seconds until the sparse fit's epoch PSNR came within 0.3 dB of the dense fit's last
-    /// epoch (`None`: never), and that over the dense fit's seconds.
+    /// epoch (`None`: never).
     pub sparse_to_dense_psnr_s: Option<f64>,
-    /// `sparse_to_dense_psnr_s` over the dense fit's seconds (`None`: never).
+    /// `sparse_to_dense_psnr_s` over the dense fit's seconds (`None`: never): the median of
+    /// the rounds' ratios, whose round `dense` and `sparse` are.
     pub sparse_to_dense_psnr_ratio: Option<f64>,
+    /// Each round's ratio, in the order run.
+    pub round_ratios: Vec<Option<f64>>,
     /// Rayon threads the run used.
     pub threads: usize,
 }
 
 /// Fit a latent (decoders frozen) to one view of shoe 10 000 of seed 7, far outside any
-/// training set's indices: `epochs` densely, then `sparse` (its own epochs and sparsity).
+/// training set's indices: `epochs` densely, then `sparse` (its own epochs and sparsity), the pair
+/// [`FIT_ROUNDS`] times.
 pub fn fit(
     model: &crate::train::model::Model,
     label: String,
@@ -918,32 +922,55 @@ pub fn fit(
             curve: curve.into_inner().unwrap_or_default(),
         })
     };
-    let dense = run(&FitConfig {
+    let dense_config = FitConfig {
         epochs,
         mode: FitMode::Latent,
         ..FitConfig::dense()
-    })?;
-    let sparse = run(&FitConfig {
+    };
+    let sparse_config = FitConfig {
         mode: FitMode::Latent,
         ..sparse
-    })?;
-    let sparse_to_dense_psnr_s = sparse
-        .curve
-        .iter()
-        .find(|(_, p)| *p >= dense.psnr_last_epoch - 0.3)
-        .map(|(s, _)| *s);
+    };
+    // Seconds until the sparse fit's epoch PSNR comes within 0.3 dB of the dense fit's last.
+    let to_dense_psnr = |dense: &FitRun, sparse: &FitRun| {
+        sparse
+            .curve
+            .iter()
+            .find(|(_, p)| *p >= dense.psnr_last_epoch - 0.3)
+            .map(|(s, _)| *s)
+    };
+    // The two fits in turn, FIT_ROUNDS times, so that the machine's drift falls on both alike:
+    // the fits are deterministic, only their seconds vary.
+    let mut rounds = Vec::new();
+    for _ in 0..FIT_ROUNDS {
+        let dense = run(&dense_config)?;
+        let sparse = run(&sparse_config)?;
+        let ratio = to_dense_psnr(&dense, &sparse).map(|s| s / dense.seconds.max(1e-12));
+        rounds.push((ratio, dense, sparse));
+    }
+    let round_ratios: Vec<Option<f64>> = rounds.iter().map(|r| r.0).collect();
+    // The round of the median ratio is reported whole.
+    rounds.sort_by(|a, b| {
+        let key = |r: &Option<f64>| r.unwrap_or(f64::INFINITY);
+        key(&a.0).total_cmp(&key(&b.0))
+    });
+    let (sparse_to_dense_psnr_ratio, dense, sparse) = rounds.swap_remove(FIT_ROUNDS / 2);
     Ok(FitBench {
         workload: "fit",
         model: label,
         image: size,
         rays,
-        sparse_to_dense_psnr_ratio: sparse_to_dense_psnr_s.map(|s| s / dense.seconds.max(1e-12)),
-        sparse_to_dense_psnr_s,
+        sparse_to_dense_psnr_ratio,
+        sparse_to_dense_psnr_s: to_dense_psnr(&dense, &sparse),
+        round_ratios,
         dense,
         sparse,
         threads: rayon::current_num_threads(),
     })
 }
+
+/// Rounds of `bench fit`'s two fits (an odd number: the median round is reported).
+const FIT_ROUNDS: usize = 3;
 
 #[cfg(test)]
 mod tests {

@@ -106,8 +106,12 @@ impl Default for FitConfig {
             // 62.5 % → 50.0 %, while the mean first score rose 0.488 → 0.509): kept until it is
             // measured on more shoes.
             occupancy_every: 1,
-            // Off: the shoes let light through to their backs, and the density pass it needs
-            // cost more than it saved (`bench fit --termination 0.001`).
+            // Off. With the termination pass in rounds (`render::rounds`) it repays its density
+            // pass: `bench fit` (three rounds each) reaches the dense PSNR at 0.21× the dense
+            // fit's time instead of 0.29×, the image 41.26 dB against 41.27. But the grasps
+            // moved: `eval grasps`' surface ranking 68.8 % / 30.0 % → 56.2 % / 26.2 % (first
+            // score 0.552 → 0.529), as `occupancy_every` 3 did: kept off until it is measured
+            // on more shoes.
             termination: 0.0,
             latent_bound: None,
         }
