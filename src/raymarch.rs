@@ -46,7 +46,20 @@ impl RaySamples {
 
     /// The sample range of ray `r`.
     pub fn ray(&self, r: usize) -> std::ops::Range<usize> {
-        r * self.samples_per_ray..(r + 1) * self.samples_per_ray
+        sample_range(None, self.samples_per_ray, r)
+    }
+}
+
+/// The sample range of ray `r` of a batch: `samples_per_ray` each, or with `starts` (each ray's
+/// first sample, the end last) the ray's own, once a batch has left samples out.
+pub fn sample_range(
+    starts: Option<&[usize]>,
+    samples_per_ray: usize,
+    r: usize,
+) -> std::ops::Range<usize> {
+    match starts {
+        Some(starts) => starts[r]..starts[r + 1],
+        None => r * samples_per_ray..(r + 1) * samples_per_ray,
     }
 }
 

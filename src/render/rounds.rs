@@ -7,13 +7,45 @@ use std::ops::Range;
 
 use glam::Vec3;
 
-use super::occupancy_grid::density_at;
+use super::occupancy_grid::{OccupancyGrid, density_at};
 use crate::field::RadianceField;
 
 /// Kept samples each live ray sends to the field per round of [`terminate`]: a ray that ends
 /// is decoded at most this many samples past its end, and every round is one batch of the field
 /// over all live rays (thousands of samples in a training step).
 pub const TERMINATION_ROUND: usize = 8;
+
+/// A batch of rays whose samples lie in one range a ray ([`RayBatch`], [`SampledRays`]): what
+/// skipping and termination read of it, and the two passes that leave samples out.
+///
+/// [`RayBatch`]: crate::train::data::RayBatch
+/// [`SampledRays`]: crate::render::tensor::SampledRays
+pub trait MarchedRays {
+    /// Each ray's sample range, in ray order.
+    fn sample_ranges(&self) -> impl Iterator<Item = Range<usize>> + '_;
+
+    /// What the passes read of each sample.
+    fn samples(&self) -> MarchedSamples<'_>;
+
+    /// Which samples lie in occupied cells of `grids` (one per volume, indexed as the samples').
+    fn occupied(&self, grids: &[OccupancyGrid]) -> Vec<bool> {
+        let samples = self.samples();
+        OccupancyGrid::occupied_samples(grids, samples.volume, samples.position)
+    }
+
+    /// Of the samples `keep` marks, leave out those past where their ray's transmittance falls
+    /// below `termination` ([`terminate`]; `field`'s volumes indexed as the samples'). Returns
+    /// how many samples were decoded.
+    fn terminate(&self, keep: &mut [bool], field: &dyn RadianceField, termination: f32) -> usize {
+        terminate(
+            self.sample_ranges(),
+            self.samples(),
+            keep,
+            field,
+            termination,
+        )
+    }
+}
 
 /// What [`terminate`] reads of each sample, indexed as the rays' ranges.
 #[derive(Clone, Copy)]

@@ -10,16 +10,15 @@ use burn::prelude::*;
 use burn::tensor::{IndexingUpdateOp, Int};
 use glam::Vec3;
 
-use super::occupancy_grid::OccupancyGrid;
 use super::place_samples;
-use super::rounds::{self, MarchedSamples, gather};
+use super::rounds::{self, MarchedRays, MarchedSamples, gather};
 
 use crate::camera::Rays;
+use crate::field::FieldConfig;
 use crate::field::cpu::backward::TrainRays;
 use crate::field::decoder::Decoders;
 use crate::field::encoding::{encode_all, encoded_len};
-use crate::field::{FieldConfig, RadianceField};
-use crate::raymarch::Placement;
+use crate::raymarch::{Placement, sample_range};
 use crate::raytrace::PlacedVolume;
 
 /// The samples of the rays that hit something, encoded and ready for the decoder.
@@ -54,6 +53,16 @@ pub struct SampledRays {
 }
 
 impl SampledRays {
+    /// The number of rays that hit a volume (R).
+    pub fn num_rays(&self) -> usize {
+        self.rays.len()
+    }
+
+    /// The sample range of ray `r`.
+    pub fn ray(&self, r: usize) -> Range<usize> {
+        sample_range(self.starts.as_deref(), self.samples_per_ray, r)
+    }
+
     /// Trace, prune and march `rays`, then encode every sample.
     pub fn new(
         rays: &Rays,
@@ -86,44 +95,9 @@ impl SampledRays {
         }
     }
 
-    /// The number of rays that hit a volume (R).
-    pub fn num_rays(&self) -> usize {
-        self.rays.len()
-    }
-
     /// The number of samples (R·S until some were left out).
     pub fn num_samples(&self) -> usize {
         self.volume.len()
-    }
-
-    /// The sample range of ray `r`.
-    pub fn ray(&self, r: usize) -> Range<usize> {
-        match &self.starts {
-            Some(starts) => starts[r]..starts[r + 1],
-            None => r * self.samples_per_ray..(r + 1) * self.samples_per_ray,
-        }
-    }
-
-    /// Which samples lie in occupied cells of `grids` (one per volume).
-    pub fn occupied(&self, grids: &[OccupancyGrid]) -> Vec<bool> {
-        OccupancyGrid::occupied_samples(grids, &self.volume, &self.position)
-    }
-
-    /// Of the samples `keep` marks, leave out those past where their ray's transmittance falls
-    /// below `termination` ([`rounds::terminate`]). Returns how many samples were decoded.
-    pub fn terminate(
-        &self,
-        keep: &mut [bool],
-        field: &dyn RadianceField,
-        termination: f32,
-    ) -> usize {
-        let samples = MarchedSamples {
-            volume: &self.volume,
-            position: &self.position,
-            delta: &self.delta,
-        };
-        let rays = (0..self.num_rays()).map(|r| self.ray(r));
-        rounds::terminate(rays, samples, keep, field, termination)
     }
 
     /// The rays with only the samples `keep` marks (one flag per sample), every ray kept (one
@@ -174,6 +148,20 @@ impl SampledRays {
             delta: &self.delta,
             target,
             background,
+        }
+    }
+}
+
+impl MarchedRays for SampledRays {
+    fn sample_ranges(&self) -> impl Iterator<Item = Range<usize>> + '_ {
+        (0..self.num_rays()).map(|r| self.ray(r))
+    }
+
+    fn samples(&self) -> MarchedSamples<'_> {
+        MarchedSamples {
+            volume: &self.volume,
+            position: &self.position,
+            delta: &self.delta,
         }
     }
 }

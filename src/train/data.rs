@@ -2,6 +2,7 @@
 //! objects' volumes, and batches of rays with their samples placed.
 
 use std::collections::{HashMap, VecDeque};
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -10,14 +11,14 @@ use glam::Vec3;
 use crate::camera::{Camera, Frame, Rays, Transforms};
 use crate::data::dataset::{ObjectRecord, object_dir};
 use crate::error::{Error, Result};
-use crate::field::RadianceField;
 use crate::field::cpu::backward::TrainRays;
 use crate::grasp::Grasp;
 use crate::grasp::annotate::GraspFile;
 use crate::raymarch::Placement;
+use crate::raymarch::sample_range;
 use crate::raytrace::PlacedVolume;
-use crate::render::rounds::{self, MarchedSamples, gather};
-use crate::render::{OccupancyGrid, place_samples};
+use crate::render::place_samples;
+use crate::render::rounds::{self, MarchedRays, MarchedSamples, gather};
 use crate::rng::Rng;
 
 /// An RGBA image, 8 bits per channel, row-major.
@@ -168,17 +169,22 @@ pub struct RayBatch {
 }
 
 impl RayBatch {
+    /// The number of rays.
+    pub fn num_rays(&self) -> usize {
+        self.target.len()
+    }
+
+    /// The sample range of ray `r`.
+    pub fn ray(&self, r: usize) -> Range<usize> {
+        sample_range(self.starts.as_deref(), self.samples_per_ray, r)
+    }
+
     /// An empty batch of rays with `samples_per_ray` samples each.
     pub fn new(samples_per_ray: usize) -> Self {
         RayBatch {
             samples_per_ray,
             ..Default::default()
         }
-    }
-
-    /// The number of rays.
-    pub fn num_rays(&self) -> usize {
-        self.target.len()
     }
 
     /// Add `rays` against `volumes` (volume `i` uses latent `latent_of[i]`); rays that miss
@@ -205,14 +211,6 @@ impl RayBatch {
             .extend(placed.rays.iter().map(|&r| backgrounds[r]));
     }
 
-    /// The sample range of ray `r`.
-    pub fn ray(&self, r: usize) -> std::ops::Range<usize> {
-        match &self.starts {
-            Some(starts) => starts[r]..starts[r + 1],
-            None => r * self.samples_per_ray..(r + 1) * self.samples_per_ray,
-        }
-    }
-
     /// The batch with only the samples `keep` marks (one flag per sample), every ray kept (a
     /// ray left with no sample shows its background).
     pub fn retain(&self, keep: &[bool]) -> RayBatch {
@@ -231,29 +229,6 @@ impl RayBatch {
         }
     }
 
-    /// Which samples lie in occupied cells of `grids` (one per latent, indexed as `volume`).
-    pub fn occupied(&self, grids: &[OccupancyGrid]) -> Vec<bool> {
-        OccupancyGrid::occupied_samples(grids, &self.volume, &self.position)
-    }
-
-    /// Of the samples `keep` marks, leave out those past where their ray's transmittance falls
-    /// below `termination` ([`rounds::terminate`]; `field`'s volumes indexed as the batch's).
-    /// Returns how many samples were decoded.
-    pub fn terminate(
-        &self,
-        keep: &mut [bool],
-        field: &dyn RadianceField,
-        termination: f32,
-    ) -> usize {
-        let samples = MarchedSamples {
-            volume: &self.volume,
-            position: &self.position,
-            delta: &self.delta,
-        };
-        let rays = (0..self.num_rays()).map(|r| self.ray(r));
-        rounds::terminate(rays, samples, keep, field, termination)
-    }
-
     /// The batch as the CPU kernel's backward pass takes it.
     pub fn train_rays(&self) -> TrainRays<'_> {
         TrainRays {
@@ -266,6 +241,20 @@ impl RayBatch {
             delta: &self.delta,
             target: &self.target,
             background: &self.background,
+        }
+    }
+}
+
+impl MarchedRays for RayBatch {
+    fn sample_ranges(&self) -> impl Iterator<Item = Range<usize>> + '_ {
+        (0..self.num_rays()).map(|r| self.ray(r))
+    }
+
+    fn samples(&self) -> MarchedSamples<'_> {
+        MarchedSamples {
+            volume: &self.volume,
+            position: &self.position,
+            delta: &self.delta,
         }
     }
 }
@@ -445,7 +434,7 @@ pub fn sample_pixels(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::field::FieldQuery;
+    use crate::field::{FieldQuery, RadianceField};
     use crate::render::occupancy_grid::density_at;
     use crate::render::rounds::TERMINATION_ROUND;
 

@@ -19,6 +19,7 @@ use crate::field::cpu::CpuDecoder;
 use crate::field::cpu::backward::Wanted;
 use crate::raymarch::Placement;
 use crate::raytrace::PlacedVolume;
+use crate::render::rounds::MarchedRays;
 use crate::render::{OccupancyConfig, OccupancyGrid};
 use crate::rng::Rng;
 

@@ -25,6 +25,7 @@ use crate::field::cpu::backward::{Gradients, Wanted};
 use crate::field::cpu::grasp::{GraspLabels, GraspWeights};
 use crate::field::{DecoderParams, FieldConfig};
 use crate::raymarch::Placement;
+use crate::render::rounds::MarchedRays;
 use crate::render::{OccupancyConfig, OccupancyGrid};
 use crate::rng::Rng;
 use crate::tensorfile::TensorFile;

@@ -46,10 +46,7 @@ impl TrainRays<'_> {
 
     /// The sample range of ray `r`.
     pub fn ray(&self, r: usize) -> std::ops::Range<usize> {
-        match self.starts {
-            Some(starts) => starts[r]..starts[r + 1],
-            None => r * self.samples_per_ray..(r + 1) * self.samples_per_ray,
-        }
+        crate::raymarch::sample_range(self.starts, self.samples_per_ray, r)
     }
 }
 
