@@ -41,6 +41,8 @@ pub struct PretrainBench {
     /// Steps per second of the sparse run over the dense run's, the rebuilds included
     /// (`dense / (sparse + build / occupancy_every)`).
     pub speedup: f64,
+    /// Each round's median dense step over its median sparse step, the rebuilds left out.
+    pub round_speedups: Vec<f64>,
     /// Mean training loss over the timed steps, every sample trained on.
     pub dense_loss: f64,
     /// The same with the grids.
@@ -96,8 +98,12 @@ pub struct SparseTraining {
     pub termination: f32,
 }
 
+/// Runs of each way in `bench pretrain` (in turn).
+const PRETRAIN_ROUNDS: usize = 3;
+
 /// Time `steps` (at least 4) pre-training steps each way from `checkpoint` on `dataset`, with
-/// the run's own settings: every sample, then leaving out what `sparse` says.
+/// the run's own settings: every sample, then leaving out what `sparse` says, the pair
+/// [`PRETRAIN_ROUNDS`] times.
 pub fn pretrain(
     dataset: &Path,
     checkpoint: &Path,
@@ -132,12 +138,28 @@ pub fn pretrain(
     let dense_config = config(None, 0.0);
     let sparse_config = config(Some(occupancy), termination);
     sparse_config.validate()?;
-    let (dense, dense_reports) = timed_run(dataset, checkpoint, dense_config, &scratch("dense"))?;
-    let (sparse, sparse_reports) =
-        timed_run(dataset, checkpoint, sparse_config, &scratch("sparse"))?;
+    // The two runs in turn, PRETRAIN_ROUNDS times, so that the machine's drift falls on both
+    // alike; a step's time is the median over every round's timed steps.
     // The first step warms the view cache (and builds the grids); the last also validates.
     let body = |s: &[f64]| s[1..s.len() - 1].to_vec();
-    let (dense_step_s, sparse_step_s) = (median(body(&dense)), median(body(&sparse)));
+    let (mut dense, mut sparse) = (Vec::new(), Vec::new());
+    let (mut dense_reports, mut sparse_reports) = (Vec::new(), Vec::new());
+    let mut round_speedups = Vec::new();
+    for _ in 0..PRETRAIN_ROUNDS {
+        let (d, reports) = timed_run(dataset, checkpoint, dense_config.clone(), &scratch("dense"))?;
+        dense_reports = reports;
+        let (s, reports) = timed_run(
+            dataset,
+            checkpoint,
+            sparse_config.clone(),
+            &scratch("sparse"),
+        )?;
+        sparse_reports = reports;
+        round_speedups.push(median(body(&d)) / median(body(&s)).max(1e-12));
+        dense.extend(body(&d));
+        sparse.extend(body(&s));
+    }
+    let (dense_step_s, sparse_step_s) = (median(dense), median(sparse));
     let grid_build_s = sparse_reports.iter().map(|r| r.grid_seconds).sum::<f64>();
     let mean_loss =
         |r: &[StepReport]| r.iter().map(|r| r.loss).sum::<f64>() / r.len().max(1) as f64;
@@ -156,6 +178,7 @@ pub fn pretrain(
             termination,
         },
         speedup: dense_step_s / (sparse_step_s + grid_build_s / occupancy_every as f64).max(1e-12),
+        round_speedups,
         kept_samples: median(sparse_reports.iter().map(|r| r.kept).collect()),
         density_decoded: median(sparse_reports.iter().map(|r| r.density_decoded).collect()),
         dense_loss: mean_loss(&dense_reports),
