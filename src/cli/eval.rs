@@ -150,6 +150,10 @@ pub struct PickArgs {
     /// Epochs of each scene's joint fit.
     #[arg(long, default_value_t = FitConfig::default().epochs, value_parser = bounds::count(1, nerfgrasp::train::fit::MAX_EPOCHS))]
     epochs: usize,
+    /// Input views of each scene's fit: its frames 0 to N − 1 (1: the paper's one view; a scene
+    /// with fewer frames is refused).
+    #[arg(long, default_value_t = 1, value_parser = bounds::count(1, 1024))]
+    views: usize,
     /// Perturbed clutter trials per executed grasp.
     #[arg(long, default_value_t = 50, value_parser = bounds::count(1, nerfgrasp::grasp::MAX_TRIALS))]
     trials: usize,
@@ -382,6 +386,7 @@ fn pick(args: PickArgs) -> Result<()> {
     let mut config = PickEvalConfig::new(FilterConfig::for_model(&args.model)?);
     config.fit.epochs = args.epochs;
     config.fit.seed = args.seed;
+    config.views = args.views;
     config.proposal.min_separation = args.min_separation;
     config.methods = PickEvalConfig::rankings(args.rehearsal.config());
     config.trials = args.trials;

@@ -700,7 +700,7 @@ fn clear_scene(
         latents: initial_latents(model, scene.objects.len(), FitMode::Latent, config.fit.seed),
     };
     table.latents = if config.views == 1 {
-        scene_latents(model, dataset, scene, &config.fit, out)?.0
+        scene_latents(model, dataset, scene, &config.fit, 1, out)?.0
     } else {
         let key = (
             model.radiance_fingerprint(),

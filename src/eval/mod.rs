@@ -331,7 +331,7 @@ pub(crate) fn test_objects(dataset: &Path, max: Option<usize>) -> Result<Vec<Str
     Ok(test)
 }
 
-/// A falling scene's objects fitted jointly from its first view (latents only, decoders
+/// A falling scene's objects fitted jointly from its first views (latents only, decoders
 /// frozen), as the falling-scene evaluation and the pick-and-place pipeline do.
 pub(crate) struct SceneFit {
     pub transforms: crate::camera::Transforms,
@@ -341,25 +341,43 @@ pub(crate) struct SceneFit {
     pub fitted: crate::train::fit::FitOutcome,
 }
 
-pub(crate) fn fit_scene_from_first_view(
+/// A falling scene's frames, refused unless it has `views` of them (and `views` ≥ 1).
+pub(crate) fn input_views(dir: &Path, views: usize) -> Result<crate::camera::Transforms> {
+    let transforms = crate::camera::Transforms::load(dir.join("transforms.json"))?;
+    if views == 0 || views > transforms.frames.len() {
+        return Err(crate::error::Error::invalid(
+            "views",
+            format!(
+                "{views} input views asked, {} has {} (1 to that many)",
+                dir.display(),
+                transforms.frames.len()
+            ),
+        ));
+    }
+    Ok(transforms)
+}
+
+/// Fit a falling scene from its first `views` frames (at least 1, at most the scene's).
+pub(crate) fn fit_scene_from_views(
     model: &crate::train::model::Model,
     dir: &Path,
     scene: &crate::data::falling::FallingScene,
     config: &crate::train::fit::FitConfig,
+    views: usize,
 ) -> Result<SceneFit> {
     use crate::train::fit::{FitMode, fit_latents, initial_latents};
-    let transforms = crate::camera::Transforms::load(dir.join("transforms.json"))?;
-    let input = transforms.frames.first().ok_or_else(|| {
-        crate::error::Error::invalid("frames", format!("{} has no views", dir.display()))
-    })?;
-    let view = FitView::from_frame(dir, input, true)?;
+    let transforms = input_views(dir, views)?;
+    let inputs = transforms.frames[..views]
+        .iter()
+        .map(|frame| FitView::from_frame(dir, frame, true))
+        .collect::<Result<Vec<_>>>()?;
     let volumes: Vec<PlacedVolume> = scene
         .objects
         .iter()
         .map(|o| PlacedVolume::new(o.pose, o.volume))
         .collect();
     let start = initial_latents(model, volumes.len(), FitMode::Latent, config.seed);
-    let fitted = fit_latents(model, &volumes, &[view], config)?;
+    let fitted = fit_latents(model, &volumes, &inputs, config)?;
     Ok(SceneFit {
         transforms,
         volumes,

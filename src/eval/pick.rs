@@ -1,5 +1,5 @@
 //! `eval pick`: grasping in clutter from one image, on the dataset's falling scenes. Every shoe
-//! of a scene is fitted jointly from its view 0 with the instance masks (the paper's falling-
+//! of a scene is fitted jointly from its view 0 (or its first `views`) with the instance masks (the paper's falling-
 //! shoes task); grasps are proposed over all shoes, filtered against every shoe and the table,
 //! and the top 1 and top 5 executed in clutter trials ([`crate::grasp::clutter`]) with every
 //! other shoe present: a grasp that strikes, lifts or scatters a neighbour fails.
@@ -32,8 +32,11 @@ use crate::train::model::Model;
 /// Settings of `eval pick`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PickEvalConfig {
-    /// How every shoe of a scene is fitted, jointly from its view 0.
+    /// How every shoe of a scene is fitted, jointly from its first `views` views.
     pub fit: FitConfig,
+    /// Input views of each scene's fit: its frames 0 to `views − 1` (1: the paper's one view).
+    #[serde(default = "one_view")]
+    pub views: usize,
     /// How many grasps are proposed over all shoes, and how far apart.
     pub proposal: ProposalConfig,
     /// The rows: each ranking, named, executed on the same fits.
@@ -52,12 +55,17 @@ pub struct PickEvalConfig {
     pub max_scenes: Option<usize>,
 }
 
+fn one_view() -> usize {
+    1
+}
+
 impl PickEvalConfig {
     /// Surface candidates ranked by Φ, and the same rehearsed (the default of `grasp`); five
     /// grasps 3 cm apart, 50 trials.
     pub fn new(filter: FilterConfig) -> Self {
         PickEvalConfig {
             fit: FitConfig::default(),
+            views: 1,
             proposal: ProposalConfig {
                 min_separation: EVAL_MIN_SEPARATION,
                 ..ProposalConfig::default()
@@ -93,6 +101,9 @@ impl PickEvalConfig {
 
     fn validate(&self) -> Result<()> {
         self.filter.validate()?;
+        if self.views == 0 {
+            return Err(Error::invalid("views", "at least 1 input view"));
+        }
         if self.methods.is_empty() {
             return Err(Error::invalid("methods", "no ranking to evaluate"));
         }
@@ -163,23 +174,24 @@ pub struct PickEvalReport {
     pub methods: Vec<PickRates>,
 }
 
-/// A scene's objects fitted jointly from view 0, kept under `<out>/fits/scenes/` keyed by what
+/// A scene's objects fitted jointly from its first `views` views, kept under `<out>/fits/scenes/` keyed by what
 /// the fit reads, so that runs differing only in Φ or the grasp settings share it.
 pub(super) fn scene_latents(
     model: &Model,
     dataset: &Path,
     scene: &FallingScene,
     fit: &FitConfig,
+    views: usize,
     out: Option<&Path>,
 ) -> Result<(Vec<Vec<f32>>, Option<f64>)> {
     cached(
         out,
         "fits/scenes",
         &scene.id,
-        &(model.radiance_fingerprint(), *fit),
+        &(model.radiance_fingerprint(), *fit, views),
         || {
             let dir = scene_dir(dataset, &scene.id);
-            let fitted = super::fit_scene_from_first_view(model, &dir, scene, fit)?.fitted;
+            let fitted = super::fit_scene_from_views(model, &dir, scene, fit, views)?.fitted;
             Ok((fitted.latents, fitted.psnr.last().copied()))
         },
     )
@@ -210,7 +222,7 @@ fn evaluate_scene(
     config: &PickEvalConfig,
     out: Option<&Path>,
 ) -> Result<ScenePicks> {
-    let (latents, fit_psnr) = scene_latents(model, dataset, scene, &config.fit, out)?;
+    let (latents, fit_psnr) = scene_latents(model, dataset, scene, &config.fit, config.views, out)?;
     let objects = scene
         .objects
         .iter()
@@ -317,6 +329,12 @@ pub fn evaluate_picks(
     progress: &dyn Fn(&super::Step),
 ) -> Result<PickEvalReport> {
     config.validate()?;
+    // Every scene has the views asked, before any is fitted.
+    let ids = super::scenes::scene_ids(dataset, config.max_scenes)
+        .map_err(|e| Error::io(dataset.join("scenes"), e))?;
+    for id in &ids {
+        super::input_views(&scene_dir(dataset, id), config.views)?;
+    }
     let clouds = GripperClouds::sample(gripper, &config.filter)?;
     let job = PhysicsJob {
         job: "eval pick",
@@ -377,12 +395,17 @@ impl PickEvalReport {
         let objects: usize = self.scenes.iter().map(|s| s.objects).sum();
         let mut md = format!(
             "Grasps in clutter on {} falling scenes ({objects} shoes), every shoe of a scene fitted \
-             jointly from view 0 with instance masks ({} epochs); the top {} over all shoes, at \
+             jointly from {} with instance masks ({} epochs); the top {} over all shoes, at \
              least {} cm apart, filtered against every shoe and the table; each executed in {} \
              perturbed clutter trials with every other shoe present, a success when at least \
              {:.0} % succeed (held, no neighbour lifted {:.0} cm or knocked {:.0} cm away, the \
              approach from {:.0} cm back clear).\n\n",
             self.scenes.len(),
+            if c.views == 1 {
+                "view 0".to_string()
+            } else {
+                format!("views 0 to {}", c.views - 1)
+            },
             c.fit.epochs,
             c.proposal.top_k,
             c.proposal.min_separation * 100.0,

@@ -12,7 +12,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use super::{
-    Metrics, SceneFit, Scorer, TruthView, ViewPair, cached, fit_scene_from_first_view, render_view,
+    Metrics, SceneFit, Scorer, TruthView, ViewPair, cached, fit_scene_from_views, render_view,
     test_objects, truth_view,
 };
 use crate::data::falling::{FallingScene, scene_dir};
@@ -417,7 +417,7 @@ fn evaluate_scene(
         volumes,
         start,
         fitted,
-    } = fit_scene_from_first_view(model, &dir, scene, &config.fit)?;
+    } = fit_scene_from_views(model, &dir, scene, &config.fit, 1)?;
     let truth = Truth::load(
         &dir,
         transforms

@@ -232,6 +232,18 @@ fn eval_pick_in_a_falling_scene(dir: &Scratch) {
     assert!(dir.path("ep/fits/scenes/scene_0000.json").exists());
     assert_eq!(ok(nerfgrasp(&dir.0, &args)), out, "a rerun reads the cache");
 
+    // Fitted from both of the scene's views; a third is refused before anything is fitted.
+    let two_views = |views: &'static str, out: &'static str| {
+        let mut a = args.to_vec();
+        a[7] = out;
+        a.extend(["--views", views]);
+        nerfgrasp(&dir.0, &a)
+    };
+    let both = ok(two_views("2", "ep2"));
+    assert!(both.contains("jointly from views 0 to 1 with instance masks"), "{both}");
+    let message = fails(two_views("3", "ep3"));
+    assert!(message.contains("views") && message.contains("3 input views"), "{message}");
+
     // Clearing the same table, from the same first fit.
     let clear = [
         "eval",
