@@ -840,7 +840,7 @@ pub struct FitBench {
 
 /// Fit a latent (decoders frozen) to one view of shoe 10 000 of seed 7, far outside any
 /// training set's indices: `epochs` densely, then `sparse` (its own epochs and sparsity), the pair
-/// [`FIT_ROUNDS`] times.
+/// three times (`FIT_ROUNDS`).
 pub fn fit(
     model: &crate::train::model::Model,
     label: String,

@@ -103,7 +103,7 @@ const PRETRAIN_ROUNDS: usize = 3;
 
 /// Time `steps` (at least 4) pre-training steps each way from `checkpoint` on `dataset`, with
 /// the run's own settings: every sample, then leaving out what `sparse` says, the pair
-/// [`PRETRAIN_ROUNDS`] times.
+/// three times (`PRETRAIN_ROUNDS`).
 pub fn pretrain(
     dataset: &Path,
     checkpoint: &Path,

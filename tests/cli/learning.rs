@@ -240,9 +240,15 @@ fn eval_pick_in_a_falling_scene(dir: &Scratch) {
         nerfgrasp(&dir.0, &a)
     };
     let both = ok(two_views("2", "ep2"));
-    assert!(both.contains("jointly from views 0 to 1 with instance masks"), "{both}");
+    assert!(
+        both.contains("jointly from views 0 to 1 with instance masks"),
+        "{both}"
+    );
     let message = fails(two_views("3", "ep3"));
-    assert!(message.contains("views") && message.contains("3 input views"), "{message}");
+    assert!(
+        message.contains("views") && message.contains("3 input views"),
+        "{message}"
+    );
 
     // Clearing the same table, from the same first fit.
     let clear = [
