@@ -72,9 +72,38 @@ impl fmt::Display for FieldPrefix<'_> {
         if self.0.is_empty() {
             Ok(())
         } else {
-            write!(f, "{}: ", self.0)
+            write!(f, "{}: ", clipped(self.0, MAX_FIELD_CHARS))
         }
     }
+}
+
+/// Longest field path an error shows: a name taken from a file can be megabytes long.
+const MAX_FIELD_CHARS: usize = 240;
+
+/// `text` cut to at most `max` characters, its middle elided.
+pub fn clipped(text: &str, max: usize) -> std::borrow::Cow<'_, str> {
+    let n = text.chars().count();
+    if n <= max {
+        return text.into();
+    }
+    let keep = max.saturating_sub(1) / 2;
+    let head: String = text.chars().take(keep).collect();
+    let tail: String = text.chars().skip(n - keep).collect();
+    format!("{head}…{tail}").into()
+}
+
+/// Names from a file listed in an error: the first few, each clipped, and how many more.
+pub fn listing(names: &[&str]) -> String {
+    const SHOWN: usize = 8;
+    let mut out: Vec<String> = names
+        .iter()
+        .take(SHOWN)
+        .map(|n| format!("{:?}", clipped(n, 64)))
+        .collect();
+    if names.len() > SHOWN {
+        out.push(format!("and {} more", names.len() - SHOWN));
+    }
+    format!("[{}]", out.join(", "))
 }
 
 struct FileSuffix<'a>(&'a Option<PathBuf>);
@@ -151,6 +180,24 @@ fn join_field(parent: &str, child: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Names and fields taken from a file are shown clipped, so a megabyte-long name cannot
+    /// make a megabyte-long message.
+    #[test]
+    fn long_names_are_clipped_in_messages() {
+        assert_eq!(clipped("short", 10), "short");
+        let long = "x".repeat(1000);
+        let cut = clipped(&long, 11);
+        assert_eq!(cut, "xxxxx…xxxxx");
+        let field = format!("link[{long}]");
+        let message = Error::invalid(field, "defined twice").to_string();
+        assert!(message.chars().count() < 300, "{message}");
+        assert!(message.starts_with("link[xxx") && message.ends_with("xxx]: defined twice"));
+        let names: Vec<String> = (0..20).map(|i| format!("l{i}")).collect();
+        let names: Vec<&str> = names.iter().map(String::as_str).collect();
+        assert_eq!(listing(&names[..2]), "[\"l0\", \"l1\"]");
+        assert!(listing(&names).ends_with("\"l7\", and 12 more]"));
+    }
 
     #[test]
     fn messages_name_file_and_field() {

@@ -9,7 +9,10 @@ use std::path::Path;
 
 use urdf_rs::{Geometry, Joint, JointType, Robot};
 
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, clipped};
+
+/// Longest name taken from the file that an error message quotes.
+const NAME_CHARS: usize = 64;
 
 /// Largest URDF read, bytes: robot descriptions are kilobytes to a few megabytes; the parser
 /// holds several copies of the tree, so the file is refused before it is read.
@@ -262,7 +265,10 @@ pub fn joint_order(robot: &Robot) -> Result<Vec<&Joint>> {
             link_index.get(name).copied().ok_or_else(|| {
                 Error::invalid(
                     format!("{field}.{which}.link"),
-                    format!("refers to link {name:?}, which the URDF does not define"),
+                    format!(
+                        "refers to link {:?}, which the URDF does not define",
+                        clipped(name, NAME_CHARS)
+                    ),
                 )
             })
         };
@@ -271,7 +277,10 @@ pub fn joint_order(robot: &Robot) -> Result<Vec<&Joint>> {
         if parent == child {
             return Err(Error::invalid(
                 field,
-                format!("joins link {:?} to itself", joint.child.link),
+                format!(
+                    "joins link {:?} to itself",
+                    clipped(&joint.child.link, NAME_CHARS)
+                ),
             ));
         }
         if let Some(other) = parent_joint[child] {
@@ -279,7 +288,8 @@ pub fn joint_order(robot: &Robot) -> Result<Vec<&Joint>> {
                 field,
                 format!(
                     "link {:?} already hangs from joint {:?}; a link has one parent",
-                    joint.child.link, robot.joints[other].name
+                    clipped(&joint.child.link, NAME_CHARS),
+                    clipped(&robot.joints[other].name, NAME_CHARS)
                 ),
             ));
         }
@@ -312,7 +322,7 @@ pub fn joint_order(robot: &Robot) -> Result<Vec<&Joint>> {
             format!("link[{}]", robot.links[*other].name),
             format!(
                 "is not connected to the root link {:?} by any joint; a URDF is one tree",
-                robot.links[*root].name
+                clipped(&robot.links[*root].name, NAME_CHARS)
             ),
         ));
     }
@@ -340,10 +350,10 @@ fn cycle_error(
     }
     let cycle = path.get(seen_at[link]..).unwrap_or(&path[..]);
     // Parents first, as a reader follows the URDF.
-    let names: Vec<&str> = cycle
+    let names: Vec<String> = cycle
         .iter()
         .rev()
-        .map(|&j| robot.joints[j].name.as_str())
+        .map(|&j| clipped(&robot.joints[j].name, NAME_CHARS).into_owned())
         .collect();
     let shown = if names.len() > 8 {
         format!("{} → … ({} joints)", names[..8].join(" → "), names.len())
@@ -351,10 +361,10 @@ fn cycle_error(
         names.join(" → ")
     };
     Error::invalid(
-        format!("joint[{}]", names.first().copied().unwrap_or("")),
+        format!("joint[{}]", names.first().map_or("", String::as_str)),
         format!(
             "the joints {shown} form a cycle: link {:?} is its own ancestor",
-            robot.links[link].name
+            clipped(&robot.links[link].name, NAME_CHARS)
         ),
     )
 }

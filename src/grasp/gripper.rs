@@ -211,7 +211,11 @@ impl Gripper {
         if !links.contains(&spec.palm_link.as_str()) {
             return Err(Error::invalid(
                 "palm_link",
-                format!("no link {:?}; links are {links:?}", spec.palm_link),
+                format!(
+                    "no link {:?}; links are {}",
+                    crate::error::clipped(&spec.palm_link, 64),
+                    crate::error::listing(&links)
+                ),
             ));
         }
         let prismatic: Vec<&str> = robot
@@ -237,7 +241,11 @@ impl Gripper {
                 .ok_or_else(|| {
                     Error::invalid(
                         "finger_joints",
-                        format!("no joint {name:?}; prismatic joints are {prismatic:?}"),
+                        format!(
+                            "no joint {:?}; prismatic joints are {}",
+                            crate::error::clipped(name, 64),
+                            crate::error::listing(&prismatic)
+                        ),
                     )
                 })?;
             if !matches!(j.joint_type, urdf_rs::JointType::Prismatic) {
