@@ -235,7 +235,7 @@ pub fn render_over(
         None => (
             tau.reshape([r, s]),
             radiance.rgb.reshape([r, s, 3]),
-            sampled.t.clone(),
+            std::borrow::Cow::Borrowed(sampled.t.as_slice()),
         ),
         Some(slots) => {
             let n = r * s;
@@ -255,7 +255,7 @@ pub fn render_over(
                 Tensor::<2>::zeros([n, 3], (&device, dtype))
                     .select_assign(0, at, radiance.rgb, add)
                     .reshape([r, s, 3]),
-                t,
+                std::borrow::Cow::Owned(t),
             )
         }
     };
