@@ -11,7 +11,9 @@ use serde::Serialize;
 
 use crate::error::{Error, Result};
 use crate::render::OccupancyConfig;
-use crate::train::pretrain::{PretrainConfig, PretrainJob, StepReport, checkpoint_config};
+use crate::train::pretrain::{
+    PretrainConfig, PretrainJob, StepReport, StepStages, checkpoint_config,
+};
 
 /// Figures of `bench pretrain`.
 #[derive(Clone, Debug, Serialize)]
@@ -43,6 +45,10 @@ pub struct PretrainBench {
     pub speedup: f64,
     /// Each round's median dense step over its median sparse step, the rebuilds left out.
     pub round_speedups: Vec<f64>,
+    /// Where a dense step's time goes: each stage's median over the timed steps.
+    pub dense_stages: StepStages,
+    /// The same for a sparse step.
+    pub sparse_stages: StepStages,
     /// Mean training loss over the timed steps, every sample trained on.
     pub dense_loss: f64,
     /// The same with the grids.
@@ -80,6 +86,24 @@ fn timed_run(
     let _ = std::fs::remove_dir_all(scratch);
     let (_, seconds, reports) = times.into_inner();
     Ok((seconds, reports))
+}
+
+/// A run's reports without the first step (it warms the view cache and builds the grids) and
+/// the last (it also validates), as the step times leave them out.
+fn body_reports(reports: &[StepReport]) -> impl Iterator<Item = &StepReport> {
+    let end = reports.len().saturating_sub(1);
+    reports.get(1..end).unwrap_or(&[]).iter()
+}
+
+/// Each stage's median over the steps.
+fn median_stages(stages: &[StepStages]) -> StepStages {
+    let of = |f: fn(&StepStages) -> f64| median(stages.iter().map(f).collect());
+    StepStages {
+        sample: of(|s| s.sample),
+        skip: of(|s| s.skip),
+        gradients: of(|s| s.gradients),
+        update: of(|s| s.update),
+    }
 }
 
 fn median(mut xs: Vec<f64>) -> f64 {
@@ -145,6 +169,7 @@ pub fn pretrain(
     let (mut dense, mut sparse) = (Vec::new(), Vec::new());
     let (mut dense_reports, mut sparse_reports) = (Vec::new(), Vec::new());
     let mut round_speedups = Vec::new();
+    let (mut dense_stages, mut sparse_stages) = (Vec::new(), Vec::new());
     for _ in 0..PRETRAIN_ROUNDS {
         let (d, reports) = timed_run(dataset, checkpoint, dense_config.clone(), &scratch("dense"))?;
         dense_reports = reports;
@@ -155,6 +180,8 @@ pub fn pretrain(
             &scratch("sparse"),
         )?;
         sparse_reports = reports;
+        dense_stages.extend(body_reports(&dense_reports).map(|r| r.stages));
+        sparse_stages.extend(body_reports(&sparse_reports).map(|r| r.stages));
         round_speedups.push(median(body(&d)) / median(body(&s)).max(1e-12));
         dense.extend(body(&d));
         sparse.extend(body(&s));
@@ -179,6 +206,8 @@ pub fn pretrain(
         },
         speedup: dense_step_s / (sparse_step_s + grid_build_s / occupancy_every as f64).max(1e-12),
         round_speedups,
+        dense_stages: median_stages(&dense_stages),
+        sparse_stages: median_stages(&sparse_stages),
         kept_samples: median(sparse_reports.iter().map(|r| r.kept).collect()),
         density_decoded: median(sparse_reports.iter().map(|r| r.density_decoded).collect()),
         dense_loss: mean_loss(&dense_reports),

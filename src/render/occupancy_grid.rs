@@ -223,11 +223,11 @@ fn density(field: &dyn RadianceField, index: u32, points: &[Vec3]) -> Vec<f32> {
 
 /// Density at object-frame points of the given volumes (one per point), in parallel chunks.
 pub fn density_at(field: &dyn RadianceField, volume: &[u32], points: &[Vec3]) -> Vec<f32> {
-    const CHUNK: usize = 4096;
+    let chunk = density_chunk(points.len(), rayon::current_num_threads());
     let mut sigma = vec![0.0; points.len()];
     sigma
-        .par_chunks_mut(CHUNK)
-        .zip(points.par_chunks(CHUNK).zip(volume.par_chunks(CHUNK)))
+        .par_chunks_mut(chunk)
+        .zip(points.par_chunks(chunk).zip(volume.par_chunks(chunk)))
         .for_each(|(out, (points, volume))| {
             field.density(
                 &FieldQuery {
@@ -239,6 +239,17 @@ pub fn density_at(field: &dyn RadianceField, volume: &[u32], points: &[Vec3]) ->
             );
         });
     sigma
+}
+
+/// Points per work item of [`density_at`]: at most 4,096, and small enough that every thread
+/// has several items (a termination round's last few thousand samples would otherwise run on
+/// one core), in whole blocks of 128.
+fn density_chunk(points: usize, threads: usize) -> usize {
+    const BLOCK: usize = 128;
+    points
+        .div_ceil(4 * threads.max(1))
+        .next_multiple_of(BLOCK)
+        .clamp(BLOCK, 4096)
 }
 
 #[cfg(test)]

@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use glam::Vec3;
+use rayon::prelude::*;
 
 use crate::camera::{Camera, Frame, Rays, Transforms};
 use crate::data::dataset::{ObjectRecord, object_dir};
@@ -17,8 +18,8 @@ use crate::grasp::annotate::GraspFile;
 use crate::raymarch::Placement;
 use crate::raymarch::sample_range;
 use crate::raytrace::PlacedVolume;
-use crate::render::place_samples;
 use crate::render::rounds::{self, MarchedRays, MarchedSamples, gather};
+use crate::render::{PlacedSamples, place_samples};
 use crate::rng::Rng;
 
 /// An RGBA image, 8 bits per channel, row-major.
@@ -187,6 +188,23 @@ impl RayBatch {
         }
     }
 
+    /// An empty batch with room for `rays` full rays, so that filling it does not grow (and
+    /// copy) its arrays a step at a time.
+    pub fn with_capacity(samples_per_ray: usize, rays: usize) -> Self {
+        let samples = samples_per_ray.saturating_mul(rays);
+        RayBatch {
+            samples_per_ray,
+            starts: None,
+            volume: Vec::with_capacity(samples),
+            position: Vec::with_capacity(samples),
+            direction: Vec::with_capacity(samples),
+            t: Vec::with_capacity(samples),
+            delta: Vec::with_capacity(samples),
+            target: Vec::with_capacity(rays),
+            background: Vec::with_capacity(rays),
+        }
+    }
+
     /// Add `rays` against `volumes` (volume `i` uses latent `latent_of[i]`); rays that miss
     /// every volume are dropped with their targets.
     pub fn push(
@@ -198,8 +216,20 @@ impl RayBatch {
         latent_of: &[u32],
         placement: &mut Placement,
     ) {
-        debug_assert!(self.starts.is_none(), "push onto a retained batch");
         let placed = place_samples(rays, volumes, self.samples_per_ray, placement);
+        self.push_placed(placed, targets, backgrounds, latent_of);
+    }
+
+    /// Add rays already placed ([`place_samples`] with this batch's samples per ray) with the
+    /// targets and backgrounds of the rays they were placed from.
+    pub fn push_placed(
+        &mut self,
+        placed: PlacedSamples,
+        targets: &[[f32; 3]],
+        backgrounds: &[[f32; 3]],
+        latent_of: &[u32],
+    ) {
+        debug_assert!(self.starts.is_none(), "push onto a retained batch");
         self.volume
             .extend(placed.samples.volume.iter().map(|&v| latent_of[v as usize]));
         self.position.extend(placed.positions);
@@ -330,12 +360,16 @@ pub struct CachedView {
     pub pixels: Vec<usize>,
 }
 
-/// Decoded views, most recently used kept.
+/// Decoded views, the oldest dropped first once `capacity` are held.
 pub struct ViewCache {
     capacity: usize,
     map: HashMap<(usize, usize), Arc<CachedView>>,
     order: VecDeque<(usize, usize)>,
 }
+
+/// Memory the view cache of a pre-training run may hold: 2 GiB, every view of a dataset of
+/// 200 objects at 50 views of 128² (about 1.3 GB at the most).
+pub const VIEW_CACHE_BYTES: usize = 2 << 30;
 
 impl ViewCache {
     /// An empty cache of at most `capacity` views.
@@ -345,6 +379,44 @@ impl ViewCache {
             map: HashMap::new(),
             order: VecDeque::new(),
         }
+    }
+
+    /// An empty cache of as many of `objects`' views as fit [`VIEW_CACHE_BYTES`], each costed
+    /// at the largest view's worst case (RGBA and every pixel's index).
+    pub fn for_objects(objects: &[TrainObject]) -> Self {
+        let largest = objects
+            .iter()
+            .flat_map(|o| &o.frames)
+            .map(|f| f.camera.intrinsics.width as usize * f.camera.intrinsics.height as usize)
+            .max()
+            .unwrap_or(1);
+        let per_view = largest
+            .saturating_mul(4 + std::mem::size_of::<usize>())
+            .max(1);
+        Self::new((VIEW_CACHE_BYTES / per_view).max(1))
+    }
+
+    /// How many views it keeps.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// Load `views` (object, view) that are not yet cached, in parallel, keeping them in the
+    /// given order as far as the capacity allows; the first failure is returned.
+    pub fn preload(&mut self, objects: &[TrainObject], views: &[(usize, usize)]) -> Result<()> {
+        let missing: Vec<(usize, usize)> = views
+            .iter()
+            .filter(|key| !self.map.contains_key(key))
+            .copied()
+            .collect();
+        let loaded: Vec<CachedView> = missing
+            .par_iter()
+            .map(|&(object, view)| load_view(objects, object, view))
+            .collect::<Result<_>>()?;
+        for (key, view) in missing.into_iter().zip(loaded) {
+            self.insert(key, Arc::new(view));
+        }
+        Ok(())
     }
 
     /// View `view` of object `object`, loaded and checked against its camera if not cached.
@@ -357,22 +429,32 @@ impl ViewCache {
         if let Some(v) = self.map.get(&(object, view)) {
             return Ok(v.clone());
         }
-        let o = &objects[object];
-        let frame = &o.frames[view];
-        let path = Transforms::image_path(&o.dir, &frame.file_path);
-        let image = TargetImage::load(&path)?;
-        image.check_camera(&frame.camera, &path)?;
-        let pixels = pixels_hitting(&frame.camera, &[o.placed()]);
-        let cached = Arc::new(CachedView { image, pixels });
+        let cached = Arc::new(load_view(objects, object, view)?);
+        self.insert((object, view), cached.clone());
+        Ok(cached)
+    }
+
+    fn insert(&mut self, key: (usize, usize), view: Arc<CachedView>) {
         if self.map.len() >= self.capacity
             && let Some(old) = self.order.pop_front()
         {
             self.map.remove(&old);
         }
-        self.map.insert((object, view), cached.clone());
-        self.order.push_back((object, view));
-        Ok(cached)
+        self.map.insert(key, view);
+        self.order.push_back(key);
     }
+}
+
+/// View `view` of object `object` decoded, checked against its camera, with the pixels that
+/// see the object.
+fn load_view(objects: &[TrainObject], object: usize, view: usize) -> Result<CachedView> {
+    let o = &objects[object];
+    let frame = &o.frames[view];
+    let path = Transforms::image_path(&o.dir, &frame.file_path);
+    let image = TargetImage::load(&path)?;
+    image.check_camera(&frame.camera, &path)?;
+    let pixels = pixels_hitting(&frame.camera, &[o.placed()]);
+    Ok(CachedView { image, pixels })
 }
 
 /// The background of a training ray.

@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use glam::{Mat3, Vec3};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 pub use super::data::Background;
@@ -26,7 +27,7 @@ use crate::field::cpu::grasp::{GraspLabels, GraspWeights};
 use crate::field::{DecoderParams, FieldConfig};
 use crate::raymarch::Placement;
 use crate::render::rounds::MarchedRays;
-use crate::render::{OccupancyConfig, OccupancyGrid};
+use crate::render::{OccupancyConfig, OccupancyGrid, place_samples};
 use crate::rng::Rng;
 use crate::tensorfile::TensorFile;
 
@@ -140,9 +141,13 @@ impl Default for PretrainConfig {
     }
 }
 
+/// The most samples one step may place (rays × samples per ray): 16 M, about 600 MB of batch.
+pub const MAX_STEP_SAMPLES: usize = 1 << 24;
+
 impl PretrainConfig {
     /// Check the settings: the field's, and steps, rays, images, samples and intervals at least 1
-    /// with a finite rotation weight ≥ 0 and a termination in [0, 1).
+    /// (at most [`MAX_STEP_SAMPLES`] samples a step, no more images than rays) with a finite
+    /// rotation weight ≥ 0 and a termination in [0, 1).
     pub fn validate(&self) -> Result<()> {
         self.field.validate()?;
         if self.steps == 0
@@ -153,6 +158,17 @@ impl PretrainConfig {
             return Err(Error::invalid(
                 "pretrain",
                 "steps, rays, images and samples per ray must be at least 1",
+            ));
+        }
+        if self.rays_per_step.saturating_mul(self.samples_per_ray) > MAX_STEP_SAMPLES
+            || self.images_per_step > self.rays_per_step
+        {
+            return Err(Error::invalid(
+                "pretrain",
+                format!(
+                    "{} rays of {} samples a step from {} images: at most {MAX_STEP_SAMPLES} samples a step, and no more images than rays",
+                    self.rays_per_step, self.samples_per_ray, self.images_per_step
+                ),
             ));
         }
         if !(self.rotation_weight.is_finite() && self.rotation_weight >= 0.0) {
@@ -213,6 +229,29 @@ pub struct StepReport {
     /// Seconds spent building the occupancy grids before this step (0 on most steps).
     #[serde(default)]
     pub grid_seconds: f64,
+    /// Where the step's time went (measured by `bench pretrain`; not logged).
+    #[serde(skip)]
+    pub stages: StepStages,
+}
+
+/// Seconds of one step's stages, in the order they run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct StepStages {
+    /// Drawing the views and pixels and placing every ray's samples.
+    pub sample: f64,
+    /// Leaving out samples in empty cells and behind opaque ones (the termination pass).
+    pub skip: f64,
+    /// The colour loss's forward and backward pass on the kept samples.
+    pub gradients: f64,
+    /// The grasp terms and the optimiser's update.
+    pub update: f64,
+}
+
+impl StepStages {
+    /// The stages' sum.
+    pub fn total(&self) -> f64 {
+        self.sample + self.skip + self.gradients + self.update
+    }
 }
 
 fn all_kept() -> f64 {
@@ -498,7 +537,17 @@ impl PretrainJob {
             ));
         }
         let validation = ValidationSet::new(&objects, c);
-        let mut cache = ViewCache::new(4096);
+        let mut cache = ViewCache::for_objects(&objects);
+        // Every training view decoded up front when they all fit: steps then never wait on an
+        // image, and a broken one fails the run before its first step rather than hours in.
+        let views: Vec<(usize, usize)> = objects
+            .iter()
+            .enumerate()
+            .flat_map(|(o, object)| (0..training_views(object, c)).map(move |v| (o, v)))
+            .collect();
+        if views.len() <= cache.capacity() {
+            cache.preload(&objects, &views)?;
+        }
         let mut last = None;
         let mut grids: Option<(usize, Vec<OccupancyGrid>)> = None;
         let mut grid_seconds = 0.0;
@@ -574,6 +623,7 @@ impl PretrainJob {
             kept: 1.0,
             density_decoded: 0.0,
             grid_seconds: 0.0,
+            stages: StepStages::default(),
         });
         let record = ModelRecord {
             dataset: self.dataset.display().to_string(),
@@ -601,31 +651,56 @@ impl PretrainJob {
         let c = &self.config;
         let dim = c.field.latent_dim;
         let mut rng = Rng::stream(c.seed, state.step as u64);
+        let mut clock = Instant::now();
+        let mut lap = || {
+            let now = Instant::now();
+            let took = now.duration_since(clock).as_secs_f64();
+            clock = now;
+            took
+        };
+        let mut stages = StepStages::default();
         let kernel = CpuDecoder::new(&state.params);
         let per_image = c.rays_per_step.div_ceil(c.images_per_step);
-        let mut batch = RayBatch::new(c.samples_per_ray);
-        let mut present = Vec::new();
-        for _ in 0..c.images_per_step {
-            let object = rng.below(objects.len());
-            let view = rng.below(training_views(&objects[object], c));
+        let mut batch = RayBatch::with_capacity(c.samples_per_ray, per_image * c.images_per_step);
+        // The views drawn in turn, those not cached decoded in parallel, and their rays placed
+        // in parallel, each image from its own stream so that the batch does not depend on
+        // scheduling.
+        let draws: Vec<(usize, usize, u64)> = (0..c.images_per_step)
+            .map(|_| {
+                let object = rng.below(objects.len());
+                let view = rng.below(training_views(&objects[object], c));
+                (object, view, rng.next_u64())
+            })
+            .collect();
+        let keys: Vec<(usize, usize)> = draws.iter().map(|&(o, v, _)| (o, v)).collect();
+        cache.preload(objects, &keys)?;
+        let mut drawn = Vec::with_capacity(draws.len());
+        for (object, view, seed) in draws {
             let cached = cache.get(objects, object, view)?;
-            if cached.pixels.is_empty() {
-                continue;
+            if !cached.pixels.is_empty() {
+                drawn.push((object, view, cached, seed));
             }
-            let camera = objects[object].frames[view].camera;
-            let (rays, targets, backgrounds) =
-                sample_pixels(&camera, &cached, per_image, c.background, &mut rng);
-            batch.push(
-                &rays,
-                &targets,
-                &backgrounds,
-                &[objects[object].placed()],
-                &[object as u32],
-                &mut Placement::Stratified(&mut rng),
-            );
+        }
+        let placed: Vec<_> = drawn
+            .par_iter()
+            .map(|(object, view, cached, seed)| {
+                let mut rng = Rng::new(*seed);
+                let camera = objects[*object].frames[*view].camera;
+                let (rays, targets, backgrounds) =
+                    sample_pixels(&camera, cached, per_image, c.background, &mut rng);
+                let volumes = [objects[*object].placed()];
+                let mut placement = Placement::Stratified(&mut rng);
+                let placed = place_samples(&rays, &volumes, c.samples_per_ray, &mut placement);
+                (placed, targets, backgrounds)
+            })
+            .collect();
+        let mut present = Vec::with_capacity(drawn.len());
+        for (&(object, ..), (placed, targets, backgrounds)) in drawn.iter().zip(placed) {
+            batch.push_placed(placed, &targets, &backgrounds, &[object as u32]);
             present.push(object);
         }
         let sampled = batch.volume.len();
+        stages.sample = lap();
         let mut density_decoded = 0;
         if grids.is_some() || c.termination > 0.0 {
             let mut keep = match grids {
@@ -639,6 +714,7 @@ impl PretrainJob {
             batch = batch.retain(&keep);
         }
         let kept = batch.volume.len() as f64 / sampled.max(1) as f64;
+        stages.skip = lap();
         let wanted = Wanted {
             latents: true,
             decoder: true,
@@ -652,6 +728,7 @@ impl PretrainJob {
         );
         let rgb_loss = grads.loss;
         let psnr = psnr_of_mse(grads.squared_error / (3 * rays) as f64);
+        stages.gradients = lap();
         let (mut grasp_score, mut grasp_rotation) = (0.0, 0.0);
         if c.grasps && c.grasps_per_step > 0 {
             let labels = sample_grasps(objects, &present, c.grasps_per_step, &mut rng);
@@ -674,6 +751,7 @@ impl PretrainJob {
         }
         apply(state, &grads, &present, dim);
         state.step += 1;
+        stages.update = lap();
         Ok(StepReport {
             step: state.step,
             loss: rgb_loss + grasp_score + f64::from(c.rotation_weight) * grasp_rotation,
@@ -686,6 +764,7 @@ impl PretrainJob {
             kept,
             density_decoded: density_decoded as f64 / sampled.max(1) as f64,
             grid_seconds: 0.0,
+            stages,
         })
     }
 }

@@ -31,6 +31,16 @@ impl BlockShape {
         }
     }
 
+    /// Blocks for rays of at most `samples_per_ray` samples and varying length (some left
+    /// out): twice as wide, so that packing whole rays wastes less of each block.
+    pub fn for_ragged_rays(samples_per_ray: usize) -> Self {
+        let full = Self::for_rays(samples_per_ray);
+        BlockShape {
+            width: 2 * full.width,
+            rays: 2 * full.rays,
+        }
+    }
+
     /// Blocks of whole rays, about [`RENDER_BLOCK`] samples each.
     pub fn for_rays(samples_per_ray: usize) -> Self {
         let rays = (RENDER_BLOCK / samples_per_ray.max(1)).max(1);

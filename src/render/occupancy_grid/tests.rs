@@ -259,3 +259,29 @@ fn sparse_renders_of_the_shipped_model_match_the_dense_render() {
         assert!(grids.iter().all(|g| g.occupied_fraction() < 0.95));
     }
 }
+
+#[test]
+fn density_work_items_are_whole_blocks_and_several_a_thread() {
+    for (points, threads) in [
+        (0, 2),
+        (1, 2),
+        (700, 2),
+        (3_000, 2),
+        (16_000, 2),
+        (1 << 20, 16),
+    ] {
+        let chunk = density_chunk(points, threads);
+        assert!(
+            chunk.is_multiple_of(128) && (128..=4096).contains(&chunk),
+            "{chunk}"
+        );
+        if points >= 4 * threads * 128 && points <= 4 * threads * 4096 {
+            assert!(
+                points.div_ceil(chunk) >= 4 * threads - 1,
+                "{points} {chunk}"
+            );
+        }
+    }
+    // A termination round's few thousand samples go to both cores, not one.
+    assert!(3_000usize.div_ceil(density_chunk(3_000, 2)) >= 2);
+}

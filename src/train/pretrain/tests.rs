@@ -1,6 +1,7 @@
 //! Pre-training on a tiny generated dataset.
 
 use super::*;
+use crate::camera::Transforms;
 use crate::data::dataset::{ShoesJob, object_dir};
 use crate::data::views::ViewConfig;
 use crate::grasp::Grasp;
@@ -316,4 +317,82 @@ fn samples_behind_a_terminated_ray_are_left_out_of_training() {
     };
     assert!(bad.validate().is_err());
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_broken_training_image_fails_the_run_before_its_first_step() {
+    let dir = temp("broken");
+    tiny_dataset(&dir);
+    let ids = DatasetManifest::load(&dir).unwrap().split.train;
+    let object = TrainObject::load(&dir, &ids[1], false).unwrap();
+    let image = Transforms::image_path(&object.dir, &object.frames[2].file_path);
+    std::fs::write(&image, b"not a png").unwrap();
+    let job = PretrainJob {
+        dataset: dir.clone(),
+        out: dir.join("model"),
+        config: config(40),
+        command: "test".into(),
+    };
+    let steps = std::cell::Cell::new(0);
+    let err = job
+        .run(false, &|_| {
+            steps.set(steps.get() + 1);
+            true
+        })
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains(&image.display().to_string()), "{err}");
+    assert_eq!(steps.get(), 0);
+    assert!(!dir.join("model/checkpoint.safetensors").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_step_reports_where_its_time_went() {
+    let dir = temp("stages");
+    tiny_dataset(&dir);
+    let job = PretrainJob {
+        dataset: dir.clone(),
+        out: dir.join("model"),
+        config: PretrainConfig {
+            termination: 1e-3,
+            ..config(6)
+        },
+        command: "test".into(),
+    };
+    let stages = std::cell::RefCell::new(Vec::new());
+    job.run(false, &|r| {
+        stages.borrow_mut().push(r.stages);
+        true
+    })
+    .unwrap()
+    .expect("finished");
+    let stages = stages.into_inner();
+    assert_eq!(stages.len(), 6);
+    for s in &stages {
+        assert!(s.sample > 0.0 && s.skip > 0.0 && s.gradients > 0.0, "{s:?}");
+        assert!((s.total() - (s.sample + s.skip + s.gradients + s.update)).abs() < 1e-12);
+    }
+    // The log leaves them out.
+    let log = std::fs::read_to_string(dir.join("model/train_log.jsonl")).unwrap();
+    assert!(!log.contains("stages"), "{log}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_step_of_too_many_samples_is_refused() {
+    let c = PretrainConfig {
+        rays_per_step: 1 << 20,
+        samples_per_ray: 64,
+        ..PretrainConfig::default()
+    };
+    let err = c.validate().unwrap_err().to_string();
+    assert!(err.contains("samples a step"), "{err}");
+    let c = PretrainConfig {
+        images_per_step: 4096,
+        rays_per_step: 2048,
+        ..PretrainConfig::default()
+    };
+    assert!(c.validate().is_err());
+    assert!(PretrainConfig::default().validate().is_ok());
 }
