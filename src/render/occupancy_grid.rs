@@ -159,9 +159,11 @@ impl OccupancyGrid {
 
     /// Which samples lie in occupied cells of `grids` (one per volume, indexed as `volume`).
     pub fn occupied_samples(grids: &[Self], volume: &[u32], position: &[Vec3]) -> Vec<bool> {
+        // In parallel: a training step asks about 131,072 samples.
         volume
-            .iter()
+            .par_iter()
             .zip(position)
+            .with_min_len(4096)
             .map(|(&v, &p)| grids[v as usize].is_occupied(p))
             .collect()
     }

@@ -6,6 +6,7 @@
 use std::ops::Range;
 
 use glam::Vec3;
+use rayon::prelude::*;
 
 use super::occupancy_grid::{OccupancyGrid, density_at};
 use crate::field::RadianceField;
@@ -124,8 +125,12 @@ pub fn kept_samples(
 }
 
 /// `values` at `indices`.
-pub fn gather<T: Copy>(values: &[T], indices: &[usize]) -> Vec<T> {
-    indices.iter().map(|&i| values[i]).collect()
+pub fn gather<T: Copy + Send + Sync>(values: &[T], indices: &[usize]) -> Vec<T> {
+    indices
+        .par_iter()
+        .with_min_len(4096)
+        .map(|&i| values[i])
+        .collect()
 }
 
 /// A ray's share of a round: `(position in the round, sample)` pairs.
