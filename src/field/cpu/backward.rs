@@ -302,8 +302,8 @@ impl SimdTask for RadianceTask<'_> {
         let d = self.decoder;
         let c = &d.config;
         let spr = self.rays.samples_per_ray;
-        // A sparse batch's rays vary in length: wider blocks waste less packing them whole
-        // (on `bench pretrain`'s batches 90 % of each block is used).
+        // A sparse batch's rays vary in length: wider blocks, packed first-fit decreasing
+        // (`pack_blocks`), waste little of each (in order, 90 % of a block was used).
         let shape = if self.rays.starts.is_some() {
             BlockShape::for_ragged_rays(spr)
         } else {
@@ -320,15 +320,24 @@ impl SimdTask for RadianceTask<'_> {
             position: self.rays.position,
             direction: self.rays.direction,
         };
-        let mut r0 = self.ray_range.start;
-        while r0 < self.ray_range.end {
-            // Whole rays while they fit the block (rays of a sparse batch are shorter).
-            let start = self.rays.ray(r0).start;
-            let mut nr = 1;
-            while r0 + nr < self.ray_range.end && self.rays.ray(r0 + nr).end - start <= w {
-                nr += 1;
-            }
-            let n = self.rays.ray(r0 + nr - 1).end - start;
+        let mut gathered = Gathered::default();
+        for block in pack_blocks(self.rays, self.ray_range.clone(), w) {
+            // A block of consecutive rays reads the batch in place; one packed from rays apart
+            // reads their samples gathered side by side.
+            let consecutive = block.windows(2).all(|p| p[1] == p[0] + 1);
+            let (query, delta, ranges) = if consecutive {
+                let ranges: Vec<_> = block.iter().map(|&r| self.rays.ray(r)).collect();
+                (query, self.rays.delta, ranges)
+            } else {
+                gathered.fill(self.rays, &block);
+                (
+                    gathered.query(),
+                    &gathered.delta[..],
+                    gathered.ranges.clone(),
+                )
+            };
+            let start = ranges.first().map_or(0, |r| r.start);
+            let n = ranges.last().map_or(0, |r| r.end) - start;
             forward::<S>(
                 d,
                 self.latent_bias,
@@ -341,8 +350,7 @@ impl SimdTask for RadianceTask<'_> {
             // Integrate each ray and differentiate the integral.
             b.d_density.fill(0.0);
             b.d_color.fill(0.0);
-            for k in 0..nr {
-                let samples = self.rays.ray(r0 + k);
+            for (&r, samples) in block.iter().zip(&ranges) {
                 let cols = samples.start - start..samples.end - start;
                 let (dc0, rest) = b.d_color.split_at_mut(w);
                 let (dc1, dc2) = rest.split_at_mut(w);
@@ -353,9 +361,9 @@ impl SimdTask for RadianceTask<'_> {
                         &s.color[w + cols.start..w + cols.end],
                         &s.color[2 * w + cols.start..2 * w + cols.end],
                     ],
-                    &self.rays.delta[samples],
-                    self.rays.background[r0 + k],
-                    self.rays.target[r0 + k],
+                    &delta[samples.clone()],
+                    self.rays.background[r],
+                    self.rays.target[r],
                     self.scale,
                     &mut b.d_density[cols.clone()],
                     [
@@ -434,13 +442,82 @@ impl SimdTask for RadianceTask<'_> {
                 d,
                 &s,
                 &mut b,
-                &self.rays.volume[start..start + n],
+                &query.volume[start..start + n],
                 self.latents,
                 &mut grads,
             );
-            r0 += nr;
         }
         grads
+    }
+}
+
+/// The rays of `range` in blocks of at most `width` samples, each ray whole. A dense batch's
+/// rays go in order, `width / samples_per_ray` a block; a sparse batch's, of mixed lengths,
+/// first-fit decreasing, so that its blocks are nearly full.
+pub(crate) fn pack_blocks(
+    rays: &TrainRays,
+    range: std::ops::Range<usize>,
+    width: usize,
+) -> Vec<Vec<usize>> {
+    if rays.starts.is_none() {
+        let per_block = (width / rays.samples_per_ray.max(1)).max(1);
+        let order: Vec<usize> = range.collect();
+        return order.chunks(per_block).map(<[usize]>::to_vec).collect();
+    }
+    let mut order: Vec<usize> = range.collect();
+    // Longest first; a stable sort keeps equal lengths in batch order.
+    order.sort_by_key(|&r| std::cmp::Reverse(rays.ray(r).len()));
+    let mut blocks: Vec<(usize, Vec<usize>)> = Vec::new();
+    for r in order {
+        let len = rays.ray(r).len();
+        match blocks.iter_mut().find(|(free, _)| *free >= len) {
+            Some((free, block)) => {
+                *free -= len;
+                block.push(r);
+            }
+            None => blocks.push((width.saturating_sub(len), vec![r])),
+        }
+    }
+    blocks.into_iter().map(|(_, block)| block).collect()
+}
+
+/// The samples of a block's rays copied side by side, for a block packed from rays apart.
+#[derive(Default)]
+struct Gathered {
+    volume: Vec<u32>,
+    position: Vec<Vec3>,
+    direction: Vec<Vec3>,
+    delta: Vec<f32>,
+    /// Each ray's samples in the gathered arrays.
+    ranges: Vec<std::ops::Range<usize>>,
+}
+
+impl Gathered {
+    fn fill(&mut self, rays: &TrainRays, block: &[usize]) {
+        self.volume.clear();
+        self.position.clear();
+        self.direction.clear();
+        self.delta.clear();
+        self.ranges.clear();
+        for &r in block {
+            let samples = rays.ray(r);
+            let at = self.volume.len();
+            self.volume.extend_from_slice(&rays.volume[samples.clone()]);
+            self.position
+                .extend_from_slice(&rays.position[samples.clone()]);
+            self.direction
+                .extend_from_slice(&rays.direction[samples.clone()]);
+            self.delta.extend_from_slice(&rays.delta[samples]);
+            self.ranges.push(at..self.volume.len());
+        }
+    }
+
+    fn query(&self) -> FieldQuery<'_> {
+        FieldQuery {
+            volume: &self.volume,
+            position: &self.position,
+            direction: &self.direction,
+        }
     }
 }
 

@@ -356,3 +356,63 @@ fn instruction_sets_are_ranked_narrowest_first() {
         assert_eq!(Isa::detect(), before);
     }
 }
+
+/// A sparse batch's rays, of mixed lengths, are packed whole and each once, into fewer blocks
+/// than in order; a dense batch's go in order.
+#[test]
+fn training_blocks_hold_whole_rays_each_once() {
+    use super::backward::{TrainRays, pack_blocks};
+    let lengths = [40, 100, 40, 100, 28, 28, 0, 3, 64, 17];
+    let mut starts = vec![0];
+    for l in lengths {
+        starts.push(starts.last().unwrap() + l);
+    }
+    let samples = *starts.last().unwrap();
+    let (volume, position, delta) = (
+        vec![0u32; samples],
+        vec![Vec3::ZERO; samples],
+        vec![0.0; samples],
+    );
+    let colours = vec![[0.0f32; 3]; lengths.len()];
+    let rays = TrainRays {
+        samples_per_ray: 128,
+        starts: Some(&starts),
+        volume: &volume,
+        position: &position,
+        direction: &position,
+        t: &delta,
+        delta: &delta,
+        target: &colours,
+        background: &colours,
+    };
+    let width = 128;
+    let blocks = pack_blocks(&rays, 0..lengths.len(), width);
+    let mut seen: Vec<usize> = blocks.iter().flatten().copied().collect();
+    seen.sort_unstable();
+    assert_eq!(seen, (0..lengths.len()).collect::<Vec<_>>());
+    for block in &blocks {
+        assert!(
+            block.iter().map(|&r| lengths[r]).sum::<usize>() <= width,
+            "{block:?}"
+        );
+    }
+    // Taken in order, each block ending where the next ray does not fit, they need more.
+    let mut in_order = 0;
+    let mut free = 0;
+    for l in lengths {
+        if l > free || in_order == 0 {
+            in_order += 1;
+            free = width;
+        }
+        free -= l;
+    }
+    assert_eq!((blocks.len(), in_order), (4, 5), "{blocks:?}");
+
+    let dense = TrainRays {
+        samples_per_ray: 64,
+        starts: None,
+        ..rays
+    };
+    let blocks = pack_blocks(&dense, 2..7, width);
+    assert_eq!(blocks, vec![vec![2, 3], vec![4, 5], vec![6]]);
+}
