@@ -404,11 +404,13 @@ impl ViewCache {
     /// Load `views` (object, view) that are not yet cached, in parallel, keeping them in the
     /// given order as far as the capacity allows; the first failure is returned.
     pub fn preload(&mut self, objects: &[TrainObject], views: &[(usize, usize)]) -> Result<()> {
-        let missing: Vec<(usize, usize)> = views
-            .iter()
-            .filter(|key| !self.map.contains_key(key))
-            .copied()
-            .collect();
+        // Each missing view once, though a step may draw one twice.
+        let mut missing: Vec<(usize, usize)> = Vec::new();
+        for key in views {
+            if !self.map.contains_key(key) && !missing.contains(key) {
+                missing.push(*key);
+            }
+        }
         let loaded: Vec<CachedView> = missing
             .par_iter()
             .map(|&(object, view)| load_view(objects, object, view))
