@@ -33,6 +33,10 @@ pub struct SessionArgs {
     /// Pre-trained model folder, instead of the script's (or the shipped one).
     #[arg(long)]
     model: Option<PathBuf>,
+    /// Gripper URDF, instead of the script's (or the project's 8 cm parallel-jaw gripper);
+    /// `assets/grippers/parallel_jaw_<6|8|14>cm.urdf` name the built-in hands.
+    #[arg(long)]
+    gripper: Option<PathBuf>,
     /// Shrink the script for a quick run: every camera's image size...
     #[arg(long, value_parser = bounds::image_side)]
     image_size: Option<u32>,
@@ -66,6 +70,7 @@ pub fn run(command: SceneCommand) -> Result<()> {
 pub fn run_session(script: &Path, text: &str, out: &Path, args: &SessionArgs) -> Result<Summary> {
     let overrides = Overrides {
         model: args.model.clone(),
+        gripper: args.gripper.clone(),
         image_size: args.image_size,
         epochs: args.epochs,
         trials: args.trials,

@@ -25,6 +25,9 @@ pub struct CandidateConfig {
     pub approach_tries: usize,
     /// Surface points drawn per wanted candidate before the search stops.
     pub attempts_per_candidate: usize,
+    /// Pairs wider than the open hand less twice this (metres) are skipped.
+    #[serde(default)]
+    pub release_margin: f32,
 }
 
 impl Default for CandidateConfig {
@@ -34,6 +37,7 @@ impl Default for CandidateConfig {
             max_cone_angle: 35f32.to_radians(),
             approach_tries: 12,
             attempts_per_candidate: 150,
+            release_margin: 0.0,
         }
     }
 }
@@ -77,7 +81,7 @@ pub fn sample_candidates_above(
     config: &CandidateConfig,
     rng: &mut Rng,
 ) -> Vec<Grasp> {
-    let max_width = gripper.max_opening();
+    let max_width = gripper.max_opening() - 2.0 * config.release_margin;
     let points = mesh.sample_surface(config.count * config.attempts_per_candidate, rng);
     let mut out = Vec::with_capacity(config.count);
     for (p1, n1) in points {
@@ -189,6 +193,43 @@ mod tests {
         let across =
             Pose::new(Quat::from_mat3(&grasp_frame(Vec3::X, -Vec3::Z)), Vec3::ZERO).unwrap();
         assert!(!open_gripper_clear(&gripper, wide.as_ref(), &across));
+    }
+
+    /// A pair the open pads barely clear is drawn for labels, and skipped with a release margin.
+    #[test]
+    fn a_release_margin_skips_pairs_nearly_as_wide_as_the_open_hand() {
+        let gripper = Gripper::load(project_gripper_path(8)).unwrap();
+        // 4 cm and 7.5 cm across (and 16 cm, beyond the hand).
+        let half = Vec3::new(0.02, 0.0375, 0.08);
+        let mesh = crate::mesh::cuboid(half);
+        let bvh = Bvh::new(&mesh);
+        let shape = SharedShape::cuboid(half.x, half.y, half.z);
+        let widths = |release_margin: f32| -> Vec<f32> {
+            let config = CandidateConfig {
+                count: 60,
+                release_margin,
+                ..CandidateConfig::default()
+            };
+            sample_candidates(
+                &gripper,
+                &mesh,
+                &bvh,
+                shape.as_ref(),
+                &config,
+                &mut Rng::new(9),
+            )
+            .iter()
+            .map(|g| g.width)
+            .collect()
+        };
+        let all = widths(0.0);
+        assert!(all.iter().any(|w| (w - 0.075).abs() < 1e-3), "{all:?}");
+        let released = widths(0.005);
+        assert!(!released.is_empty());
+        assert!(
+            released.iter().all(|w| (w - 0.04).abs() < 1e-3),
+            "{released:?}"
+        );
     }
 
     #[test]

@@ -136,16 +136,11 @@ impl Gripper {
         format!("{:016x}", h.0)
     }
 
-    /// One of the project's grippers (8 or 6 cm opening) from its compiled-in URDF.
+    /// One of the project's grippers ([`SHIPPED_OPENINGS_CM`]) from its compiled-in URDF.
     pub fn shipped(opening_cm: u32) -> Result<Self> {
-        Self::compiled_in(&project_gripper_path(opening_cm), GripperSpec::default()).unwrap_or_else(
-            || {
-                Err(Error::invalid(
-                    "opening",
-                    format!("no shipped {opening_cm} cm gripper (8 or 6)"),
-                ))
-            },
-        )
+        check_shipped_opening(opening_cm)?;
+        Self::compiled_in(&project_gripper_path(opening_cm), GripperSpec::default())
+            .unwrap_or_else(|| Err(Error::invalid("opening", "not compiled in")))
     }
 
     /// The compiled-in copy of the project's gripper that `path` (checkout-relative, as
@@ -628,9 +623,9 @@ fn within_vertex_cap(field: &str, so_far: usize, mesh: &TriMesh) -> Result<usize
     Ok(total)
 }
 
-/// The project's grippers' URDFs (8 cm and 6 cm opening), compiled in, by file name: they name
-/// no mesh files, so the bytes are the whole gripper ([`Gripper::from_urdf`]).
-pub const SHIPPED_GRIPPERS: [(&str, &[u8]); 2] = [
+/// The project's grippers' URDFs (8, 6 and 14 cm opening), compiled in, by file name: they
+/// name no mesh files, so the bytes are the whole gripper ([`Gripper::from_urdf`]).
+pub const SHIPPED_GRIPPERS: [(&str, &[u8]); 3] = [
     (
         "parallel_jaw_8cm.urdf",
         include_bytes!("../../assets/grippers/parallel_jaw_8cm.urdf"),
@@ -639,7 +634,39 @@ pub const SHIPPED_GRIPPERS: [(&str, &[u8]); 2] = [
         "parallel_jaw_6cm.urdf",
         include_bytes!("../../assets/grippers/parallel_jaw_6cm.urdf"),
     ),
+    (
+        "parallel_jaw_14cm.urdf",
+        include_bytes!("../../assets/grippers/parallel_jaw_14cm.urdf"),
+    ),
 ];
+
+/// The openings of [`SHIPPED_GRIPPERS`], centimetres: the paper's two hands, and one as wide as
+/// a Robotiq 2F-140's stroke for shoes lying on their side in a pile.
+pub const SHIPPED_OPENINGS_CM: [u32; 3] = [8, 6, 14];
+
+/// Refuse an opening that no shipped gripper has.
+pub fn check_shipped_opening(opening_cm: u32) -> Result<()> {
+    if SHIPPED_OPENINGS_CM.contains(&opening_cm) {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            "opening",
+            format!("no shipped {opening_cm} cm gripper (8, 6 or 14)"),
+        ))
+    }
+}
+
+/// The file name of the compiled-in gripper that `path` names, when no such file is on disk:
+/// where a Bevy app finds it in its embedded source, as [`Gripper::load`] does.
+pub fn compiled_in_name(path: &Path) -> Option<&'static str> {
+    if path.exists() {
+        return None;
+    }
+    SHIPPED_GRIPPERS
+        .iter()
+        .map(|(name, _)| *name)
+        .find(|name| Path::new(SHIPPED_GRIPPER_DIR).join(name) == path)
+}
 
 /// Where a checkout keeps the project's grippers, from its root.
 pub const SHIPPED_GRIPPER_DIR: &str = "assets/grippers";
@@ -678,7 +705,7 @@ mod tests {
 
     #[test]
     fn the_project_grippers_load() {
-        for (cm, opening) in [(8, 0.08), (6, 0.06)] {
+        for (cm, opening) in [(8, 0.08), (6, 0.06), (14, 0.14)] {
             let g = Gripper::load(project_gripper_path(cm)).unwrap();
             assert!((g.max_opening() - opening).abs() < 1e-6);
             assert!((g.tcp.translation() - Vec3::new(0.0, 0.0, 0.105)).length() < 1e-6);
@@ -701,7 +728,7 @@ mod tests {
             Gripper::shipped(7)
                 .unwrap_err()
                 .to_string()
-                .contains("8 or 6")
+                .contains("8, 6 or 14")
         );
     }
 

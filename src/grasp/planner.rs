@@ -53,6 +53,12 @@ pub enum ProposalMethod {
 /// Candidates drawn on each fitted surface (the labels draw 200 on the true one).
 pub const SURFACE_CANDIDATES: usize = 400;
 
+/// How much narrower than the open hand a proposal's pair must be, each side, metres: a shoe
+/// whose pair the open pads clear by less jams between them when it turns in the hand, and
+/// stays on the fingers when they open over the bin (2 of the main job's 4 picks with the
+/// 14 cm hand; none with this margin). Labels keep every pair the hand spans.
+pub const RELEASE_MARGIN: f32 = 0.005;
+
 /// Cells along the longest side of the density grid a fitted surface is meshed from (about
 /// 3 mm on a shoe).
 pub const SURFACE_GRID: usize = 96;
@@ -109,6 +115,7 @@ fn object_surface_proposals(
 ) -> Result<Vec<Proposal>> {
     let config = CandidateConfig {
         count: candidates,
+        release_margin: RELEASE_MARGIN,
         ..CandidateConfig::default()
     };
     let mut ranked = surface_proposals(

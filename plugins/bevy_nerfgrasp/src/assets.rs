@@ -29,8 +29,12 @@ use nerfgrasp::urdf::MAX_URDF_BYTES;
 /// The shipped shoe model, embedded in the plugin: its `model.json`.
 pub const EMBEDDED_MODEL: &str = "embedded://bevy_nerfgrasp/models/shoes/model.json";
 
-/// The project's 8 cm parallel-jaw gripper, embedded in the plugin (the 6 cm one beside it).
+/// The project's 8 cm parallel-jaw gripper, embedded in the plugin (the 6 and 14 cm ones
+/// beside it, [`NerfgraspAssets::with_shipped_gripper`]).
 pub const EMBEDDED_GRIPPER: &str = "embedded://bevy_nerfgrasp/grippers/parallel_jaw_8cm.urdf";
+
+/// Where the plugin's embedded source keeps the project's grippers.
+const EMBEDDED_GRIPPER_DIR: &str = "bevy_nerfgrasp/grippers";
 
 /// The asset source that serves the file system from its root, for model folders and grippers
 /// outside the app's `assets/` folder ([`register_file_source`]).
@@ -98,14 +102,36 @@ impl NerfgraspAssets {
         NerfgraspAssets { model, ..self }
     }
 
-    /// These assets with a gripper URDF on disk instead.
+    /// These assets with a gripper URDF on disk instead. One of the project's grippers by its
+    /// checkout-relative path (`assets/grippers/…`) where no such file is names the embedded
+    /// copy, as in the core ([`Gripper::load`]).
     pub fn with_gripper_file(self, urdf: &Path, gripper_spec: GripperSpec) -> Self {
+        let gripper = match nerfgrasp::grasp::gripper::compiled_in_name(urdf) {
+            Some(name) => embedded_gripper(name),
+            None => file_asset(urdf),
+        };
         NerfgraspAssets {
-            gripper: file_asset(urdf),
+            gripper,
             gripper_spec,
             ..self
         }
     }
+
+    /// These assets with one of the project's grippers by its opening (8, 6 or 14 cm), from the
+    /// embedded source; another opening is refused.
+    pub fn with_shipped_gripper(self, opening_cm: u32) -> nerfgrasp::Result<Self> {
+        nerfgrasp::grasp::gripper::check_shipped_opening(opening_cm)?;
+        Ok(NerfgraspAssets {
+            gripper: embedded_gripper(&format!("parallel_jaw_{opening_cm}cm.urdf")),
+            gripper_spec: GripperSpec::default(),
+            ..self
+        })
+    }
+}
+
+/// A gripper of [`SHIPPED_GRIPPERS`] in the embedded source.
+fn embedded_gripper(file_name: &str) -> AssetPath<'static> {
+    AssetPath::from(format!("embedded://{EMBEDDED_GRIPPER_DIR}/{file_name}"))
 }
 
 /// A path on disk as an asset path of [`FILE_SOURCE`]: made absolute against the working
@@ -134,7 +160,7 @@ pub(crate) fn embed_shipped(app: &mut App) {
         registry.insert_asset(path.clone(), &path, bytes);
     }
     for (name, bytes) in SHIPPED_GRIPPERS {
-        let path = Path::new("bevy_nerfgrasp/grippers").join(name);
+        let path = Path::new(EMBEDDED_GRIPPER_DIR).join(name);
         registry.insert_asset(path.clone(), &path, bytes);
     }
 }

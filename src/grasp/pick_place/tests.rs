@@ -161,6 +161,32 @@ fn a_box_is_carried_over_the_walls_into_a_bin() {
     assert_eq!(bin.walls(0.0).len(), 4);
 }
 
+/// A box set down in a bin on one placed there before rests higher than it was picked, and is
+/// placed all the same: shoes cleared into a bin pile up.
+#[test]
+fn a_box_set_down_on_another_in_a_bin_is_placed() {
+    let bin = Bin {
+        centre: [0.3, 0.0],
+        inner_half: [0.06, 0.06],
+        wall_height: 0.06,
+        wall_thickness: 0.01,
+    };
+    let objects = [box_on_table(0.0, 0.0), box_on_table(0.3, 0.0)];
+    let out = pick_and_place(
+        &gripper(),
+        &objects,
+        0,
+        &top_grasp(Vec3::new(0.0, 0.0, 0.03)),
+        &Place::Bin(bin),
+        0.0,
+        &PickPlaceConfig::default(),
+    )
+    .unwrap();
+    let at = out.final_object.translation();
+    assert!(bin.contains(at) && at.z > 0.045, "{at:?}");
+    assert!(out.held && out.placed, "{at:?}");
+}
+
 /// A small box on the approach's axis just behind the palm at the grasp: neither the grasp
 /// pose nor the approach's start touches it, but the palm passes through it on the way in.
 #[test]

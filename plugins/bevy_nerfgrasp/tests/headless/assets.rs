@@ -39,6 +39,38 @@ fn requests_made_before_the_embedded_model_has_loaded_wait_for_it() {
     assert!((loaded.gripper.max_opening() - 0.08).abs() < 1e-6);
 }
 
+/// The project's other hands come from the embedded source too: by opening, or by their
+/// checkout path where no such file is (this test runs in the plugin's folder, which has none).
+#[test]
+fn the_shipped_hands_load_embedded_by_opening_or_by_their_checkout_path() {
+    for (assets, opening) in [
+        (
+            NerfgraspAssets::default().with_shipped_gripper(14).unwrap(),
+            0.14,
+        ),
+        (
+            NerfgraspAssets::default().with_gripper_file(
+                std::path::Path::new("assets/grippers/parallel_jaw_6cm.urdf"),
+                nerfgrasp::grasp::gripper::GripperSpec::default(),
+            ),
+            0.06,
+        ),
+    ] {
+        let mut app = app_with(assets);
+        pump(&mut app, |app| {
+            !app.world().resource::<NerfgraspModel>().is_loading()
+        });
+        let NerfgraspModel::Ready(loaded) = app.world().resource::<NerfgraspModel>() else {
+            panic!("not loaded: {:?}", seen::<NerfgraspError>(&app));
+        };
+        assert!((loaded.gripper.max_opening() - opening).abs() < 1e-6);
+    }
+    let e = NerfgraspAssets::default()
+        .with_shipped_gripper(7)
+        .unwrap_err();
+    assert!(e.to_string().contains("8, 6 or 14"), "{e}");
+}
+
 #[test]
 fn a_model_and_a_mesh_gripper_in_the_apps_own_asset_folder_load_through_the_asset_server() {
     // An asset folder as an app serves one: a model folder and a hand package beside it.

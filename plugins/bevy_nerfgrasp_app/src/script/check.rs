@@ -456,6 +456,17 @@ pub fn check(path: &Path, text: &str, script: &Script) -> nerfgrasp::Result<()> 
                 )
                 .in_file(path));
             }
+            Command::ClearTable {
+                rehearse: false,
+                rehearsal: Some(_),
+                ..
+            } => {
+                return Err(nerfgrasp::Error::invalid(
+                    format!("commands[{index}].rehearsal"),
+                    "ClearTable: sizes a rehearsal that is off: add rehearse: true",
+                )
+                .in_file(path));
+            }
             Command::ExecuteGrasp { .. } if !proposed => {
                 return Err(nerfgrasp::Error::invalid(
                     format!("commands[{index}]"),
@@ -730,6 +741,18 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.contains("no true shape"), "{e}");
+        // A rehearsal's size needs the rehearsal on.
+        let sized = "        ClearTable(camera: \"cam\", rehearsal: Some((trials: 8))),\n";
+        let e = with(&binned, sized).unwrap_err();
+        assert!(
+            e.contains("commands[0].rehearsal") && e.contains("rehearse: true"),
+            "{e}"
+        );
+        with(
+            &binned,
+            &sized.replace("camera: \"cam\",", "camera: \"cam\", rehearse: true,"),
+        )
+        .unwrap();
     }
 
     /// A script could once overwrite itself or its own recording; both are refused before

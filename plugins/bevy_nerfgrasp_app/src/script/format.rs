@@ -8,6 +8,7 @@
 
 use std::path::{Path, PathBuf};
 
+use nerfgrasp::grasp::rehearsal::RehearsalConfig;
 use nerfgrasp::grasp::{MAX_PROPOSAL_GRID, MAX_TRIALS};
 use nerfgrasp::occupancy::MAX_GRID_RESOLUTION;
 use serde::Deserialize;
@@ -19,6 +20,10 @@ pub struct Script {
     /// Pre-trained model folder; the shipped shoe model when absent.
     #[serde(default)]
     pub model: Option<PathBuf>,
+    /// The hand every grasp of the script uses; the project's 8 cm parallel-jaw gripper when
+    /// absent.
+    #[serde(default)]
+    pub gripper: Option<GripperChoice>,
     /// Width and height of every camera's images.
     #[serde(
         default = "default_image_size",
@@ -39,6 +44,69 @@ pub struct Script {
 
 fn default_image_size() -> u32 {
     128
+}
+
+/// Which parallel-jaw hand a script grasps with.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+pub enum GripperChoice {
+    /// One of the project's grippers by its opening in centimetres (8, 6 or 14), built in.
+    Shipped(#[serde(deserialize_with = "checked::shipped_opening")] u32),
+    /// A URDF, relative to the script, with the project's link and joint names (`hand`,
+    /// `left_finger_joint`, `right_finger_joint`, `tcp`).
+    File(PathBuf),
+}
+
+/// How many candidates a rehearsal tries on each fitted shape, and in how many trials.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RehearsalSize {
+    /// The best candidates of each object rehearsed.
+    #[serde(
+        default = "rehearsal_default::proposals",
+        deserialize_with = "checked::rehearsal_count"
+    )]
+    pub proposals: usize,
+    /// Perturbed trials of each.
+    #[serde(
+        default = "rehearsal_default::trials",
+        deserialize_with = "checked::rehearsal_count"
+    )]
+    pub trials: usize,
+    /// Candidates rehearsed in a second round on an object left with fewer good places than
+    /// asked for (0: none).
+    #[serde(
+        default = "rehearsal_default::extra",
+        deserialize_with = "checked::rehearsal_extra"
+    )]
+    pub extra: usize,
+}
+
+impl RehearsalSize {
+    /// The rehearsal of this size, the other settings the default's.
+    pub fn config(&self) -> RehearsalConfig {
+        RehearsalConfig {
+            proposals: self.proposals,
+            trials: self.trials,
+            extra: self.extra,
+            ..RehearsalConfig::default()
+        }
+    }
+}
+
+mod rehearsal_default {
+    use nerfgrasp::grasp::rehearsal::RehearsalConfig;
+
+    pub fn proposals() -> usize {
+        RehearsalConfig::default().proposals
+    }
+
+    pub fn trials() -> usize {
+        RehearsalConfig::default().trials
+    }
+
+    pub fn extra() -> usize {
+        RehearsalConfig::default().extra
+    }
 }
 
 /// One object of the scene.
@@ -392,6 +460,10 @@ pub enum Command {
         /// command's default method) instead of taking Φ's best that passes the filter.
         #[serde(default)]
         rehearse: bool,
+        /// How much `rehearse` tries (default: the `grasp` command's, 64 candidates an object
+        /// and 64 more where few held, 16 trials each); a smaller rehearsal plans faster.
+        #[serde(default)]
+        rehearsal: Option<RehearsalSize>,
     },
     /// Write the scene (objects with poses, volumes, latents) as a scene file that `Saved`
     /// objects, `nerfgrasp render` and `nerfgrasp grasp` load.
@@ -451,6 +523,8 @@ impl Command {
 pub struct Overrides {
     /// A model folder instead of the script's.
     pub model: Option<PathBuf>,
+    /// A gripper URDF instead of the script's (the project's by their checkout paths).
+    pub gripper: Option<PathBuf>,
     /// Width and height of every camera's images instead of the script's.
     pub image_size: Option<u32>,
     /// Epochs of every fit and refit instead of the script's.
@@ -609,6 +683,13 @@ mod checked {
         }
     }
 
+    /// The opening of one of the project's grippers.
+    pub fn shipped_opening<'de, D: Deserializer<'de>>(d: D) -> Result<u32, D::Error> {
+        let cm = u32::deserialize(d)?;
+        nerfgrasp::grasp::gripper::check_shipped_opening(cm).map_err(D::Error::custom)?;
+        Ok(cm)
+    }
+
     /// A square image's side, within the camera caps.
     pub fn image_side<'de, D: Deserializer<'de>>(d: D) -> Result<u32, D::Error> {
         let side = u32::deserialize(d)?;
@@ -659,6 +740,14 @@ mod checked {
     /// Perturbed trials (0: only the unperturbed one).
     pub fn trials<'de, D: Deserializer<'de>>(d: D) -> Result<usize, D::Error> {
         count(d, 0, MAX_TRIALS)
+    }
+
+    pub fn rehearsal_count<'de, D: Deserializer<'de>>(d: D) -> Result<usize, D::Error> {
+        count(d, 1, nerfgrasp::grasp::rehearsal::MAX_REHEARSAL)
+    }
+
+    pub fn rehearsal_extra<'de, D: Deserializer<'de>>(d: D) -> Result<usize, D::Error> {
+        count(d, 0, nerfgrasp::grasp::rehearsal::MAX_REHEARSAL)
     }
 }
 
@@ -727,7 +816,7 @@ mod tests {
     cameras: [Orbit(name: "front", azimuth: 30.0, elevation: 35.0, distance: 0.8)],
     commands: [
         Fit(camera: "front", objects: ["a"], image: Some("x.png"), epochs: Some(5)),
-        ClearTable(camera: "front", epochs: 10, failures: 2),
+        ClearTable(camera: "front", epochs: 10, failures: 2, rehearse: true, rehearsal: Some((proposals: 16, trials: 8, extra: 0))),
         ProposeGrasps(top_k: 5, min_separation: 0.03),
         ExecuteGrasp(trials: 50, place: Some(Spot((0.1, 0.2))), attempts: 2),
         Export(kind: Mesh(resolution: 64), file: "m.obj"),
@@ -796,6 +885,9 @@ mod tests {
             ),
             ("epochs: 10", "epochs: 0", "epochs", "1 to 10000"),
             ("failures: 2", "failures: 0", "failures", "1 to"),
+            ("proposals: 16", "proposals: 0", "proposals", "1 to 1000"),
+            ("trials: 8", "trials: 5000", "trials", "1 to 1000"),
+            ("extra: 0", "extra: 1001", "extra", "0 to 1000"),
             (
                 "attempts: 2",
                 "attempts: 18446744073709551615",
@@ -820,7 +912,14 @@ mod tests {
         for size in ["0", "100000", "8192"] {
             let e = parse(&sized(size)).unwrap_err();
             assert!(e.starts_with("s.ron:2:") && e.contains("image_size"), "{e}");
-        }
+        } // A shipped gripper by its opening; one no shipped hand has names the line and field.
+        let hand = |g: &str| NUMBERS.replacen("(\n", &format!("(\n    gripper: Some({g}),\n"), 1);
+        let script = Script::parse(Path::new("s.ron"), &hand("Shipped(14)")).unwrap();
+        assert_eq!(script.gripper, Some(GripperChoice::Shipped(14)));
+        parse(&hand("File(\"hands/mine.urdf\")")).unwrap();
+        let e = parse(&hand("Shipped(7)")).unwrap_err();
+        assert!(e.starts_with("s.ron:2:") && e.contains("gripper"), "{e}");
+        assert!(e.contains("8, 6 or 14"), "{e}");
     }
 
     #[test]

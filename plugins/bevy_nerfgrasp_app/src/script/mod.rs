@@ -15,8 +15,8 @@ use bevy::prelude::App;
 
 pub use check::{SUMMARY_FILES, check, check_outputs};
 pub use format::{
-    BinSpec, CameraSpec, Command, ExportKind, MAX_PROPOSALS, ObjectSpec, Overrides, PlaceSpec,
-    Placement, Script, Source,
+    BinSpec, CameraSpec, Command, ExportKind, GripperChoice, MAX_PROPOSALS, ObjectSpec, Overrides,
+    PlaceSpec, Placement, RehearsalSize, Script, Source,
 };
 pub use runner::{Clearing, GraspOutcome, Pick, Step, Summary, run};
 pub use session::{Session, TrueShape};

@@ -19,7 +19,7 @@ use nerfgrasp::scene::Scene;
 use nerfgrasp::{Error, Result};
 use serde::Serialize;
 
-use super::format::{Command, Overrides, Script, Source};
+use super::format::{Command, GripperChoice, Overrides, Script, Source};
 use super::session::{Session, camera_spec_pose, input_path, upright};
 pub use clearing::{Clearing, Pick};
 
@@ -120,6 +120,32 @@ impl Names {
     }
 }
 
+/// The model and gripper the plugin loads: the overrides', else the script's, else the
+/// shipped ones.
+fn assets(
+    script: &Script,
+    overrides: &Overrides,
+    script_dir: &Path,
+) -> Result<bevy_nerfgrasp::NerfgraspAssets> {
+    let assets = bevy_nerfgrasp::NerfgraspAssets::default();
+    let assets = match (&overrides.model, &script.model) {
+        (Some(m), _) => assets.with_model_folder(m),
+        (None, Some(m)) => assets.with_model_folder(&input_path(script_dir, m)),
+        (None, None) => assets,
+    };
+    let spec = nerfgrasp::grasp::gripper::GripperSpec::default();
+    Ok(match (&overrides.gripper, &script.gripper) {
+        (Some(g), _) => assets.with_gripper_file(g, spec),
+        (None, Some(GripperChoice::Shipped(cm))) => assets
+            .with_shipped_gripper(*cm)
+            .map_err(|e| e.within("gripper"))?,
+        (None, Some(GripperChoice::File(g))) => {
+            assets.with_gripper_file(&input_path(script_dir, g), spec)
+        }
+        (None, None) => assets,
+    })
+}
+
 /// Run `script` (from `path`) into `out`; `on_step(k, n, name)` is told as command `k` of `n`
 /// starts.
 pub fn run(
@@ -132,13 +158,7 @@ pub fn run(
 ) -> Result<Summary> {
     let clock = Instant::now();
     let script_dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
-    let assets = match (&overrides.model, &script.model) {
-        (Some(m), _) => bevy_nerfgrasp::NerfgraspAssets::default().with_model_folder(m),
-        (None, Some(m)) => bevy_nerfgrasp::NerfgraspAssets::default()
-            .with_model_folder(&input_path(&script_dir, m)),
-        (None, None) => bevy_nerfgrasp::NerfgraspAssets::default(),
-    };
-    let mut session = Session::new(assets)?;
+    let mut session = Session::new(assets(script, overrides, &script_dir)?)?;
     plugins(&mut session.app);
     // The plugin has loaded the model (`Session::new` refused a broken one): its latent table.
     let model = session
@@ -351,12 +371,13 @@ impl Runner {
                 failures,
                 photos,
                 rehearse,
+                rehearsal,
             } => self.clear_table(
                 camera,
                 objects,
                 (*epochs, *failures),
                 photos.as_deref(),
-                *rehearse,
+                rehearse.then(|| rehearsal.map_or_else(Default::default, |r| r.config())),
             ),
             Command::Save { file } => self.save(file),
         }

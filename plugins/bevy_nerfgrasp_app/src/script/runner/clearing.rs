@@ -108,7 +108,7 @@ impl Runner {
         objects: &[String],
         (epochs, failures_in_a_row): (usize, usize),
         photos: Option<&str>,
-        rehearse: bool,
+        rehearsal: Option<RehearsalConfig>,
     ) -> Result<Step> {
         let camera = self.names.camera(camera)?;
         let bin = self
@@ -139,7 +139,7 @@ impl Runner {
         let mut progress = Progress::default();
         while rule.goes_on(remaining.len(), progress) {
             let start = Instant::now();
-            let ranked = self.best_grasps_on(&remaining, rehearse)?;
+            let ranked = self.best_grasps_on(&remaining, rehearsal)?;
             if ranked.is_empty() {
                 // The same table would plan the same again.
                 picks.push(Pick {
@@ -257,21 +257,21 @@ impl Runner {
     }
 
     /// The best grasps over `objects`, at least 3 cm apart (surface candidates ranked by Φ,
-    /// filtered against every object and the table along the whole approach, and with
-    /// `rehearse` tried on the fitted shapes first), best first; none when nothing passes.
+    /// filtered against every object and the table along the whole approach, and
+    /// with a `rehearsal` tried on the fitted shapes first), best first; none when nothing
+    /// passes.
     fn best_grasps_on(
         &mut self,
         objects: &[Entity],
-        rehearse: bool,
+        rehearsal: Option<RehearsalConfig>,
     ) -> Result<Vec<(Entity, bevy_nerfgrasp::ProposedGrasp)>> {
         let candidates = SURFACE_CANDIDATES;
-        let method = if rehearse {
-            ProposalMethod::Rehearsed {
+        let method = match rehearsal {
+            Some(rehearsal) => ProposalMethod::Rehearsed {
                 candidates,
-                rehearsal: RehearsalConfig::default(),
-            }
-        } else {
-            ProposalMethod::Surface { candidates }
+                rehearsal,
+            },
+            None => ProposalMethod::Surface { candidates },
         };
         let k = self.session.seen::<GraspsProposed>();
         self.session
