@@ -323,7 +323,11 @@ pub fn evaluate_grasps(
                     latents.clone(),
                     model.fingerprint(),
                     gripper.fingerprint(),
-                    (EVAL_VERSION, crate::physics::PHYSICS_VERSION),
+                    (
+                        EVAL_VERSION,
+                        crate::physics::PHYSICS_VERSION,
+                        crate::grasp::planner::PLANNER_VERSION,
+                    ),
                 ),
                 || {
                     let latent = object_latent(model, dataset, id, config, latents, out, kind)?;

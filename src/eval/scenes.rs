@@ -108,7 +108,12 @@ impl PhysicsJob<'_> {
             .out
             .map(|o| JobLock::acquire(o, self.job))
             .transpose()?;
-        let key = (key, gripper.fingerprint(), crate::physics::PHYSICS_VERSION);
+        let key = (
+            key,
+            gripper.fingerprint(),
+            crate::physics::PHYSICS_VERSION,
+            crate::grasp::planner::PLANNER_VERSION,
+        );
         each_scene(
             self.dataset,
             self.max,

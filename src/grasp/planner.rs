@@ -53,6 +53,11 @@ pub enum ProposalMethod {
 /// Candidates drawn on each fitted surface (the labels draw 200 on the true one).
 pub const SURFACE_CANDIDATES: usize = 400;
 
+/// Bumped when the proposals a method makes from the same inputs change, so that evaluations
+/// cached before (`eval grasps`, `eval pick`, `eval clear`) are computed again: 2, the
+/// [`RELEASE_MARGIN`].
+pub const PLANNER_VERSION: u32 = 2;
+
 /// How much narrower than the open hand a proposal's pair must be, each side, metres: a shoe
 /// whose pair the open pads clear by less jams between them when it turns in the hand, and
 /// stays on the fingers when they open over the bin (2 of the main job's 4 picks with the
