@@ -136,11 +136,12 @@ impl Gripper {
         format!("{:016x}", h.0)
     }
 
-    /// One of the project's grippers ([`SHIPPED_OPENINGS_CM`]) from its compiled-in URDF.
+    /// One of the project's grippers (8, 6 or 14 cm opening) from its compiled-in URDF.
     pub fn shipped(opening_cm: u32) -> Result<Self> {
-        check_shipped_opening(opening_cm)?;
-        Self::compiled_in(&project_gripper_path(opening_cm), GripperSpec::default())
-            .unwrap_or_else(|| Err(Error::invalid("opening", "not compiled in")))
+        let (name, urdf) = shipped_gripper(opening_cm)?;
+        let none = HashMap::<String, Arc<TriMesh>>::new();
+        let path = Path::new(SHIPPED_GRIPPER_DIR).join(name);
+        Self::from_urdf(&path, urdf, GripperSpec::default(), &none)
     }
 
     /// The compiled-in copy of the project's gripper that `path` (checkout-relative, as
@@ -640,20 +641,20 @@ pub const SHIPPED_GRIPPERS: [(&str, &[u8]); 3] = [
     ),
 ];
 
-/// The openings of [`SHIPPED_GRIPPERS`], centimetres: the paper's two hands, and one as wide as
-/// a Robotiq 2F-140's stroke for shoes lying on their side in a pile.
-pub const SHIPPED_OPENINGS_CM: [u32; 3] = [8, 6, 14];
-
-/// Refuse an opening that no shipped gripper has.
-pub fn check_shipped_opening(opening_cm: u32) -> Result<()> {
-    if SHIPPED_OPENINGS_CM.contains(&opening_cm) {
-        Ok(())
-    } else {
-        Err(Error::invalid(
-            "opening",
-            format!("no shipped {opening_cm} cm gripper (8, 6 or 14)"),
-        ))
-    }
+/// The entry of [`SHIPPED_GRIPPERS`] (file name, URDF) of the project's gripper of this opening;
+/// an opening none has is refused.
+pub fn shipped_gripper(opening_cm: u32) -> Result<(&'static str, &'static [u8])> {
+    let wanted = format!("parallel_jaw_{opening_cm}cm.urdf");
+    SHIPPED_GRIPPERS
+        .iter()
+        .find(|(name, _)| *name == wanted)
+        .copied()
+        .ok_or_else(|| {
+            Error::invalid(
+                "opening",
+                format!("no shipped {opening_cm} cm gripper (8, 6 or 14)"),
+            )
+        })
 }
 
 /// The file name of the compiled-in gripper that `path` names, when no such file is on disk:

@@ -120,9 +120,9 @@ impl NerfgraspAssets {
     /// These assets with one of the project's grippers by its opening (8, 6 or 14 cm), from the
     /// embedded source; another opening is refused.
     pub fn with_shipped_gripper(self, opening_cm: u32) -> nerfgrasp::Result<Self> {
-        nerfgrasp::grasp::gripper::check_shipped_opening(opening_cm)?;
+        let (name, _) = nerfgrasp::grasp::gripper::shipped_gripper(opening_cm)?;
         Ok(NerfgraspAssets {
-            gripper: embedded_gripper(&format!("parallel_jaw_{opening_cm}cm.urdf")),
+            gripper: embedded_gripper(name),
             gripper_spec: GripperSpec::default(),
             ..self
         })

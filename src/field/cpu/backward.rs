@@ -321,20 +321,19 @@ impl SimdTask for RadianceTask<'_> {
             direction: self.rays.direction,
         };
         let mut gathered = Gathered::default();
+        // The consecutive blocks' sample ranges, reused from block to block.
+        let mut in_place = Vec::new();
         for block in pack_blocks(self.rays, self.ray_range.clone(), w) {
             // A block of consecutive rays reads the batch in place; one packed from rays apart
             // reads their samples gathered side by side.
             let consecutive = block.windows(2).all(|p| p[1] == p[0] + 1);
             let (query, delta, ranges) = if consecutive {
-                let ranges: Vec<_> = block.iter().map(|&r| self.rays.ray(r)).collect();
-                (query, self.rays.delta, ranges)
+                in_place.clear();
+                in_place.extend(block.iter().map(|&r| self.rays.ray(r)));
+                (query, self.rays.delta, &in_place[..])
             } else {
                 gathered.fill(self.rays, &block);
-                (
-                    gathered.query(),
-                    &gathered.delta[..],
-                    gathered.ranges.clone(),
-                )
+                (gathered.query(), &gathered.delta[..], &gathered.ranges[..])
             };
             let start = ranges.first().map_or(0, |r| r.start);
             let n = ranges.last().map_or(0, |r| r.end) - start;
@@ -350,7 +349,7 @@ impl SimdTask for RadianceTask<'_> {
             // Integrate each ray and differentiate the integral.
             b.d_density.fill(0.0);
             b.d_color.fill(0.0);
-            for (&r, samples) in block.iter().zip(&ranges) {
+            for (&r, samples) in block.iter().zip(ranges) {
                 let cols = samples.start - start..samples.end - start;
                 let (dc0, rest) = b.d_color.split_at_mut(w);
                 let (dc1, dc2) = rest.split_at_mut(w);

@@ -330,14 +330,13 @@ impl PickPlaceController {
         // Out of the hand (by geometry: a contact pair can outlive the contact it was made for)
         // and, on a spot, on the table: no higher than when it was picked (plus a little). In a
         // bin it may lie on the objects placed there before it.
-        let out_of_hand = gap > 1e-3;
-        let resting = match self.place {
-            Place::Spot(_) => {
-                final_object.translation().z < self.start_object.translation().z + 0.02
-                    && out_of_hand
-            }
-            Place::Bin(_) => out_of_hand,
-        };
+        let resting = gap > 1e-3
+            && match self.place {
+                Place::Spot(_) => {
+                    final_object.translation().z < self.start_object.translation().z + 0.02
+                }
+                Place::Bin(_) => true,
+            };
         PickPlaceOutcome {
             collided_open: false,
             held: self.held,

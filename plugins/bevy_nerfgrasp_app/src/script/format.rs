@@ -686,7 +686,7 @@ mod checked {
     /// The opening of one of the project's grippers.
     pub fn shipped_opening<'de, D: Deserializer<'de>>(d: D) -> Result<u32, D::Error> {
         let cm = u32::deserialize(d)?;
-        nerfgrasp::grasp::gripper::check_shipped_opening(cm).map_err(D::Error::custom)?;
+        nerfgrasp::grasp::gripper::shipped_gripper(cm).map_err(D::Error::custom)?;
         Ok(cm)
     }
 
