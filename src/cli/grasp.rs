@@ -111,6 +111,13 @@ pub struct RehearsalArgs {
     /// Refuse a grasp that held in fewer than this fraction of its rehearsal trials (0 to 1).
     #[arg(long, default_value_t = RehearsalConfig::default().min_score, value_parser = bounds::fraction)]
     rehearse_min_score: f32,
+    /// Best places over all objects rehearsed again among the fitted neighbours on the table,
+    /// in a scene of several objects (0: none).
+    #[arg(long, default_value_t = RehearsalConfig::default().clutter, value_parser = bounds::count(0, MAX_REHEARSAL))]
+    rehearse_clutter: usize,
+    /// Perturbed clutter trials of each place rehearsed among the neighbours.
+    #[arg(long, default_value_t = RehearsalConfig::default().clutter_trials, value_parser = bounds::count(1, MAX_REHEARSAL))]
+    rehearse_clutter_trials: usize,
 }
 
 impl RehearsalArgs {
@@ -120,6 +127,8 @@ impl RehearsalArgs {
             trials: self.rehearse_trials,
             extra: self.rehearse_extra,
             min_score: self.rehearse_min_score,
+            clutter: self.rehearse_clutter,
+            clutter_trials: self.rehearse_clutter_trials,
             ..RehearsalConfig::default()
         }
     }

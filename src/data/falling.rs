@@ -69,7 +69,7 @@ pub fn scene_id(k: usize) -> String {
 /// Physical properties of dropped objects.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DropConfig {
-    /// kg/m³ of the enclosed volume: a 30 cm shoe of about 1.5 L weighs about 0.3 kg.
+    /// kg/m³ of the collider's volume ([`crate::physics::OBJECT_DENSITY`] by default).
     pub density: f32,
     /// Coulomb friction coefficient of the objects and the ground.
     pub friction: f32,
@@ -84,15 +84,19 @@ pub struct DropConfig {
     pub rest_rotation: f32,
     /// Seconds the bodies must stay within the tolerances to be at rest.
     pub rest_time: f32,
-    /// Linear and angular damping: air drag and rolling resistance, so piles stop rocking.
+    /// Linear and angular damping while the objects fall: air drag and rolling resistance, so
+    /// piles stop rocking; once at rest the damping is taken off and they must come to rest
+    /// again without it, as they stand in the trials.
     pub damping: (f32, f32),
 }
 
 impl Default for DropConfig {
+    /// Weighed and rubbed as the grasp trials weigh and rub them, so that a pile at rest here
+    /// is at rest when a trial starts on it.
     fn default() -> Self {
         DropConfig {
-            density: 200.0,
-            friction: 0.7,
+            density: crate::physics::OBJECT_DENSITY,
+            friction: crate::physics::FRICTION,
             restitution: 0.1,
             max_time: 15.0,
             // A leaning shoe can creep about a millimetre per half second under soft contacts;
@@ -106,12 +110,16 @@ impl Default for DropConfig {
 }
 
 /// Drop `shapes` (object frame = mesh frame) from `starts` onto the plane z = 0 and simulate
-/// until they rest; returns the settled poses and the simulated time.
+/// until they rest, damped, under `physics`; then until they rest again undamped under `rest`,
+/// the physics that will judge them (a pile that damping and soft contacts held together
+/// slides apart in a grasp trial with no hand near it). Returns the settled poses and the
+/// simulated time.
 pub fn simulate_drop(
     shapes: &[SharedShape],
     starts: &[Pose],
     drop: &DropConfig,
     physics: &PhysicsConfig,
+    rest: &PhysicsConfig,
 ) -> (Vec<Pose>, f32) {
     let mut world = World::new(physics);
     world.add_ground(0.0, drop.friction);
@@ -138,25 +146,35 @@ pub fn simulate_drop(
         .collect();
     // At rest once no pose moves more than the tolerances over a whole window. Poses rather
     // than velocities: contact solvers leave resting compounds with a small zero-mean jitter.
-    let window = (drop.rest_time / physics.dt).ceil() as usize;
+
     let poses = |world: &World| handles.iter().map(|&h| world.pose(h)).collect::<Vec<_>>();
-    let mut anchor = poses(&world);
     let mut time = 0.0;
-    let mut step = 0usize;
-    while time < drop.max_time {
-        world.step();
-        time += physics.dt;
-        step += 1;
-        if step.is_multiple_of(window) {
-            let now = poses(&world);
-            let still = now.iter().zip(&anchor).all(|(a, b)| {
-                (a.translation() - b.translation()).length() < drop.rest_translation
-                    && a.rotation().angle_between(b.rotation()) < drop.rest_rotation
-            });
-            if still {
-                break;
+    for damped in [true, false] {
+        if !damped {
+            world.params = rest.integration_parameters();
+            for &h in &handles {
+                world.bodies[h].set_linear_damping(0.0);
+                world.bodies[h].set_angular_damping(0.0);
             }
-            anchor = now;
+        }
+        let window = (drop.rest_time / world.params.dt).ceil() as usize;
+        let mut anchor = poses(&world);
+        let mut step = 0usize;
+        while time < drop.max_time {
+            world.step();
+            time += world.params.dt;
+            step += 1;
+            if step.is_multiple_of(window) {
+                let now = poses(&world);
+                let still = now.iter().zip(&anchor).all(|(a, b)| {
+                    (a.translation() - b.translation()).length() < drop.rest_translation
+                        && a.rotation().angle_between(b.rotation()) < drop.rest_rotation
+                });
+                if still {
+                    break;
+                }
+                anchor = now;
+            }
         }
     }
     (handles.iter().map(|&h| world.pose(h)).collect(), time)
@@ -182,8 +200,10 @@ pub struct FallingJob {
     pub views: ViewConfig,
     /// The dropped objects' physical properties.
     pub drop: DropConfig,
-    /// The simulation's settings.
+    /// The simulation's settings while the objects fall.
     pub physics: PhysicsConfig,
+    /// The settings they must then rest under: the grasp trials'.
+    pub rest_physics: PhysicsConfig,
 }
 
 impl Default for FallingJob {
@@ -201,6 +221,12 @@ impl Default for FallingJob {
             },
             drop: DropConfig::default(),
             physics: PhysicsConfig::default(),
+            // The grasp trials' steps and contacts.
+            rest_physics: PhysicsConfig {
+                dt: crate::physics::STEP,
+                contact: Some((crate::physics::CONTACT_HZ, 1.0)),
+                ..PhysicsConfig::default()
+            },
         }
     }
 }
@@ -247,12 +273,12 @@ impl FallingJob {
         self.views.validate()
     }
 
-    /// The drop runs on V-HACD's hulls, as the scenes were first generated: on the carved parts
-    /// a shoe sinks 2.2 mm into the plane at this physics' contact softness (`tests.rs` allows
-    /// 2 mm), and the falling scenes' poses would all change.
+    /// The drop runs on the collider the grasp trials judge with: a pile that came to rest on
+    /// other hulls slides apart under it with no hand near (in the scenes first dropped on
+    /// V-HACD's hulls, 5 mm proud of the mesh, 28 of 131 shoes moved 5 cm or more in 3 s).
     fn prepare(dataset: &Path, id: &str) -> Result<Prepared> {
         let (record, mesh) = load_object(dataset, id)?;
-        let parts = ConvexParts::cached(&object_dir(dataset, id), &mesh, Decomposition::VHACD_64)?;
+        let parts = ConvexParts::cached(&object_dir(dataset, id), &mesh, Decomposition::default())?;
         let radius = mesh
             .positions
             .iter()
@@ -337,8 +363,13 @@ impl FallingJob {
                 let (ids, starts) = self.layout(k, test, &radius)?;
                 let shapes: Vec<SharedShape> =
                     ids.iter().map(|i| prepared[i].shape.clone()).collect();
-                let (poses, settle_time) =
-                    simulate_drop(&shapes, &starts, &self.drop, &self.physics);
+                let (poses, settle_time) = simulate_drop(
+                    &shapes,
+                    &starts,
+                    &self.drop,
+                    &self.physics,
+                    &self.rest_physics,
+                );
                 let scene = FallingScene {
                     id: id.clone(),
                     ground_height: 0.0,

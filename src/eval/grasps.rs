@@ -125,6 +125,9 @@ pub struct Executed {
     /// Each grasp's score when it was rehearsed on the fitted shape.
     #[serde(default)]
     pub rehearsal: Vec<Option<f32>>,
+    /// Each grasp's score when it was rehearsed among the fitted neighbours.
+    #[serde(default)]
+    pub clutter: Vec<Option<f32>>,
 }
 
 impl Executed {
@@ -686,6 +689,7 @@ fn evaluate_object(
             starts_in_object,
             starts_in_fitted,
             rehearsal: proposals.iter().map(|p| p.rehearsal).collect(),
+            clutter: proposals.iter().map(|p| p.clutter).collect(),
         })
     };
     let separation = config.proposal.min_separation;

@@ -16,7 +16,9 @@ use crate::data::falling::{FallingScene, scene_dir};
 use crate::error::{Error, Result};
 use crate::field::cpu::CpuDecoder;
 use crate::grasp::annotate::object_dir_parts;
-use crate::grasp::clutter::{ClutterConfig, ClutterScore, Obstacle, clutter_score, obstacle};
+use crate::grasp::clutter::{
+    ClutterConfig, ClutterScore, Obstacle, clutter_score, obstacle, settle,
+};
 use crate::grasp::filter::{FilterConfig, GripperClouds};
 use crate::grasp::gripper::Gripper;
 use crate::grasp::planner::{ProposalMethod, SURFACE_CANDIDATES, propose_in_scene};
@@ -60,8 +62,8 @@ fn one_view() -> usize {
 }
 
 impl PickEvalConfig {
-    /// Surface candidates ranked by Φ, and the same rehearsed (the default of `grasp`); five
-    /// grasps 3 cm apart, 50 trials.
+    /// Surface candidates ranked by Φ, and the same rehearsed alone and among the neighbours
+    /// (the default of `grasp`); five grasps 3 cm apart, 50 trials.
     pub fn new(filter: FilterConfig) -> Self {
         PickEvalConfig {
             fit: FitConfig::default(),
@@ -80,9 +82,15 @@ impl PickEvalConfig {
         }
     }
 
-    /// The rows: surface candidates ranked by Φ, and the same rehearsed with `rehearsal`.
+    /// The rows: surface candidates ranked by Φ, the same rehearsed with `rehearsal` on each
+    /// fitted shape alone, and (when `rehearsal.clutter` is not 0) then among the fitted
+    /// neighbours too.
     pub fn rankings(rehearsal: RehearsalConfig) -> Vec<(String, ProposalMethod)> {
-        vec![
+        let rehearsed = |rehearsal| ProposalMethod::Rehearsed {
+            candidates: SURFACE_CANDIDATES,
+            rehearsal,
+        };
+        let mut rows = vec![
             (
                 "surface candidates ranked by Φ, filtered".into(),
                 ProposalMethod::Surface {
@@ -90,13 +98,22 @@ impl PickEvalConfig {
                 },
             ),
             (
-                "the same, rehearsed on the fitted shape (the default of `grasp`)".into(),
-                ProposalMethod::Rehearsed {
-                    candidates: SURFACE_CANDIDATES,
-                    rehearsal,
-                },
+                "the same, rehearsed on each fitted shape alone".into(),
+                rehearsed(RehearsalConfig {
+                    clutter: 0,
+                    ..rehearsal
+                }),
             ),
-        ]
+        ];
+        if rehearsal.clutter > 0 {
+            rows.push((
+                "the same, then the best rehearsed among the fitted neighbours (the default of \
+                 `grasp`)"
+                    .into(),
+                rehearsed(rehearsal),
+            ));
+        }
+        rows
     }
 
     fn validate(&self) -> Result<()> {
@@ -132,8 +149,34 @@ pub struct ScenePicks {
     pub objects: usize,
     /// The joint fit's PSNR over its input pixels.
     pub fit_psnr: Option<f64>,
+    /// Shoes that move as far as a knocked neighbour, or rise as far as a lifted one, in
+    /// [`AT_REST_TIME`] of the trials' physics with no hand near: a scene not at rest under
+    /// the physics that judges it fails grasps that did nothing wrong.
+    #[serde(default)]
+    pub restless: usize,
     /// One per ranking of the config, in its order.
     pub rows: Vec<PickRow>,
+}
+
+/// How long a scene is watched for [`ScenePicks::restless`], seconds: about a clutter trial.
+pub const AT_REST_TIME: f32 = 2.0;
+
+/// How many of `objects` move `config.displaced` sideways, or rise `config.lifted`, in
+/// [`AT_REST_TIME`] on the table `z = table` with no hand.
+pub fn restless(
+    objects: &[(GraspObject, Pose)],
+    table: f32,
+    config: &ClutterConfig,
+) -> Result<usize> {
+    let rest = settle(objects, table, &config.trial, AT_REST_TIME)?;
+    Ok(objects
+        .iter()
+        .zip(rest)
+        .filter(|((_, from), to)| {
+            let d = to.translation() - from.translation();
+            d.truncate().length() >= config.displaced || d.z >= config.lifted
+        })
+        .count())
 }
 
 /// One ranking's executed grasps in one scene.
@@ -263,6 +306,7 @@ fn evaluate_scene(
         scene: scene.id.clone(),
         objects: scene.objects.len(),
         fit_psnr,
+        restless: restless(&truth, scene.ground_height, &config.clutter)?,
         rows,
     })
 }
@@ -311,6 +355,7 @@ fn execute(
                 })
                 .collect(),
             rehearsal: proposals.iter().map(|p| p.rehearsal).collect(),
+            clutter: proposals.iter().map(|p| p.clutter).collect(),
         },
         picked: proposals.iter().map(|p| p.object).collect(),
         clutter,
@@ -415,6 +460,14 @@ impl PickEvalReport {
             c.clutter.displaced * 100.0,
             c.clutter.approach_distance * 100.0,
         );
+        let restless: usize = self.scenes.iter().map(|s| s.restless).sum();
+        let _ = writeln!(
+            md,
+            "The scenes at rest under the trials' physics: {restless} of the {objects} shoes \
+             move {:.0} cm or rise {:.0} cm in {AT_REST_TIME} s with no hand near.\n",
+            c.clutter.displaced * 100.0,
+            c.clutter.lifted * 100.0,
+        );
         let _ = writeln!(
             md,
             "| ranking | top-1 success | top-5 success | top-1 score | executed | open gripper starts in the picked shoe / in a neighbour / in the fitted shapes |\n|---|---|---|---|---|---|"
@@ -486,5 +539,36 @@ impl PickEvalReport {
             );
         }
         md
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use glam::{Quat, Vec3};
+    use rapier3d::prelude::SharedShape;
+
+    use super::*;
+
+    #[test]
+    fn a_toppling_pole_is_restless_and_a_lying_box_is_not() {
+        let placed = |half: Vec3, pose: Pose| {
+            (
+                GraspObject::new(SharedShape::cuboid(half.x, half.y, half.z)),
+                pose,
+            )
+        };
+        let lying = placed(
+            Vec3::splat(0.025),
+            Pose::from_translation(Vec3::new(0.3, 0.0, 0.025)).unwrap(),
+        );
+        // A 40 cm pole standing on its end, tilted 10°: its centre falls 20 cm sideways.
+        let tilt = Quat::from_rotation_y(10f32.to_radians());
+        let pole = placed(
+            Vec3::new(0.01, 0.01, 0.2),
+            Pose::new(tilt, tilt * Vec3::new(0.0, 0.0, 0.2) + Vec3::Z * 0.002).unwrap(),
+        );
+        let config = ClutterConfig::default();
+        assert_eq!(restless(&[lying.clone()], 0.0, &config).unwrap(), 0);
+        assert_eq!(restless(&[lying, pole], 0.0, &config).unwrap(), 1);
     }
 }

@@ -276,6 +276,40 @@ pub fn run_clutter_trial(
     Ok(outcome)
 }
 
+/// Longest a scene is left to settle ([`settle`]), seconds.
+pub const MAX_SETTLE: f32 = 5.0;
+
+/// Where `objects` come to rest on the table `z = table` after `seconds` under gravity with no
+/// hand among them. Why: fitted shapes at the poses they were fitted at touch the table and
+/// one another only to within millimetres, so they sink, float or interpenetrate; a rehearsal
+/// that started from those poses would count their settling as a knocked neighbour.
+pub fn settle(
+    objects: &[(GraspObject, Pose)],
+    table: f32,
+    trial: &TrialConfig,
+    seconds: f32,
+) -> Result<Vec<Pose>> {
+    if !table.is_finite() {
+        return Err(Error::invalid("table", format!("{table} is not a height")));
+    }
+    if !(seconds.is_finite() && (0.0..=MAX_SETTLE).contains(&seconds)) {
+        return Err(Error::invalid(
+            "settle",
+            format!("{seconds} is not a time in 0..={MAX_SETTLE} s"),
+        ));
+    }
+    let mut world = World::new(&PhysicsConfig {
+        gravity: 9.81,
+        ..trial.physics()
+    });
+    world.add_ground(table, trial.friction);
+    let (bodies, _) = insert_objects(&mut world, objects, trial);
+    for _ in 0..(seconds / trial.dt).round() as usize {
+        world.step();
+    }
+    Ok(bodies.iter().map(|&b| world.pose(b)).collect())
+}
+
 /// A grasp's clutter score and why its trials failed, as fractions of the trials.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ClutterScore {

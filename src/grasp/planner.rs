@@ -7,7 +7,9 @@
 //!   labels are drawn on the true one, ranked by Φ ([`super::surface`]).
 //! - [`ProposalMethod::Rehearsed`]: surface candidates tried in the grasp trial on the fitted
 //!   shape, ranked by rehearsal and Φ together (and below those that pass if the filter
-//!   rejects them); one that rarely held there is refused ([`super::rehearsal`]).
+//!   rejects them); one that rarely held there is refused; in a scene of several objects the
+//!   best places are tried again among the fitted neighbours on the table
+//!   ([`super::rehearsal`]).
 //!
 //! `eval grasps` measures all three on the same fits.
 
@@ -16,7 +18,9 @@ use serde::{Deserialize, Serialize};
 use super::filter::{FilterConfig, GraspFilter, GripperClouds};
 use super::gripper::Gripper;
 use super::propose::{Proposal, ProposalConfig, ProposalObject, grid_proposals, top_proposals};
-use super::rehearsal::{RehearsalConfig, fitted_object, good_places, offered, rank, rehearse};
+use super::rehearsal::{
+    RehearsalConfig, fitted_object, good_places, offered, rank, rehearse, rehearse_in_clutter,
+};
 use super::surface::surface_proposals;
 use super::trial::TrialConfig;
 use super::{MAX_CANDIDATES, candidates::CandidateConfig};
@@ -328,6 +332,9 @@ pub fn propose_on(
         } => {
             let trial = TrialConfig::default();
             let mut ranked = Vec::new();
+            // Every fitted shape at its pose, by scene index, for the rehearsal among them.
+            let mut fitted = Vec::new();
+            let mut shaped = Vec::new();
             for (i, (mesh, proposals)) in surfaces(*candidates)?.into_iter().enumerate() {
                 // One the filter rejects may still fill a slot if it holds on the fitted shape,
                 // unless the hand would have to go through the ground.
@@ -354,6 +361,8 @@ pub fn propose_on(
                 };
                 let rehearsed = rounds.run(passed, rejected, config)?;
                 ranked.extend(rehearsed.into_iter().filter(|p| offered(p, rehearsal)));
+                fitted.push((object, objects[i].pose));
+                shaped.push(on[i]);
             }
             // Rehearsed proposals of every object first, by their joint rank; then the rest.
             ranked.sort_by(|a, b| {
@@ -361,6 +370,19 @@ pub fn propose_on(
                 let (ka, kb) = (key(a), key(b));
                 kb.0.cmp(&ka.0).then(kb.1.total_cmp(&ka.1))
             });
+            // Among the neighbours, on the table the filter knows, when there are neighbours.
+            if let Some(table) = ground.filter(|_| rehearsal.clutter > 0 && fitted.len() > 1) {
+                ranked = rehearse_in_clutter(
+                    gripper,
+                    &fitted,
+                    &shaped,
+                    &ranked,
+                    table,
+                    config.min_separation,
+                    rehearsal,
+                    on.len() as u64,
+                )?;
+            }
             // The filter has judged every one of them already.
             top_proposals(&ranked, config.top_k, config.min_separation, None)
         }

@@ -50,6 +50,10 @@ pub struct Proposal {
     /// ([`super::rehearsal`]).
     #[serde(default)]
     pub rehearsal: Option<f32>,
+    /// The fraction of clutter trials among the fitted neighbours that succeeded, when the
+    /// proposal was rehearsed there ([`super::rehearsal::rehearse_in_clutter`]).
+    #[serde(default)]
+    pub clutter: Option<f32>,
 }
 
 /// An object as the proposer sees it.
@@ -118,6 +122,7 @@ pub fn grid_proposals(
                 .transformed(&o.pose),
                 filter: None,
                 rehearsal: None,
+                clutter: None,
             }
         }));
     }

@@ -13,6 +13,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::clutter::{ClutterConfig, clutter_score, settle};
 use super::gripper::Gripper;
 use super::propose::{Proposal, top_proposals};
 use super::trial::{GraspObject, TrialConfig, verify};
@@ -46,6 +47,15 @@ pub struct RehearsalConfig {
     /// for: hard objects get more physics, easy ones none.
     #[serde(default = "extra_default")]
     pub extra: usize,
+    /// The best this many places over all objects, after each object's own rehearsal, are
+    /// rehearsed again among the fitted neighbours on the table ([`rehearse_in_clutter`]) when
+    /// a scene has more than one object (0: never; and so in files written before it, which
+    /// were made without).
+    #[serde(default)]
+    pub clutter: usize,
+    /// Perturbed clutter trials of each proposal rehearsed among the neighbours.
+    #[serde(default = "clutter_trials_default")]
+    pub clutter_trials: usize,
 }
 
 fn min_score_default() -> f32 {
@@ -54,6 +64,10 @@ fn min_score_default() -> f32 {
 
 fn extra_default() -> usize {
     RehearsalConfig::default().extra
+}
+
+fn clutter_trials_default() -> usize {
+    RehearsalConfig::default().clutter_trials
 }
 
 /// Largest number of proposals or trials a rehearsal takes (each trial is up to a few hundred
@@ -70,13 +84,15 @@ impl Default for RehearsalConfig {
             margin: 0.003,
             min_score: 0.1,
             extra: 64,
+            clutter: 8,
+            clutter_trials: 8,
         }
     }
 }
 
 impl RehearsalConfig {
     /// Check the settings: `region` in 0..=1 m, `margin` in 0..=0.05 m, `min_score` in 0..=1
-    /// and `extra` within its cap.
+    /// and the counts within their cap.
     pub fn validate(&self) -> Result<()> {
         for (name, value, max) in [("region", self.region, 1.0), ("margin", self.margin, 0.05)] {
             if !(value.is_finite() && (0.0..=max).contains(&value)) {
@@ -92,16 +108,19 @@ impl RehearsalConfig {
                 format!("{} is not a fraction in 0..=1", self.min_score),
             ));
         }
-        if self.extra > MAX_REHEARSAL {
-            return Err(Error::invalid(
-                "rehearsal.extra",
-                format!("{} is not in 0..={MAX_REHEARSAL}", self.extra),
-            ));
+        for (name, value) in [("extra", self.extra), ("clutter", self.clutter)] {
+            if value > MAX_REHEARSAL {
+                return Err(Error::invalid(
+                    format!("rehearsal.{name}"),
+                    format!("{value} is not in 0..={MAX_REHEARSAL}"),
+                ));
+            }
         }
         for (name, value) in [
             ("proposals", self.proposals),
             ("trials", self.trials),
             ("per_region", self.per_region),
+            ("clutter_trials", self.clutter_trials),
         ] {
             if !(1..=MAX_REHEARSAL).contains(&value) {
                 return Err(Error::invalid(
@@ -219,6 +238,94 @@ pub fn rank(p: &Proposal) -> f32 {
         - if rejected { FILTER_PENALTY } else { 0.0 }
 }
 
+/// How long a fitted scene settles before it is rehearsed in, seconds.
+pub const SETTLE_TIME: f32 = 0.5;
+
+/// The clutter rehearsal's share of a proposal's rank; its own rehearsal and Φ ([`rank`]) have
+/// the rest.
+pub const CLUTTER_WEIGHT: f32 = 0.5;
+
+/// A proposal's rank after the rehearsal among its neighbours: the weighted mean of its clutter
+/// rehearsal and its [`rank`]; one not rehearsed there keeps its rank.
+pub fn clutter_rank(p: &Proposal) -> f32 {
+    match p.clutter {
+        Some(c) => CLUTTER_WEIGHT * c + (1.0 - CLUTTER_WEIGHT) * rank(p),
+        None => rank(p),
+    }
+}
+
+/// The best `config.clutter` places of `ranked` (best first, world frame; at least `separation`
+/// apart on an object; only those on `objects`) tried again in clutter trials on the fitted scene: `fitted[k]` is the
+/// fitted shape of scene object `objects[k]` at its pose, settled on the table `z = table`
+/// first ([`settle`]). Those come first, ranked by [`clutter_rank`]; the rest follow in their
+/// order. Why: a grasp that holds its shoe alone may lift the shoe lying on it or sweep a
+/// neighbour off the pile, and half the failed clutter trials on the falling scenes did; the
+/// fitted neighbours show that before the hand moves. Deterministic for a seed.
+#[allow(clippy::too_many_arguments)]
+pub fn rehearse_in_clutter(
+    gripper: &Gripper,
+    fitted: &[(GraspObject, Pose)],
+    objects: &[usize],
+    ranked: &[Proposal],
+    table: f32,
+    separation: f32,
+    config: &RehearsalConfig,
+    seed: u64,
+) -> Result<Vec<Proposal>> {
+    config.validate()?;
+    if fitted.len() != objects.len() {
+        return Err(Error::invalid(
+            "fitted",
+            format!("{} shapes for {} objects", fitted.len(), objects.len()),
+        ));
+    }
+    // Only proposals on an object with a fitted shape can be tried among the others.
+    let shaped: Vec<Proposal> = ranked
+        .iter()
+        .filter(|p| objects.contains(&p.object))
+        .copied()
+        .collect();
+    let chosen = top_proposals(&shaped, config.clutter, separation, None)?;
+    if chosen.is_empty() {
+        return Ok(ranked.to_vec());
+    }
+    let clutter = ClutterConfig::default();
+    let rest = settle(fitted, table, &clutter.trial, SETTLE_TIME)?;
+    let settled: Vec<(GraspObject, Pose)> = fitted
+        .iter()
+        .zip(&rest)
+        .map(|((object, _), pose)| (object.clone(), *pose))
+        .collect();
+    let mut tried = Vec::with_capacity(chosen.len());
+    for (k, p) in chosen.iter().enumerate() {
+        let picked = objects
+            .iter()
+            .position(|&o| o == p.object)
+            .unwrap_or_default();
+        // The grasp rides with its object as the scene settles.
+        let moved = rest[picked].compose(&fitted[picked].1.inverse());
+        let grasp = p.grasp.transformed(&moved);
+        let stream = crate::rng::Rng::stream(seed, k as u64).next_u64();
+        let score = clutter_score(
+            gripper,
+            &settled,
+            picked,
+            &grasp,
+            table,
+            config.clutter_trials,
+            stream,
+            &clutter,
+        )?;
+        tried.push(Proposal {
+            clutter: Some(score.score),
+            ..*p
+        });
+    }
+    tried.sort_by(|a, b| clutter_rank(b).total_cmp(&clutter_rank(a)));
+    let rest = ranked.iter().filter(|p| !chosen.contains(p)).copied();
+    Ok(tried.into_iter().chain(rest).collect())
+}
+
 #[cfg(test)]
 mod tests {
     use glam::Vec3;
@@ -238,7 +345,74 @@ mod tests {
             },
             filter: None,
             rehearsal: None,
+            clutter: None,
         }
+    }
+
+    #[test]
+    fn among_its_neighbours_a_grasp_that_would_lift_the_shoe_on_top_ranks_below_one_on_that_shoe() {
+        let gripper = Gripper::load(project_gripper_path(8)).unwrap();
+        let boxed = |half: Vec3, at: Vec3| {
+            (
+                fitted_object(&crate::mesh::cuboid(half), 0.0).unwrap(),
+                Pose::from_translation(at).unwrap(),
+            )
+        };
+        // A small box (scene object 7) resting on a tall one (scene object 4).
+        let fitted = [
+            boxed(Vec3::new(0.025, 0.025, 0.045), Vec3::new(0.0, 0.0, 0.045)),
+            boxed(Vec3::splat(0.02), Vec3::new(0.0, 0.0, 0.1105)),
+        ];
+        let objects = [4, 7];
+        // Each held alone; the tall one's grasp, from the side, ranks first until the small
+        // one rides up with it.
+        let mut under = proposal(Vec3::new(0.0, 0.0, 0.05), Vec3::X, Vec3::Y, 0.9);
+        under.object = 4;
+        under.rehearsal = Some(1.0);
+        let mut over = proposal(Vec3::new(0.0, 0.0, 0.115), Vec3::X, -Vec3::Z, 0.8);
+        over.object = 7;
+        over.rehearsal = Some(0.9);
+        let mut elsewhere = proposal(Vec3::new(0.5, 0.0, 0.05), Vec3::X, Vec3::Y, 0.1);
+        elsewhere.object = 9;
+        let ranked = [under, over, elsewhere];
+        assert!(rank(&under) > rank(&over));
+        let config = RehearsalConfig {
+            clutter: 4,
+            clutter_trials: 4,
+            ..RehearsalConfig::default()
+        };
+        let out = rehearse_in_clutter(&gripper, &fitted, &objects, &ranked, 0.0, 0.03, &config, 1)
+            .unwrap();
+        assert_eq!(out.len(), 3);
+        assert_eq!(out[0].grasp, over.grasp, "{out:?}");
+        assert!(out[0].clutter.unwrap() > out[1].clutter.unwrap(), "{out:?}");
+        assert_eq!(out[1].clutter, Some(0.0), "lifts both: {out:?}");
+        // An object without a fitted shape is not tried among the others.
+        assert_eq!(out[2], elsewhere);
+        assert!(clutter_rank(&out[0]) > clutter_rank(&out[1]));
+        let again =
+            rehearse_in_clutter(&gripper, &fitted, &objects, &ranked, 0.0, 0.03, &config, 1)
+                .unwrap();
+        assert_eq!(out, again, "deterministic");
+        let e = rehearse_in_clutter(
+            &gripper,
+            &fitted[..1],
+            &objects,
+            &ranked,
+            0.0,
+            0.03,
+            &config,
+            1,
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("fitted"), "{e}");
+        let bad = RehearsalConfig {
+            clutter_trials: 0,
+            ..config
+        };
+        let e = rehearse_in_clutter(&gripper, &fitted, &objects, &ranked, 0.0, 0.03, &bad, 1)
+            .unwrap_err();
+        assert!(e.to_string().contains("rehearsal.clutter_trials"), "{e}");
     }
 
     #[test]

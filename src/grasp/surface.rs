@@ -75,6 +75,7 @@ pub fn surface_proposals(
             .transformed(&object.pose),
             filter: None,
             rehearsal: None,
+            clutter: None,
         })
         .collect();
     out.sort_by(|a, b| b.grasp.score.total_cmp(&a.grasp.score));

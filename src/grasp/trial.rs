@@ -101,7 +101,7 @@ impl Default for TrialConfig {
     /// and move under 5 mm a step).
     fn default() -> Self {
         TrialConfig {
-            dt: 1.0 / 120.0,
+            dt: crate::physics::STEP,
             preclose_margin: Some(0.002),
             settle_time: Some(0.15),
             ccd: false,
@@ -117,11 +117,11 @@ impl TrialConfig {
         TrialConfig {
             dt: 1.0 / 240.0,
             solver_iterations: 8,
-            contact_hz: 240.0,
+            contact_hz: crate::physics::CONTACT_HZ,
             finger_force: 20.0,
             close_speed: 0.1,
-            friction: 1.0,
-            object_density: 150.0,
+            friction: crate::physics::FRICTION,
+            object_density: crate::physics::OBJECT_DENSITY,
             close_time: 0.45,
             lift_height: 0.10,
             lift_time: 0.5,

@@ -50,7 +50,7 @@ impl Default for Decomposition {
 }
 
 impl Decomposition {
-    /// V-HACD at 64³: the falling scenes' collider (and the first grasp labels').
+    /// V-HACD at 64³: the first falling scenes' and grasp labels' collider.
     pub const VHACD_64: Decomposition = Decomposition::Vhacd { resolution: 64 };
 
     /// The cache file of this decomposition in an object's folder: `collision.json` for the

@@ -16,6 +16,17 @@ use crate::pose::Pose;
 /// [`crate::grasp::hand::TOUCH_DISTANCE`].
 pub const PHYSICS_VERSION: u32 = 2;
 
+/// Density of every simulated object, kg/m³ of its collider (a 30 cm shoe of about 2 L weighs
+/// about 0.3 kg), and its Coulomb friction with everything it touches: the grasp trials and the
+/// falling scenes share them, so that a pile dropped at rest is at rest when a trial starts.
+pub const OBJECT_DENSITY: f32 = 150.0;
+/// Friction coefficient of every simulated object and the ground (see [`OBJECT_DENSITY`]).
+pub const FRICTION: f32 = 1.0;
+/// Time step of the grasp trials and the falling scenes, seconds.
+pub const STEP: f32 = 1.0 / 120.0;
+/// Contact stiffness of the grasp trials and the falling scenes, Hz (damping ratio 1).
+pub const CONTACT_HZ: f32 = 240.0;
+
 /// Parameters shared by every simulation in the project, chosen for stable resting contact
 /// and firm grasps (see the README's physics section for why).
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -165,8 +165,9 @@ fn pretrain_fit_render_and_evaluate() {
     eval_pick_in_a_falling_scene(&dir);
 }
 
-/// `eval pick` on one falling scene of two tiny shoes: both rankings computed and executed in
-/// clutter trials, every grasp with its clutter score, and a rerun read from the cache.
+/// `eval pick` on one falling scene of two tiny shoes, at rest under the trials' physics: the
+/// three rankings computed and executed in clutter trials, every grasp with its clutter score,
+/// and a rerun read from the cache.
 fn eval_pick_in_a_falling_scene(dir: &Scratch) {
     let falling = [
         "dataset",
@@ -211,7 +212,9 @@ fn eval_pick_in_a_falling_scene(dir: &Scratch) {
     for row in [
         "Grasps in clutter on 1 falling scenes (2 shoes)",
         "| surface candidates ranked by Φ, filtered |",
-        "| the same, rehearsed on the fitted shape",
+        "| the same, rehearsed on each fitted shape alone |",
+        "| the same, then the best rehearsed among the fitted neighbours",
+        "The scenes at rest under the trials' physics: 0 of the 2 shoes move",
         "| scene_0000 | 2 |",
     ] {
         assert!(out.contains(row), "{row} missing from {out}");
@@ -219,7 +222,7 @@ fn eval_pick_in_a_falling_scene(dir: &Scratch) {
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path("ep/pick.json")).unwrap()).unwrap();
     let rows = report["scenes"][0]["rows"].as_array().unwrap();
-    assert_eq!(rows.len(), 2, "{report}");
+    assert_eq!(rows.len(), 3, "{report}");
     for row in rows {
         let n = row["executed"]["grasps"].as_array().unwrap().len();
         assert!(n <= 5);

@@ -63,6 +63,8 @@ pub struct RehearsalConfigReflect {
     pub margin: f32,
     pub min_score: f32,
     pub extra: usize,
+    pub clutter: usize,
+    pub clutter_trials: usize,
 }
 
 #[reflect_remote(ProposalMethod)]

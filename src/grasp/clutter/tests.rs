@@ -128,3 +128,28 @@ fn bad_scenes_and_settings_are_refused() {
     let e = run_clutter_trial(&g, &objects, 0, &tcp, 0.0, &bad).unwrap_err();
     assert!(e.to_string().contains("clutter.lifted"), "{e}");
 }
+
+#[test]
+fn a_scene_settles_onto_the_table_and_a_resting_one_stays_put() {
+    let trial = ClutterConfig::default().trial;
+    let objects = [
+        // Floating 2 cm above the table, and resting on it.
+        placed_box(CUBE, Vec3::new(0.0, 0.0, 0.045)),
+        placed_box(CUBE, Vec3::new(0.3, 0.0, 0.025)),
+    ];
+    let rest = settle(&objects, 0.0, &trial, 0.5).unwrap();
+    assert!(
+        (rest[0].translation().z - 0.025).abs() < 0.002,
+        "{:?}",
+        rest[0]
+    );
+    let still = rest[1].translation() - objects[1].1.translation();
+    assert!(still.length() < 0.001, "{still:?}");
+    // No time, no motion; a time that is not one, or past the cap, is refused.
+    assert_eq!(settle(&objects, 0.0, &trial, 0.0).unwrap()[0], objects[0].1);
+    for bad in [f32::NAN, -1.0, MAX_SETTLE + 1.0] {
+        let e = settle(&objects, 0.0, &trial, bad).unwrap_err();
+        assert!(e.to_string().contains("settle"), "{e}");
+    }
+    assert!(settle(&objects, f32::INFINITY, &trial, 0.5).is_err());
+}

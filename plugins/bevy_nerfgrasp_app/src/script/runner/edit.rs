@@ -24,18 +24,15 @@ impl Runner {
             .collect();
         let shapes: Vec<_> = chosen.iter().map(|(_, t, _)| t.shape.clone()).collect();
         let starts: Vec<_> = chosen.iter().map(|(_, _, p)| *p).collect();
-        let (poses, seconds) = simulate_drop(
-            &shapes,
-            &starts,
-            &DropConfig::default(),
-            // The pick and place's contacts (stiff, 240 Hz): a pile settled with softer ones
-            // rests millimetres deep in itself, and the first pick's stiffer contacts push it
-            // apart, flinging a shoe before the hand reaches it.
-            &PhysicsConfig {
-                gravity: PhysicsConfig::default().gravity,
-                ..PickPlaceConfig::default().trial.physics()
-            },
-        );
+        // The pick and place's contacts (stiff, 240 Hz) throughout: a pile settled with softer
+        // ones rests millimetres deep in itself, and the first pick's stiffer contacts push it
+        // apart, flinging a shoe before the hand reaches it.
+        let physics = PhysicsConfig {
+            gravity: PhysicsConfig::default().gravity,
+            ..PickPlaceConfig::default().trial.physics()
+        };
+        let (poses, seconds) =
+            simulate_drop(&shapes, &starts, &DropConfig::default(), &physics, &physics);
         for ((e, _, _), pose) in chosen.iter().zip(&poses) {
             self.session.set_pose(*e, pose);
         }
