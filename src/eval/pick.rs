@@ -568,7 +568,10 @@ mod tests {
             Pose::new(tilt, tilt * Vec3::new(0.0, 0.0, 0.2) + Vec3::Z * 0.002).unwrap(),
         );
         let config = ClutterConfig::default();
-        assert_eq!(restless(&[lying.clone()], 0.0, &config).unwrap(), 0);
+        assert_eq!(
+            restless(std::slice::from_ref(&lying), 0.0, &config).unwrap(),
+            0
+        );
         assert_eq!(restless(&[lying, pole], 0.0, &config).unwrap(), 1);
     }
 }
