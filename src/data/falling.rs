@@ -146,7 +146,6 @@ pub fn simulate_drop(
         .collect();
     // At rest once no pose moves more than the tolerances over a whole window. Poses rather
     // than velocities: contact solvers leave resting compounds with a small zero-mean jitter.
-
     let poses = |world: &World| handles.iter().map(|&h| world.pose(h)).collect::<Vec<_>>();
     let mut time = 0.0;
     for damped in [true, false] {

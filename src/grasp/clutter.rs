@@ -16,10 +16,10 @@ use serde::{Deserialize, Serialize};
 use super::Grasp;
 use super::gripper::Gripper;
 use super::hand::Hand;
-use super::pick_place::insert_objects;
+use super::pick_place::{insert_objects, table_world};
 use super::trial::{GraspObject, LiftAndShake, TrialConfig, perturb};
 use crate::error::{Error, Result};
-use crate::physics::{PhysicsConfig, World, to_rapier};
+use crate::physics::{World, to_rapier};
 use crate::pose::Pose;
 use crate::rng::Rng;
 
@@ -205,11 +205,7 @@ pub fn run_clutter_trial(
         return Ok(outcome);
     }
     let palm0 = gripper.palm_pose(tcp);
-    let mut world = World::new(&PhysicsConfig {
-        gravity: 9.81,
-        ..trial.physics()
-    });
-    world.add_ground(table, trial.friction);
+    let mut world = table_world(table, trial);
     let (bodies, colliders) = insert_objects(&mut world, objects, trial);
     // The free travel is the least over everything the fingers could meet while closing.
     let travel = trial.preclose_margin.map_or(0.0, |margin| {
@@ -298,11 +294,7 @@ pub fn settle(
             format!("{seconds} is not a time in 0..={MAX_SETTLE} s"),
         ));
     }
-    let mut world = World::new(&PhysicsConfig {
-        gravity: 9.81,
-        ..trial.physics()
-    });
-    world.add_ground(table, trial.friction);
+    let mut world = table_world(table, trial);
     let (bodies, _) = insert_objects(&mut world, objects, trial);
     for _ in 0..(seconds / trial.dt).round() as usize {
         world.step();

@@ -266,11 +266,7 @@ pub fn pick_and_place(
         return Ok(controller.blocked_outcome(objects.iter().map(|(_, p)| *p).collect()));
     }
 
-    let mut world = World::new(&crate::physics::PhysicsConfig {
-        gravity: 9.81,
-        ..trial.physics()
-    });
-    world.add_ground(table, trial.friction);
+    let mut world = table_world(table, trial);
     if let Place::Bin(bin) = place {
         for (pose, half) in bin.walls(table) {
             world.colliders.insert(
@@ -306,6 +302,17 @@ pub fn pick_and_place(
     }
     let final_poses = bodies.iter().map(|&b| world.pose(b)).collect();
     Ok(controller.finish(&seen, hand.gap(&world, collider), final_poses))
+}
+
+/// The trials' physics with gravity on and the table `z = table` as ground: the world of the
+/// pick and place, the clutter trials and a scene left to settle.
+pub(crate) fn table_world(table: f32, trial: &TrialConfig) -> World {
+    let mut world = World::new(&crate::physics::PhysicsConfig {
+        gravity: crate::physics::PhysicsConfig::default().gravity,
+        ..trial.physics()
+    });
+    world.add_ground(table, trial.friction);
+    world
 }
 
 /// Every object as a dynamic body at its pose with the trials' density and friction: the
