@@ -75,15 +75,22 @@ pub struct DropConfig {
     pub friction: f32,
     /// Restitution (bounciness) of the objects, 0 to 1.
     pub restitution: f32,
-    /// Simulated-time limit, seconds.
+    /// Simulated-time limit of each phase (the damped fall, then the undamped rest), seconds.
     pub max_time: f32,
     /// Bodies are at rest when over `rest_time` seconds no one moves more than these
     /// (metres, radians).
     pub rest_translation: f32,
     /// Rotation tolerance for rest, radians (see `rest_translation`).
     pub rest_rotation: f32,
-    /// Seconds the bodies must stay within the tolerances to be at rest.
+    /// Seconds the damped bodies must stay within the tolerances to be at rest.
     pub rest_time: f32,
+    /// Seconds a pose of the undamped pile, set down afresh, must then stay within
+    /// `still_translation`: as long as `eval pick` watches a scene with no hand near it, since
+    /// a pile balanced by damping can pass a short window and topple after it.
+    pub still_time: f32,
+    /// Metres each body may move in `still_time` (see there): above the trials' creep
+    /// (about 5 mm in 2 s), below what a knocked neighbour moves (5 cm).
+    pub still_translation: f32,
     /// Linear and angular damping while the objects fall: air drag and rolling resistance, so
     /// piles stop rocking; once at rest the damping is taken off and they must come to rest
     /// again without it, as they stand in the trials.
@@ -104,34 +111,134 @@ impl Default for DropConfig {
             rest_translation: 2e-3,
             rest_rotation: 1f32.to_radians(),
             rest_time: 0.5,
+            still_time: 2.0,
+            still_translation: 0.01,
             damping: (0.1, 1.0),
         }
     }
 }
 
+/// Where dropped bodies came to lie.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Settled {
+    /// Each body's final pose, in input order.
+    pub poses: Vec<Pose>,
+    /// Simulated seconds of the drop, not counting the checks from each candidate rest.
+    pub time: f32,
+    /// Whether the poses passed [`DropConfig::still_time`]'s check before the time limit;
+    /// when not, they are where the pile was when time ran out.
+    pub at_rest: bool,
+}
+
 /// Drop `shapes` (object frame = mesh frame) from `starts` onto the plane z = 0 and simulate
-/// until they rest, damped, under `physics`; then until they rest again undamped under `rest`,
-/// the physics that will judge them (a pile that damping and soft contacts held together
-/// slides apart in a grasp trial with no hand near it). Returns the settled poses and the
-/// simulated time.
+/// until they rest, damped, under `physics`; then undamped under `rest`, the physics that
+/// will judge them, until a pose of the pile passes [`still`]: set down there afresh, as a
+/// trial sets it, nothing moves `still_translation` in `still_time`. A pile that damping held
+/// together slides apart in a grasp trial with no hand near it, and under the trials' stiff
+/// contacts a resting shoe creeps about 2.5 mm a second, so rest is judged over the span a
+/// trial lasts rather than forever.
 pub fn simulate_drop(
     shapes: &[SharedShape],
     starts: &[Pose],
     drop: &DropConfig,
     physics: &PhysicsConfig,
     rest: &PhysicsConfig,
-) -> (Vec<Pose>, f32) {
+) -> Settled {
+    let (mut world, handles) = drop_world(shapes, starts, drop, physics, drop.damping);
+    let mut time = 0.0;
+    rest_within(&mut world, &handles, drop, &mut time, |_| true);
+    world.params = rest.integration_parameters();
+    for &h in &handles {
+        world.bodies[h].set_linear_damping(0.0);
+        world.bodies[h].set_angular_damping(0.0);
+    }
+    match rest_within(&mut world, &handles, drop, &mut time, |poses| {
+        still(shapes, poses, drop, rest)
+    }) {
+        Some(poses) => Settled {
+            poses,
+            time,
+            at_rest: true,
+        },
+        None => Settled {
+            poses: world_poses(&world, &handles),
+            time,
+            at_rest: false,
+        },
+    }
+}
+
+/// Step `world` for at most `drop.max_time`, adding to `time`, and return the first poses that
+/// moved within the rest tolerances over a `rest_time` window and pass `accept`. Poses rather
+/// than velocities: contact solvers leave resting compounds with a small zero-mean jitter.
+fn rest_within(
+    world: &mut World,
+    handles: &[RigidBodyHandle],
+    drop: &DropConfig,
+    time: &mut f32,
+    accept: impl Fn(&[Pose]) -> bool,
+) -> Option<Vec<Pose>> {
+    let window = ((drop.rest_time / world.params.dt).ceil() as usize).max(1);
+    let mut anchor = world_poses(world, handles);
+    for step in 1..=(drop.max_time / world.params.dt).ceil() as usize {
+        world.step();
+        *time += world.params.dt;
+        if step.is_multiple_of(window) {
+            let now = world_poses(world, handles);
+            let settled = now.iter().zip(&anchor).all(|(a, b)| {
+                (a.translation() - b.translation()).length() < drop.rest_translation
+                    && a.rotation().angle_between(b.rotation()) < drop.rest_rotation
+            });
+            if settled && accept(&now) {
+                return Some(now);
+            }
+            anchor = now;
+        }
+    }
+    None
+}
+
+/// Whether `poses`, set down at rest under `rest` with no damping, stay within
+/// `drop.still_translation` of where they were for `drop.still_time`: what a trial starting
+/// from them sees.
+pub fn still(
+    shapes: &[SharedShape],
+    poses: &[Pose],
+    drop: &DropConfig,
+    rest: &PhysicsConfig,
+) -> bool {
+    let (mut world, handles) = drop_world(shapes, poses, drop, rest, (0.0, 0.0));
+    for _ in 0..(drop.still_time / world.params.dt).ceil() as usize {
+        world.step();
+    }
+    world_poses(&world, &handles)
+        .iter()
+        .zip(poses)
+        .all(|(a, b)| (a.translation() - b.translation()).length() < drop.still_translation)
+}
+
+/// A world of the plane z = 0 and one dynamic body per shape at its pose.
+fn drop_world(
+    shapes: &[SharedShape],
+    starts: &[Pose],
+    drop: &DropConfig,
+    physics: &PhysicsConfig,
+    damping: (f32, f32),
+) -> (World, Vec<RigidBodyHandle>) {
     let mut world = World::new(physics);
     world.add_ground(0.0, drop.friction);
-    let handles: Vec<RigidBodyHandle> = shapes
+    let handles = shapes
         .iter()
         .zip(starts)
         .map(|(shape, start)| {
             let body = world.bodies.insert(
+                // Awake throughout, as in the trials: a body put to sleep is still by fiat,
+                // and one that slept through the fall would pass the undamped rest unjudged.
                 RigidBodyBuilder::dynamic()
                     .pose(to_rapier(start))
-                    .linear_damping(drop.damping.0)
-                    .angular_damping(drop.damping.1),
+                    .can_sleep(false)
+                    .linear_damping(damping.0)
+                    .angular_damping(damping.1),
             );
             world.colliders.insert_with_parent(
                 ColliderBuilder::new(shape.clone())
@@ -144,40 +251,15 @@ pub fn simulate_drop(
             body
         })
         .collect();
-    // At rest once no pose moves more than the tolerances over a whole window. Poses rather
-    // than velocities: contact solvers leave resting compounds with a small zero-mean jitter.
-    let poses = |world: &World| handles.iter().map(|&h| world.pose(h)).collect::<Vec<_>>();
-    let mut time = 0.0;
-    for damped in [true, false] {
-        if !damped {
-            world.params = rest.integration_parameters();
-            for &h in &handles {
-                world.bodies[h].set_linear_damping(0.0);
-                world.bodies[h].set_angular_damping(0.0);
-            }
-        }
-        let window = (drop.rest_time / world.params.dt).ceil() as usize;
-        let mut anchor = poses(&world);
-        let mut step = 0usize;
-        while time < drop.max_time {
-            world.step();
-            time += world.params.dt;
-            step += 1;
-            if step.is_multiple_of(window) {
-                let now = poses(&world);
-                let still = now.iter().zip(&anchor).all(|(a, b)| {
-                    (a.translation() - b.translation()).length() < drop.rest_translation
-                        && a.rotation().angle_between(b.rotation()) < drop.rest_rotation
-                });
-                if still {
-                    break;
-                }
-                anchor = now;
-            }
-        }
-    }
-    (handles.iter().map(|&h| world.pose(h)).collect(), time)
+    (world, handles)
 }
+
+fn world_poses(world: &World, handles: &[RigidBodyHandle]) -> Vec<Pose> {
+    handles.iter().map(|&h| world.pose(h)).collect()
+}
+
+/// Layouts a scene tries before its job gives up on it.
+pub const DROP_TRIES: usize = 8;
 
 /// Most falling scenes one job generates.
 pub const MAX_SCENES: usize = 100_000;
@@ -295,10 +377,13 @@ impl FallingJob {
     fn layout(
         &self,
         k: usize,
+        attempt: usize,
         test: &[String],
         radius: &HashMap<String, f32>,
     ) -> Result<(Vec<String>, Vec<Pose>)> {
-        let mut rng = Rng::stream(self.seed ^ 0xFA11, k as u64);
+        // Attempt 0 is the scene's first layout; later ones are fresh draws.
+        let seed = self.seed ^ 0xFA11 ^ (attempt as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        let mut rng = Rng::stream(seed, k as u64);
         let count = self.min_objects + rng.below(self.max_objects - self.min_objects + 1);
         let ids: Vec<String> = if test.len() >= count {
             rng.sample_indices(test.len(), count)
@@ -323,6 +408,38 @@ impl FallingJob {
             height += r;
         }
         Ok((ids, starts))
+    }
+
+    /// Scene `k`'s objects dropped until a layout comes to rest, undamped, within the time
+    /// limit: a pile still moving would fail grasps that did nothing wrong.
+    fn drop_at_rest(
+        &self,
+        k: usize,
+        test: &[String],
+        prepared: &HashMap<String, Prepared>,
+        radius: &HashMap<String, f32>,
+    ) -> Result<(Vec<String>, Settled)> {
+        for attempt in 0..DROP_TRIES {
+            let (ids, starts) = self.layout(k, attempt, test, radius)?;
+            let shapes: Vec<SharedShape> = ids.iter().map(|i| prepared[i].shape.clone()).collect();
+            let settled = simulate_drop(
+                &shapes,
+                &starts,
+                &self.drop,
+                &self.physics,
+                &self.rest_physics,
+            );
+            if settled.at_rest {
+                return Ok((ids, settled));
+            }
+        }
+        Err(Error::invalid(
+            scene_id(k),
+            format!(
+                "none of {DROP_TRIES} drops came to rest within {} s (still {} s within {} m)",
+                self.drop.max_time, self.drop.still_time, self.drop.still_translation
+            ),
+        ))
     }
 
     /// Simulate and render every scene (resuming); `on_view(scene, view)` may stop the job.
@@ -359,24 +476,15 @@ impl FallingJob {
             let scene = if scene_path.exists() {
                 FallingScene::load(dataset, &id)?
             } else {
-                let (ids, starts) = self.layout(k, test, &radius)?;
-                let shapes: Vec<SharedShape> =
-                    ids.iter().map(|i| prepared[i].shape.clone()).collect();
-                let (poses, settle_time) = simulate_drop(
-                    &shapes,
-                    &starts,
-                    &self.drop,
-                    &self.physics,
-                    &self.rest_physics,
-                );
+                let (ids, settled) = self.drop_at_rest(k, test, &prepared, &radius)?;
                 let scene = FallingScene {
                     id: id.clone(),
                     ground_height: 0.0,
                     ground_color: GROUND_COLOR,
-                    settle_time,
+                    settle_time: settled.time,
                     objects: ids
                         .iter()
-                        .zip(poses)
+                        .zip(settled.poses)
                         .map(|(object, pose)| PlacedObject {
                             object: object.clone(),
                             pose,

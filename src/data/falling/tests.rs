@@ -42,9 +42,8 @@ fn dropped_shoes_rest_on_the_plane_without_interpenetrating() {
     for k in 0..2 {
         let scene = FallingScene::load(&dir, &scene_id(k)).unwrap();
         assert!((3..=5).contains(&scene.objects.len()));
-        // Undamped, a pile may creep past the 1 mm rest tolerance until the time cap (8 of
-        // the 32 shipped scenes do); the re-drop below bounds what a trial would see.
-        assert!(scene.settle_time > 0.0 && scene.settle_time <= job.drop.max_time + 0.01);
+        // Each phase, the damped fall and the undamped rest, has its own time limit.
+        assert!(scene.settle_time > 0.0 && scene.settle_time <= 2.0 * job.drop.max_time + 0.01);
         let meshes = placed_meshes(&dir, &scene).unwrap();
         let mut lowest = f32::INFINITY;
         for (mesh, o) in meshes.iter().zip(&scene.objects) {
@@ -81,20 +80,19 @@ fn dropped_shoes_rest_on_the_plane_without_interpenetrating() {
                 .unwrap()
             })
             .collect();
-        // At rest without the fall's damping: dropped again from where they lie, undamped,
-        // nothing moves a centimetre.
-        let poses: Vec<Pose> = scene.objects.iter().map(|o| o.pose).collect();
-        let undamped = DropConfig {
-            damping: (0.0, 0.0),
-            max_time: 2.0,
-            ..job.drop
-        };
-        let rest = job.rest_physics;
-        let (again, _) = simulate_drop(&shapes, &poses, &undamped, &rest, &rest);
-        for (i, (a, b)) in poses.iter().zip(&again).enumerate() {
-            let moved = (a.translation() - b.translation()).length();
-            assert!(moved < 0.01, "scene {k} object {i} moved {moved} m at rest");
-        }
+        // At rest as the trials judge it: watched under their physics with no hand near,
+        // no shoe moves as far as a knocked neighbour or rises as far as a lifted one.
+        let objects: Vec<_> = shapes
+            .iter()
+            .zip(&scene.objects)
+            .map(|(shape, o)| (crate::grasp::trial::GraspObject::new(shape.clone()), o.pose))
+            .collect();
+        let config = crate::grasp::clutter::ClutterConfig::default();
+        assert_eq!(
+            crate::eval::pick::restless(&objects, 0.0, &config).unwrap(),
+            0,
+            "scene {k} is not at rest under the trials' physics"
+        );
         for i in 0..shapes.len() {
             for j in i + 1..shapes.len() {
                 let contact = rapier3d::parry::query::contact(
@@ -129,4 +127,48 @@ fn dropped_shoes_rest_on_the_plane_without_interpenetrating() {
         assert!(!seen.is_empty());
     }
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_dropped_pole_comes_to_rest_lying_down_and_only_then_is_still() {
+    let job = FallingJob::default();
+    let pole = SharedShape::cuboid(0.01, 0.01, 0.2);
+    // Standing on its end, tilted 10°: not still, it falls over.
+    let tilt = Quat::from_rotation_y(10f32.to_radians());
+    let standing = Pose::new(tilt, tilt * Vec3::new(0.0, 0.0, 0.2) + Vec3::Z * 0.002).unwrap();
+    assert!(!still(
+        std::slice::from_ref(&pole),
+        &[standing],
+        &job.drop,
+        &job.rest_physics
+    ));
+    let settled = simulate_drop(
+        std::slice::from_ref(&pole),
+        &[standing],
+        &job.drop,
+        &job.physics,
+        &job.rest_physics,
+    );
+    assert!(settled.at_rest);
+    let lying = settled.poses[0];
+    assert!(lying.translation().z < 0.02, "{lying:?} is not lying down");
+    assert!(still(
+        std::slice::from_ref(&pole),
+        &[lying],
+        &job.drop,
+        &job.rest_physics
+    ));
+    // With no time to fall, it is not at rest.
+    let hurried = DropConfig {
+        max_time: 0.1,
+        ..job.drop
+    };
+    let cut = simulate_drop(
+        &[pole],
+        &[standing],
+        &hurried,
+        &job.physics,
+        &job.rest_physics,
+    );
+    assert!(!cut.at_rest);
 }

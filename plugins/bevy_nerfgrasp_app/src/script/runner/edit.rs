@@ -31,15 +31,20 @@ impl Runner {
             gravity: PhysicsConfig::default().gravity,
             ..PickPlaceConfig::default().trial.physics()
         };
-        let (poses, seconds) =
-            simulate_drop(&shapes, &starts, &DropConfig::default(), &physics, &physics);
-        for ((e, _, _), pose) in chosen.iter().zip(&poses) {
+        let settled = simulate_drop(&shapes, &starts, &DropConfig::default(), &physics, &physics);
+        for ((e, _, _), pose) in chosen.iter().zip(&settled.poses) {
             self.session.set_pose(*e, pose);
         }
         Ok(step(
             format!(
-                "{} objects came to rest after {seconds:.2} simulated s",
-                chosen.len()
+                "{} objects {} after {:.2} simulated s",
+                chosen.len(),
+                if settled.at_rest {
+                    "came to rest"
+                } else {
+                    "were still moving"
+                },
+                settled.time
             ),
             vec![],
         ))
