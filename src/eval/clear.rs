@@ -211,7 +211,7 @@ pub struct StopRule {
 pub struct Progress {
     /// Picks made.
     pub picks: usize,
-    /// The last picks, in a row, that did not place their object.
+    /// The last picks, in a row, that cleared nothing.
     pub failures: usize,
 }
 
@@ -223,10 +223,10 @@ impl StopRule {
 }
 
 impl Progress {
-    /// Count a pick that placed its object or did not.
-    pub fn record(&mut self, placed: bool) {
+    /// Count a pick that cleared an object from the table or did not.
+    pub fn record(&mut self, cleared: bool) {
         self.picks += 1;
-        self.failures = if placed { 0 } else { self.failures + 1 };
+        self.failures = if cleared { 0 } else { self.failures + 1 };
     }
 }
 

@@ -190,7 +190,6 @@ impl Runner {
                 .map_or((false, false, true, Diagnosis::default()), |p| {
                     (p.held, p.placed, p.trajectory.is_empty(), p.diagnosis)
                 });
-            progress.record(placed);
             // Off the table is in the bin, whichever pick put it there (a box pushed over the
             // wall by its neighbour's pick counts as cleared too).
             let mut on_table = Vec::new();
@@ -199,6 +198,9 @@ impl Runner {
                     on_table.push(e);
                 }
             }
+            // A pick fails when it clears nothing: one that carried its shoe into the bin
+            // still touching a finger ("held, not placed") cleared it.
+            progress.record(on_table.len() < remaining.len());
             remaining = on_table;
             let refit_psnr = if remaining.is_empty() {
                 None

@@ -13,6 +13,11 @@ use super::{Runner, Step, step};
 use bevy_nerfgrasp::coords::object_volume;
 use bevy_nerfgrasp::{Latent, ObjectVolume};
 
+/// Simulated seconds each phase of a script's `Drop` may take, the fall and the rest: a
+/// pile of carved shoes creeps under rapier's contacts and can take the falling scenes'
+/// 15 s without settling, which a script waits for in wall time.
+const DROP_PHASE_TIME: f32 = 5.0;
+
 impl Runner {
     pub(super) fn drop_objects(&mut self, names: &[String]) -> Result<Step> {
         let all = self.session.true_objects()?;
@@ -26,12 +31,17 @@ impl Runner {
         let starts: Vec<_> = chosen.iter().map(|(_, _, p)| *p).collect();
         // The pick and place's contacts (stiff, 240 Hz) throughout: a pile settled with softer
         // ones rests millimetres deep in itself, and the first pick's stiffer contacts push it
-        // apart, flinging a shoe before the hand reaches it.
+        // apart, flinging a shoe before the hand reaches it. Damped, then undamped until a
+        // trial set down there would find it still.
         let physics = PhysicsConfig {
             gravity: PhysicsConfig::default().gravity,
             ..PickPlaceConfig::default().trial.physics()
         };
-        let settled = simulate_drop(&shapes, &starts, &DropConfig::default(), &physics, &physics);
+        let drop = DropConfig {
+            max_time: DROP_PHASE_TIME,
+            ..DropConfig::default()
+        };
+        let settled = simulate_drop(&shapes, &starts, &drop, &physics, &physics);
         for ((e, _, _), pose) in chosen.iter().zip(&settled.poses) {
             self.session.set_pose(*e, pose);
         }
